@@ -1,0 +1,35 @@
+"""Benchmark registry behind scripts/bench.sh.
+
+Each figure is a function ``module:function`` that returns a list of
+``(figure, value, unit)`` tuples; they are printed as one JSON line each.
+"""
+import argparse
+import importlib
+import json
+import sys
+
+FIGURES = {
+}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('names', nargs='*', help='figures to run (default: all)')
+    parser.add_argument('--list', action='store_true', help='print the figure names and exit')
+    args = parser.parse_args(argv)
+    if args.list:
+        print('\n'.join(FIGURES))
+        return 0
+    unknown = [n for n in args.names if n not in FIGURES]
+    if unknown:
+        parser.error(f'unknown figure(s) {unknown}; known: {sorted(FIGURES)}')
+    for name in args.names or list(FIGURES):
+        module_name, func_name = FIGURES[name].split(':')
+        func = getattr(importlib.import_module(module_name), func_name)
+        for figure, value, unit in func():
+            print(json.dumps({'figure': figure, 'value': value, 'unit': unit}), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# Creates .venv at the repository root and installs the pinned requirements and the four
+# ament_python packages (editable). Idempotent: when nothing changed it returns in about a second.
+set -euo pipefail
+repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$repo/.venv"
+stamp="$venv/.setup-stamp"
+# A parent process from another ROS wheel venv would make our venv skip its library bootstrap.
+unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
+
+supported() {  # prints the interpreter if it is CPython 3.11 or 3.12
+  local py="$1"
+  command -v "$py" >/dev/null 2>&1 || return 1
+  "$py" -c 'import sys; sys.exit(0 if sys.implementation.name == "cpython" and sys.version_info[:2] in ((3, 11), (3, 12)) else 1)' 2>/dev/null || return 1
+  command -v "$py"
+}
+
+find_python() {
+  local cand
+  for cand in ${EHAS_PYTHON:-} python3.11 python3.12 python3; do
+    [ -n "$cand" ] || continue
+    if supported "$cand"; then return 0; fi
+  done
+  return 1
+}
+
+inputs_hash() {
+  cat "$repo/requirements.txt" "$repo"/ehas_ws/src/*/setup.py "$repo"/ehas_ws/src/*/setup.cfg | sha256sum | cut -d' ' -f1
+}
+
+want="$(inputs_hash)"
+if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] \
+   && "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' 2>/dev/null; then
+  exit 0
+fi
+
+if [ ! -x "$venv/bin/python" ] || ! supported "$venv/bin/python" >/dev/null; then
+  if ! py="$(find_python)"; then
+    echo "setup.sh: no supported Python found. ROS 2 Jazzy wheels exist for CPython 3.11 and 3.12;" >&2
+    echo "          install one of them (e.g. python3.11) or point EHAS_PYTHON at its interpreter." >&2
+    exit 1
+  fi
+  echo "setup.sh: creating $venv with $py ($("$py" --version 2>&1))"
+  rm -rf "$venv"
+  "$py" -m venv "$venv"
+fi
+
+pip=("$venv/bin/python" -m pip --disable-pip-version-check)
+echo "setup.sh: installing pinned requirements (requirements.txt)"
+if ! "${pip[@]}" install -q -r "$repo/requirements.txt"; then
+  echo "setup.sh: pip could not install requirements.txt. Check that the package registry (PyPI or" >&2
+  echo "          the index in PIP_INDEX_URL) is reachable from this machine, then run this again." >&2
+  exit 1
+fi
+echo "setup.sh: installing the four packages in editable mode"
+for pkg in ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner; do
+  "${pip[@]}" install -q --no-deps --no-build-isolation -e "$repo/ehas_ws/src/$pkg"
+done
+"$venv/bin/python" -c 'import rclpy, numba, mcap_ros2' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
+echo "$want" > "$stamp"
+echo "setup.sh: done ($venv)"
