@@ -9,6 +9,8 @@ import json
 import sys
 
 FIGURES = {
+    'pso_paper_scale_s': 'ehas_pso_tuner.bench:pso_paper_scale',
+    'flc_eval_ns': 'ehas_fuzzy_controller.bench:flc_eval_figures',
 }
 
 

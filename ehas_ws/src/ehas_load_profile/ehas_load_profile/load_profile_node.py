@@ -1,0 +1,320 @@
+"""ROS 2 node ``load_profile``: publishes the scenario's reference and load (thin layer).
+
+Sim mode: the samples are pure functions of time, so the node publishes them ahead of the plant
+(``lookahead_steps`` control periods beyond the latest ``/clock``), on the episode's control grid
+computed by the same :func:`ehas_load_profile.scenario.sample` call the ROS-free episode makes.
+Realtime mode: a wall timer at ``control_rate`` publishes the scenario at the elapsed episode time.
+The protocol is in docs/interfaces.md. Run with::
+
+    python -m ehas_load_profile.load_profile_node --ros-args \
+        --params-file ehas_ws/src/ehas_load_profile/config/load_profile_node.yaml
+"""
+import dataclasses
+import json
+import signal
+import sys
+
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ehas_load_profile.errors import ScenarioError
+from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
+
+TIME_MODES = ('sim', 'realtime')
+JOINT = 'piston'
+MAX_LOOKAHEAD_STEPS = 250
+
+# Descriptions of the ExcavatorScenario fields: (text, unit, from, to).
+_SCENARIO_FIELDS = {
+    'duration': ('scenario length', 's', 1e-3, 1e5),
+    'stroke_length': ('total piston stroke L', 'm', 1e-3, 10.0),
+    'end_stop_margin': ('clearance kept between the reference and either end stop', 'm',
+                        0.0, 5.0),
+    'retracted_position': ('start, hold and end position of the dig cycle', 'm', 0.0, 10.0),
+    'extended_position': ('digging position', 'm', 0.0, 10.0),
+    'extend_start_time': ('start of the extension', 's', 0.0, 1e5),
+    'extend_end_time': ('end of the extension', 's', 0.0, 1e5),
+    'retract_start_time': ('start of the retraction', 's', 0.0, 1e5),
+    'retract_end_time': ('end of the retraction', 's', 0.0, 1e5),
+    'base_load': ('load force outside the digging bump (positive opposes extension)', 'N',
+                  -1e7, 1e7),
+    'peak_load': ('load force at peak_load_time', 'N', -1e7, 1e7),
+    'load_rise_start_time': ('start of the load rise', 's', 0.0, 1e5),
+    'peak_load_time': ('time of the peak load', 's', 0.0, 1e5),
+    'load_fall_end_time': ('end of the load fall', 's', 0.0, 1e5),
+}
+
+
+def _stamp_ns(nanoseconds, stamp):
+    stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
+
+
+def build_scenario(scenario, fields):
+    """Scenario named ``scenario`` ('excavator' or a CSV/YAML path) with the excavator ``fields``.
+
+    For a file the excavator fields give the stroke and the reference used when the file has
+    no reference column.
+
+    Raises
+    ------
+    ScenarioError
+        If a field or the file is invalid (the message names it).
+    """
+    excavator = ExcavatorScenario(**fields)
+    if scenario == 'excavator':
+        return excavator
+    return load_scenario(scenario, stroke_length=excavator.stroke_length,
+                         default_reference=excavator)
+
+
+@dataclasses.dataclass
+class _Episode:
+    """The episode the node serves: origin, grid and (sim mode) the precomputed samples."""
+
+    number: int
+    start_time_ns: int
+    control_period: float
+    control_period_ns: int
+    duration: float
+    reference: object = None
+    reference_rate: object = None
+    load: object = None
+    published: int = 0
+
+
+class LoadProfileNode(Node):
+    """Scenario publisher node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('load_profile', **kwargs)
+        self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
+            description="'sim': samples ahead on the plant's episode grid; 'realtime': wall timer",
+            read_only=True, additional_constraints=str(TIME_MODES)))
+        self.declare_parameter('scenario', 'excavator', ParameterDescriptor(
+            description="'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle "
+                        "(columns time s, load N, optional reference m)"))
+        defaults = ExcavatorScenario()
+        for name, (text, unit, low, high) in _SCENARIO_FIELDS.items():
+            self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(
+                description=f'excavator scenario: {text} ({unit})',
+                floating_point_range=[FloatingPointRange(from_value=low, to_value=high,
+                                                         step=0.0)]))
+        self.declare_parameter('control_rate', 1000.0, ParameterDescriptor(
+            description='realtime mode: publishing rate of reference and load (Hz)',
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)]))
+        self.declare_parameter('lookahead_steps', 100, ParameterDescriptor(
+            description='sim mode: samples published ahead of the latest /clock (control periods)',
+            read_only=True,
+            integer_range=[IntegerRange(from_value=2, to_value=MAX_LOOKAHEAD_STEPS, step=1)]))
+        self.time_mode = self.get_parameter('time_mode').value
+        if self.time_mode not in TIME_MODES:
+            raise ScenarioError(f'time_mode = {self.time_mode!r} is not allowed; use one of '
+                                f'{list(TIME_MODES)}')
+        self._scenario_name = self.get_parameter('scenario').value
+        self._fields = {name: self.get_parameter(name).value for name in _SCENARIO_FIELDS}
+        self.scenario = build_scenario(self._scenario_name, self._fields)
+        self.lookahead_steps = self.get_parameter('lookahead_steps').value
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        depth = 2 * self.lookahead_steps
+        reliable = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
+                                                          reliable)
+        self._load_publisher = self.create_publisher(WrenchStamped, 'scenario/load', reliable)
+        self._reference_msg = JointState(name=[JOINT], position=[0.0], velocity=[0.0])
+        self._load_msg = WrenchStamped()
+        self._load_msg.header.frame_id = JOINT
+        self.episode = None
+        self.create_subscription(String, 'episode/status', self._on_status, QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/start_episode', self._on_start_episode)
+        if self.time_mode == 'sim':
+            if not self.get_parameter('use_sim_time').value:
+                self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
+                self.set_parameters([Parameter('use_sim_time', value=True)])
+            self.create_subscription(ClockMsg, '/clock', self._on_clock, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        else:
+            rate = self.get_parameter('control_rate').value
+            self.create_timer(1.0 / rate, self._on_timer,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'load profile ready ({self.time_mode} mode, scenario '
+                               f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
+
+    # --- parameters -------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters):
+        name = self._scenario_name
+        fields = dict(self._fields)
+        changed = []
+        for p in parameters:
+            if p.name == 'scenario':
+                name = p.value
+            elif p.name in fields:
+                fields[p.name] = p.value
+            else:
+                continue
+            changed.append(p)
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            scenario = build_scenario(name, fields)
+            if self.episode is not None and self.time_mode == 'sim':
+                arrays = self._samples(scenario, self.episode)
+        except ScenarioError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        for p in changed:
+            old = self._scenario_name if p.name == 'scenario' else self._fields[p.name]
+            self.get_logger().info(f'parameter {p.name}: {old!r} -> {p.value!r} (applies to '
+                                   f'samples not yet published)')
+        self._scenario_name, self._fields, self.scenario = name, fields, scenario
+        if self.episode is not None and self.time_mode == 'sim':
+            self.episode.reference, self.episode.reference_rate, self.episode.load = arrays
+        return SetParametersResult(successful=True)
+
+    # --- episodes ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _samples(scenario, episode):
+        time, reference, load = sample(scenario, episode.control_period, episode.duration)
+        return reference, scenario.reference_rate(time), load
+
+    def _on_status(self, msg):
+        try:
+            status = json.loads(msg.data)
+            number, start = status['episode'], status['start_time_ns']
+            if start is None or status['status'] not in ('ready', 'started'):
+                return
+            if self.episode is not None and self.episode.number == number:
+                return
+            period = float(status['control_period'])
+            episode = _Episode(number=int(number), start_time_ns=int(start),
+                               control_period=period, control_period_ns=round(period * 1e9),
+                               duration=float(status['duration']))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.get_logger().error(f'episode/status: cannot read {msg.data!r} ({exc})')
+            return
+        self._arm(episode)
+
+    def _arm(self, episode):
+        if self.time_mode == 'sim':
+            try:
+                episode.reference, episode.reference_rate, episode.load = self._samples(
+                    self.scenario, episode)
+            except ScenarioError as exc:
+                self.get_logger().error(f'episode {episode.number}: {exc}')
+                return
+        self.episode = episode
+        self.get_logger().info(f'episode {episode.number}: scenario origin at '
+                               f'{episode.start_time_ns} ns, {episode.duration} s')
+        if self.time_mode == 'sim':
+            self._publish_ahead(0)
+
+    def _on_reset(self, request, response):
+        self.episode = None
+        response.success = True
+        response.message = 'scenario origin forgotten; holding scenario time 0'
+        return response
+
+    def _on_start_episode(self, request, response):
+        if self.time_mode == 'sim':
+            response.success = False
+            response.message = ('sim mode: episodes start from the plant (plant/start_episode); '
+                                'this service is for realtime graphs without a plant')
+            return response
+        number = 1 if self.episode is None else self.episode.number + 1
+        period = 1.0 / self.get_parameter('control_rate').value
+        self._arm(_Episode(number=number, start_time_ns=self.get_clock().now().nanoseconds,
+                           control_period=period, control_period_ns=round(period * 1e9),
+                           duration=self.scenario.duration))
+        response.success = True
+        response.message = f'scenario started now ({self.scenario.duration} s)'
+        return response
+
+    # --- publishing -------------------------------------------------------------------------
+
+    def _publish(self, stamp_ns, reference, reference_rate, load):
+        _stamp_ns(stamp_ns, self._reference_msg.header.stamp)
+        self._reference_msg.position[0] = reference
+        self._reference_msg.velocity[0] = reference_rate
+        self._reference_publisher.publish(self._reference_msg)
+        self._load_msg.header.stamp = self._reference_msg.header.stamp
+        self._load_msg.wrench.force.x = load
+        self._load_publisher.publish(self._load_msg)
+
+    def _publish_ahead(self, current_step):
+        episode = self.episode
+        end = min(episode.reference.size, current_step + self.lookahead_steps)
+        # Refill only when half the window is used: fewer, larger bursts.
+        if end - episode.published < self.lookahead_steps // 2 and end < episode.reference.size:
+            return
+        for k in range(episode.published, end):
+            self._publish(episode.start_time_ns + k * episode.control_period_ns,
+                          float(episode.reference[k]), float(episode.reference_rate[k]),
+                          float(episode.load[k]))
+        episode.published = max(episode.published, end)
+
+    def _on_clock(self, msg):
+        episode = self.episode
+        if episode is None or episode.published >= episode.reference.size:
+            return
+        now = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        self._publish_ahead(max(0, (now - episode.start_time_ns) // episode.control_period_ns))
+
+    def _on_timer(self):
+        now = self.get_clock().now().nanoseconds
+        episode = self.episode
+        scenario_time = 0.0
+        if episode is not None:
+            scenario_time = min(max((now - episode.start_time_ns) * 1e-9, 0.0), episode.duration)
+        scenario = self.scenario
+        self._publish(now, scenario.reference(scenario_time),
+                      scenario.reference_rate(scenario_time), scenario.load(scenario_time))
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None):
+    """Run the node until SIGINT/SIGTERM."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    node = None
+    status = 0
+    try:
+        node = LoadProfileNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    except ScenarioError as exc:
+        print(f'load_profile: {exc}', file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,224 @@
+"""Plant benchmarks and the convergence study behind docs/model.md.
+
+Figures (registered in scripts/bench.py):
+
+- ``plant_batch_speedup_vs_lsoda``: wall time of a 20 s episode of 25 plants stepped as a batch
+  at the default step over scipy ``solve_ivp(LSODA, rtol=1e-6)`` on the same episode;
+- ``plant_advance_ns_per_period``: cost of one ``advance`` over one 1 ms control period.
+
+``python -m ehas_plant.bench --convergence`` prints the convergence table of docs/model.md.
+"""
+import argparse
+import math
+import time
+
+import numpy as np
+from numba import njit
+from scipy.integrate import solve_ivp
+
+from ehas_plant import model
+from ehas_plant.parameters import PlantParameters
+
+CONTROL_PERIOD = 1e-3
+TRACKING_GAIN = 2000.0      # V/m: proportional position loop, about 11 rad/s at X0 = 8e-5 m
+# Absolute tolerances per state for the implicit reference (m, m/s, Pa, Pa, m, m, m/s).
+REFERENCE_ATOL = np.array([1e-13, 1e-12, 1e-4, 1e-4, 1e-15, 1e-15, 1e-12])
+
+
+def tracking_scenario(duration, control_period=CONTROL_PERIOD):
+    """Excavator-like reference and load on the control grid.
+
+    A smoothed 60 mm stroke out and back plus a 5 Hz ripple (what a closed loop sees when the
+    bucket digs), and a load rising to 500 N (the paper's maximum) with a step at mid-episode.
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(t, reference, load)``: time (s), reference position (m), load force (N).
+    """
+    t = np.arange(int(round(duration / control_period))) * control_period
+    phase = np.clip(t / max(duration, 1e-9), 0.0, 1.0)
+    reference = 0.15 + 0.03 * (1.0 - np.cos(2.0 * np.pi * phase)) + 1e-3 * np.sin(
+        2.0 * np.pi * 5.0 * t)
+    load = 500.0 * np.minimum(1.0, 2.0 * phase) * (0.6 + 0.4 * (t >= 0.5 * duration))
+    return t, reference, load
+
+
+@njit(cache=True, error_model='numpy')
+def closed_loop_rk4(state, pvec, reference, load, gain, control_period, n_substeps):
+    """Proportional position loop around the RK4 plant; returns the measured positions, m.
+
+    Step order as in the tuner's episode: measure, command, advance.
+    """
+    positions = np.empty(reference.shape[0])
+    for k in range(reference.shape[0]):
+        positions[k] = state[model.POSITION]
+        command = gain * (reference[k] - positions[k])
+        model.advance(state, pvec, command, load[k], control_period, n_substeps)
+    return positions
+
+
+def closed_loop_reference(state, pvec, reference, load, gain, control_period=CONTROL_PERIOD,
+                          method='Radau', rtol=1e-10, atol=REFERENCE_ATOL):
+    """Same loop as :func:`closed_loop_rk4` with solve_ivp restarted at every control period.
+
+    Restarting keeps each held command a smooth interval for the adaptive integrator.
+
+    Returns
+    -------
+    ndarray
+        Measured positions, m.
+    """
+    y = np.array(state, dtype=float)
+    positions = np.empty(reference.shape[0])
+    for k in range(reference.shape[0]):
+        positions[k] = y[model.POSITION]
+        command = gain * (reference[k] - positions[k])
+        solution = solve_ivp(model.derivative, (0.0, control_period), y, method=method,
+                             rtol=rtol, atol=atol, args=(pvec, command, load[k]))
+        if not solution.success:
+            raise RuntimeError(f'{method} failed in period {k}: {solution.message}')
+        y = solution.y[:, -1]
+        if pvec[model.P_VALVE_MODE] == model.VALVE_STATIC:
+            y[model.SPOOL_POSITION] = model.spool_target(command, pvec)
+    return positions
+
+
+def itae(t, reference, positions, control_period=CONTROL_PERIOD):
+    """ITAE (eq 37) by the rectangle rule on the control grid, m*s^2."""
+    return float(np.sum(t * np.abs(reference - positions)) * control_period)
+
+
+def end_stop_run(pvec, n_substeps, duration=0.6, control_period=CONTROL_PERIOD, reference=False):
+    """Full command from 10 mm before the rod-end stop into it; returns the positions, m."""
+    steps = int(round(duration / control_period))
+    state = model.initial_state(pvec, pvec[model.P_STROKE] - 0.01)
+    positions = np.empty(steps)
+    for k in range(steps):
+        positions[k] = state[model.POSITION]
+        if reference:
+            solution = solve_ivp(model.derivative, (0.0, control_period), state, method='Radau',
+                                 rtol=1e-10, atol=REFERENCE_ATOL, args=(pvec, 10.0, 0.0))
+            state = solution.y[:, -1]
+        else:
+            model.advance(state, pvec, 10.0, 0.0, control_period, n_substeps)
+    return positions
+
+
+def convergence_table(duration=3.0, substeps=(2, 4, 5, 10), leakage_openings=(8e-5, 235e-5)):
+    """Rows ``(X0, substeps, step, ITAE rel error, max tracking position error, max end-stop
+    position error)`` against Radau (rtol 1e-10)."""
+    rows = []
+    t, reference, load = tracking_scenario(duration)
+    for x0 in leakage_openings:
+        pvec = PlantParameters(leakage_opening=x0).to_vector()
+        start = model.initial_state(pvec, reference[0])
+        exact = closed_loop_reference(start, pvec, reference, load, TRACKING_GAIN)
+        exact_itae = itae(t, reference, exact)
+        exact_stop = end_stop_run(pvec, 0, reference=True)
+        for n in substeps:
+            approx = closed_loop_rk4(start.copy(), pvec, reference, load, TRACKING_GAIN,
+                                     CONTROL_PERIOD, n)
+            stop = end_stop_run(pvec, n)
+            rows.append((x0, n, CONTROL_PERIOD / n,
+                         abs(itae(t, reference, approx) - exact_itae) / exact_itae,
+                         float(np.max(np.abs(approx - exact))),
+                         float(np.max(np.abs(stop - exact_stop)))))
+    return rows
+
+
+def _episode_commands(n_plants, steps, seed=1):
+    """Valve-command profiles (V) held per 1 ms: slow sweeps plus chattering bursts."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(steps) * CONTROL_PERIOD
+    frequency = rng.uniform(0.1, 0.5, size=(n_plants, 1))
+    commands = 3.0 * np.sin(2.0 * np.pi * frequency * t)
+    burst = (t % 4.0) < 0.3
+    commands += burst * 6.0 * np.sign(np.sin(2.0 * np.pi * 25.0 * t))
+    return np.clip(commands, -10.0, 10.0)
+
+
+@njit(cache=True, error_model='numpy')
+def _run_batch_episode(states, pvecs, commands, loads, control_period, n_substeps):
+    for k in range(commands.shape[1]):
+        model.advance_batch(states, pvecs, commands[:, k], loads[:, k], control_period,
+                            n_substeps)
+
+
+def plant_batch_speedup_vs_lsoda(lsoda_duration=1.0, repeats=3):
+    """Batch RK4 against LSODA (rtol 1e-6) on the same 20 s, 25-plant episode.
+
+    LSODA is restarted at every 1 ms period (the command is held per period) and timed on the
+    first ``lsoda_duration`` seconds of one plant's episode, then scaled to 25 plants x 20 s.
+    """
+    n_plants, duration = 25, 20.0
+    steps = int(round(duration / CONTROL_PERIOD))
+    base = PlantParameters()
+    pvecs = np.stack([base.replace(leakage_opening=x0).to_vector()
+                      for x0 in np.linspace(8e-5, 235e-5, n_plants)])
+    commands = _episode_commands(n_plants, steps)
+    loads = np.broadcast_to(500.0 * np.sin(np.pi * np.arange(steps) * CONTROL_PERIOD / duration),
+                            (n_plants, steps)).copy()
+    start = np.stack([model.initial_state(p, 0.15) for p in pvecs])
+    _run_batch_episode(start.copy(), pvecs, commands[:, :2], loads[:, :2], CONTROL_PERIOD,
+                       model.DEFAULT_SUBSTEPS)
+    batch_seconds = math.inf
+    for _ in range(repeats):
+        states = start.copy()
+        began = time.perf_counter()
+        _run_batch_episode(states, pvecs, commands, loads, CONTROL_PERIOD, model.DEFAULT_SUBSTEPS)
+        batch_seconds = min(batch_seconds, time.perf_counter() - began)
+    lsoda_steps = int(round(lsoda_duration / CONTROL_PERIOD))
+    y = start[0].copy()
+    began = time.perf_counter()
+    for k in range(lsoda_steps):
+        y = solve_ivp(model.derivative, (0.0, CONTROL_PERIOD), y, method='LSODA', rtol=1e-6,
+                      args=(pvecs[0], commands[0, k], loads[0, k])).y[:, -1]
+    lsoda_seconds = (time.perf_counter() - began) * (steps / lsoda_steps) * n_plants
+    return [('plant_batch_speedup_vs_lsoda', lsoda_seconds / batch_seconds, 'ratio'),
+            ('plant_batch_episode_seconds', batch_seconds, 's'),
+            ('plant_lsoda_episode_seconds_scaled', lsoda_seconds, 's')]
+
+
+@njit(cache=True, error_model='numpy')
+def _advance_loop(state, pvec, commands, n_substeps):
+    for k in range(commands.shape[0]):
+        model.advance(state, pvec, commands[k], 250.0, CONTROL_PERIOD, n_substeps)
+
+
+def plant_advance_ns_per_period(steps=200000, repeats=3):
+    """Nanoseconds per plant per 1 ms control period at the default substeps (X0 = 8e-5 m)."""
+    pvec = PlantParameters().to_vector()
+    commands = _episode_commands(1, steps)[0]
+    _advance_loop(model.initial_state(pvec, 0.15), pvec, commands[:2], model.DEFAULT_SUBSTEPS)
+    best = math.inf
+    for _ in range(repeats):
+        state = model.initial_state(pvec, 0.15)
+        began = time.perf_counter()
+        _advance_loop(state, pvec, commands, model.DEFAULT_SUBSTEPS)
+        best = min(best, time.perf_counter() - began)
+    return [('plant_advance_ns_per_period', best / steps * 1e9, 'ns')]
+
+
+def main(argv=None):
+    """Print the convergence table (``--convergence``) or the benchmark figures."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--convergence', action='store_true', help='print the convergence table')
+    parser.add_argument('--duration', type=float, default=3.0, help='tracking episode length, s')
+    args = parser.parse_args(argv)
+    if args.convergence:
+        print('| X0 (m) | substeps | step (s) | ITAE rel. error | max tracking position error (m) '
+              '| max end-stop position error (m) |')
+        print('| --- | --- | --- | --- | --- | --- |')
+        for x0, n, h, itae_error, tracking_error, stop_error in convergence_table(args.duration):
+            print(f'| {x0:g} | {n} | {h:g} | {itae_error:.2e} | {tracking_error:.2e} '
+                  f'| {stop_error:.2e} |')
+        return 0
+    for figure in (plant_advance_ns_per_period(), plant_batch_speedup_vs_lsoda()):
+        for name, value, unit in figure:
+            print(f'{name}: {value:.4g} {unit}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

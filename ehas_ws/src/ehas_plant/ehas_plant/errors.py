@@ -1,0 +1,5 @@
+"""Exception type of the ehas_plant package."""
+
+
+class PlantError(ValueError):
+    """Invalid plant setting or input; the message names the setting, its value and what is allowed."""

@@ -1,0 +1,457 @@
+"""ROS 2 node ``plant``: the electro-hydraulic actuator simulation (thin layer over the model).
+
+Sim mode: the node owns time. It publishes ``/clock`` and steps the model in deterministic
+lockstep with the controller (one control period per matching command and load). Realtime mode:
+a wall timer integrates the model by the elapsed time with the latest command and load. Topics,
+QoS, services, episodes and the lockstep protocol are in docs/interfaces.md. Run with::
+
+    python -m ehas_plant.plant_node --ros-args \
+        --params-file ehas_ws/src/ehas_plant/config/plant_node.yaml
+"""
+import json
+import math
+import signal
+import sys
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ehas_plant import model
+from ehas_plant.errors import PlantError
+from ehas_plant.node_support import (DEFAULT_BUFFER_CAPACITY, LockstepEpisode,
+                                     SimulationSettings, check_initial_position, joint_value,
+                                     set_stamp, spin_lockstep, stamp_to_ns)
+from ehas_plant.parameters import PlantParameters
+
+TIME_MODES = ('sim', 'realtime')
+STATE_JOINT = 'piston'
+COMMAND_JOINT = 'servo_valve'
+#: Diagnostics names (docs/architecture.md topic contract) and where each value comes from.
+DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
+               ('chamber2_pressure', 'state', model.CHAMBER2_PRESSURE),
+               ('load_pressure', 'outputs', model.LOAD_PRESSURE),
+               ('internal_leakage_flow', 'outputs', model.INTERNAL_LEAKAGE_FLOW),
+               ('friction_force', 'outputs', model.FRICTION_FORCE),
+               ('spool_position', 'outputs', model.EFFECTIVE_SPOOL_POSITION))
+#: Realtime mode: a gap longer than this many periods (a stalled process) is integrated as this
+#: many periods, so one late timer cannot make the explicit integration unstable.
+MAX_REALTIME_GAP_PERIODS = 10
+THROTTLE = 1.0
+
+# SimulationSettings fields as parameters: (description, unit, range, read_only).
+_SIMULATION_PARAMETERS = {
+    'control_period': ('control period T: one lockstep step (sim) or the integration timer '
+                       'period (realtime)', 's', (1e-5, 1.0), True),
+    'n_substeps': ('RK4 substeps per control period', '', (1, 1000), True),
+    'initial_position': ('position the plant is reset to, at rest (applies at the next reset)',
+                         'm', (0.0, 10.0), False),
+    'episode_duration': ('episode length (applies at the next reset)', 's', (1e-3, 1e5), False),
+    'diagnostics_decimation': ('publish actuator/diagnostics every this many steps; 0 never',
+                               '', (0, 1000000), False),
+    'clock_decimation': ('sim mode: publish /clock every this many steps (and at every episode '
+                         'start and end)', '', (1, 1000000), False),
+    'lockstep_timeout': ('sim mode: wall time to wait for a matching command or load before '
+                         'the episode is aborted', 's', (1e-3, 3600.0), False),
+}
+
+
+def _spec_descriptor(spec):
+    text = f'{spec.description} ({spec.unit})' if spec.unit else spec.description
+    descriptor = ParameterDescriptor(name=spec.name, description=text, read_only=spec.read_only)
+    if spec.choices:
+        descriptor.additional_constraints = f'one of {list(spec.choices)}'
+    else:
+        if spec.exclusive_minimum:
+            descriptor.additional_constraints = f'> {spec.minimum:g}'
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    return descriptor
+
+
+def _simulation_descriptor(name, description, unit, bounds, read_only):
+    text = f'{description} ({unit})' if unit else description
+    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    low, high = bounds
+    if isinstance(low, int):
+        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
+    else:
+        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
+                                                              step=0.0)]
+    return descriptor
+
+
+class PlantNode(Node):
+    """Actuator simulation node (see the module docstring)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('plant', **kwargs)
+        self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
+            description="'sim': owns time, lockstep with the controller; 'realtime': integrates "
+                        "on the wall clock", read_only=True, additional_constraints=str(TIME_MODES)))
+        self._specs = PlantParameters.specs()
+        for spec in self._specs.values():
+            default = spec.default if spec.choices else float(spec.default)
+            self.declare_parameter(spec.name, default, _spec_descriptor(spec))
+        defaults = SimulationSettings()
+        for name, (description, unit, bounds, read_only) in _SIMULATION_PARAMETERS.items():
+            self.declare_parameter(name, getattr(defaults, name), _simulation_descriptor(
+                name, description, unit, bounds, read_only))
+        self.time_mode = self.get_parameter('time_mode').value
+        if self.time_mode not in TIME_MODES:
+            raise PlantError(f'time_mode = {self.time_mode!r} is not allowed; use one of '
+                             f'{list(TIME_MODES)}')
+        self.parameters = PlantParameters(
+            **{name: self.get_parameter(name).value for name in self._specs})
+        self.settings = SimulationSettings(
+            **{name: self.get_parameter(name).value for name in _SIMULATION_PARAMETERS})
+        check_initial_position(self.settings.initial_position, self.parameters)
+        self.pvec = self.parameters.to_vector()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.state = model.initial_state(self.pvec, self.settings.initial_position)
+        self._outputs = np.zeros(model.N_OUTPUTS)
+        self._warm_up()
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self._state_publisher = self.create_publisher(JointState, 'actuator/state', reliable)
+        self._diagnostics_publisher = self.create_publisher(JointState, 'actuator/diagnostics',
+                                                            reliable)
+        self._status_publisher = self.create_publisher(String, 'episode/status', QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._state_msg = JointState(name=[STATE_JOINT], position=[0.0], velocity=[0.0],
+                                     effort=[0.0])
+        self._diagnostics_msg = JointState(name=[name for name, _, _ in DIAGNOSTICS],
+                                           position=[0.0] * len(DIAGNOSTICS))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(Trigger, '~/start_episode', self._on_start_episode)
+        self.episode_number = 0
+        self.episode = None
+        self.running = False
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.time_mode == 'sim':
+            self._setup_sim()
+        else:
+            self._setup_realtime()
+        self.get_logger().info(
+            f'plant ready ({self.time_mode} mode, X0 = {self.parameters.leakage_opening} m, '
+            f'T = {self.settings.control_period} s, {self.settings.n_substeps} substeps)')
+
+    def _warm_up(self):
+        # The first call of a numba kernel loads it from the cache; do it before any episode.
+        scratch = self.state.copy()
+        model.advance(scratch, self.pvec, 0.0, 0.0, self.settings.control_period, 1)
+        model.outputs(scratch, self.pvec, 0.0, 0.0, self._outputs)
+
+    # --- parameters -------------------------------------------------------------------------
+
+    def _on_set_parameters(self, parameters):
+        physical = {p.name: p.value for p in parameters if p.name in self._specs}
+        simulation = {p.name: p.value for p in parameters if p.name in _SIMULATION_PARAMETERS}
+        if not physical and not simulation:
+            return SetParametersResult(successful=True)
+        try:
+            new_parameters = self.parameters.replace(**physical)
+            new_settings = self.settings.replace(**simulation)
+            check_initial_position(new_settings.initial_position, new_parameters)
+            new_pvec = new_parameters.to_vector()
+        except PlantError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        for name, value in physical.items():
+            self.get_logger().info(f'parameter {name}: {getattr(self.parameters, name)!r} -> '
+                                   f'{value!r} (applies from the next control step)')
+        for name, value in simulation.items():
+            when = ('the next reset' if name in ('initial_position', 'episode_duration')
+                    else 'the next control step')
+            self.get_logger().info(f'parameter {name}: {getattr(self.settings, name)!r} -> '
+                                   f'{value!r} (applies from {when})')
+        self.parameters, self.settings, self.pvec = new_parameters, new_settings, new_pvec
+        return SetParametersResult(successful=True)
+
+    # --- publishing -------------------------------------------------------------------------
+
+    def _publish_status(self, status, reason=''):
+        episode = self.episode
+        if self.time_mode == 'sim':
+            steps = episode.step
+            episode_time = steps * episode.control_period
+            start = episode.start_time_ns
+        else:
+            steps = self._realtime_steps
+            start = self._realtime_start_ns
+            episode_time = 0.0 if start is None else (self._realtime_now_ns - start) * 1e-9
+        self._status_publisher.publish(String(data=json.dumps({
+            'episode': self.episode_number, 'status': status, 'mode': self.time_mode,
+            'steps': steps, 'steps_total': self.settings.steps if episode is None
+            else episode.steps_total, 'sim_time': episode_time, 'start_time_ns': start,
+            'control_period': self.settings.control_period,
+            'duration': self.settings.episode_duration if episode is None else episode.duration,
+            'reason': reason})))
+        log = self.get_logger().warning if status == 'aborted' else self.get_logger().info
+        log(f'episode {self.episode_number} {status}: {steps} steps'
+            + (f' ({reason})' if reason else ''))
+
+    def _publish_state(self, stamp_ns, step, command, load):
+        state = self.state
+        model.outputs(state, self.pvec, command, load, self._outputs)
+        msg = self._state_msg
+        set_stamp(msg.header.stamp, stamp_ns)
+        msg.position[0] = state[model.POSITION]
+        msg.velocity[0] = state[model.VELOCITY]
+        msg.effort[0] = self._outputs[model.HYDRAULIC_FORCE]
+        self._state_publisher.publish(msg)
+        decimation = self.settings.diagnostics_decimation
+        if decimation and step % decimation == 0:
+            diagnostics = self._diagnostics_msg
+            diagnostics.header.stamp = msg.header.stamp
+            for i, (_, source, index) in enumerate(DIAGNOSTICS):
+                diagnostics.position[i] = (state if source == 'state' else self._outputs)[index]
+            self._diagnostics_publisher.publish(diagnostics)
+
+    # --- sim mode ---------------------------------------------------------------------------
+
+    def _setup_sim(self):
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().info('sim mode: switching use_sim_time off (this node is the clock)')
+            self.set_parameters([Parameter('use_sim_time', value=False)])
+        self._next_start_ns = 0
+        self._progress_wall = 0.0
+        self._clock_publisher = self.create_publisher(ClockMsg, '/clock', QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._clock_msg = ClockMsg()
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
+                               reliability=ReliabilityPolicy.RELIABLE)
+        command_sub = self.create_subscription(JointState, 'actuator/valve_command',
+                                               self._on_command_sim, reliable)
+        load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
+                                            lookahead)
+        self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
+        self.create_timer(0.1, self._check_lockstep_timeout, clock=self._steady)
+        self._publish_clock(0)
+
+    def is_hot(self):
+        """True while a sim episode runs (the lockstep subscriptions are polled)."""
+        return self.running
+
+    def _publish_clock(self, stamp_ns):
+        set_stamp(self._clock_msg.clock, stamp_ns)
+        self._clock_publisher.publish(self._clock_msg)
+
+    def _on_reset(self, request, response):
+        if self.running:
+            self.abort('reset')
+        self.episode_number += 1
+        self.state = model.initial_state(self.pvec, self.settings.initial_position)
+        if self.time_mode == 'sim':
+            self.episode = LockstepEpisode(self.episode_number, self.state, self._next_start_ns,
+                                           self.settings)
+            self._publish_clock(self.episode.start_time_ns)
+        else:
+            self._realtime_start_ns = None
+            self._realtime_steps = 0
+        self._publish_status('ready')
+        response.success = True
+        response.message = (f'episode {self.episode_number} ready at position '
+                            f'{self.settings.initial_position} m')
+        return response
+
+    def _on_start_episode(self, request, response):
+        if self.running:
+            response.success = False
+            response.message = f'episode {self.episode_number} is running; reset first'
+            return response
+        if self.time_mode == 'sim':
+            if self.episode is None or self.episode.step != 0:
+                response.success = False
+                response.message = 'no episode is ready; call reset first'
+                return response
+            self.running = True
+            self._progress_wall = time.monotonic()
+            self._publish_status('started')
+            self._publish_state(self.episode.stamp, 0, 0.0, self.episode.last_load)
+        else:
+            if self._realtime_start_ns is not None:
+                response.success = False
+                response.message = 'this episode has already run; call reset first'
+                return response
+            self.running = True
+            self._realtime_start_ns = self.get_clock().now().nanoseconds
+            self._realtime_now_ns = self._realtime_start_ns
+            self._realtime_steps = 0
+            self._publish_status('started')
+        response.success = True
+        response.message = f'episode {self.episode_number} started'
+        return response
+
+    def _on_command_sim(self, msg):
+        if self.episode is None or not self.running:
+            self.get_logger().warning('actuator/valve_command while no episode runs; dropped',
+                                      throttle_duration_sec=THROTTLE)
+            return
+        command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
+        if not math.isfinite(command):
+            self.abort(f'valve command {command!r} V (joint {COMMAND_JOINT!r} effort) is not '
+                        f'finite')
+            return
+        problem = self.episode.commands.put(stamp_to_ns(msg.header.stamp), command)
+        if problem:
+            self.get_logger().warning(f'actuator/valve_command: {problem}; dropped',
+                                      throttle_duration_sec=THROTTLE)
+        self._advance()
+
+    def _on_load_sim(self, msg):
+        if self.episode is None or self.episode.done:
+            return
+        load = msg.wrench.force.x
+        if not math.isfinite(load):
+            self.get_logger().error(f'scenario/load: force.x = {load!r} N is not finite; dropped',
+                                    throttle_duration_sec=THROTTLE)
+            return
+        problem = self.episode.loads.put(stamp_to_ns(msg.header.stamp), load)
+        if problem:
+            self.get_logger().warning(f'scenario/load: {problem}; dropped',
+                                      throttle_duration_sec=THROTTLE)
+        if self.running:
+            self._advance()
+
+    def _advance(self):
+        episode = self.episode
+        while episode.try_advance(self.pvec):
+            self._progress_wall = time.monotonic()
+            if not np.all(np.isfinite(self.state)):
+                self.abort(f'the plant state became non-finite at step {episode.step}')
+                return
+            if episode.done:
+                self.running = False
+                self._next_start_ns = episode.end_time_ns
+                self._publish_clock(episode.end_time_ns)
+                self._publish_status('completed')
+                return
+            if episode.step % self.settings.clock_decimation == 0:
+                self._publish_clock(episode.stamp)
+            self._publish_state(episode.stamp, episode.step, episode.last_command,
+                                episode.last_load)
+
+    def abort(self, reason):
+        """Stop the running episode and publish status ``aborted`` with ``reason``."""
+        self.running = False
+        if self.time_mode == 'sim':
+            # Sim time jumps past every stamp this episode could have used, so nothing in flight
+            # can ever match a step of the next episode.
+            self._next_start_ns = self.episode.end_time_ns
+            self._publish_clock(self._next_start_ns)
+        self._publish_status('aborted', reason)
+        if self.time_mode == 'sim':
+            self.episode = None
+
+    def _check_lockstep_timeout(self):
+        if not self.running:
+            return
+        silence = time.monotonic() - self._progress_wall
+        if silence > self.settings.lockstep_timeout:
+            self.abort(f'no {self.episode.missing()} within lockstep_timeout = '
+                        f'{self.settings.lockstep_timeout} s')
+
+    # --- realtime mode ----------------------------------------------------------------------
+
+    def _setup_realtime(self):
+        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+        self._command = 0.0
+        self._load = 0.0
+        self._realtime_start_ns = None
+        self._realtime_now_ns = 0
+        self._realtime_steps = 0
+        self._last_tick = None
+        self.create_subscription(JointState, 'actuator/valve_command', self._on_command_realtime,
+                                 best_effort)
+        self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_realtime,
+                                 best_effort)
+        self.polled = []
+        self.create_timer(self.settings.control_period, self._on_realtime_timer,
+                          clock=self._steady)
+
+    def _on_command_realtime(self, msg):
+        command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
+        if math.isfinite(command):
+            self._command = command
+        else:
+            self.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
+                                    f'holding {self._command} V', throttle_duration_sec=THROTTLE)
+
+    def _on_load_realtime(self, msg):
+        if math.isfinite(msg.wrench.force.x):
+            self._load = msg.wrench.force.x
+
+    def _on_realtime_timer(self):
+        tick = time.monotonic()
+        period = self.settings.control_period
+        if self._last_tick is not None:
+            elapsed = min(tick - self._last_tick, MAX_REALTIME_GAP_PERIODS * period)
+            substeps = max(1, math.ceil(self.settings.n_substeps * elapsed / period - 1e-9))
+            model.advance(self.state, self.pvec, self._command, self._load, elapsed, substeps)
+        self._last_tick = tick
+        now_ns = self.get_clock().now().nanoseconds
+        self._realtime_steps += 1
+        self._publish_state(now_ns, self._realtime_steps, self._command, self._load)
+        if not np.all(np.isfinite(self.state)):
+            self.get_logger().error('the plant state became non-finite; reset to the initial '
+                                    'state', throttle_duration_sec=THROTTLE)
+            self.state = model.initial_state(self.pvec, self.settings.initial_position)
+            if self.running:
+                self.abort('the plant state became non-finite')
+            return
+        if self.running:
+            self._realtime_now_ns = now_ns
+            if now_ns - self._realtime_start_ns >= self.settings.episode_duration * 1e9:
+                self.running = False
+                self._publish_status('completed')
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None):
+    """Run the node until SIGINT/SIGTERM; a running episode is reported aborted."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    node = None
+    status = 0
+    try:
+        node = PlantNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin_lockstep(executor, node.polled, node.is_hot if node.polled else (lambda: False))
+    except KeyboardInterrupt:
+        pass
+    except PlantError as exc:
+        print(f'plant: {exc}', file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            try:
+                if node.running:
+                    node.abort('shutdown')
+            finally:
+                node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,95 @@
+"""Print what an MCAP log holds, like ``ros2 bag info``.
+
+Usage: ``scripts/info FILE [FILE ...] [--recover]``: file size, header profile and library,
+duration, start and end, message count, chunk count and compression, per topic type, count and
+QoS reliability/durability of the recorded publishers, and the metadata records (the run's
+settings). A damaged file is reported with what can be recovered.
+"""
+import argparse
+import datetime
+import os
+import sys
+
+from . import qos
+from .errors import BagError
+from .reader import BagReader, decode_setting
+from .writer import ROSBAG2_METADATA_NAME
+
+_NS_PER_S = 1_000_000_000
+
+
+def _time_text(nanoseconds):
+    if nanoseconds is None:
+        return '-'
+    seconds = nanoseconds / _NS_PER_S
+    # Logs of simulated time start near 0; an epoch date would be meaningless for them.
+    if seconds < 365 * 24 * 3600:
+        return f'{seconds:.9f} s'
+    stamp = datetime.datetime.fromtimestamp(seconds, datetime.timezone.utc)
+    return f'{stamp.isoformat()} ({seconds:.9f} s)'
+
+
+def _qos_text(text):
+    try:
+        profiles = qos.profiles_from_yaml(text)
+    except BagError:
+        return 'unparsable'
+    if not profiles:
+        return '-'
+    summary = sorted({f'{qos.profile_to_dict(p)["reliability"]}/'
+                      f'{qos.profile_to_dict(p)["durability"]}' for p in profiles})
+    return f'{len(profiles)} publisher(s) {", ".join(summary)}'
+
+
+def describe(reader):
+    """Return the info text of an open :class:`BagReader`."""
+    lines = [
+        f'Files:             {reader.path}',
+        f'Bag size:          {os.path.getsize(reader.path)} B',
+        f'Storage id:        mcap (profile {reader.profile!r}, library {reader.library!r})',
+        f'Duration:          {reader.duration_ns / _NS_PER_S:.9f} s',
+        f'Start:             {_time_text(reader.start_time_ns)}',
+        f'End:               {_time_text(reader.end_time_ns)}',
+        f'Messages:          {reader.message_count}',
+        f'Chunks:            {reader.chunk_count} ({", ".join(reader.compression) or "none"})',
+        f'Finalised:         {"yes" if reader.finalised else "no (not closed: recovered)"}',
+    ]
+    for problem in reader.damage:
+        lines.append(f'Damage:            {problem}')
+    lines.append('Topic information:')
+    width = max((len(name) for name in reader.topics), default=0)
+    for name, topic in reader.topics.items():
+        lines.append(f'  {name:<{width}}  {topic.type}  count {topic.message_count}  '
+                     f'{topic.message_encoding}  qos {_qos_text(topic.offered_qos_profiles)}')
+    for name, values in reader.metadata.items():
+        if name == ROSBAG2_METADATA_NAME:
+            lines.append(f'Metadata {name!r}:   serialized_metadata '
+                         f'({len(values.get("serialized_metadata", ""))} characters)')
+            continue
+        lines.append(f'Metadata {name!r}:')
+        for key, value in values.items():
+            lines.append(f'  {key}: {decode_setting(value)!r}')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Entry point of ``scripts/info``; returns the exit code (1 if a file could not be read)."""
+    parser = argparse.ArgumentParser(prog='info', description='Describe MCAP logs.')
+    parser.add_argument('files', nargs='+', help='.mcap files')
+    parser.add_argument('--recover', action='store_true',
+                        help='describe what can be read from damaged files')
+    args = parser.parse_args(argv)
+    status = 0
+    for index, path in enumerate(args.files):
+        if index:
+            print()
+        try:
+            print(describe(BagReader(path, recover=args.recover)))
+        except BagError as error:
+            print(f'info: {error}', file=sys.stderr)
+            status = 1
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

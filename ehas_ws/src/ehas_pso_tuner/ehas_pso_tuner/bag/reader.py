@@ -1,0 +1,414 @@
+"""MCAP reader: structure, messages, two decoders, and recovery of damaged files.
+
+The file is read linearly (``mcap.stream_reader.StreamReader``) record by record, chunks are
+decompressed and CRC-checked one at a time, so
+
+* a truncated file (recording killed) yields every message of the chunks before the cut;
+* a chunk whose data is corrupted (CRC or decompression failure) is skipped and reading goes on
+  with the next record;
+* corruption of the record framing itself stops reading at that byte.
+
+Without ``recover=True`` any damage raises :class:`BagDamagedError` naming the file, the byte
+offset, the problem and how many messages are recoverable. Messages come in file order, which is
+log-time order for files from :class:`~ehas_pso_tuner.bag.writer.BagWriter` with a monotonic
+clock; ``log_time_order=True`` sorts them (stable) in memory.
+"""
+import json
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
+from mcap.records import Statistics
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
+from rclpy.serialization import deserialize_message
+
+from . import msgdefs
+from .errors import BagDamagedError, BagError, BagFormatError, BagSchemaError, BagTopicError
+from .writer import EHAS_METADATA_NAME, MESSAGE_ENCODING, ROSBAG2_METADATA_NAME, absolute_topic
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+DECODERS = ('rclpy', 'mcap_ros2', None)
+# Errors the mcap record parsers raise on damaged bytes (short reads, garbage lengths or text).
+_DAMAGE_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, IndexError,
+                  OverflowError, MemoryError, zlib.error, RuntimeError)
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One channel of the file."""
+
+    name: str
+    type: str
+    message_encoding: str
+    schema_encoding: str
+    message_count: int
+    offered_qos_profiles: str
+    type_hash: str
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    """One message: topic, type, times (ns), CDR bytes and, if a decoder was chosen, the object."""
+
+    topic: str
+    type: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+    message: object = None
+
+
+@dataclass
+class _Scan:
+    header: Header = None
+    schemas: dict = field(default_factory=dict)
+    channels: dict = field(default_factory=dict)
+    metadata: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)
+    statistics: Statistics = None
+    footer_found: bool = False
+    compressions: set = field(default_factory=set)
+    chunk_count: int = 0
+    bad_chunks: int = 0
+    message_count: int = 0
+    start_time_ns: int = None
+    end_time_ns: int = None
+    damage: list = field(default_factory=list)
+    stopped_at: int = None
+
+
+class _PositionFile:
+    """Binary file that knows the offset of the record being parsed (for error messages)."""
+
+    def __init__(self, path):
+        self._file = open(path, 'rb')
+        self.size = os.fstat(self._file.fileno()).st_size
+
+    def read(self, length=-1):
+        return self._file.read(length)
+
+    def tell(self):
+        return self._file.tell()
+
+    def close(self):
+        self._file.close()
+
+
+def _check_magic(path):
+    try:
+        with open(path, 'rb') as stream:
+            magic = stream.read(MAGIC_SIZE)
+    except FileNotFoundError:
+        raise BagError(f'{path}: file does not exist') from None
+    except IsADirectoryError:
+        raise BagError(f'{path}: is a directory; give the .mcap file inside it') from None
+    if magic != MCAP_MAGIC:
+        raise BagFormatError(f'{path}: not an MCAP file (starts with {magic[:8]!r}, expected '
+                             f'the MCAP magic {MCAP_MAGIC!r})')
+
+
+def _iterate(path, scan):
+    """Yield ``(schema, channel, message)`` for every readable message, filling ``scan``.
+
+    Never raises on damage: problems are appended to ``scan.damage``.
+    """
+    stream = _PositionFile(path)
+    reader = StreamReader(stream, emit_chunks=True, record_size_limit=max(stream.size, 1))
+    records = reader.records
+    offset = 0
+    try:
+        while True:
+            offset = stream.tell()
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except _DAMAGE_ERRORS as error:
+                kind = 'truncated' if offset >= stream.size or stream.tell() >= stream.size \
+                    else 'corrupted'
+                scan.damage.append(
+                    f'{kind} at byte {offset} of {stream.size}: '
+                    f'{type(error).__name__}: {str(error) or "unexpected end of data"}')
+                scan.stopped_at = offset
+                break
+            if isinstance(record, Chunk):
+                scan.chunk_count += 1
+                scan.compressions.add(record.compression or 'none')
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except _DAMAGE_ERRORS as error:
+                    scan.bad_chunks += 1
+                    scan.damage.append(f'chunk at byte {offset} skipped ({type(error).__name__}:'
+                                       f' {error})')
+                    continue
+            else:
+                inner = (record,)
+            for item in inner:
+                message = _handle(item, scan, offset)
+                if message is not None:
+                    yield message
+    finally:
+        stream.close()
+    if not scan.footer_found and scan.stopped_at is None:
+        scan.damage.append(f'no footer: truncated at byte {stream.size}')
+        scan.stopped_at = stream.size
+
+
+def _handle(record, scan, offset):
+    if isinstance(record, Message):
+        channel = scan.channels.get(record.channel_id)
+        if channel is None:
+            scan.damage.append(f'message at byte {offset} names unknown channel '
+                               f'{record.channel_id}; skipped')
+            return None
+        scan.message_count += 1
+        scan.counts[channel.topic] = scan.counts.get(channel.topic, 0) + 1
+        if scan.start_time_ns is None or record.log_time < scan.start_time_ns:
+            scan.start_time_ns = record.log_time
+        if scan.end_time_ns is None or record.log_time > scan.end_time_ns:
+            scan.end_time_ns = record.log_time
+        return scan.schemas.get(channel.schema_id), channel, record
+    if isinstance(record, Schema):
+        scan.schemas[record.id] = record
+    elif isinstance(record, Channel):
+        scan.channels.setdefault(record.id, record)
+    elif isinstance(record, Header):
+        scan.header = record
+    elif isinstance(record, Metadata):
+        scan.metadata[record.name] = dict(record.metadata)
+    elif isinstance(record, Statistics):
+        scan.statistics = record
+    elif isinstance(record, Footer):
+        scan.footer_found = True
+    elif isinstance(record, DataEnd):
+        pass
+    return None
+
+
+def decode_setting(text):
+    """Inverse of the writer's metadata encoding: JSON if it parses, else the string itself."""
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        return text
+
+
+class BagReader:
+    """Read an MCAP log written by :class:`BagWriter`, ``ros2 bag record`` or any ros2-profile tool.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.mcap`` file.
+    recover : bool
+        Accept a damaged file and read what can be read (see the module docstring); the damage is
+        listed in :attr:`damage`. Without it damage raises :class:`BagDamagedError`.
+
+    Raises
+    ------
+    BagFormatError
+        Not an MCAP file.
+    BagDamagedError
+        Truncated or corrupted and ``recover`` is False.
+    """
+
+    def __init__(self, path, recover=False):
+        self.path = os.fspath(path)
+        _check_magic(self.path)
+        scan = _Scan()
+        for _ in _iterate(self.path, scan):
+            pass
+        self._scan = scan
+        self.recovered = bool(scan.damage)
+        if scan.damage and not recover:
+            raise BagDamagedError(
+                f'{self.path}: {"; ".join(scan.damage[:3])}'
+                f'{" ..." if len(scan.damage) > 3 else ""}. {scan.message_count} messages in '
+                f'{scan.chunk_count - scan.bad_chunks} intact chunks are recoverable: open with '
+                'BagReader(path, recover=True) or the tools\' --recover option',
+                scan.message_count)
+        self._decoders = {}
+
+    @property
+    def damage(self):
+        """List of damage descriptions (empty for an intact, finalised file)."""
+        return list(self._scan.damage)
+
+    @property
+    def finalised(self):
+        """True if the file has its footer (closed by the writer, not killed)."""
+        return self._scan.footer_found
+
+    @property
+    def profile(self):
+        """Header profile (``ros2`` for rosbag2 files)."""
+        return self._scan.header.profile if self._scan.header else ''
+
+    @property
+    def library(self):
+        """Header library string of the writer."""
+        return self._scan.header.library if self._scan.header else ''
+
+    @property
+    def topics(self):
+        """Dict of topic name to :class:`TopicInfo`, in channel order."""
+        topics = {}
+        for channel in self._scan.channels.values():
+            schema = self._scan.schemas.get(channel.schema_id)
+            topics[channel.topic] = TopicInfo(
+                name=channel.topic,
+                type=schema.name if schema else '',
+                message_encoding=channel.message_encoding,
+                schema_encoding=schema.encoding if schema else '',
+                message_count=self._scan.counts.get(channel.topic, 0),
+                offered_qos_profiles=channel.metadata.get('offered_qos_profiles', ''),
+                type_hash=channel.metadata.get('topic_type_hash', ''))
+        return topics
+
+    @property
+    def metadata(self):
+        """Dict of metadata record name to its dict of strings."""
+        return {name: dict(values) for name, values in self._scan.metadata.items()}
+
+    @property
+    def settings(self):
+        """The run's settings (``ehas`` record), JSON values decoded; empty if absent."""
+        return {key: decode_setting(value)
+                for key, value in self._scan.metadata.get(EHAS_METADATA_NAME, {}).items()}
+
+    @property
+    def rosbag2_metadata(self):
+        """rosbag2's ``serialized_metadata`` YAML text ('' if absent)."""
+        return self._scan.metadata.get(ROSBAG2_METADATA_NAME, {}).get('serialized_metadata', '')
+
+    @property
+    def message_count(self):
+        """Messages readable from the file."""
+        return self._scan.message_count
+
+    @property
+    def start_time_ns(self):
+        """Earliest log time (ns), None without messages."""
+        return self._scan.start_time_ns
+
+    @property
+    def end_time_ns(self):
+        """Latest log time (ns), None without messages."""
+        return self._scan.end_time_ns
+
+    @property
+    def duration_ns(self):
+        """End minus start log time (ns), 0 without messages."""
+        if self._scan.start_time_ns is None:
+            return 0
+        return self._scan.end_time_ns - self._scan.start_time_ns
+
+    @property
+    def compression(self):
+        """Chunk compressions found (sorted list, e.g. ``['zstd']``)."""
+        return sorted(self._scan.compressions)
+
+    @property
+    def chunk_count(self):
+        """Chunks found (including skipped damaged ones)."""
+        return self._scan.chunk_count
+
+    def resolve_topics(self, topics):
+        """Return the stored names of ``topics`` (relative names get ``/``); raise if missing."""
+        if topics is None:
+            return None
+        if isinstance(topics, str):
+            topics = [topics]
+        available = {channel.topic for channel in self._scan.channels.values()}
+        resolved = [absolute_topic(t) for t in topics]
+        missing = [t for t in resolved if t not in available]
+        if missing:
+            raise BagTopicError(f'{self.path}: topic(s) {missing} not in the file; available: '
+                                f'{sorted(available)}')
+        return set(resolved)
+
+    def _decoder_for(self, schema, channel, decoder):
+        if decoder is None:
+            return None
+        key = (decoder, channel.id)
+        if key in self._decoders:
+            return self._decoders[key]
+        if channel.message_encoding != MESSAGE_ENCODING:
+            raise BagFormatError(f'{self.path}: topic {channel.topic} has message encoding '
+                                 f'{channel.message_encoding!r}; only {MESSAGE_ENCODING!r} decodes')
+        if schema is None:
+            raise BagSchemaError(f'{self.path}: topic {channel.topic} has no schema')
+        if decoder == 'rclpy':
+            message_class = msgdefs.message_class(schema.name)
+            function = lambda data: deserialize_message(data, message_class)  # noqa: E731
+        else:
+            from mcap_ros2.decoder import DecoderFactory
+            try:
+                function = DecoderFactory().decoder_for(MESSAGE_ENCODING, schema)
+            except Exception as error:
+                raise BagSchemaError(f'{self.path}: schema {schema.name!r} of topic '
+                                     f'{channel.topic} does not parse ({error})') from error
+            if function is None:
+                raise BagSchemaError(f'{self.path}: schema {schema.name!r} of topic '
+                                     f'{channel.topic} has encoding {schema.encoding!r}; '
+                                     "mcap_ros2 decodes only 'ros2msg'")
+        self._decoders[key] = function
+        return function
+
+    def messages(self, topics=None, start_time_ns=None, end_time_ns=None, decoder='rclpy',
+                 log_time_order=False):
+        """Iterate the messages.
+
+        Parameters
+        ----------
+        topics : str or sequence of str, optional
+            Topics to read (all if None). A topic not in the file raises :class:`BagTopicError`.
+        start_time_ns, end_time_ns : int, optional
+            Keep log times in ``[start_time_ns, end_time_ns)`` (ns).
+        decoder : {'rclpy', 'mcap_ros2', None}
+            ``'rclpy'`` deserialises into the installed generated class (type from the schema
+            name); ``'mcap_ros2'`` builds a decoder from the schema text alone (independent of
+            the installed packages); None leaves only the CDR bytes.
+        log_time_order : bool
+            Sort by log time (loads the selected messages into memory).
+
+        Yields
+        ------
+        BagMessage
+        """
+        if decoder not in DECODERS:
+            raise BagError(f'decoder {decoder!r} is not supported; allowed: {list(DECODERS)}')
+        selected = self.resolve_topics(topics)
+        for channel in self._scan.channels.values():
+            if selected is None or channel.topic in selected:
+                self._decoder_for(self._scan.schemas.get(channel.schema_id), channel, decoder)
+        iterator = self._iter(selected, start_time_ns, end_time_ns, decoder)
+        if log_time_order:
+            iterator = iter(sorted(iterator, key=lambda m: m.log_time_ns))
+        return iterator
+
+    def _iter(self, selected, start_time_ns, end_time_ns, decoder):
+        for schema, channel, record in _iterate(self.path, _Scan()):
+            if selected is not None and channel.topic not in selected:
+                continue
+            if start_time_ns is not None and record.log_time < start_time_ns:
+                continue
+            if end_time_ns is not None and record.log_time >= end_time_ns:
+                continue
+            function = self._decoder_for(schema, channel, decoder)
+            decoded = None
+            if function is not None:
+                try:
+                    decoded = function(record.data)
+                except Exception as error:
+                    raise BagSchemaError(
+                        f'{self.path}: message on {channel.topic} at log time {record.log_time} '
+                        f'ns does not decode as {schema.name} ({type(error).__name__}: '
+                        f'{error})') from error
+            yield BagMessage(topic=channel.topic, type=schema.name if schema else '',
+                             log_time_ns=record.log_time, publish_time_ns=record.publish_time,
+                             sequence=record.sequence, data=record.data, message=decoded)

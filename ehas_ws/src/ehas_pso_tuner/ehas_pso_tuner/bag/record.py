@@ -1,0 +1,231 @@
+"""Record topics of a live ROS graph to MCAP, like ``ros2 bag record -s mcap``.
+
+Usage: ``scripts/record [TOPIC ...] [-a] [-o FILE] [--compression zstd|lz4|none] ...``
+
+The graph is polled every ``--discovery-interval`` seconds: with ``-a`` every topic that appears
+is subscribed, otherwise the listed topics are subscribed as soon as a publisher shows their type.
+Each subscription requests the QoS that matches all publishers seen (rosbag2's rule: reliable and
+transient_local only if every publisher offers them) and the channel stores their offered
+profiles. Messages are taken as CDR bytes (no deserialisation); log time is the recorder's clock
+at reception (``/clock`` with ``--use-sim-time``), publish time the DDS source timestamp.
+
+SIGINT or SIGTERM finalise the file. Chunks are completed at ``--chunk-size`` bytes or every
+``--max-chunk-interval`` seconds, whichever comes first, and go to the OS at once: after SIGKILL
+at most that much data is lost.
+"""
+import argparse
+import datetime
+import re
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+import yaml
+
+from . import msgdefs, qos
+from .cli import split_ros_args
+from .errors import BagError
+from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, MAX_CHUNK_SIZE, MIN_CHUNK_SIZE, BagWriter
+
+
+class Recorder(Node):
+    """Node that subscribes to topics as they appear and writes every message to a BagWriter.
+
+    Parameters
+    ----------
+    writer : BagWriter
+        Open writer; the recorder adds topics and messages, the caller closes it.
+    topics : sequence of str
+        Topics to record (relative names are resolved in the node's namespace); empty with
+        ``all_topics``.
+    all_topics : bool
+        Record every topic that appears.
+    exclude : str, optional
+        Regular expression of topic names not to record.
+    discovery_interval : float
+        Graph polling period, s.
+    max_chunk_interval : float
+        Longest time a chunk stays open, s (bounds the loss after SIGKILL).
+    use_sim_time : bool
+        Log times from ``/clock``.
+    """
+
+    def __init__(self, writer, topics=(), all_topics=False, exclude=None,
+                 discovery_interval=0.5, max_chunk_interval=1.0, use_sim_time=False):
+        super().__init__(f'ehas_recorder_{id(self) % 100000}',
+                         parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)],
+                         start_parameter_services=False)
+        self.writer = writer
+        self._wanted = {self.resolve_topic_name(t) for t in topics}
+        self._all = all_topics
+        self._exclude = re.compile(exclude) if exclude else None
+        self._recorded = {}
+        self._warned = set()
+        self.create_timer(discovery_interval, self.discover)
+        self.create_timer(max_chunk_interval, self.writer.flush)
+        self.discover()
+
+    def _selected(self, topic):
+        if self._exclude is not None and self._exclude.fullmatch(topic):
+            return False
+        return self._all or topic in self._wanted
+
+    def discover(self):
+        """Subscribe to selected topics that appeared since the last poll."""
+        for topic, type_names in self.get_topic_names_and_types():
+            if topic in self._recorded or not self._selected(topic):
+                continue
+            if len(type_names) != 1:
+                self._warn_once(topic, f'topic {topic} has several types {type_names}; skipped')
+                continue
+            type_name = type_names[0]
+            try:
+                message_class = msgdefs.message_class(type_name)
+                msgdefs.message_definition(type_name)
+            except BagError as error:
+                self._warn_once(topic, f'topic {topic} not recorded: {error}')
+                continue
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            if not offered:
+                continue
+            self.writer.add_topic(topic, type_name, offered)
+            self._recorded[topic] = self.create_subscription(
+                message_class, topic, self._callback_for(topic), qos.request_for_offers(offered),
+                raw=True)
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def _warn_once(self, topic, text):
+        if topic not in self._warned:
+            self._warned.add(topic)
+            self.get_logger().warning(text)
+
+    def _callback_for(self, topic):
+        clock = self.get_clock()
+        write = self.writer.write
+
+        def callback(data, info):
+            write(topic, data, clock.now().nanoseconds,
+                  publish_time_ns=info.get('source_timestamp') or None,
+                  sequence=info.get('publication_sequence_number', 0))
+        return callback
+
+    @property
+    def recorded_topics(self):
+        """Topics subscribed so far."""
+        return sorted(self._recorded)
+
+
+def _metadata_pairs(pairs):
+    settings = {}
+    for pair in pairs:
+        key, separator, value = pair.partition('=')
+        if not separator or not key:
+            raise BagError(f'--metadata {pair!r} is not KEY=VALUE')
+        settings[key] = yaml.safe_load(value) if value else ''
+    return settings
+
+
+def _positive(name):
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            value = float('nan')
+        if not value > 0 or value == float('inf'):
+            raise argparse.ArgumentTypeError(f'{name} {text!r} is not allowed; use a positive '
+                                             'finite number of seconds')
+        return value
+    return parse
+
+
+def _chunk_size(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not MIN_CHUNK_SIZE <= value <= MAX_CHUNK_SIZE:
+        raise argparse.ArgumentTypeError(f'--chunk-size {text!r} is not allowed; use an integer '
+                                         f'number of bytes in [{MIN_CHUNK_SIZE}, {MAX_CHUNK_SIZE}]')
+    return value
+
+
+def build_parser():
+    """Command-line interface of ``scripts/record``."""
+    parser = argparse.ArgumentParser(
+        prog='record', description='Record ROS 2 topics to an MCAP file (rosbag2 ros2 profile).')
+    parser.add_argument('topics', nargs='*', help='topics to record (or -a)')
+    parser.add_argument('-a', '--all', action='store_true', help='record every topic')
+    parser.add_argument('-x', '--exclude', help='regular expression of topics not to record')
+    parser.add_argument('-o', '--output', help='output .mcap file (default: '
+                        'rosbag2_YYYY_MM_DD-HH_MM_SS.mcap); must not exist')
+    parser.add_argument('--compression', choices=sorted(COMPRESSIONS), default='zstd',
+                        help='chunk compression (default zstd)')
+    parser.add_argument('--chunk-size', type=_chunk_size, default=DEFAULT_CHUNK_SIZE,
+                        help=f'chunk size in bytes (default {DEFAULT_CHUNK_SIZE})')
+    parser.add_argument('--max-chunk-interval', type=_positive('--max-chunk-interval'),
+                        default=1.0, help='complete a chunk at least this often, s (default 1)')
+    parser.add_argument('--discovery-interval', type=_positive('--discovery-interval'),
+                        default=0.5, help='graph polling period, s (default 0.5)')
+    parser.add_argument('--use-sim-time', action='store_true', help='log time from /clock')
+    parser.add_argument('--metadata', action='append', default=[], metavar='KEY=VALUE',
+                        help='run setting for the ehas metadata record (YAML value; repeatable)')
+    return parser
+
+
+def main(argv=None):
+    """Entry point of ``scripts/record``; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    tool_args, ros_args = split_ros_args(argv)
+    args = parser.parse_args(tool_args)
+    if not args.all and not args.topics:
+        parser.error('give topics to record or -a/--all')
+    output = args.output or datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S.mcap')
+    if not output.endswith('.mcap'):
+        output += '.mcap'
+    try:
+        settings = _metadata_pairs(args.metadata)
+        writer = BagWriter(output, settings, compression=args.compression,
+                           chunk_size=args.chunk_size)
+    except BagError as error:
+        print(f'record: {error}', file=sys.stderr)
+        return 2
+    stop = threading.Event()
+
+    def request_stop(signum, frame):
+        stop.set()
+
+    # Own handlers: rclpy's would shut the context down while a message may be half written.
+    rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    recorder = None
+    try:
+        recorder = Recorder(writer, args.topics, args.all, args.exclude,
+                            args.discovery_interval, args.max_chunk_interval, args.use_sim_time)
+        print(f'record: recording to {output} (chunk size {args.chunk_size} B, '
+              f'{args.compression})', file=sys.stderr, flush=True)
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder)
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        writer.close()
+        if recorder is not None:
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+    counts = writer.message_counts
+    print(f'record: wrote {sum(counts.values())} messages on {len(counts)} topics to {output}: '
+          f'{counts}', file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

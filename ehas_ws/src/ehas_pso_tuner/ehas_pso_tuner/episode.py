@@ -1,0 +1,375 @@
+"""Closed-loop episode without ROS: scenario -> fuzzy PI controller -> plant (issue 3 section 4).
+
+This module is the single definition of an episode; the tuner's batch evaluation, the tests, the
+results and the ROS node graph (which must reproduce it) all follow it. Per control period k,
+with ``t_k = k T``:
+
+1. measure ``y_k = x(t_k)`` (the plant's position state);
+2. ``e_k = r_k - y_k`` and ``u_k = fuzzy_pi_step(e_k, e_{k-1}, u_{k-1}, ...)`` (paper eqs 29, 36;
+   after reset ``e_{-1} = e_0`` and ``u_{-1} = 0``);
+3. ``advance(state, pvec, u_k, F_k, T, n_substeps)`` holds ``u_k`` and ``F_k`` over
+   ``[t_k, t_{k+1})``.
+
+The fitness is eq 37 on the control grid by the rectangle rule,
+``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
+starts at rest at ``r_0`` (null-pressure equilibrium of ``initial_state``).
+
+One numba kernel (:func:`_episode_kernel`) runs the loop; :func:`run_episode` calls it with a
+trace buffer, :func:`run_episode_batch` calls it without one from a ``prange`` over particles,
+so the batch equals one-at-a-time evaluation bit for bit.
+"""
+import dataclasses
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
+from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
+from ehas_load_profile.scenario import sample
+from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
+                              N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY, advance,
+                              set_initial_state)
+from ehas_plant.parameters import PlantParameters
+from ehas_pso_tuner.errors import TunerError, check_integer, check_real
+
+#: The episode ran all N control periods.
+STATUS_OK = 0
+#: A state entry became non-finite (the integration blew up).
+STATUS_DIVERGED = 1
+#: The measured position left ``[min_position, max_position]`` (default: the stroke).
+STATUS_STROKE_LIMIT = 2
+#: ``|e_k|`` exceeded ``error_limit``.
+STATUS_ERROR_LIMIT = 3
+STATUS_NAMES = ('ok', 'diverged', 'stroke_limit', 'error_limit')
+
+#: Abort threshold on the tracking error (m): two thirds of the default scenario's 0.15 m travel,
+#: far beyond any useful controller, so it only cuts short hopeless particles.
+DEFAULT_ERROR_LIMIT = 0.1
+
+# Columns of the trace buffer filled by run_episode.
+_TRACE_POSITION = 0
+_TRACE_VELOCITY = 1
+_TRACE_CHAMBER1_PRESSURE = 2
+_TRACE_CHAMBER2_PRESSURE = 3
+_TRACE_SPOOL_POSITION = 4
+_TRACE_COMMAND = 5
+_TRACE_ERROR = 6
+_N_TRACE = 7
+
+_JIT = dict(cache=True, error_model='numpy')
+
+
+@njit(**_JIT)
+def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
+                    reference, load, control_period, n_substeps, rules, min_position,
+                    max_position, error_limit, trace):
+    """Run one closed-loop episode from ``state`` (modified in place).
+
+    ``trace`` is ``(N, _N_TRACE)`` to record the time series or ``(0, _N_TRACE)`` not to.
+    Returns ``(itae, status, total_variation, steps)``: ``steps`` is the number of control
+    periods measured (N when ``status == STATUS_OK``; the aborting step counts).
+    """
+    record = trace.shape[0] > 0
+    itae = 0.0
+    total_variation = 0.0
+    previous_error = 0.0
+    previous_command = 0.0
+    for k in range(reference.shape[0]):
+        position = state[POSITION]
+        error = reference[k] - position
+        if k == 0:
+            # No derivative kick on the first step after reset.
+            previous_error = error
+        command = fuzzy_pi_step(error, previous_error, previous_command, error_gain,
+                                error_rate_gain, output_gain, output_limit, control_period,
+                                rules)
+        if record:
+            trace[k, _TRACE_POSITION] = position
+            trace[k, _TRACE_VELOCITY] = state[VELOCITY]
+            trace[k, _TRACE_CHAMBER1_PRESSURE] = state[CHAMBER1_PRESSURE]
+            trace[k, _TRACE_CHAMBER2_PRESSURE] = state[CHAMBER2_PRESSURE]
+            trace[k, _TRACE_SPOOL_POSITION] = state[SPOOL_POSITION]
+            trace[k, _TRACE_COMMAND] = command
+            trace[k, _TRACE_ERROR] = error
+        if not (position >= min_position and position <= max_position):
+            # The NaN position of a diverged state also lands here; tell the two apart.
+            finite = True
+            for i in range(state.shape[0]):
+                if not math.isfinite(state[i]):
+                    finite = False
+            return math.inf, (STATUS_STROKE_LIMIT if finite else STATUS_DIVERGED), \
+                total_variation, k + 1
+        if abs(error) > error_limit:
+            return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
+        itae += (k * control_period) * abs(error) * control_period
+        total_variation += abs(command - previous_command)
+        advance(state, pvec, command, load[k], control_period, n_substeps)
+        for i in range(state.shape[0]):
+            if not math.isfinite(state[i]):
+                return math.inf, STATUS_DIVERGED, total_variation, k + 1
+        previous_error = error
+        previous_command = command
+    return itae, STATUS_OK, total_variation, reference.shape[0]
+
+
+@njit(parallel=True, **_JIT)
+def _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps, rules,
+                  min_position, max_position, error_limit, itae, status, total_variation):
+    empty_trace = np.empty((0, _N_TRACE))
+    for b in prange(pvecs.shape[0]):
+        state = np.empty(N_STATES)
+        set_initial_state(state, pvecs[b], reference[0])
+        upper = min(max_position, pvecs[b, P_STROKE])
+        itae[b], status[b], total_variation[b], _ = _episode_kernel(
+            state, pvecs[b], gains[b, 0], gains[b, 1], gains[b, 2], output_limit, reference,
+            load, control_period, n_substeps, rules, min_position, upper, error_limit,
+            empty_trace)
+
+
+@njit(**_JIT)
+def _single_kernel(pvec, error_gain, error_rate_gain, output_gain, output_limit, reference, load,
+                   control_period, n_substeps, rules, min_position, max_position, error_limit,
+                   trace):
+    # Same state construction and limits as one row of _batch_kernel, so results match bit for bit.
+    state = np.empty(N_STATES)
+    set_initial_state(state, pvec, reference[0])
+    upper = min(max_position, pvec[P_STROKE])
+    return _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
+                           reference, load, control_period, n_substeps, rules, min_position,
+                           upper, error_limit, trace)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class EpisodeResult:
+    """Time series and fitness of one closed-loop episode (SI units, one row per control period).
+
+    Arrays have length N; after an abort the entries past the aborting step are NaN.
+
+    Attributes
+    ----------
+    time : numpy.ndarray
+        ``t_k = k T`` (s).
+    reference, load : numpy.ndarray
+        ``r_k`` (m) and ``F_k`` (N, positive opposes extension).
+    position, velocity : numpy.ndarray
+        Measured ``y_k`` (m) and piston velocity (m/s) at ``t_k``.
+    chamber1_pressure, chamber2_pressure : numpy.ndarray
+        Chamber pressures at ``t_k`` (Pa).
+    spool_position : numpy.ndarray
+        Spool displacement state at ``t_k`` (m).
+    command : numpy.ndarray
+        Valve command ``u_k`` (V) held over ``[t_k, t_{k+1})``.
+    error : numpy.ndarray
+        ``e_k = r_k - y_k`` (m).
+    itae : float
+        ``sum_k t_k |e_k| T`` (m s^2); ``inf`` if the episode was aborted.
+    total_variation : float
+        ``sum_k |u_k - u_{k-1}|`` with ``u_{-1} = 0`` (V), over the completed steps.
+    status : str
+        One of ``STATUS_NAMES``.
+    steps : int
+        Control periods measured (N unless aborted).
+    """
+
+    time: np.ndarray
+    reference: np.ndarray
+    load: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    chamber1_pressure: np.ndarray
+    chamber2_pressure: np.ndarray
+    spool_position: np.ndarray
+    command: np.ndarray
+    error: np.ndarray
+    itae: float
+    total_variation: float
+    status: str
+    steps: int
+
+
+def _check_limits(min_position, max_position, error_limit):
+    min_position = check_real('min_position', min_position, unit='m')
+    if isinstance(max_position, bool) or not isinstance(max_position, (int, float)) or not (
+            max_position > min_position):
+        raise TunerError(f'max_position={max_position!r} is not allowed: use a number greater '
+                         f'than min_position={min_position!r} m (inf: the stroke)')
+    error_limit = check_real('error_limit', error_limit, 0.0, min_inclusive=False, unit='m')
+    return min_position, float(max_position), error_limit
+
+
+def _check_profile(reference, load):
+    reference = np.ascontiguousarray(reference, dtype=np.float64)
+    load = np.ascontiguousarray(load, dtype=np.float64)
+    if reference.ndim != 1 or reference.size < 1 or load.shape != reference.shape:
+        raise TunerError(f'reference shape {reference.shape} and load shape {load.shape} are not '
+                         f'allowed: use two 1-D arrays of the same length N >= 1')
+    for name, values in (('reference', reference), ('load', load)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise TunerError(f'{name}[{bad[0]}]={values[bad[0]]!r} is not allowed: use finite '
+                             f'samples')
+    return reference, load
+
+
+def run_episode(plant_params, gains, scenario, duration=None, control_period=None,
+                n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, min_position=0.0,
+                max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT):
+    """Run one closed-loop episode and return its time series and ITAE.
+
+    Parameters
+    ----------
+    plant_params : ehas_plant.parameters.PlantParameters
+        Plant (incl. the leakage opening X0).
+    gains : ehas_fuzzy_controller.control_law.FuzzyPIGains
+        KI, KP, KU, output limit (V) and the controller's control period (s).
+    scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
+        Reference and load, sampled with ``sample(scenario, control_period, duration)``.
+    duration : float or None
+        Episode length (s); None for ``scenario.duration`` (20 s for the default scenario).
+    control_period : float or None
+        Control period T (s); None for ``gains.control_period``; must equal it otherwise.
+    n_substeps : int
+        RK4 substeps of the plant per control period, >= 1.
+    rules : numpy.ndarray
+        (7, 7) rule table (``fis.LITERAL_RULES`` or ``fis.ODD_SYMMETRIC_RULES``), checked by
+        ``fis.validate_rules`` (raises ``FuzzyControllerError``).
+    min_position, max_position : float
+        Stroke/safety limits on the measured position (m); ``max_position`` is capped at the
+        plant's stroke. Leaving them aborts with status ``stroke_limit``.
+    error_limit : float
+        Abort threshold on ``|e_k|`` (m), > 0.
+
+    Returns
+    -------
+    EpisodeResult
+
+    Raises
+    ------
+    TunerError
+        On invalid arguments (the message names the argument, its value and what is allowed).
+    """
+    if not isinstance(plant_params, PlantParameters):
+        raise TunerError(f'plant_params={plant_params!r} is not allowed: use a PlantParameters')
+    if not isinstance(gains, FuzzyPIGains):
+        raise TunerError(f'gains={gains!r} is not allowed: use a FuzzyPIGains')
+    if control_period is None:
+        control_period = gains.control_period
+    control_period = check_real('control_period', control_period, 0.0, min_inclusive=False,
+                                unit='s')
+    if control_period != gains.control_period:
+        raise TunerError(f'control_period={control_period!r} is not allowed: use the gains\' '
+                         f'control_period={gains.control_period!r} s (the controller\'s error '
+                         f'rate depends on it)')
+    n_substeps = check_integer('n_substeps', n_substeps, 1)
+    table = validate_rules(rules)
+    min_position, max_position, error_limit = _check_limits(min_position, max_position,
+                                                            error_limit)
+    time, reference, load = sample(scenario, control_period, duration)
+    reference, load = _check_profile(reference, load)
+    trace = np.full((reference.size, _N_TRACE), np.nan)
+    itae, status, total_variation, steps = _single_kernel(
+        plant_params.to_vector(), float(gains.error_gain), float(gains.error_rate_gain),
+        float(gains.output_gain), float(gains.output_limit), reference, load, control_period,
+        n_substeps, table, min_position, max_position, error_limit, trace)
+    return EpisodeResult(
+        time=time, reference=reference, load=load,
+        position=trace[:, _TRACE_POSITION], velocity=trace[:, _TRACE_VELOCITY],
+        chamber1_pressure=trace[:, _TRACE_CHAMBER1_PRESSURE],
+        chamber2_pressure=trace[:, _TRACE_CHAMBER2_PRESSURE],
+        spool_position=trace[:, _TRACE_SPOOL_POSITION], command=trace[:, _TRACE_COMMAND],
+        error=trace[:, _TRACE_ERROR], itae=float(itae), total_variation=float(total_variation),
+        status=STATUS_NAMES[status], steps=int(steps))
+
+
+def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
+                      n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, output_limit=10.0,
+                      min_position=0.0, max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT,
+                      return_total_variation=False):
+    """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
+
+    Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
+    so several leakage openings X0 (or any plant variants) are just more rows (see
+    :func:`plant_vectors`). Each row equals :func:`run_episode` bit for bit when given the
+    same samples. An aborted row gets ITAE ``inf`` and its status; the others go on.
+
+    Parameters
+    ----------
+    plant_pvecs : array_like, shape (B, N_PARAMS)
+        Plant parameter vectors (``PlantParameters.to_vector()``).
+    gains : array_like, shape (B, 3)
+        Columns ``[KI, KP, KU]`` (error gain 1/m, error-rate gain s/m, output gain V).
+    reference, load : array_like, shape (N,)
+        ``r_k`` (m) and ``F_k`` (N) on the control grid (from ``scenario.sample``).
+    control_period : float
+        T (s), > 0.
+    n_substeps : int
+        RK4 substeps per control period, >= 1.
+    rules : numpy.ndarray
+        (7, 7) rule table, checked by ``fis.validate_rules``.
+    output_limit : float
+        Command saturation ``u_max`` (V), > 0.
+    min_position, max_position : float
+        Stroke/safety limits on the measured position (m), ``max_position`` capped at each
+        row's stroke.
+    error_limit : float
+        Abort threshold on ``|e_k|`` (m), > 0.
+    return_total_variation : bool
+        Also return ``sum_k |u_k - u_{k-1}|`` per row (V), for an anti-chattering penalty.
+
+    Returns
+    -------
+    itae : numpy.ndarray, shape (B,)
+        ITAE (m s^2), ``inf`` for aborted rows.
+    status : numpy.ndarray of int64, shape (B,)
+        ``STATUS_OK``, ``STATUS_DIVERGED``, ``STATUS_STROKE_LIMIT`` or ``STATUS_ERROR_LIMIT``.
+    total_variation : numpy.ndarray, shape (B,)
+        Only if ``return_total_variation``.
+
+    Raises
+    ------
+    TunerError
+        On invalid arguments.
+    """
+    pvecs = np.ascontiguousarray(plant_pvecs, dtype=np.float64)
+    if pvecs.ndim != 2 or pvecs.shape[1] != N_PARAMS or pvecs.shape[0] < 1:
+        raise TunerError(f'plant_pvecs shape {pvecs.shape} is not allowed: use (B, {N_PARAMS}) '
+                         f'with B >= 1 (rows of PlantParameters.to_vector())')
+    gains = np.ascontiguousarray(gains, dtype=np.float64)
+    if gains.shape != (pvecs.shape[0], 3) or not np.all(np.isfinite(gains)):
+        raise TunerError(f'gains shape {gains.shape} is not allowed: use finite ({pvecs.shape[0]},'
+                         f' 3) columns [KI, KP, KU], one row per plant row')
+    reference, load = _check_profile(reference, load)
+    control_period = check_real('control_period', control_period, 0.0, min_inclusive=False,
+                                unit='s')
+    n_substeps = check_integer('n_substeps', n_substeps, 1)
+    table = validate_rules(rules)
+    output_limit = check_real('output_limit', output_limit, 0.0, min_inclusive=False, unit='V')
+    min_position, max_position, error_limit = _check_limits(min_position, max_position,
+                                                            error_limit)
+    itae = np.empty(pvecs.shape[0])
+    status = np.empty(pvecs.shape[0], dtype=np.int64)
+    total_variation = np.empty(pvecs.shape[0])
+    _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps, table,
+                  min_position, max_position, error_limit, itae, status, total_variation)
+    if return_total_variation:
+        return itae, status, total_variation
+    return itae, status
+
+
+def plant_vectors(plant_params, leakage_openings):
+    """Parameter vectors of one plant at several leakage openings X0 (rows for the batch).
+
+    Parameters
+    ----------
+    plant_params : ehas_plant.parameters.PlantParameters
+        Base plant.
+    leakage_openings : sequence of float
+        X0 values (m), validated by ``PlantParameters``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (len(leakage_openings), N_PARAMS)
+    """
+    return np.array([plant_params.replace(leakage_opening=float(x0)).to_vector()
+                     for x0 in leakage_openings])

@@ -1,0 +1,795 @@
+"""Client of the live node graph: set gains and plant parameters, reset, run and record episodes.
+
+Follows the client sequence of docs/interfaces.md: subscribe to ``episode/status``
+(transient-local), set parameters through the standard services, reset the controller, the load
+profile and the plant (last), wait for ``ready``, start the episode and wait for ``completed`` or
+``aborted``. One :class:`GraphClient` drives one graph copy (one namespace); several clients may
+share one rclpy node and run their episodes at the same time with :func:`run_episodes` (each
+copy may run on another host of the same ROS domain).
+
+The recorded feedback is turned into the fitness exactly as ``ehas_pso_tuner.episode`` does:
+``ITAE = sum_k t_k |r_k - y_k| T`` on the control grid ``t_k = k T``, the feedback ``y_k`` and the
+reference ``r_k`` matched by their stamps (sim mode: exact integer nanoseconds). In real-time mode
+the recorded samples are resampled onto the same grid (linear interpolation in their stamps).
+
+The recording subscriptions live on a private node that no executor spins: they are drained with
+``take_message`` between short executor waits, which costs a fraction of the executor's per-message
+overhead and keeps this process off the lockstep's critical path.
+"""
+import dataclasses
+import json
+import math
+import time
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT
+from ehas_pso_tuner.errors import GraphError, TunerError, check_real
+from ehas_pso_tuner.tools.param import ParamClient, ParamToolError, python_value
+
+PLANT = 'plant'
+CONTROLLER = 'fuzzy_controller'
+LOAD_PROFILE = 'load_profile'
+#: Controller parameter names of (KI, KP, KU).
+GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
+
+STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Deep enough for everything a lockstep episode can have in flight between two drains
+# (the load profile publishes up to 2 * lookahead_steps samples ahead).
+RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE)
+
+_POLL_S = 0.001
+
+
+def _stamp_ns(header):
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeLimits:
+    """Abort limits of a graph episode, the same as ``episode.run_episode``'s (SI).
+
+    Attributes
+    ----------
+    error_limit : float
+        Abort when ``|r_k - y_k|`` exceeds it (m), > 0.
+    min_position, max_position : float
+        Abort when the measured position leaves ``[min_position, max_position]`` (m).
+    """
+
+    error_limit: float = DEFAULT_ERROR_LIMIT
+    min_position: float = 0.0
+    max_position: float = math.inf
+
+    def __post_init__(self):
+        check_real('error_limit', self.error_limit, 0.0, min_inclusive=False, unit='m')
+        check_real('min_position', self.min_position, unit='m')
+        if not (isinstance(self.max_position, (int, float)) and not isinstance(
+                self.max_position, bool) and self.max_position > self.min_position):
+            raise TunerError(f'max_position={self.max_position!r} is not allowed: use a number '
+                             f'greater than min_position={self.min_position!r} m (inf: none)')
+
+    def violation(self, reference, position):
+        """Return why ``(reference, position)`` (m) breaks a limit, or ``''``."""
+        if not (self.min_position <= position <= self.max_position):
+            return (f'stroke_limit: position {position!r} m outside [{self.min_position}, '
+                    f'{self.max_position}] m')
+        if abs(reference - position) > self.error_limit:
+            return (f'error_limit: tracking error {reference - position!r} m beyond '
+                    f'{self.error_limit} m')
+        return ''
+
+
+def itae_on_grid(reference, position, control_period):
+    """ITAE of eq 37 on the control grid, summed in the order ``episode.run_episode`` sums it.
+
+    Parameters
+    ----------
+    reference, position : array_like, shape (N,)
+        ``r_k`` and ``y_k`` at ``t_k = k T`` (m).
+    control_period : float
+        T (s).
+
+    Returns
+    -------
+    float
+        ``sum_k t_k |r_k - y_k| T`` (m s^2).
+    """
+    error = np.abs(np.asarray(reference, float) - np.asarray(position, float))
+    terms = (np.arange(error.size) * control_period) * error * control_period
+    # cumsum adds left to right like the kernel's loop, so the sums agree bit for bit.
+    return float(np.cumsum(terms)[-1]) if terms.size else 0.0
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GraphEpisode:
+    """One episode recorded from the graph (SI units, one row per control period).
+
+    Attributes
+    ----------
+    namespace : str
+        Graph copy it ran on.
+    episode : int
+        Episode number announced by the plant (-1 without a plant node).
+    status : str
+        ``'completed'``, ``'aborted'`` (by the plant) or a limit name (``'error_limit'``,
+        ``'stroke_limit'``) when this client aborted it.
+    reason : str
+        Why it was aborted (``''`` when completed).
+    mode : str
+        ``'sim'`` or ``'realtime'``.
+    control_period : float
+        T (s).
+    time : numpy.ndarray
+        ``t_k = k T`` (s).
+    reference, reference_rate : numpy.ndarray
+        ``r_k`` (m), its rate (m/s).
+    position, velocity, hydraulic_force : numpy.ndarray
+        Feedback ``y_k`` (m), piston velocity (m/s), hydraulic force (N).
+    command : numpy.ndarray
+        Valve command answering the feedback of step k (V); NaN where none was recorded.
+    load : numpy.ndarray
+        Load force (N, positive opposes extension).
+    steps : int
+        Control periods with feedback recorded.
+    itae : float
+        ``sum_k t_k |r_k - y_k| T`` (m s^2); ``inf`` unless completed within the limits.
+    """
+
+    namespace: str
+    episode: int
+    status: str
+    reason: str
+    mode: str
+    control_period: float
+    time: np.ndarray
+    reference: np.ndarray
+    reference_rate: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    hydraulic_force: np.ndarray
+    command: np.ndarray
+    load: np.ndarray
+    steps: int
+    itae: float
+
+    @property
+    def ok(self):
+        """bool: completed and within the limits (the ITAE is finite)."""
+        return self.status == 'completed'
+
+
+class _Recorder:
+    """Stamped samples of one episode, kept by stamp (ns)."""
+
+    def __init__(self):
+        self.state = {}
+        self.reference = {}
+        self.command = {}
+        self.load = {}
+        self.duplicates = 0
+        # Feedback stamps in arrival order not yet checked against the limits.
+        self.unchecked = []
+        self.latest_reference = None
+
+    def put(self, table, stamp, value):
+        if stamp in table:
+            self.duplicates += 1
+        table[stamp] = value
+
+
+class GraphClient:
+    """Drive one copy of the node graph (plant or driver, fuzzy controller, load profile).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node that owns the service clients and the status subscription. It is spun by this
+        client (through its executor, or a new single-threaded one); nobody else may spin it
+        while a call of this client runs. Several clients may share it.
+    namespace : str
+        Namespace of the graph copy (``''`` for the root, e.g. ``'copy1'``).
+    timeout : float
+        Seconds to wait for a service or a status answer, s.
+    with_plant : bool
+        False when a real actuator driver replaces the plant node: there is then no
+        ``plant/reset`` / ``episode/status``, and an episode is a window of wall time started
+        with ``load_profile/start_episode`` (real-time mode only).
+    """
+
+    def __init__(self, node, namespace='', timeout=10.0, with_plant=True):
+        self.node = node
+        self.namespace = namespace.strip('/')
+        self.timeout = check_real('timeout', timeout, 0.0, min_inclusive=False, unit='s')
+        self.with_plant = bool(with_plant)
+        executor = node.executor
+        if executor is None:
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+        # Held strongly: a node refers to its executor only weakly.
+        self.executor = executor
+        self._params = {name: ParamClient(node, self._full(name), self.timeout, executor)
+                        for name in (PLANT, CONTROLLER, LOAD_PROFILE)}
+        self._triggers = {}
+        self._statuses = []
+        if self.with_plant:
+            node.create_subscription(String, self._full('episode/status'), self._on_status,
+                                     STATUS_QOS)
+        self._recorder_node = rclpy.create_node(
+            f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
+            if self.namespace else '/', context=node.context, start_parameter_services=False)
+        self._recorder = None
+        self._record_subs = [
+            (self._recorder_node.create_subscription(JointState, self._full(topic), _noop,
+                                                     RECORD_QOS), handler)
+            for topic, handler in (('actuator/state', self._on_state),
+                                   ('scenario/reference', self._on_reference),
+                                   ('actuator/valve_command', self._on_command))]
+        self._record_subs.append((self._recorder_node.create_subscription(
+            WrenchStamped, self._full('scenario/load'), _noop, RECORD_QOS), self._on_load))
+        self._mode = None
+
+    def _full(self, name):
+        return f'/{self.namespace}/{name}' if self.namespace else f'/{name}'
+
+    def close(self):
+        """Destroy the recording node (the shared ``node`` stays the caller's)."""
+        self._recorder_node.destroy_node()
+
+    # --- parameters -------------------------------------------------------------------------
+
+    def get_parameters(self, node_name, names):
+        """Return ``{name: value}`` of parameters of one graph node.
+
+        Parameters
+        ----------
+        node_name : str
+            ``'plant'``, ``'fuzzy_controller'`` or ``'load_profile'`` (relative to the namespace).
+        names : sequence of str
+            Parameter names.
+
+        Raises
+        ------
+        GraphError
+            If the node does not answer or a parameter is not declared.
+        """
+        client = self._param_client(node_name)
+        try:
+            values = client.get(list(names))
+        except ParamToolError as exc:
+            raise GraphError(str(exc)) from None
+        result = {}
+        for name, value in zip(names, values):
+            if value.type == ParameterType.PARAMETER_NOT_SET:
+                raise GraphError(f'parameter {name!r} is not declared on {client.remote_node}')
+            result[name] = python_value(value)
+        return result
+
+    def set_parameters(self, node_name, **values):
+        """Set parameters of one graph node atomically (all or none).
+
+        Parameters
+        ----------
+        node_name : str
+            ``'plant'``, ``'fuzzy_controller'`` or ``'load_profile'``.
+        **values
+            Parameter name -> value (bool, int, float, str or a list of one of these); an int
+            given for a double parameter is sent as a double.
+
+        Raises
+        ------
+        GraphError
+            With the node's reason when it refuses the change (nothing changed then), or if it
+            does not answer.
+        """
+        client = self._param_client(node_name)
+        integers = [name for name, value in values.items()
+                    if isinstance(value, int) and not isinstance(value, bool)]
+        if integers:
+            try:
+                declared = dict(zip(integers, client.types(integers)))
+            except ParamToolError as exc:
+                raise GraphError(str(exc)) from None
+            values = {name: float(value) if declared.get(name) == ParameterType.PARAMETER_DOUBLE
+                      else value for name, value in values.items()}
+        request = SetParametersAtomically.Request(parameters=[
+            ParameterMsg(name=name, value=Parameter(name, value=value).get_parameter_value())
+            for name, value in values.items()])
+        result = self._call(SetParametersAtomically, f'{node_name}/set_parameters_atomically',
+                            request).result
+        if not result.successful:
+            raise GraphError(f'{client.remote_node} refused {values}: {result.reason}')
+
+    def set_gains(self, ki, kp, ku):
+        """Set the controller's KI (1/m), KP (s/m) and KU (V) together.
+
+        Raises
+        ------
+        GraphError
+            With the controller's reason if it refuses them (the old gains stay).
+        """
+        self.set_parameters(CONTROLLER, **dict(zip(GAIN_NAMES, (float(ki), float(kp),
+                                                                 float(ku)))))
+
+    def get_gains(self):
+        """Return the controller's ``(KI, KP, KU)``."""
+        values = self.get_parameters(CONTROLLER, GAIN_NAMES)
+        return tuple(values[name] for name in GAIN_NAMES)
+
+    def set_plant_parameters(self, **values):
+        """Set plant parameters (e.g. ``leakage_opening=235e-5``) atomically; see set_parameters."""
+        self.set_parameters(PLANT, **values)
+
+    def _param_client(self, node_name):
+        if node_name not in self._params:
+            raise GraphError(f'node_name={node_name!r} is not allowed: use one of '
+                             f'{sorted(self._params)}')
+        return self._params[node_name]
+
+    # --- services and status ----------------------------------------------------------------
+
+    def _call(self, srv_type, service, request):
+        full = self._full(service)
+        client = self._triggers.get(full)
+        if client is None:
+            client = self._triggers[full] = self.node.create_client(srv_type, full)
+        if not client.wait_for_service(timeout_sec=self.timeout):
+            raise GraphError(f'service {full} is not available after {self.timeout:g} s: is the '
+                             f'graph running in namespace {self.namespace!r} on this '
+                             f'ROS_DOMAIN_ID?')
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout)
+        if not future.done():
+            client.remove_pending_request(future)
+            raise GraphError(f'service {full} did not answer within {self.timeout:g} s')
+        return future.result()
+
+    def _trigger(self, service):
+        response = self._call(Trigger, service, Trigger.Request())
+        if not response.success:
+            raise GraphError(f'{self._full(service)} failed: {response.message}')
+        return response.message
+
+    def _on_status(self, msg):
+        try:
+            status = json.loads(msg.data)
+        except ValueError:
+            self.node.get_logger().error(f'{self._full("episode/status")}: not JSON: {msg.data!r}')
+            return
+        self._statuses.append(status)
+
+    def _latest_status(self, episode=None, states=None):
+        for status in reversed(self._statuses):
+            if episode is not None and status.get('episode') != episode:
+                continue
+            if states is None or status.get('status') in states:
+                return status
+        return None
+
+    def _spin_until(self, predicate, timeout, what):
+        return _spin_until([self], predicate, timeout, what)
+
+    def wait_for_graph(self, timeout=30.0):
+        """Wait until the services an episode needs are available (nodes started).
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds, s.
+
+        Raises
+        ------
+        GraphError
+            Naming the services still missing after ``timeout``.
+        """
+        names = [f'{CONTROLLER}/reset', f'{LOAD_PROFILE}/reset']
+        names += [f'{PLANT}/reset', f'{PLANT}/start_episode'] if self.with_plant else \
+            [f'{LOAD_PROFILE}/start_episode']
+        clients = []
+        for name in names:
+            full = self._full(name)
+            if full not in self._triggers:
+                self._triggers[full] = self.node.create_client(Trigger, full)
+            clients.append(self._triggers[full])
+        try:
+            self._spin_until(lambda: all(c.service_is_ready() for c in clients), timeout,
+                             'the graph services')
+        except GraphError:
+            missing = [c.srv_name for c in clients if not c.service_is_ready()]
+            raise GraphError(f'services {missing} are not available after {timeout:g} s: start '
+                             f'the graph in namespace {self.namespace!r} on this ROS_DOMAIN_ID '
+                             f'(scripts/run_sim.sh)') from None
+
+    @property
+    def mode(self):
+        """str: the graph's time mode (``'sim'`` or ``'realtime'``), read from the controller."""
+        if self._mode is None:
+            self._mode = self.get_parameters(CONTROLLER, ['time_mode'])['time_mode']
+        return self._mode
+
+    def reset(self):
+        """Reset controller, load profile and plant (in that order) and wait for ``ready``.
+
+        Returns
+        -------
+        dict
+            The plant's ``ready`` status (``episode``, ``start_time_ns``, ``control_period``,
+            ``duration``, ...); without a plant node, ``{}``.
+        """
+        self._trigger(f'{CONTROLLER}/reset')
+        self._trigger(f'{LOAD_PROFILE}/reset')
+        if not self.with_plant:
+            return {}
+        previous = self._latest_status()
+        after = -1 if previous is None else previous.get('episode', -1)
+        self._trigger(f'{PLANT}/reset')
+        return self._spin_until(
+            lambda: next((s for s in reversed(self._statuses) if s.get('status') == 'ready'
+                          and s.get('episode', -1) > after), None),
+            self.timeout, f'{self._full(PLANT)} to announce ready')
+
+    # --- episodes ---------------------------------------------------------------------------
+
+    def start_episode(self, duration=None, limits=None, fallback_gains=None):
+        """Reset the graph and start one episode; return a handle for :meth:`finish_episode`.
+
+        Parameters
+        ----------
+        duration : float, optional
+            Episode length (s); sets the plant's ``episode_duration`` first. Required without a
+            plant node.
+        limits : EpisodeLimits, optional
+            Abort limits checked on every recorded sample (default ``EpisodeLimits()``).
+        fallback_gains : tuple of float, optional
+            (KI, KP, KU) to put back on the controller the moment a limit is broken (the
+            last good set; see :class:`GainRollback`).
+        """
+        limits = EpisodeLimits() if limits is None else limits
+        if not isinstance(limits, EpisodeLimits):
+            raise GraphError(f'limits={limits!r} is not allowed: use an EpisodeLimits')
+        if duration is not None:
+            duration = check_real('duration', duration, 0.0, min_inclusive=False, unit='s')
+            if self.with_plant:
+                self.set_parameters(PLANT, episode_duration=duration)
+        elif not self.with_plant:
+            raise GraphError('duration=None is not allowed without a plant node: give the '
+                             'episode length in seconds')
+        ready = self.reset()
+        run = _EpisodeRun(self, ready, duration, limits, fallback_gains)
+        self._recorder = run.recorder
+        if self.with_plant:
+            self._trigger(f'{PLANT}/start_episode')
+        else:
+            self._trigger(f'{LOAD_PROFILE}/start_episode')
+            run.start_ns = self.node.get_clock().now().nanoseconds
+        return run
+
+    def finish_episode(self, run, timeout=None):
+        """Wait for the episode of ``run`` to end and return its :class:`GraphEpisode`."""
+        timeout = self._episode_timeout(run, timeout)
+        self._spin_until(run.poll, timeout, f'episode {run.episode} to end')
+        return run.result()
+
+    def run_episode(self, duration=None, timeout=None, limits=None, fallback_gains=None):
+        """Reset, run one episode and return it recorded, with its ITAE.
+
+        Parameters
+        ----------
+        duration : float, optional
+            Episode length (s); default: the plant's ``episode_duration``.
+        timeout : float, optional
+            Wall seconds to wait for the end (default: 30 s plus ten times the episode length).
+        limits, fallback_gains
+            See :meth:`start_episode`.
+
+        Returns
+        -------
+        GraphEpisode
+
+        Raises
+        ------
+        GraphError
+            If a node does not answer, the episode does not end in time, or feedback or
+            reference samples were lost (the ITAE would be wrong).
+        """
+        run = self.start_episode(duration, limits, fallback_gains)
+        return self.finish_episode(run, timeout)
+
+    def _episode_timeout(self, run, timeout):
+        if timeout is None:
+            return 30.0 + 10.0 * run.duration
+        return check_real('timeout', timeout, 0.0, min_inclusive=False, unit='s')
+
+    # --- recording --------------------------------------------------------------------------
+
+    def _drain(self):
+        for sub, handler in self._record_subs:
+            while True:
+                taken = sub.handle.take_message(sub.msg_type, False)
+                if taken is None:
+                    break
+                if self._recorder is not None:
+                    handler(taken[0])
+
+    def _on_state(self, msg):
+        if msg.position:
+            stamp = _stamp_ns(msg.header)
+            self._recorder.put(self._recorder.state, stamp,
+                               (msg.position[0], msg.velocity[0] if msg.velocity else math.nan,
+                                msg.effort[0] if msg.effort else math.nan))
+            self._recorder.unchecked.append(stamp)
+
+    def _on_reference(self, msg):
+        if msg.position:
+            stamp = _stamp_ns(msg.header)
+            self._recorder.put(self._recorder.reference, stamp,
+                               (msg.position[0], msg.velocity[0] if msg.velocity else math.nan))
+            latest = self._recorder.latest_reference
+            if latest is None or stamp >= latest[0]:
+                self._recorder.latest_reference = (stamp, msg.position[0])
+
+    def _on_command(self, msg):
+        if msg.effort:
+            self._recorder.put(self._recorder.command, _stamp_ns(msg.header), msg.effort[0])
+
+    def _on_load(self, msg):
+        self._recorder.put(self._recorder.load, _stamp_ns(msg.header), msg.wrench.force.x)
+
+
+def _spin_until(clients, predicate, timeout, what):
+    """Spin the clients' shared executor and drain their recorders until ``predicate()``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        for client in clients:
+            client._drain()
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise GraphError(f'timed out after {timeout:g} s waiting for {what} (namespaces '
+                             f'{[client.namespace for client in clients]})')
+        clients[0].executor.spin_once(timeout_sec=_POLL_S)
+
+
+def _noop(_msg):
+    """Subscriptions of the recorder node are drained by take_message, never by a callback."""
+
+
+class _EpisodeRun:
+    """One running episode of a GraphClient: its announcement, recorder and abort monitor."""
+
+    def __init__(self, client, ready, duration, limits, fallback_gains):
+        self.client = client
+        self.recorder = _Recorder()
+        self.limits = limits
+        self.fallback_gains = fallback_gains
+        self.episode = ready.get('episode', -1)
+        self.control_period = float(ready.get('control_period') or 0.0) or \
+            1.0 / client.get_parameters(CONTROLLER, ['control_rate'])['control_rate']
+        self.period_ns = round(self.control_period * 1e9)
+        self.duration = float(duration if duration is not None else ready['duration'])
+        self.steps_total = round(self.duration / self.control_period)
+        self.start_ns = ready.get('start_time_ns')
+        self.mode = ready.get('mode') or client.mode
+        self.abort_reason = ''
+        self.abort_status = ''
+        self.end_status = None
+
+    def poll(self):
+        """Check new samples against the limits; return True once the episode has ended."""
+        if self.end_status is None:
+            self._check_limits()
+        client = self.client
+        if self.end_status is None and client.with_plant:
+            status = client._latest_status(self.episode, ('completed', 'aborted'))
+            if status is not None:
+                self.end_status = status
+                if self.start_ns is None:
+                    self.start_ns = status.get('start_time_ns')
+            elif self.start_ns is None:
+                started = client._latest_status(self.episode, ('started',))
+                self.start_ns = None if started is None else started.get('start_time_ns')
+        elif self.end_status is None and self.start_ns is not None:
+            now = client.node.get_clock().now().nanoseconds
+            if now >= self.start_ns + self.steps_total * self.period_ns + self.period_ns:
+                self.end_status = {'status': 'completed', 'reason': ''}
+        if self.end_status is None:
+            return False
+        # Sim mode: every sample of the episode must have arrived before the result is built.
+        return self.mode != 'sim' or self.abort_status or self._sim_complete()
+
+    def _sim_complete(self):
+        if self.end_status.get('status') != 'completed':
+            return True
+        steps = self.end_status.get('steps', self.steps_total)
+        window = range(self.start_ns, self.start_ns + steps * self.period_ns, self.period_ns)
+        recorder = self.recorder
+        return all(s in recorder.state and s in recorder.reference for s in window)
+
+    def _check_limits(self):
+        if self.start_ns is None:
+            return
+        recorder = self.recorder
+        done = 0
+        for stamp in recorder.unchecked:
+            if stamp < self.start_ns:
+                done += 1
+                continue
+            reference = self._reference_at(stamp)
+            if reference is None:
+                break
+            done += 1
+            reason = self.limits.violation(reference, recorder.state[stamp][0])
+            if reason:
+                self._abort(reason)
+                break
+        del recorder.unchecked[:done]
+
+    def _reference_at(self, stamp):
+        if self.mode == 'sim':
+            sample = self.recorder.reference.get(stamp)
+            return None if sample is None else sample[0]
+        # Real time: the newest reference, the one the controller also acts on.
+        latest = self.recorder.latest_reference
+        return None if latest is None else latest[1]
+
+    def _abort(self, reason):
+        client = self.client
+        self.abort_status, self.abort_reason = reason.split(':', 1)[0], reason
+        if self.fallback_gains is not None:
+            client.set_gains(*self.fallback_gains)
+        # Hold the reference at the scenario start, and stop the plant's episode if it has one.
+        client._trigger(f'{LOAD_PROFILE}/reset')
+        if client.with_plant:
+            client._trigger(f'{PLANT}/reset')
+        self.end_status = {'status': self.abort_status, 'reason': reason}
+        client.node.get_logger().warning(
+            f'episode {self.episode} in namespace {client.namespace!r} aborted: {reason}')
+
+    def result(self):
+        """Build the GraphEpisode from the recorded samples."""
+        self.client._recorder = None
+        n = self.steps_total
+        period = self.control_period
+        time_grid = np.arange(n) * period
+        status = self.abort_status or self.end_status.get('status', 'aborted')
+        reason = self.abort_reason or self.end_status.get('reason', '')
+        columns = self._sim_columns(n) if self.mode == 'sim' else self._realtime_columns(n)
+        steps = int(np.count_nonzero(np.isfinite(columns['position'])))
+        if status == 'completed' and self.mode == 'sim' and self.recorder.duplicates:
+            raise GraphError(f'episode {self.episode}: {self.recorder.duplicates} samples arrived '
+                             f'twice with the same stamp; the lockstep is broken')
+        itae = math.inf
+        if status == 'completed':
+            missing = n - steps
+            if missing:
+                raise GraphError(f'episode {self.episode} in namespace '
+                                 f'{self.client.namespace!r}: feedback of {missing} of {n} '
+                                 f'control periods was not recorded; the ITAE would be wrong')
+            itae = itae_on_grid(columns['reference'], columns['position'], period)
+        return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
+                            status=status, reason=reason, mode=self.mode,
+                            control_period=period, time=time_grid, steps=steps, itae=itae,
+                            **columns)
+
+    def _sim_columns(self, n):
+        recorder = self.recorder
+        columns = {name: np.full(n, np.nan) for name in
+                   ('reference', 'reference_rate', 'position', 'velocity', 'hydraulic_force',
+                    'command', 'load')}
+        for table, names in ((recorder.state, ('position', 'velocity', 'hydraulic_force')),
+                             (recorder.reference, ('reference', 'reference_rate')),
+                             (recorder.command, ('command',)), (recorder.load, ('load',))):
+            for stamp, value in table.items():
+                offset = stamp - self.start_ns
+                k, rest = divmod(offset, self.period_ns)
+                if rest or not 0 <= k < n:
+                    continue
+                values = value if isinstance(value, tuple) else (value,)
+                for name, v in zip(names, values):
+                    columns[name][k] = v
+        # Reference and feedback of a step must both exist; a gap would bias the ITAE.
+        gaps = np.isnan(columns['reference']) & np.isfinite(columns['position'])
+        columns['position'][gaps] = np.nan
+        return columns
+
+    def _realtime_columns(self, n):
+        recorder = self.recorder
+        grid = self.start_ns + np.arange(n) * self.period_ns
+        columns = {}
+        for table, names in ((recorder.state, ('position', 'velocity', 'hydraulic_force')),
+                             (recorder.reference, ('reference', 'reference_rate')),
+                             (recorder.command, ('command',)), (recorder.load, ('load',))):
+            stamps = np.array(sorted(table), dtype=np.int64)
+            values = np.array([table[s] if isinstance(table[s], tuple) else (table[s],)
+                               for s in stamps], float).reshape(len(stamps), len(names))
+            for i, name in enumerate(names):
+                column = np.full(n, np.nan)
+                if stamps.size:
+                    inside = (grid >= stamps[0]) & (grid <= stamps[-1])
+                    column[inside] = np.interp(grid[inside], stamps, values[:, i])
+                columns[name] = column
+        gaps = np.isnan(columns['reference']) & np.isfinite(columns['position'])
+        columns['position'][gaps] = np.nan
+        return columns
+
+
+def run_episodes(clients, duration=None, timeout=None, limits=None):
+    """Run one episode on each graph copy at the same time.
+
+    Parameters
+    ----------
+    clients : sequence of GraphClient
+        One per namespace; they must share one node (one executor spins them all).
+    duration, timeout, limits
+        As for :meth:`GraphClient.run_episode`.
+
+    Returns
+    -------
+    list of GraphEpisode
+        In the order of ``clients``.
+    """
+    clients = list(clients)
+    if len({id(c.executor) for c in clients}) > 1:
+        raise GraphError('clients must share one node/executor to run episodes concurrently')
+    runs = [client.start_episode(duration, limits) for client in clients]
+    deadline_s = max(client._episode_timeout(run, timeout) for client, run in zip(clients, runs))
+    # Every run is polled each round (no short-circuit): each one checks its own limits.
+    _spin_until(clients, lambda: all([run.poll() for run in runs]), deadline_s,
+                f'episodes {[run.episode for run in runs]} to end')
+    return [run.result() for run in runs]
+
+
+class GainRollback:
+    """Evaluate gains on a live graph, putting the last good gains back after an abort.
+
+    The tuner's real-time evaluator: a particle whose episode breaks a limit (tracking error or
+    stroke) is aborted at once and the controller gets the last gains that completed an episode,
+    so a real actuator is never left running on gains known to be bad.
+
+    Parameters
+    ----------
+    client : GraphClient
+        The graph copy to use.
+    last_good : tuple of float, optional
+        Known-good (KI, KP, KU); default: the controller's current gains.
+    """
+
+    def __init__(self, client, last_good=None):
+        self.client = client
+        self.last_good = tuple(client.get_gains() if last_good is None else last_good)
+
+    def evaluate(self, gains, duration=None, timeout=None, limits=None):
+        """Run one episode with ``gains`` = (KI, KP, KU); return its :class:`GraphEpisode`.
+
+        A completed episode makes ``gains`` the new last good set; an aborted one (by a limit
+        or by the plant) or refused gains leave the controller on the last good set.
+        """
+        try:
+            self.client.set_gains(*gains)
+        except GraphError:
+            self.client.set_gains(*self.last_good)
+            raise
+        try:
+            episode = self.client.run_episode(duration, timeout, limits, self.last_good)
+        except GraphError:
+            self.client.set_gains(*self.last_good)
+            raise
+        if episode.ok:
+            self.last_good = tuple(float(g) for g in gains)
+        else:
+            self.client.set_gains(*self.last_good)
+        return episode

@@ -1,0 +1,395 @@
+"""Harness for tests and scripts that start real ROS 2 node processes.
+
+Every process started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``,
+discovery limited to localhost) so that parallel test runs and other ROS graphs on the machine
+never see each other, and every process is stopped by its PID, never by name: other ROS
+processes of other users may be running on the same host.
+"""
+import atexit
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from ehas_pso_tuner.errors import GraphError
+
+#: Domain ids 0 (the default of every ROS install) and above 101 (reserved ranges of Fast DDS on
+#: Linux, see the ROS 2 "Domain ID" concept page) are never chosen.
+MIN_DOMAIN_ID = 1
+MAX_DOMAIN_ID = 101
+
+_STARTED = []
+
+
+def pick_domain_id(seed=None):
+    """Return a ROS domain id in 1..101 that differs between concurrent runs.
+
+    Parameters
+    ----------
+    seed : int, optional
+        Value to derive the id from; default: this process's PID mixed with the wall clock, so
+        two test runs started at the same time by different shells differ.
+
+    Returns
+    -------
+    int
+        Domain id in ``MIN_DOMAIN_ID..MAX_DOMAIN_ID``.
+    """
+    if seed is None:
+        seed = os.getpid() * 7919 + int(time.time())
+    return MIN_DOMAIN_ID + seed % (MAX_DOMAIN_ID - MIN_DOMAIN_ID + 1)
+
+
+def isolated_ros_env(domain_id=None, base=None):
+    """Return an environment for an isolated ROS graph on this host.
+
+    Parameters
+    ----------
+    domain_id : int, optional
+        ROS domain id (1..101); default from :func:`pick_domain_id`.
+    base : mapping, optional
+        Environment to start from (default ``os.environ``).
+
+    Returns
+    -------
+    dict
+        A copy of ``base`` with ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+        ``PYTHONUNBUFFERED=1`` set and ``_ROS_WHEELS_BOOTSTRAP_COMPLETE`` removed (that marker,
+        inherited from another ROS wheel venv, would make ours skip its library bootstrap).
+
+    Raises
+    ------
+    GraphError
+        If ``domain_id`` is outside 1..101.
+    """
+    if domain_id is None:
+        domain_id = pick_domain_id()
+    if not isinstance(domain_id, int) or not MIN_DOMAIN_ID <= domain_id <= MAX_DOMAIN_ID:
+        raise GraphError(f'domain_id={domain_id!r} is not allowed: use an integer in '
+                         f'{MIN_DOMAIN_ID}..{MAX_DOMAIN_ID} (0 is every install\'s default)')
+    env = dict(os.environ if base is None else base)
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    # Line-buffered ROS logging so that a log file is complete when a process is killed.
+    env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
+    return env
+
+
+def write_params_file(path, params, node_name='/**'):
+    """Write a ROS 2 parameter file that ``--params-file`` loads.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    params : mapping
+        Parameter name -> value (bool, int, float, str or a list of one of these).
+    node_name : str
+        Node the parameters apply to (default the wildcard ``/**``).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    GraphError
+        If a value is a non-finite float: the rcl YAML parser cannot read it back reliably.
+    """
+    for name, value in params.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise GraphError(f'parameter {name}={value!r} is not allowed in a parameter file: '
+                             f'use a finite number')
+    path = Path(path)
+    path.write_text(yaml.safe_dump({node_name: {'ros__parameters': dict(params)}},
+                                   default_flow_style=False))
+    return path
+
+
+class NodeProcess:
+    """A ROS node running in a child process, stopped by its PID.
+
+    Parameters
+    ----------
+    popen : subprocess.Popen
+        The child process.
+    log_path : Path
+        File receiving the child's stdout and stderr.
+    description : str
+        Human-readable name used in error messages.
+    """
+
+    def __init__(self, popen, log_path, description):
+        self.popen = popen
+        self.log_path = Path(log_path)
+        self.description = description
+
+    @property
+    def pid(self):
+        """int: the child's process id."""
+        return self.popen.pid
+
+    def is_running(self):
+        """Return True while the child has not exited."""
+        return self.popen.poll() is None
+
+    def read_log(self):
+        """Return the child's output so far (stdout and stderr interleaved)."""
+        try:
+            return self.log_path.read_text(errors='replace')
+        except FileNotFoundError:
+            return ''
+
+    def send_signal(self, signum):
+        """Send ``signum`` to the child by PID if it is still running."""
+        if self.is_running():
+            os.kill(self.pid, signum)
+
+    def stop(self, timeout=10.0):
+        """Stop the child: SIGINT (ROS shutdown path), then SIGKILL after ``timeout`` seconds.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait for a clean exit after SIGINT, s.
+
+        Returns
+        -------
+        int
+            The child's exit code (negative: killed by that signal).
+        """
+        if self.is_running():
+            self.send_signal(signal.SIGINT)
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        if self in _STARTED:
+            _STARTED.remove(self)
+        return self.popen.returncode
+
+    def __repr__(self):
+        state = 'running' if self.is_running() else f'exited {self.popen.returncode}'
+        return f'<NodeProcess {self.description} pid={self.pid} {state} log={self.log_path}>'
+
+
+def start_process(argv, log_path, env=None, description=None):
+    """Start ``argv`` as a child process with output to ``log_path``.
+
+    Parameters
+    ----------
+    argv : list of str
+        Command line.
+    log_path : str or Path
+        File for the child's stdout and stderr (created, parents too).
+    env : mapping, optional
+        Environment (default: :func:`isolated_ros_env` of the current environment).
+    description : str, optional
+        Name for messages (default ``argv[-1]``).
+
+    Returns
+    -------
+    NodeProcess
+    """
+    log_path = Path(log_path)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    env = isolated_ros_env() if env is None else dict(env)
+    with open(log_path, 'wb') as log:
+        # A new session: a Ctrl-C in the terminal reaches only the parent, which then stops its
+        # children in order (the controller must see SIGINT itself to publish its 0 V).
+        popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                 stdin=subprocess.DEVNULL, start_new_session=True)
+    proc = NodeProcess(popen, log_path, description or ' '.join(argv[-1:]))
+    _STARTED.append(proc)
+    return proc
+
+
+def start_node(module, params=None, namespace='', log_path=None, env=None, node_name=None,
+               ros_args=()):
+    """Start ``python -m module --ros-args ...`` in a child process.
+
+    Parameters
+    ----------
+    module : str
+        Module with a ``main()`` run as ``__main__`` (e.g. ``ehas_plant.plant_node``).
+    params : mapping, optional
+        Parameter overrides, written to a parameter file next to the log and passed with
+        ``--params-file``.
+    namespace : str
+        Node namespace (``''`` for the root, e.g. ``'copy1'`` or ``'/copy1'``).
+    log_path : str or Path, optional
+        File for the output (default: a new file in the system temporary directory).
+    env : mapping, optional
+        Environment (default :func:`isolated_ros_env`; pass the same one to every node of a
+        graph, they must share the domain id).
+    node_name : str, optional
+        Remap the node name (``__node:=``).
+    ros_args : sequence of str
+        Further arguments after ``--ros-args``.
+
+    Returns
+    -------
+    NodeProcess
+    """
+    if log_path is None:
+        fd, log_path = tempfile.mkstemp(prefix=module.rsplit('.', 1)[-1] + '-', suffix='.log')
+        os.close(fd)
+    log_path = Path(log_path)
+    argv = [sys.executable, '-m', module, '--ros-args']
+    if namespace:
+        argv += ['-r', '__ns:=' + ('' if namespace.startswith('/') else '/') + namespace]
+    if node_name:
+        argv += ['-r', '__node:=' + node_name]
+    if params:
+        params_path = log_path.with_suffix('.params.yaml')
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        write_params_file(params_path, params)
+        argv += ['--params-file', str(params_path)]
+    argv += list(ros_args)
+    description = f'{module} (namespace {namespace!r})' if namespace else module
+    return start_process(argv, log_path, env=env, description=description)
+
+
+def stop_all(processes, timeout=10.0):
+    """Stop ``processes`` in order (by PID) and return their exit codes."""
+    return [proc.stop(timeout) for proc in processes]
+
+
+def _stop_leftovers():
+    # Last line of defence when a test or script dies without its cleanup: never leave a node.
+    for proc in list(_STARTED):
+        proc.stop(timeout=3.0)
+
+
+atexit.register(_stop_leftovers)
+
+
+def wait_until(predicate, timeout, what, poll=0.05, processes=()):
+    """Poll ``predicate()`` until true; raise naming ``what`` on timeout.
+
+    Parameters
+    ----------
+    predicate : callable
+        Returns a truthy value when the condition holds.
+    timeout : float
+        Seconds to wait, s.
+    what : str
+        What is awaited (for the error message).
+    poll : float
+        Seconds between polls, s.
+    processes : sequence of NodeProcess
+        Processes that must stay alive while waiting; one that exits aborts the wait with its log.
+
+    Returns
+    -------
+    object
+        The first truthy value of ``predicate()``.
+
+    Raises
+    ------
+    GraphError
+        On timeout, or if one of ``processes`` exited.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        for proc in processes:
+            if not proc.is_running():
+                raise GraphError(f'{proc.description} exited with code {proc.popen.returncode} '
+                                 f'while waiting for {what}; its log {proc.log_path}:\n'
+                                 f'{proc.read_log()[-4000:]}')
+        if time.monotonic() > deadline:
+            raise GraphError(f'timed out after {timeout} s waiting for {what}')
+        time.sleep(poll)
+
+
+def _full_name(namespace, name):
+    if name.startswith('/'):
+        return name
+    namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
+    return f'{namespace}/{name}'
+
+
+def wait_for_topic(node, topic, timeout=10.0, processes=()):
+    """Wait until ``topic`` has a publisher in the graph seen by ``node``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node whose graph view is used.
+    topic : str
+        Fully qualified topic name (e.g. ``/copy1/actuator/state``).
+    timeout : float
+        Seconds, s.
+    processes : sequence of NodeProcess
+        Processes that must stay alive.
+
+    Returns
+    -------
+    list of str
+        The topic's type names.
+    """
+    def types():
+        for name, type_names in node.get_topic_names_and_types():
+            if name == topic and node.count_publishers(topic) > 0:
+                return type_names
+        return None
+    return wait_until(types, timeout, f'a publisher on {topic}', processes=processes)
+
+
+def wait_for_service(node, srv_type, service, timeout=10.0, processes=()):
+    """Create a client for ``service`` and wait until the server is available.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node that owns the client.
+    srv_type : type
+        Service type (e.g. ``std_srvs.srv.Trigger``).
+    service : str
+        Fully qualified service name.
+    timeout : float
+        Seconds, s.
+    processes : sequence of NodeProcess
+        Processes that must stay alive.
+
+    Returns
+    -------
+    rclpy.client.Client
+    """
+    client = node.create_client(srv_type, service)
+    wait_until(client.service_is_ready, timeout, f'the service {service}', processes=processes)
+    return client
+
+
+def wait_for_node(node, full_name, timeout=10.0, processes=()):
+    """Wait until a node called ``full_name`` (namespace + name) is in the graph.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node whose graph view is used.
+    full_name : str
+        E.g. ``/fuzzy_controller`` or ``/copy1/plant``.
+    timeout : float
+        Seconds, s.
+    processes : sequence of NodeProcess
+        Processes that must stay alive.
+    """
+    def present():
+        return full_name in {_full_name(ns, name)
+                             for name, ns in node.get_node_names_and_namespaces()}
+    wait_until(present, timeout, f'the node {full_name}', processes=processes)

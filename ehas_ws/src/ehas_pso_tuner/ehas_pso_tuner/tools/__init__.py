@@ -1,0 +1,1 @@
+"""Command-line tools for machines without the ros2 CLI: ``param`` and ``topic_echo``."""

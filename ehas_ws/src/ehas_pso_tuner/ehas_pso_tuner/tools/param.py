@@ -1,0 +1,366 @@
+"""``param``: get, set, list, describe and dump the parameters of any running ROS 2 node.
+
+Same semantics as ``ros2 param get/set/list/describe/dump`` for machines without the ros2 CLI,
+over the standard rcl_interfaces services every node offers (``<node>/list_parameters``,
+``get_parameters``, ``set_parameters``, ``describe_parameters``, ``get_parameter_types``).
+Values given to ``set`` are parsed as YAML exactly as ``ros2 param set`` parses them (``1`` is an
+integer, ``1.0`` a double, ``true`` a bool, ``[1.0, 2.0]`` a double array, anything else a
+string). Exit codes: 0 success, 1 refused or failed request, 2 usage error, 3 node not reachable.
+
+Examples::
+
+    param list /fuzzy_controller --param-type
+    param get /fuzzy_controller error_gain
+    param set /fuzzy_controller error_gain 12.5
+    param describe /plant leakage_opening
+    param dump /copy1/plant > plant.yaml
+"""
+import argparse
+import math
+import os
+import re
+import sys
+
+import rclpy
+import yaml
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, GetParameters, GetParameterTypes
+from rcl_interfaces.srv import ListParameters, SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import get_parameter_value, parameter_value_to_python
+from rclpy.signals import SignalHandlerOptions
+
+#: Exit codes of the tool.
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_UNREACHABLE = 3
+
+TYPE_NAMES = {
+    ParameterType.PARAMETER_NOT_SET: 'not set',
+    ParameterType.PARAMETER_BOOL: 'boolean',
+    ParameterType.PARAMETER_INTEGER: 'integer',
+    ParameterType.PARAMETER_DOUBLE: 'double',
+    ParameterType.PARAMETER_STRING: 'string',
+    ParameterType.PARAMETER_BYTE_ARRAY: 'byte array',
+    ParameterType.PARAMETER_BOOL_ARRAY: 'boolean array',
+    ParameterType.PARAMETER_INTEGER_ARRAY: 'integer array',
+    ParameterType.PARAMETER_DOUBLE_ARRAY: 'double array',
+    ParameterType.PARAMETER_STRING_ARRAY: 'string array',
+}
+
+
+class ParamToolError(RuntimeError):
+    """A request the tool could not complete; ``exit_code`` says why (see module doc)."""
+
+    def __init__(self, message, exit_code=EXIT_FAILED):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def resolve_node_name(name):
+    """Return the fully qualified node name (``plant`` -> ``/plant``, ``a/plant`` -> ``/a/plant``).
+
+    Raises
+    ------
+    ParamToolError
+        If ``name`` is empty or not a valid ROS name.
+    """
+    full = '/' + name.strip().strip('/')
+    if full == '/' or not re.fullmatch(r'(/[A-Za-z_][A-Za-z0-9_]*)+', full):
+        raise ParamToolError(f'node name {name!r} is not valid: use [/namespace/]node_name, '
+                             f'e.g. /fuzzy_controller or /copy1/plant', EXIT_USAGE)
+    return full
+
+
+def parse_value(text):
+    """Parse a command-line value like ``ros2 param set`` (YAML typing).
+
+    Parameters
+    ----------
+    text : str
+        The value as typed; a list mixing element types stays a string, as in ``ros2 param``.
+
+    Returns
+    -------
+    rcl_interfaces.msg.ParameterValue
+
+    Raises
+    ------
+    ParamToolError
+        If ``text`` is not valid YAML (e.g. ``a: b: c``).
+    """
+    try:
+        return get_parameter_value(text)
+    except yaml.YAMLError as exc:
+        raise ParamToolError(f'value {text!r} is not valid YAML ({exc.__class__.__name__}); '
+                             f'quote it to set a string', EXIT_USAGE) from exc
+
+
+def python_value(parameter_value):
+    """Return the Python value held by a ``ParameterValue`` (``None`` if not set)."""
+    value = parameter_value_to_python(parameter_value)
+    if isinstance(value, (list, tuple)) or hasattr(value, 'tolist'):
+        value = list(value.tolist() if hasattr(value, 'tolist') else value)
+    return value
+
+
+def format_get(parameter_value, hide_type=False):
+    """Return the ``get`` output line for ``parameter_value``.
+
+    Parameters
+    ----------
+    parameter_value : rcl_interfaces.msg.ParameterValue
+    hide_type : bool
+        Print only the value (``ros2 param get --hide-type``).
+    """
+    if parameter_value.type == ParameterType.PARAMETER_NOT_SET:
+        return 'Parameter not set.'
+    text = str(python_value(parameter_value))
+    if hide_type:
+        return text
+    type_name = TYPE_NAMES[parameter_value.type]
+    return f'{type_name[0].upper()}{type_name[1:]} value is: {text}'
+
+
+def format_describe(descriptor):
+    """Return the ``describe`` output block for one ``ParameterDescriptor``."""
+    lines = [f'Parameter name: {descriptor.name}',
+             f'  Type: {TYPE_NAMES.get(descriptor.type, descriptor.type)}']
+    if descriptor.description:
+        lines.append(f'  Description: {descriptor.description}')
+    constraints = []
+    if descriptor.additional_constraints:
+        constraints.append(f'    Additional constraints: {descriptor.additional_constraints}')
+    for rng in descriptor.floating_point_range:
+        constraints += [f'    Min value: {rng.from_value}', f'    Max value: {rng.to_value}',
+                        f'    Step: {rng.step}']
+    for rng in descriptor.integer_range:
+        constraints += [f'    Min value: {rng.from_value}', f'    Max value: {rng.to_value}',
+                        f'    Step: {rng.step}']
+    if descriptor.read_only:
+        constraints.append('    Read only: true')
+    if descriptor.dynamic_typing:
+        constraints.append('    Dynamic typing: true')
+    if constraints:
+        lines += ['  Constraints:'] + constraints
+    return '\n'.join(lines)
+
+
+def dump_yaml(node_name, names, values):
+    """Return a ``--params-file`` YAML document of ``names`` -> ``values`` for ``node_name``.
+
+    Parameters
+    ----------
+    node_name : str
+        Fully qualified node name (the document's top key, like ``ros2 param dump``).
+    names : sequence of str
+        Parameter names (dotted names become nested keys).
+    values : sequence of rcl_interfaces.msg.ParameterValue
+    """
+    params = {}
+    for name, value in sorted(zip(names, values), key=lambda item: item[0]):
+        if value.type == ParameterType.PARAMETER_NOT_SET:
+            continue
+        branch = params
+        *parents, leaf = name.split('.')
+        for part in parents:
+            branch = branch.setdefault(part, {})
+        branch[leaf] = python_value(value)
+    return yaml.safe_dump({node_name: {'ros__parameters': params}}, default_flow_style=False,
+                          sort_keys=False)
+
+
+class ParamClient:
+    """Synchronous parameter requests to one remote node.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Local node that owns the service clients.
+    remote_node : str
+        Name of the node to talk to (namespace + name).
+    timeout : float
+        Seconds to wait for each service and for each answer, s.
+    executor : rclpy.executors.Executor, optional
+        Executor that spins ``node`` while waiting (default: the node's executor, else a new
+        single-threaded one). Nobody else may spin ``node`` while a request runs.
+    """
+
+    def __init__(self, node, remote_node, timeout=5.0, executor=None):
+        self.node = node
+        self.remote_node = resolve_node_name(remote_node)
+        self.timeout = float(timeout)
+        self._clients = {}
+        if executor is None:
+            executor = node.executor
+        if executor is None:
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+        # Held strongly: a node refers to its executor only weakly.
+        self.executor = executor
+
+    def _unreachable(self, what):
+        domain = os.environ.get('ROS_DOMAIN_ID', '0 (unset)')
+        discovery = os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET (unset)')
+        return ParamToolError(
+            f'node {self.remote_node} did not answer {what} within {self.timeout:g} s: it may '
+            f'not be running, or it runs on another ROS_DOMAIN_ID (here ROS_DOMAIN_ID={domain}, '
+            f'ROS_AUTOMATIC_DISCOVERY_RANGE={discovery})', EXIT_UNREACHABLE)
+
+    def _call(self, srv_type, service, request):
+        if service not in self._clients:
+            self._clients[service] = self.node.create_client(
+                srv_type, f'{self.remote_node}/{service}')
+        client = self._clients[service]
+        if not client.wait_for_service(timeout_sec=self.timeout):
+            raise self._unreachable(f'on its {service} service')
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout)
+        if not future.done():
+            client.remove_pending_request(future)
+            raise self._unreachable(f'a {service} request')
+        return future.result()
+
+    def list(self):
+        """Return the sorted parameter names of the remote node."""
+        result = self._call(ListParameters, 'list_parameters', ListParameters.Request())
+        return sorted(result.result.names)
+
+    def _per_name(self, srv_type, service, names, field, empty):
+        request = srv_type.Request(names=list(names))
+        items = list(getattr(self._call(srv_type, service, request), field))
+        if len(items) == len(names):
+            return items
+        # rclpy answers with an empty list when any requested name is undeclared: ask one by one.
+        if len(names) == 1:
+            return [empty()]
+        return [self._per_name(srv_type, service, [name], field, empty)[0] for name in names]
+
+    def get(self, names):
+        """Return the ``ParameterValue`` of each of ``names`` (type NOT_SET if undeclared)."""
+        return self._per_name(GetParameters, 'get_parameters', names, 'values', ParameterValue)
+
+    def types(self, names):
+        """Return the ``ParameterType`` code of each of ``names`` (NOT_SET if undeclared)."""
+        return self._per_name(GetParameterTypes, 'get_parameter_types', names, 'types',
+                              lambda: ParameterType.PARAMETER_NOT_SET)
+
+    def describe(self, names):
+        """Return the ``ParameterDescriptor`` of each of ``names`` (empty if undeclared)."""
+        return self._per_name(DescribeParameters, 'describe_parameters', names, 'descriptors',
+                              ParameterDescriptor)
+
+    def set(self, values):
+        """Set parameters through SetParameters; return one ``SetParametersResult`` per entry.
+
+        Parameters
+        ----------
+        values : mapping
+            Name -> ``rcl_interfaces.msg.ParameterValue``.
+        """
+        request = SetParameters.Request(
+            parameters=[ParameterMsg(name=name, value=value) for name, value in values.items()])
+        return list(self._call(SetParameters, 'set_parameters', request).results)
+
+
+def build_parser():
+    """Return the command-line parser of the tool."""
+    parser = argparse.ArgumentParser(
+        prog='param', description=__doc__.split('\n\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='Exit codes: 0 success, 1 refused or failed, 2 usage error, 3 node not reachable.')
+    parser.add_argument('--timeout', type=float, default=5.0,
+                        help='seconds to wait for the node and each answer (default 5)')
+    sub = parser.add_subparsers(dest='verb', required=True)
+    p = sub.add_parser('list', help='list the parameter names of a node')
+    p.add_argument('node_name')
+    p.add_argument('--param-type', action='store_true', help='print each parameter type')
+    p.add_argument('--filter', help='only names matching this regular expression')
+    p = sub.add_parser('get', help='print a parameter value')
+    p.add_argument('node_name')
+    p.add_argument('parameter_name')
+    p.add_argument('--hide-type', action='store_true', help='print only the value')
+    p = sub.add_parser('set', help='set a parameter (value parsed as YAML like ros2 param set)')
+    p.add_argument('node_name')
+    p.add_argument('parameter_name')
+    p.add_argument('value')
+    p = sub.add_parser('describe', help='print the descriptors of parameters')
+    p.add_argument('node_name')
+    p.add_argument('parameter_names', nargs='+')
+    p = sub.add_parser('dump', help='print all parameters as a --params-file YAML document')
+    p.add_argument('node_name')
+    return parser
+
+
+def run(args, client, out=sys.stdout, err=sys.stderr):
+    """Execute one parsed command against ``client``; return the exit code."""
+    if args.verb == 'list':
+        names = client.list()
+        if args.filter:
+            try:
+                pattern = re.compile(args.filter)
+            except re.error as exc:
+                raise ParamToolError(f'--filter {args.filter!r} is not a regular expression: '
+                                     f'{exc}', EXIT_USAGE) from exc
+            names = [n for n in names if pattern.search(n)]
+        types = client.types(names) if args.param_type and names else []
+        for i, name in enumerate(names):
+            suffix = f' (type: {TYPE_NAMES.get(types[i], types[i])})' if types else ''
+            print(f'  {name}{suffix}', file=out)
+        return EXIT_OK
+    if args.verb == 'get':
+        (value,) = client.get([args.parameter_name])
+        print(format_get(value, args.hide_type), file=out)
+        return EXIT_OK if value.type != ParameterType.PARAMETER_NOT_SET else EXIT_FAILED
+    if args.verb == 'set':
+        (result,) = client.set({args.parameter_name: parse_value(args.value)})
+        if result.successful:
+            print('Set parameter successful' + (f': {result.reason}' if result.reason else ''),
+                  file=out)
+            return EXIT_OK
+        print('Setting parameter failed' + (f': {result.reason}' if result.reason else ''),
+              file=err)
+        return EXIT_FAILED
+    if args.verb == 'describe':
+        descriptors = client.describe(args.parameter_names)
+        types = client.types(args.parameter_names)
+        status = EXIT_OK
+        for name, descriptor, type_code in zip(args.parameter_names, descriptors, types):
+            if type_code == ParameterType.PARAMETER_NOT_SET:
+                print(f'Parameter not set: {name}', file=err)
+                status = EXIT_FAILED
+                continue
+            print(format_describe(descriptor), file=out)
+        return status
+    names = client.list()
+    print(dump_yaml(client.remote_node, names, client.get(names)), end='', file=out)
+    return EXIT_OK
+
+
+def main(argv=None):
+    """Entry point of ``param`` (see the module doc)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.timeout > 0 or not math.isfinite(args.timeout):
+        parser.error(f'--timeout {args.timeout} is not allowed: use a positive number of seconds')
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = rclpy.create_node(f'param_tool_{os.getpid()}', start_parameter_services=False)
+        client = ParamClient(node, args.node_name, args.timeout)
+        return run(args, client)
+    except ParamToolError as exc:
+        print(f'param: {exc}', file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,233 @@
+"""Driver swap: the unchanged controller node against an actuator emulator process (real time).
+
+The emulator stands in for a real cylinder driver as docs/driver.md describes it: it subscribes
+to ``actuator/valve_command`` (effort[0] in V), integrates a second-order position actuator
+
+    tau dv/dt = velocity_gain u - v,    dx/dt = v
+
+on the wall clock, and publishes ``actuator/state`` (name ``piston``, position m, velocity m/s,
+effort N) stamped with the measurement time at 1 kHz. No plant node runs, so the episode is a
+window of wall time started with ``load_profile/start_episode``. Its ``~/mute`` service
+(std_srvs/SetBool) stops the feedback to exercise the controller's watchdog.
+
+Gains and bound: velocity_gain 5 mm/s per V and tau 20 ms are a small valve-cylinder (the
+project's plant at 10 V moves about 47 mm/s unloaded). KI=30 1/m, KP=1 s/m, KU=0.2 V track the
+scaled-down dig cycle below with a peak error of 0.4 mm offline with one period of delay and
+0.6 mm with ten; the real-time bound of 3 mm leaves room for scheduling jitter on a loaded
+2-core machine while still failing a controller that does not track (the reference moves 50 mm).
+"""
+import math
+import signal
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from ehas_pso_tuner import testing
+from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient
+
+GAINS = (30.0, 1.0, 0.2)
+TRACKING_BOUND = 3e-3
+START_POSITION = 0.05
+
+EMULATOR = textwrap.dedent('''
+    import math
+    import time
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import SetBool
+
+    VELOCITY_GAIN = 0.005   # m/s per V
+    TIME_CONSTANT = 0.02    # s
+    START = %r              # m
+    COMMAND_TIMEOUT = 0.1   # s: a driver holds the valve closed without commands
+
+
+    class Emulator(Node):
+        def __init__(self):
+            super().__init__('actuator_emulator')
+            self.position, self.velocity, self.command = START, 0.0, 0.0
+            self.last_command = time.monotonic()
+            self.muted = False
+            self.last = time.monotonic()
+            self.state = self.create_publisher(
+                JointState, 'actuator/state', QoSProfile(depth=10,
+                reliability=ReliabilityPolicy.RELIABLE))
+            self.create_subscription(JointState, 'actuator/valve_command', self.on_command,
+                                     QoSProfile(depth=1,
+                                                reliability=ReliabilityPolicy.BEST_EFFORT))
+            self.create_service(SetBool, '~/mute', self.on_mute)
+            self.msg = JointState(name=['piston'], position=[START], velocity=[0.0],
+                                  effort=[0.0])
+            self.create_timer(0.001, self.tick)
+
+        def on_command(self, msg):
+            if msg.effort and math.isfinite(msg.effort[0]):
+                self.command = msg.effort[0]
+                self.last_command = time.monotonic()
+
+        def on_mute(self, request, response):
+            self.muted = request.data
+            response.success = True
+            return response
+
+        def tick(self):
+            now = time.monotonic()
+            dt, self.last = min(now - self.last, 0.01), now
+            command = self.command if now - self.last_command < COMMAND_TIMEOUT else 0.0
+            # Exact zero-order-hold step of the first-order velocity lag.
+            decay = math.exp(-dt / TIME_CONSTANT)
+            target = VELOCITY_GAIN * command
+            self.position += target * dt + (self.velocity - target) * TIME_CONSTANT * (1 - decay)
+            self.velocity = target + (self.velocity - target) * decay
+            if self.muted:
+                return
+            self.msg.header.stamp = self.get_clock().now().to_msg()
+            self.msg.position[0] = self.position
+            self.msg.velocity[0] = self.velocity
+            self.state.publish(self.msg)
+
+
+    rclpy.init()
+    node = Emulator()
+    try:
+        rclpy.spin(node)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+''' % START_POSITION)
+
+# A dig cycle scaled to the test's window: 50 mm out in 2.5 s, starting after 0.5 s.
+SCENARIO = dict(time_mode='realtime', retracted_position=START_POSITION, extended_position=0.10,
+                extend_start_time=0.5, extend_end_time=3.0, peak_load=0.0)
+
+
+@pytest.fixture(scope='module')
+def driver_graph(ros_env, ros_node, tmp_path_factory):
+    """Controller + load profile (real time) + emulator in namespace /rig."""
+    folder = tmp_path_factory.mktemp('driver')
+    script = folder / 'emulator.py'
+    script.write_text(EMULATOR)
+    procs = [testing.start_process([sys.executable, str(script), '--ros-args', '-r',
+                                    '__ns:=/rig'], folder / 'emulator.log', env=ros_env,
+                                   description='actuator emulator')]
+    procs.append(testing.start_node(
+        'ehas_fuzzy_controller.controller_node', namespace='rig', env=ros_env,
+        log_path=folder / 'controller.log',
+        params=dict(time_mode='realtime', error_gain=GAINS[0], error_rate_gain=GAINS[1],
+                    output_gain=GAINS[2], feedback_timeout=0.05)))
+    procs.append(testing.start_node('ehas_load_profile.load_profile_node', namespace='rig',
+                                    env=ros_env, log_path=folder / 'load_profile.log',
+                                    params=SCENARIO))
+    client = GraphClient(ros_node, 'rig', timeout=20.0, with_plant=False)
+    try:
+        client.wait_for_graph(timeout=30.0)
+        yield client, procs
+    finally:
+        client.close()
+        for proc in reversed(procs):
+            proc.stop(timeout=5.0)
+
+
+def test_controller_tracks_emulated_actuator(driver_graph):
+    client, procs = driver_graph
+    assert client.mode == 'realtime'
+    episode = client.run_episode(duration=4.0, timeout=30.0,
+                                 limits=EpisodeLimits(error_limit=0.02))
+    assert episode.ok, episode.reason
+    error = episode.reference - episode.position
+    assert np.all(np.isfinite(error))
+    # The reference really moved, and the actuator followed it within the bound.
+    assert episode.reference.max() - episode.reference.min() > 0.045
+    assert np.max(np.abs(error)) < TRACKING_BOUND, np.max(np.abs(error))
+    assert 0.0 < episode.itae < 0.01
+    assert np.nanmax(np.abs(episode.command)) > 1.0
+    assert all(p.is_running() for p in procs)
+
+
+def test_tracking_abort_rolls_gains_back(driver_graph):
+    client, _ = driver_graph
+    client.set_gains(*GAINS)
+    guard = GainRollback(client)
+    assert guard.last_good == GAINS
+    # KU = 0 never moves the valve: the error reaches 5 mm during the extension and aborts.
+    bad = (GAINS[0], GAINS[1], 0.0)
+    started = time.monotonic()
+    episode = guard.evaluate(bad, duration=4.0, timeout=30.0,
+                             limits=EpisodeLimits(error_limit=0.005))
+    assert episode.status == 'error_limit' and math.isinf(episode.itae)
+    assert time.monotonic() - started < 4.0
+    assert client.get_gains() == GAINS and guard.last_good == GAINS
+
+
+def test_watchdog_zero_volts_then_resumes(driver_graph):
+    client, procs = driver_graph
+    node = client.node
+    commands = []
+    sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
+                                   lambda msg: commands.append((time.monotonic(), msg.effort[0])),
+                                   10)
+    mute = node.create_client(SetBool, '/rig/actuator_emulator/mute')
+    try:
+        client.reset()
+        client._trigger('load_profile/start_episode')
+        testing.wait_until(lambda: mute.service_is_ready(), 10.0, 'the emulator mute service')
+
+        def spin_for(seconds):
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                client.executor.spin_once(timeout_sec=0.01)
+
+        spin_for(1.5)
+        assert any(abs(u) > 0.1 for _, u in commands), 'the controller never moved the valve'
+        future = mute.call_async(SetBool.Request(data=True))
+        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
+        muted_at = time.monotonic()
+        spin_for(0.5)
+        # feedback_timeout is 50 ms; allow scheduling delay, then every command must be 0 V.
+        late = [u for t, u in commands if t > muted_at + 0.2]
+        assert late and all(u == 0.0 for u in late)
+        assert 'no feedback on actuator/state' in procs[1].read_log()
+        future = mute.call_async(SetBool.Request(data=False))
+        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
+        resumed_at = time.monotonic()
+        spin_for(1.0)
+        assert any(abs(u) > 0.0 for t, u in commands if t > resumed_at + 0.2)
+        assert 'control resumed' in procs[1].read_log()
+    finally:
+        node.destroy_subscription(sub)
+        node.destroy_client(mute)
+
+
+def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):
+    client, procs = driver_graph
+    controller = procs[1]
+    node = client.node
+    commands = []
+    sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
+                                   lambda msg: commands.append(msg.effort[0]), 10)
+    try:
+        client.reset()
+        client._trigger('load_profile/start_episode')
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            client.executor.spin_once(timeout_sec=0.01)
+        assert any(abs(u) > 0.1 for u in commands)
+        controller.send_signal(signal.SIGINT)
+        controller.popen.wait(10.0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            client.executor.spin_once(timeout_sec=0.01)
+        assert controller.popen.returncode == 0, controller.read_log()
+        assert commands[-1] == 0.0
+        assert 'shutdown: 0 V published' in controller.read_log()
+    finally:
+        node.destroy_subscription(sub)

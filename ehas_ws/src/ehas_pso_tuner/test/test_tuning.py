@@ -1,0 +1,219 @@
+"""Tuning run: settings validation, checkpoint/resume, outputs, progress bar."""
+import io
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+import yaml
+
+from ehas_pso_tuner import tuning
+from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.tuning import (ProgressBar, ProgressInfo, TuningSettings, atomic_write_text,
+                                   make_batch_evaluator, run_tuning, write_outputs)
+
+OPTIMUM = np.array([1500.0, 40.0, 0.02])
+BOX = dict(error_gain_bounds=(100.0, 10000.0), error_rate_gain_bounds=(1.0, 1000.0),
+           output_gain_bounds=(1e-3, 0.1), initial_gains=(1000.0, 100.0, 0.01))
+
+
+def small_settings(**changes):
+    values = dict(BOX, n_particles=6, n_iterations=12, seed=5)
+    values.update(changes)
+    return TuningSettings(**values)
+
+
+class QuadraticEvaluator:
+    """Analytic stand-in for the episodes: minimum 0 at OPTIMUM (log coordinates)."""
+
+    def __init__(self, fail_at_call=None):
+        self.calls = []
+        self.fail_at_call = fail_at_call
+
+    def evaluate(self, particles):
+        if self.fail_at_call is not None and len(self.calls) + 1 == self.fail_at_call:
+            raise KeyboardInterrupt
+        self.calls.append(np.array(particles))
+        values = np.sum(np.log(particles / OPTIMUM) ** 2, axis=1)
+        # Some failed episodes, as the real evaluator produces.
+        return np.where(particles[:, 0] > 8000.0, math.inf, values)
+
+
+def test_interrupted_run_resumes_without_losing_or_repeating_an_iteration(tmp_path):
+    settings = small_settings()
+    uninterrupted = QuadraticEvaluator()
+    expected = run_tuning(settings, uninterrupted, checkpoint_path=tmp_path / 'a.json')
+
+    checkpoint = tmp_path / 'b.json'
+    first = QuadraticEvaluator(fail_at_call=6)
+    with pytest.raises(KeyboardInterrupt):
+        run_tuning(settings, first, checkpoint_path=checkpoint)
+    saved = json.loads(checkpoint.read_text())
+    assert saved['optimizer']['iteration'] == 5
+    second = QuadraticEvaluator()
+    resumed = run_tuning(settings, second, checkpoint_path=checkpoint)
+
+    assert resumed.resumed_at == 5
+    assert len(first.calls) + len(second.calls) == settings.n_iterations
+    for got, want in zip(first.calls + second.calls, uninterrupted.calls):
+        np.testing.assert_array_equal(got, want)
+    assert resumed.history == expected.history
+    assert resumed.best_gains == expected.best_gains
+    assert resumed.best_fitness == expected.best_fitness
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith('.tmp')]
+
+
+def test_finished_checkpoint_returns_without_evaluating(tmp_path):
+    settings = small_settings()
+    done = run_tuning(settings, QuadraticEvaluator(), checkpoint_path=tmp_path / 'c.json')
+    again = QuadraticEvaluator()
+    result = run_tuning(settings, again, checkpoint_path=tmp_path / 'c.json')
+    assert again.calls == [] and result.history == done.history and result.resumed_at == 12
+
+
+def test_checkpoint_of_other_settings_is_refused(tmp_path):
+    checkpoint = tmp_path / 'd.json'
+    run_tuning(small_settings(n_iterations=3), QuadraticEvaluator(), checkpoint_path=checkpoint)
+    with pytest.raises(TunerError, match=r'written with seed=5.*now 6'):
+        run_tuning(small_settings(n_iterations=3, seed=6), QuadraticEvaluator(),
+                   checkpoint_path=checkpoint)
+    # Where the outputs go does not change the run, so it may change on resume.
+    run_tuning(small_settings(n_iterations=3, output_dir=str(tmp_path / 'elsewhere')),
+               QuadraticEvaluator(), checkpoint_path=checkpoint)
+    checkpoint.write_text('{"format": "something else"}')
+    with pytest.raises(TunerError, match='is not a ehas_pso_tuner.checkpoint'):
+        run_tuning(small_settings(n_iterations=3), QuadraticEvaluator(),
+                   checkpoint_path=checkpoint)
+
+
+def test_run_converges_and_is_never_worse_than_the_initial_gains():
+    settings = small_settings(n_particles=10, n_iterations=120)
+    evaluator = QuadraticEvaluator()
+    result = run_tuning(settings, evaluator)
+    np.testing.assert_array_equal(evaluator.calls[0][0], settings.initial_gains)
+    initial_fitness = np.sum(np.log(np.array(settings.initial_gains) / OPTIMUM) ** 2)
+    assert result.best_fitness <= initial_fitness
+    np.testing.assert_allclose(result.best_gains, OPTIMUM, rtol=1e-2)
+    assert result.evaluations == 1200 and len(result.best_fitness_per_iteration) == 120
+    assert all(a >= b for a, b in zip(result.best_fitness_per_iteration,
+                                      result.best_fitness_per_iteration[1:]))
+
+
+def test_outputs_results_and_controller_parameter_file(tmp_path):
+    from rclpy.parameter import parameter_dict_from_yaml_file
+
+    settings = small_settings(output_dir=str(tmp_path / 'out'))
+    result = run_tuning(settings, QuadraticEvaluator())
+    paths = write_outputs(result)
+    document = yaml.safe_load(paths['results'].read_text())
+    assert document['best_gains'] == dict(zip(tuning.GAIN_NAMES, result.best_gains))
+    assert document['best_fitness'] == result.best_fitness
+    assert document['best_fitness_per_iteration'] == result.best_fitness_per_iteration
+    assert document['seed'] == 5
+    assert TuningSettings.from_dict(document['settings']) == settings
+    assert {'python', 'numpy', 'scipy', 'numba', 'ehas_pso_tuner'} <= set(document['software'])
+    # The parameter file is what `--params-file` reads; rclpy's own parser must accept it.
+    parameters = parameter_dict_from_yaml_file(str(paths['parameters']),
+                                               target_nodes=['fuzzy_controller'])
+    values = {name: parameters[name].value.double_value for name in tuning.GAIN_NAMES}
+    assert values == dict(zip(tuning.GAIN_NAMES, result.best_gains))
+
+
+def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):
+    settings = small_settings(leakage_openings=(8e-5, 235e-5), aggregate='worst')
+    settings.to_yaml(tmp_path / 's.yaml')
+    assert TuningSettings.from_yaml(tmp_path / 's.yaml') == settings
+    ros_form = {'tuner_node': {'ros__parameters': dict(BOX, seed=3, control_period='1e-3',
+                                                       duration=5)}}
+    for key in ('error_gain_bounds', 'error_rate_gain_bounds', 'output_gain_bounds',
+                'initial_gains'):
+        ros_form['tuner_node']['ros__parameters'][key] = list(BOX[key])
+    (tmp_path / 'r.yaml').write_text(yaml.safe_dump(ros_form))
+    loaded = TuningSettings.from_yaml(tmp_path / 'r.yaml')
+    assert loaded.seed == 3 and loaded.control_period == 1e-3 and loaded.duration == 5.0
+    (tmp_path / 'u.yaml').write_text('n_particle: 3\n')
+    with pytest.raises(TunerError, match=r"u.yaml'.*setting 'n_particle' is not allowed"):
+        TuningSettings.from_yaml(tmp_path / 'u.yaml')
+    with pytest.raises(TunerError, match='cannot be read'):
+        TuningSettings.from_yaml(tmp_path / 'missing.yaml')
+
+
+@pytest.mark.parametrize('changes, match', [
+    (dict(n_particles=0), '^n_particles=0'),
+    (dict(algorithm='de'), '^algorithm='),
+    (dict(error_gain_bounds=(10.0, 1.0)), '^error_gain_bounds='),
+    (dict(error_rate_gain_bounds=(0.0, 1.0), initial_gains=(1000.0, 0.5, 0.01)),
+     "^error_rate_gain_bounds=.*space='log'"),
+    (dict(output_gain_bounds=(1e-3,)), r'^output_gain_bounds='),
+    (dict(initial_gains=(1e6, 100.0, 0.01)), r'^initial_gains\[0\]=1000000.0.*error_gain_bounds'),
+    (dict(include_initial_gains='yes'), '^include_initial_gains='),
+    (dict(seed=-3), '^seed='),
+    (dict(leakage_openings=(0.0,)), r'^leakage_openings\[0\]='),
+    (dict(scenario='no_such_file.csv'), "^scenario='no_such_file.csv'"),
+    (dict(duration=0.0), '^duration='),
+    (dict(control_period=1.0), '^control_period='),
+    (dict(n_substeps=0), '^n_substeps='),
+    (dict(rule_table='mirror'), '^rule_table='),
+    (dict(output_limit=-1.0), '^output_limit='),
+    (dict(error_limit=0.0), '^error_limit='),
+    (dict(evaluator='cluster'), '^evaluator='),
+    (dict(output_dir=''), '^output_dir='),
+    (dict(record_episodes='best'), '^record_episodes='),
+])
+def test_bad_settings_are_refused_naming_the_setting(changes, match):
+    with pytest.raises(TunerError, match=match):
+        small_settings(**changes)
+
+
+def test_initial_gains_outside_the_box_allowed_when_not_included():
+    settings = small_settings(initial_gains=(1e6, 100.0, 0.01), include_initial_gains=False)
+    evaluator = QuadraticEvaluator()
+    run_tuning(settings.replace(n_iterations=1), evaluator)
+    assert evaluator.calls[0][0, 0] <= 10000.0
+
+
+def test_progress_bar_lines():
+    stream = io.StringIO()
+    bar = ProgressBar(stream, width=10)
+    for iteration in range(1, 21):
+        bar(ProgressInfo(iteration=iteration, total=20, best_fitness=1.0 / iteration,
+                         best_gains=(1000.0, 100.0, 0.01), iteration_best_fitness=1.0,
+                         n_infinite=2, elapsed_s=iteration * 1.5, eta_s=(20 - iteration) * 1.5))
+    lines = stream.getvalue().splitlines()
+    # Not a terminal: the first iteration, then one line per tenth of the run.
+    assert len(lines) == 11
+    assert lines[0].startswith('[----------] 1/20 best 1 KI=1000 KP=100 KU=0.01 inf=2')
+    assert lines[1].startswith('[#---------] 2/20 best 0.5 ')
+    assert lines[-1].endswith('elapsed 00:30 ETA 00:00') and lines[-1].startswith('[##########]')
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    terminal = Terminal()
+    ProgressBar(terminal)(ProgressInfo(1, 2, math.inf, None, math.inf, 25, 0.5, 0.5))
+    assert terminal.getvalue().startswith('\r[') and 'best inf' in terminal.getvalue()
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
+    target = tmp_path / 'file.txt'
+    atomic_write_text(target, 'old')
+
+    def failing_replace(source, destination):
+        raise OSError('disk full')
+
+    monkeypatch.setattr(os, 'replace', failing_replace)
+    with pytest.raises(OSError):
+        atomic_write_text(target, 'new')
+    assert target.read_text() == 'old'
+    assert [p.name for p in tmp_path.iterdir()] == ['file.txt']
+
+
+def test_batch_evaluator_from_settings_runs_real_episodes():
+    settings = small_settings(n_particles=4, n_iterations=2, duration=1.0,
+                              leakage_openings=(8e-5, 235e-5))
+    evaluator = make_batch_evaluator(settings)
+    result = run_tuning(settings, evaluator)
+    assert evaluator.last_itae.shape == (4, 2)
+    assert math.isfinite(result.best_fitness)
