@@ -9,8 +9,10 @@ import json
 import sys
 
 FIGURES = {
+    'bag': 'ehas_pso_tuner.bag.bench:bag_figures',
     'pso_paper_scale_s': 'ehas_pso_tuner.bench:pso_paper_scale',
     'flc_eval_ns': 'ehas_fuzzy_controller.bench:flc_eval_figures',
+    'episode_batch_s': 'ehas_pso_tuner.episode:benchmark',
 }
 
 

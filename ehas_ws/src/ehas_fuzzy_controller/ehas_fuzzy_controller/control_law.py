@@ -82,7 +82,7 @@ class FuzzyPIGains:
             object.__setattr__(self, name, number)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def fuzzy_pi_step(error, previous_error, previous_command, error_gain, error_rate_gain,
                   output_gain, output_limit, control_period, rules):
     """One period of the incremental fuzzy PI law (numba; callable from other numba code).
@@ -120,7 +120,7 @@ def fuzzy_pi_step(error, previous_error, previous_command, error_gain, error_rat
     return command
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def fuzzy_pi_step_batch(errors, previous_errors, previous_commands, error_gains,
                         error_rate_gains, output_gains, output_limits, control_periods,
                         rules, out):

@@ -17,7 +17,7 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -155,9 +155,10 @@ class FuzzyControllerNode(Node):
         self._references = StampBuffer()
         self._last_state_wall = -HOT_WINDOW
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Transient local: samples the load profile sent before this reader matched still arrive.
         lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
                                reliability=ReliabilityPolicy.RELIABLE,
-                               history=HistoryPolicy.KEEP_LAST)
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         state_sub = self.create_subscription(JointState, 'actuator/state', self._on_state_sim,
                                              reliable)
         reference_sub = self.create_subscription(JointState, 'scenario/reference',

@@ -15,6 +15,8 @@ at least one rule always fires, so this only happens with tables that have gaps 
 ``evaluate_reference`` is the 49-rule brute force on the 101-point grid; ``evaluate`` is the fast
 kernel used by the controller: at most four rules fire, and the clipped-triangle sums on the grid
 are read from prefix tables instead of being summed point by point (see docs/controller.md).
+The kernels use numba's numpy error model: their divisors are non-zero constants, and a raise
+check per division would only cost time in the control loop.
 """
 import math
 
@@ -111,7 +113,7 @@ def validate_rules(rules):
     return np.ascontiguousarray(table, dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def triangular_membership(x, a, b, c):
     """MATLAB ``trimf``: membership grade of ``x`` in the triangle ``[a b c]``.
 
@@ -137,7 +139,7 @@ def triangular_membership(x, a, b, c):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _fill_memberships(x, out):
     for n in range(x.shape[0]):
         for k in range(N_TERMS):
@@ -254,7 +256,7 @@ def _shape_tables():
 _OVERLAP_SHAPE = N_TERMS
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _clipped_sums(shape, level):
     """Sum and first moment over the output grid of min(level, shape), 0 < level."""
     apex = _SHAPE_APEX[shape]
@@ -275,7 +277,7 @@ def _clipped_sums(shape, level):
     return area, moment
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _fuzzify(x):
     """Lower active term index and the grades of it and the next term, x in [-1, 1]."""
     lower = min(int((x + 1.0) * 3.0), N_TERMS - 2)
@@ -290,12 +292,12 @@ def _fuzzify(x):
     return lower, grade_lower, grade_upper
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _fired_term(term, strength):
     return term if (term != NO_RULE and strength > 0.0) else NO_RULE
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def evaluate(error_input, error_rate_input, rules):
     """Fast Mamdani inference (numba): equals ``evaluate_reference`` to <= 1e-12.
 
@@ -363,7 +365,7 @@ def evaluate(error_input, error_rate_input, rules):
     return moment / area
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def evaluate_batch(error_input, error_rate_input, rules, out):
     """``evaluate`` over 1-D arrays (numba), writing into ``out``.
 

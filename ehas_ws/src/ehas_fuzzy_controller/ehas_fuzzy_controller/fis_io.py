@@ -46,9 +46,9 @@ _RULE = re.compile(r'^(-?\d+)\s+(-?\d+)\s*,\s*(-?\d+)\s*\(\s*([^)]*?)\s*\)\s*:\s
 _NAME = re.compile(r"^[^'\n]+$")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FisModel:
-    """What a .fis file defines for this controller.
+    """What a .fis file defines for this controller (compare ``rules`` with numpy, not ``==``).
 
     Attributes
     ----------

@@ -144,8 +144,8 @@ def test_batch_rejects_bad_arguments():
         batch.step(0.1, [0.0, np.inf])
 
 
-@njit(cache=True)
-def _closed_form_loop(errors, rules, out):
+@njit(cache=False)
+def _numba_caller_loop(errors, rules, out):
     # A caller inside numba, as the batch episode is.
     command = 0.0
     previous = errors[0]
@@ -159,7 +159,7 @@ def _closed_form_loop(errors, rules, out):
 def test_kernel_is_callable_from_numba_and_matches_the_wrapper():
     errors = 0.01 * np.cos(np.arange(500) * 0.01)
     out = np.empty(500)
-    _closed_form_loop(errors, fis.validate_rules(fis.LITERAL_RULES), out)
+    _numba_caller_loop(errors, fis.validate_rules(fis.LITERAL_RULES), out)
     controller = cl.FuzzyPIController(GAINS)
     assert np.array_equal(out, [controller.step(e, 0.0) for e in errors])
 
@@ -213,10 +213,13 @@ def test_equivalent_pi_gains_from_the_origin_slope():
     assert u1 - u0 == pytest.approx(linear, rel=1e-4)
     # Error growing (same signs): rule (PS, PS) -> PS makes dU = slope * max(E, dE), so only the
     # larger of the two PI terms acts, not their sum.
-    u2 = controller.step(1.5e-7, 0.0)
-    proportional = equivalent.proportional_gain * 0.5e-7
-    integral = equivalent.integral_gain * 1e-3 * 1.5e-7
+    # Choose the growth that makes both terms equal: Kp (e2 - e1) = Ki T e2.
+    ratio = equivalent.integral_gain * 1e-3 / equivalent.proportional_gain
+    e2 = e1 / (1.0 - ratio)
+    u2 = controller.step(e2, 0.0)
+    proportional = equivalent.proportional_gain * (e2 - e1)
+    integral = equivalent.integral_gain * 1e-3 * e2
     assert u2 - u1 == pytest.approx(max(proportional, integral), rel=1e-4)
-    assert u2 - u1 < 0.8 * (proportional + integral)
+    assert u2 - u1 < 0.6 * (proportional + integral)
     with pytest.raises(FuzzyControllerError, match='step'):
         cl.surface_slopes_at_origin(step=0.5)

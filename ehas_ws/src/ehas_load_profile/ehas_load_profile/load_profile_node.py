@@ -129,8 +129,9 @@ class LoadProfileNode(Node):
         self.lookahead_steps = self.get_parameter('lookahead_steps').value
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        depth = 2 * self.lookahead_steps
-        reliable = QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+        # Transient local: a reader matched after a burst was sent still receives the window.
+        reliable = QoSProfile(depth=2 * self.lookahead_steps, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
                                                           reliable)
         self._load_publisher = self.create_publisher(WrenchStamped, 'scenario/load', reliable)

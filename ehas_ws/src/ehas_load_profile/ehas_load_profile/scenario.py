@@ -254,7 +254,8 @@ def _validate_profile(time, load, reference, stroke_length, row_label):
         columns['reference'] = reference
     for name, values in columns.items():
         if values.ndim != 1:
-            raise ScenarioError(f'{name} has shape {values.shape}; allowed: one value per row (1-D)')
+            raise ScenarioError(
+                f'{name} has shape {values.shape}; allowed: one value per row (1-D)')
     lengths = {name: values.size for name, values in columns.items()}
     if len(set(lengths.values())) != 1:
         raise ScenarioError(f'columns have different lengths {lengths}; allowed: equal lengths')
@@ -278,8 +279,8 @@ def _validate_profile(time, load, reference, stroke_length, row_label):
         bad = np.flatnonzero((reference < 0.0) | (reference > stroke_length))
         if bad.size:
             raise ScenarioError(
-                f'{row_label(bad[0])}: reference = {float(reference[bad[0]])!r} m is outside the stroke; '
-                f'allowed: [0, {stroke_length!r}] m')
+                f'{row_label(bad[0])}: reference = {float(reference[bad[0]])!r} m is outside '
+                f'the stroke; allowed: [0, {stroke_length!r}] m')
 
 
 def _read_only(values):
@@ -390,10 +391,8 @@ class FileScenario:
                 f'scenario file {path!r} has extension {extension!r}; allowed: {FILE_EXTENSIONS}')
         try:
             with open(path, newline='', encoding='utf-8') as stream:
-                if extension == '.csv':
-                    columns, row_label = _parse_csv(stream, path)
-                else:
-                    columns, row_label = _parse_yaml(stream, path), (lambda i: f'{path}: row {i + 1}')
+                parse = _parse_csv if extension == '.csv' else _parse_yaml
+                columns, row_label = parse(stream, path)
         except OSError as exc:
             raise ScenarioError(f'scenario file {path!r} cannot be read: {exc.strerror}') from exc
         time = np.asarray(columns['time'], dtype=np.float64)
@@ -524,7 +523,7 @@ def _parse_csv(stream, path):
 
 
 def _parse_yaml(stream, path):
-    """Return the columns of a YAML scenario file as lists of floats."""
+    """Return ``(columns, row_label)``: the columns as lists of floats, rows named by index."""
     try:
         document = yaml.safe_load(stream)
     except yaml.YAMLError as exc:
@@ -546,7 +545,11 @@ def _parse_yaml(stream, path):
                 raise ScenarioError(f'{path}: row {i + 1}: {name} = {value!r} is not a number')
             parsed.append(_parse_number(value, f'{path}: row {i + 1}', name))
         columns[str(name)] = parsed
-    return columns
+
+    def row_label(i):
+        return f'{path}: row {i + 1}'
+
+    return columns, row_label
 def sample(scenario, control_period, duration=None):
     """Sample a scenario on the control grid ``t_k = k * control_period``, k = 0..N-1.
 

@@ -200,9 +200,11 @@ class PlantNode(Node):
             'control_period': self.settings.control_period,
             'duration': self.settings.episode_duration if episode is None else episode.duration,
             'reason': reason})))
-        log = self.get_logger().warning if status == 'aborted' else self.get_logger().info
-        log(f'episode {self.episode_number} {status}: {steps} steps'
-            + (f' ({reason})' if reason else ''))
+        text = f'episode {self.episode_number} {status}: {steps} steps'
+        if status == 'aborted':
+            self.get_logger().warning(f'{text} ({reason})')
+        else:
+            self.get_logger().info(text)
 
     def _publish_state(self, stamp_ns, step, command, load):
         state = self.state
@@ -233,13 +235,18 @@ class PlantNode(Node):
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self._clock_msg = ClockMsg()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Transient local: samples the load profile sent before this reader matched still arrive.
         lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
-                               reliability=ReliabilityPolicy.RELIABLE)
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         command_sub = self.create_subscription(JointState, 'actuator/valve_command',
                                                self._on_command_sim, reliable)
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
                                             lookahead)
         self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
+        self._peers = ((self._state_publisher.get_subscription_count, 'a subscriber of actuator/state'),
+                       (command_sub.get_publisher_count, 'a publisher of actuator/valve_command'),
+                       (load_sub.get_publisher_count, 'a publisher of scenario/load'))
         self.create_timer(0.1, self._check_lockstep_timeout, clock=self._steady)
         self._publish_clock(0)
 
@@ -278,6 +285,12 @@ class PlantNode(Node):
             if self.episode is None or self.episode.step != 0:
                 response.success = False
                 response.message = 'no episode is ready; call reset first'
+                return response
+            # A reliable volatile sample sent before its reader is matched is lost.
+            absent = [what for count, what in self._peers if count() == 0]
+            if absent:
+                response.success = False
+                response.message = f'lockstep peers not connected yet: no {", no ".join(absent)}'
                 return response
             self.running = True
             self._progress_wall = time.monotonic()

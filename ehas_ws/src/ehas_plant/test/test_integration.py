@@ -98,8 +98,10 @@ def test_plant_time_state_and_outputs():
     assert list(out) == list(model.OUTPUT_NAMES)
     assert out['hydraulic_force'] == pytest.approx(
         plant.params.piston_area * out['load_pressure'], rel=1e-15)
-    assert out['port1_flow'] == pytest.approx(plant.params.piston_area * plant.state[model.VELOCITY],
-                                              rel=1e-6)
+    # Settled chamber pressures: the port flow feeds the piston and the cross-port leakage.
+    assert out['port1_flow'] == pytest.approx(
+        plant.params.piston_area * plant.state[model.VELOCITY] + out['cross_port_leakage_flow'],
+        rel=1e-6)
     assert 0.0 < out['internal_leakage_flow'] == pytest.approx(out['return_flow'], rel=1e-6)
 
 

@@ -24,6 +24,9 @@ STATUS_TOPIC = 'episode/status'
 DIAGNOSTIC_NAMES = ('chamber1_pressure', 'chamber2_pressure', 'load_pressure',
                     'internal_leakage_flow', 'friction_force', 'spool_position')
 _NS_PER_S = 1_000_000_000
+#: Reversals at the ends of a chattering interval with less than this fraction of the interval's
+#: median swing are the moving average's echo of the burst, not chattering.
+EDGE_SWING_FRACTION = 0.25
 
 
 class AnalysisError(TunerError):
@@ -218,8 +221,13 @@ class ChatteringSettings:
     Attributes
     ----------
     min_amplitude : float or None
-        Smallest swing between two turning points that counts as a reversal (signal units; V for
-        the command, m for the error). None: 1 % of the signal's peak-to-peak range.
+        Smallest swing between two turning points of the detrended signal that counts as a
+        reversal (signal units; V for the command, m for the error). None: 1 % of the signal's
+        peak-to-peak range.
+    trend_window : float
+        Length of the centred moving average subtracted first (s): slower motion (the duty
+        cycle) is removed, so chattering riding on a fast ramp still reverses. Chattering slower
+        than about ``1 / trend_window`` is treated as motion.
     min_rate : float
         Reversals per second (in the sliding window) from which the signal chatters (1/s).
     window : float
@@ -231,6 +239,7 @@ class ChatteringSettings:
     """
 
     min_amplitude: float = None
+    trend_window: float = 0.1
     min_rate: float = 10.0
     window: float = 0.2
     merge_gap: float = 0.2
@@ -242,7 +251,7 @@ class ChatteringSettings:
                 and math.isfinite(self.min_amplitude)):
             raise AnalysisError(f'min_amplitude {self.min_amplitude!r} is not allowed; use a '
                                 'positive finite amplitude or None (1 % of peak-to-peak)')
-        for name in ('min_rate', 'window', 'merge_gap', 'min_duration'):
+        for name in ('trend_window', 'min_rate', 'window', 'merge_gap', 'min_duration'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and math.isfinite(value) and value > 0):
@@ -318,14 +327,32 @@ def turning_points(signal, min_amplitude):
     return np.asarray(points, dtype=np.int64)
 
 
+def moving_average(time, signal, window):
+    """Centred moving average over ``window`` seconds (sample count from the median step).
+
+    The ends are padded with the edge values, so the average stays defined there.
+    """
+    t = _time(time)
+    x = _series('signal', signal, t.size)
+    if t.size < 2:
+        return x.copy()
+    half = int(round(window / float(np.median(np.diff(t))) / 2))
+    if half < 1:
+        return x.copy()
+    padded = np.pad(x, half, mode='edge')
+    sums = np.cumsum(np.insert(padded, 0, 0.0))
+    return (sums[2 * half + 1:] - sums[:-2 * half - 1]) / (2 * half + 1)
+
+
 def chattering(time, signal, settings=ChatteringSettings()):
     """Detect the time intervals where ``signal`` chatters.
 
-    Metric: the turning points of the signal with hysteresis ``min_amplitude`` are its
-    reversals; a reversal is chattering if the reversal rate in the window of length ``window``
+    Metric: the signal minus its centred moving average over ``trend_window`` is the chatter
+    candidate; its turning points with hysteresis ``min_amplitude`` are the reversals; a reversal is chattering if the reversal rate in the window of length ``window``
     centred on it is at least ``min_rate``. Consecutive chattering reversals less than
-    ``merge_gap`` apart form one interval from the first to the last reversal; intervals shorter
-    than ``min_duration`` are dropped. A smooth trajectory reverses a few times per cycle (well
+    ``merge_gap`` apart form one interval from the first to the last reversal whose swing is at
+    least ``EDGE_SWING_FRACTION`` of the interval's median swing; intervals shorter than
+    ``min_duration`` are dropped. A smooth trajectory reverses a few times per cycle (well
     below ``min_rate``); a chattering valve command reverses every few control periods.
 
     Parameters
@@ -347,7 +374,8 @@ def chattering(time, signal, settings=ChatteringSettings()):
         amplitude = 0.01 * float(np.ptp(x))
         if amplitude == 0.0:
             return ChatteringReport((), np.empty(0), 0.0)
-    points = turning_points(x, amplitude)
+    residual = x - moving_average(t, x, settings.trend_window)
+    points = turning_points(residual, amplitude)
     times = t[points]
     if times.size == 0:
         return ChatteringReport((), times, amplitude)
@@ -355,7 +383,7 @@ def chattering(time, signal, settings=ChatteringSettings()):
     counts = (np.searchsorted(times, times + half, side='right')
               - np.searchsorted(times, times - half, side='left'))
     chattering_reversal = counts / settings.window >= settings.min_rate
-    swings = np.abs(np.diff(x[points], prepend=x[0]))
+    swings = np.abs(np.diff(residual[points], prepend=residual[0]))
     intervals = []
     group = []
     for index in np.flatnonzero(chattering_reversal):
@@ -367,7 +395,11 @@ def chattering(time, signal, settings=ChatteringSettings()):
         intervals.append(group)
     result = []
     for group in intervals:
-        start, end = float(times[group[0]]), float(times[group[-1]])
+        group = np.asarray(group)
+        # The moving average smears a burst by trend_window / 2 on each side into a weak echo
+        # (under 10 % of its swing for bursts faster than 1 / trend_window): trim it.
+        strong = group[swings[group] >= EDGE_SWING_FRACTION * np.median(swings[group])]
+        start, end = float(times[strong[0]]), float(times[strong[-1]])
         if end - start < settings.min_duration:
             continue
         inside = (times >= start) & (times <= end)
@@ -510,12 +542,10 @@ def _joint_value(message, field_name, joint=None):
     return values[index] if len(values) > index else math.nan
 
 
-def _episode_window(reader, topic, episode):
-    """``(start_ns, end_ns, settings)`` of an episode from ``episode/status``, or None."""
-    if topic is None:
-        return None
+def _episode_window(path, status_messages, episode):
+    """``(start_ns, end_ns, status)`` of an episode from ``episode/status`` messages, or None."""
     statuses = []
-    for message in reader.messages(topic):
+    for message in status_messages:
         try:
             statuses.append(json.loads(message.message.data))
         except (ValueError, AttributeError):
@@ -527,7 +557,7 @@ def _episode_window(reader, topic, episode):
     numbers = sorted({s['episode'] for s in started})
     chosen = numbers[-1] if episode is None else episode
     if chosen not in numbers:
-        raise AnalysisError(f'{reader.path}: episode {episode!r} not in the log; episodes: '
+        raise AnalysisError(f'{path}: episode {episode!r} not in the log; episodes: '
                             f'{numbers}')
     status = [s for s in started if s['episode'] == chosen][-1]
     start = int(status['start_time_ns'])
@@ -569,11 +599,14 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
     if names[STATE_TOPIC] is None:
         raise AnalysisError(f'{reader.path}: no {STATE_TOPIC} topic (namespace {namespace!r}); '
                             f'topics: {sorted(topics)}')
-    window = _episode_window(reader, names[STATUS_TOPIC], episode)
+    present = [topic for topic in names.values() if topic is not None]
+    by_topic = {topic: [] for topic in present}
+    for message in reader.messages(present):
+        by_topic[message.topic].append(message)
+    window = _episode_window(reader.path, by_topic.get(names[STATUS_TOPIC], []), episode)
 
     def read(relative):
-        topic = names[relative]
-        return [] if topic is None else list(reader.messages(topic))
+        return by_topic.get(names[relative], [])
 
     states = read(STATE_TOPIC)
     state_stamps = _stamps(states)

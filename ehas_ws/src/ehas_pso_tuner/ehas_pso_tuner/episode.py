@@ -20,13 +20,14 @@ so the batch equals one-at-a-time evaluation bit for bit.
 """
 import dataclasses
 import math
+from time import perf_counter, process_time
 
 import numpy as np
 from numba import njit, prange
 
 from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
-from ehas_load_profile.scenario import sample
+from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
                               N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY, advance,
                               set_initial_state)
@@ -43,6 +44,15 @@ STATUS_STROKE_LIMIT = 2
 STATUS_ERROR_LIMIT = 3
 STATUS_NAMES = ('ok', 'diverged', 'stroke_limit', 'error_limit')
 
+#: Default fuzzy PI scaling factors KI = 2000 1/m, KP = 10 s/m, KU = 0.5 V (10 V limit, 1 kHz),
+#: chosen on the plant with run_episode_batch (search and figures in docs/results.md): among
+#: gains with KU <= 1 V whose command stays smooth (no chattering) at X0 = 8e-5 m with a static
+#: valve, with a 100 Hz second-order valve and with KU doubled, the ITAE is lowest along one
+#: ridge (KI KU ~ 1e3 1/m V, KP / KI ~ 5e-3 s); this rounded point on it, with KU mid-range,
+#: is 6 % above the grid optimum. Equivalent linear PI at the origin: Kp = 7.6e3 V/m,
+#: Ki = 1.5e6 V/(m s).
+DEFAULT_GAINS = FuzzyPIGains(error_gain=2000.0, error_rate_gain=10.0, output_gain=0.5)
+
 #: Abort threshold on the tracking error (m): two thirds of the default scenario's 0.15 m travel,
 #: far beyond any useful controller, so it only cuts short hopeless particles.
 DEFAULT_ERROR_LIMIT = 0.1
@@ -58,6 +68,14 @@ _TRACE_ERROR = 6
 _N_TRACE = 7
 
 _JIT = dict(cache=True, error_model='numpy')
+
+
+@njit(**_JIT)
+def _all_finite(state):
+    for i in range(state.shape[0]):
+        if not math.isfinite(state[i]):
+            return False
+    return True
 
 
 @njit(**_JIT)
@@ -94,20 +112,15 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
             trace[k, _TRACE_ERROR] = error
         if not (position >= min_position and position <= max_position):
             # The NaN position of a diverged state also lands here; tell the two apart.
-            finite = True
-            for i in range(state.shape[0]):
-                if not math.isfinite(state[i]):
-                    finite = False
-            return math.inf, (STATUS_STROKE_LIMIT if finite else STATUS_DIVERGED), \
-                total_variation, k + 1
+            status = STATUS_STROKE_LIMIT if _all_finite(state) else STATUS_DIVERGED
+            return math.inf, status, total_variation, k + 1
         if abs(error) > error_limit:
             return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
         itae += (k * control_period) * abs(error) * control_period
         total_variation += abs(command - previous_command)
         advance(state, pvec, command, load[k], control_period, n_substeps)
-        for i in range(state.shape[0]):
-            if not math.isfinite(state[i]):
-                return math.inf, STATUS_DIVERGED, total_variation, k + 1
+        if not _all_finite(state):
+            return math.inf, STATUS_DIVERGED, total_variation, k + 1
         previous_error = error
         previous_command = command
     return itae, STATUS_OK, total_variation, reference.shape[0]
@@ -207,8 +220,8 @@ def _check_profile(reference, load):
     for name, values in (('reference', reference), ('load', load)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
-            raise TunerError(f'{name}[{bad[0]}]={values[bad[0]]!r} is not allowed: use finite '
-                             f'samples')
+            value = float(values[bad[0]])
+            raise TunerError(f'{name}[{bad[0]}]={value!r} is not allowed: use finite samples')
     return reference, load
 
 
@@ -373,3 +386,110 @@ def plant_vectors(plant_params, leakage_openings):
     """
     return np.array([plant_params.replace(leakage_opening=float(x0)).to_vector()
                      for x0 in leakage_openings])
+
+
+def hold_figures(result, scenario, settle_window=0.5):
+    """Overshoot and steady-state error of an excavator-scenario episode on its exact holds.
+
+    The holds are the scenario's constant-reference segments after each move:
+    ``[extend_end_time, retract_start_time)`` at the extended position (reached by an extending
+    move) and ``[retract_end_time, duration)`` at the retracted position (a retracting move).
+    Taking them from the scenario, not from a rate threshold, keeps the reference's own slow
+    start and finish out of the figures.
+
+    Parameters
+    ----------
+    result : EpisodeResult
+        A completed episode (status ``'ok'``) of ``scenario``.
+    scenario : ehas_load_profile.scenario.ExcavatorScenario
+        The scenario it ran.
+    settle_window : float
+        Length of the end of each hold over which the steady-state error is taken (s), > 0.
+
+    Returns
+    -------
+    dict
+        ``overshoot`` (m): largest ``y - r_hold`` in the direction of the move into the hold,
+        0 if none; ``steady_state_error`` (m): largest ``|e_k|`` in the last ``settle_window``
+        of each hold; ``max_error`` (m): largest ``|e_k|`` of the episode.
+
+    Raises
+    ------
+    TunerError
+        If the episode did not complete or ``settle_window`` is not positive.
+    """
+    if result.status != 'ok':
+        raise TunerError(f'result.status={result.status!r} is not allowed: use a completed '
+                         f'episode (status ok)')
+    settle_window = check_real('settle_window', settle_window, 0.0, min_inclusive=False,
+                               unit='s')
+    time, position, error = result.time, result.position, result.error
+    holds = ((scenario.extend_end_time, scenario.retract_start_time,
+              scenario.extended_position, 1.0),
+             (scenario.retract_end_time, scenario.duration, scenario.retracted_position, -1.0))
+    overshoot = 0.0
+    steady_state_error = 0.0
+    for start, end, value, direction in holds:
+        inside = (time >= start) & (time < end)
+        settled = inside & (time >= end - settle_window)
+        if not np.any(settled):
+            continue
+        overshoot = max(overshoot, float(np.max(direction * (position[inside] - value))))
+        steady_state_error = max(steady_state_error, float(np.max(np.abs(error[settled]))))
+    return {'overshoot': overshoot, 'steady_state_error': steady_state_error,
+            'max_error': float(np.max(np.abs(error)))}
+
+
+def benchmark(repeats=5):
+    """Benchmark figures of the episode (registered in scripts/bench.py as ``episode_batch_s``).
+
+    Times one 25-row batch of 20 s episodes of the default scenario at X0 = 8e-5 m (the paper's
+    swarm size; gains spread log-uniformly over a factor 2 around ``DEFAULT_GAINS``, seed 0) at
+    the default control period and substeps, after a warm-up call that compiles or loads the
+    numba cache (both kernels). The median of ``repeats`` runs is reported, since the machine
+    is shared.
+
+    Parameters
+    ----------
+    repeats : int
+        Timed batches, >= 1.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``episode_batch_s`` (wall s per 25-episode batch), ``episode_batch_cpu_s`` (CPU s of
+        all threads for it: less sensitive to other jobs), ``episode_batch_ms_per_episode`` (ms),
+        ``episode_paper_scale_estimate_s`` (500 batches, the paper's APSO budget, s),
+        ``episode_single_ms`` (one ``run_episode`` with traces, ms) and
+        ``closed_loop_itae_x0_8e-5`` (ITAE with ``DEFAULT_GAINS``, m s^2).
+    """
+    repeats = check_integer('repeats', repeats, 1)
+    scenario = ExcavatorScenario()
+    plant = PlantParameters(leakage_opening=8e-5)
+    _, reference, load = sample(scenario, DEFAULT_GAINS.control_period)
+    rng = np.random.default_rng(0)
+    centre = np.array([DEFAULT_GAINS.error_gain, DEFAULT_GAINS.error_rate_gain,
+                       DEFAULT_GAINS.output_gain])
+    gains = centre * 2.0 ** rng.uniform(-1.0, 1.0, size=(25, 3))
+    pvecs = np.tile(plant.to_vector(), (25, 1))
+    run_episode_batch(pvecs[:2], gains[:2], reference, load)
+    run_episode(plant, DEFAULT_GAINS, scenario, 0.01)
+    seconds = []
+    cpu_seconds = []
+    for _ in range(repeats):
+        start, cpu_start = perf_counter(), process_time()
+        run_episode_batch(pvecs, gains, reference, load)
+        seconds.append(perf_counter() - start)
+        cpu_seconds.append(process_time() - cpu_start)
+    batch = float(np.median(seconds))
+    start = perf_counter()
+    result = run_episode(plant, DEFAULT_GAINS, scenario)
+    single = perf_counter() - start
+    return [
+        ('episode_batch_s', round(batch, 4), 's'),
+        ('episode_batch_cpu_s', round(float(np.median(cpu_seconds)), 4), 's'),
+        ('episode_batch_ms_per_episode', round(1e3 * batch / 25, 3), 'ms'),
+        ('episode_paper_scale_estimate_s', round(500 * batch, 1), 's'),
+        ('episode_single_ms', round(1e3 * single, 2), 'ms'),
+        ('closed_loop_itae_x0_8e-5', float(f'{result.itae:.6g}'), 'm s^2'),
+    ]

@@ -51,7 +51,9 @@ STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
 
-_POLL_S = 0.001
+# Executor wait between recorder drains (s): sim episodes run several times faster than real
+# time and are waited for by the tuner; in real time a slower poll leaves the CPU to the loop.
+_POLL_S = {'sim': 0.001, 'realtime': 0.005}
 
 
 def _stamp_ns(header):
@@ -404,6 +406,7 @@ class GraphClient:
             if full not in self._triggers:
                 self._triggers[full] = self.node.create_client(Trigger, full)
             clients.append(self._triggers[full])
+        deadline = time.monotonic() + timeout
         try:
             self._spin_until(lambda: all(c.service_is_ready() for c in clients), timeout,
                              'the graph services')
@@ -412,6 +415,17 @@ class GraphClient:
             raise GraphError(f'services {missing} are not available after {timeout:g} s: start '
                              f'the graph in namespace {self.namespace!r} on this ROS_DOMAIN_ID '
                              f'(scripts/run_sim.sh)') from None
+        if self.mode == 'realtime':
+            # A real-time loop runs all the time: wait until the controller answers feedback,
+            # so that an episode does not start while nodes are still discovering each other.
+            self._recorder = _Recorder()
+            try:
+                self._spin_until(lambda: set(self._recorder.command) & set(self._recorder.state)
+                                 and self._recorder.reference,
+                                 max(deadline - time.monotonic(), 0.1),
+                                 'the controller to answer feedback')
+            finally:
+                self._recorder = None
 
     @property
     def mode(self):
@@ -561,7 +575,7 @@ def _spin_until(clients, predicate, timeout, what):
         if time.monotonic() > deadline:
             raise GraphError(f'timed out after {timeout:g} s waiting for {what} (namespaces '
                              f'{[client.namespace for client in clients]})')
-        clients[0].executor.spin_once(timeout_sec=_POLL_S)
+        clients[0].executor.spin_once(timeout_sec=_POLL_S[clients[0]._mode or 'sim'])
 
 
 def _noop(_msg):
@@ -608,12 +622,18 @@ class _EpisodeRun:
                 self.end_status = {'status': 'completed', 'reason': ''}
         if self.end_status is None:
             return False
-        # Sim mode: every sample of the episode must have arrived before the result is built.
-        return self.mode != 'sim' or self.abort_status or self._sim_complete()
+        # Every sample the result needs must have arrived before it is built.
+        if self.abort_status or self.end_status.get('status') != 'completed':
+            return True
+        return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
+
+    def _realtime_covered(self):
+        last = self.start_ns + (self.steps_total - 1) * self.period_ns
+        recorder = self.recorder
+        return (recorder.state and max(recorder.state) >= last and recorder.reference
+                and recorder.latest_reference[0] >= last)
 
     def _sim_complete(self):
-        if self.end_status.get('status') != 'completed':
-            return True
         steps = self.end_status.get('steps', self.steps_total)
         window = range(self.start_ns, self.start_ns + steps * self.period_ns, self.period_ns)
         recorder = self.recorder

@@ -6,15 +6,19 @@ to ``actuator/valve_command`` (effort[0] in V), integrates a second-order positi
     tau dv/dt = velocity_gain u - v,    dx/dt = v
 
 on the wall clock, and publishes ``actuator/state`` (name ``piston``, position m, velocity m/s,
-effort N) stamped with the measurement time at 1 kHz. No plant node runs, so the episode is a
+effort N) stamped with the measurement time at 500 Hz (the controller runs at 1 kHz on the
+latest sample; the load profile publishes at 250 Hz: both keep this test's CPU share small). No plant node runs, so the episode is a
 window of wall time started with ``load_profile/start_episode``. Its ``~/mute`` service
 (std_srvs/SetBool) stops the feedback to exercise the controller's watchdog.
 
 Gains and bound: velocity_gain 5 mm/s per V and tau 20 ms are a small valve-cylinder (the
-project's plant at 10 V moves about 47 mm/s unloaded). KI=30 1/m, KP=1 s/m, KU=0.2 V track the
-scaled-down dig cycle below with a peak error of 0.4 mm offline with one period of delay and
-0.6 mm with ten; the real-time bound of 3 mm leaves room for scheduling jitter on a loaded
-2-core machine while still failing a controller that does not track (the reference moves 50 mm).
+project's plant at 10 V moves about 47 mm/s unloaded). KI=30 1/m, KP=3 s/m, KU=0.2 V were chosen
+offline (same fuzzy_pi_step, emulator in a loop) for robustness to latency: on the dig cycle
+below (50 mm out in 4 s) the peak error is 0.7 mm with one period of feedback delay and 1.1 mm
+with 50 ms. On this shared 2-core machine the controller's 1 kHz timer was measured missing
+up to half of its periods with gaps of 0.1 s, so the real-time bound is 5 mm (10 % of the
+travel) peak and 2 mm over the last 0.5 s: loose for jitter, yet a controller that does not
+track (KU = 1e-4 below) misses it by an order of magnitude.
 """
 import math
 import signal
@@ -28,10 +32,13 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from ehas_pso_tuner import testing
-from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient
+from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient, itae_on_grid
 
-GAINS = (30.0, 1.0, 0.2)
-TRACKING_BOUND = 3e-3
+GAINS = (30.0, 3.0, 0.2)
+TRACKING_BOUND = 5e-3
+FINAL_BOUND = 2e-3
+DURATION = 5.5
 START_POSITION = 0.05
 
 EMULATOR = textwrap.dedent('''
@@ -65,7 +72,7 @@ EMULATOR = textwrap.dedent('''
             self.create_service(SetBool, '~/mute', self.on_mute)
             self.msg = JointState(name=['piston'], position=[START], velocity=[0.0],
                                   effort=[0.0])
-            self.create_timer(0.001, self.tick)
+            self.create_timer(0.002, self.tick)
 
         def on_command(self, msg):
             if msg.effort and math.isfinite(msg.effort[0]):
@@ -79,9 +86,10 @@ EMULATOR = textwrap.dedent('''
 
         def tick(self):
             now = time.monotonic()
-            dt, self.last = min(now - self.last, 0.01), now
+            dt, self.last = now - self.last, now
             command = self.command if now - self.last_command < COMMAND_TIMEOUT else 0.0
-            # Exact zero-order-hold step of the first-order velocity lag.
+            # Exact zero-order-hold step of the velocity lag: right for any dt, so a late timer
+            # (a loaded machine) does not slow the emulated actuator down.
             decay = math.exp(-dt / TIME_CONSTANT)
             target = VELOCITY_GAIN * command
             self.position += target * dt + (self.velocity - target) * TIME_CONSTANT * (1 - decay)
@@ -105,9 +113,9 @@ EMULATOR = textwrap.dedent('''
         rclpy.try_shutdown()
 ''' % START_POSITION)
 
-# A dig cycle scaled to the test's window: 50 mm out in 2.5 s, starting after 0.5 s.
-SCENARIO = dict(time_mode='realtime', retracted_position=START_POSITION, extended_position=0.10,
-                extend_start_time=0.5, extend_end_time=3.0, peak_load=0.0)
+# A dig cycle scaled to the test's window: 50 mm out in 4 s, starting after 0.5 s.
+SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=START_POSITION, extended_position=0.10,
+                extend_start_time=0.5, extend_end_time=4.5, peak_load=0.0)
 
 
 @pytest.fixture(scope='module')
@@ -123,7 +131,7 @@ def driver_graph(ros_env, ros_node, tmp_path_factory):
         'ehas_fuzzy_controller.controller_node', namespace='rig', env=ros_env,
         log_path=folder / 'controller.log',
         params=dict(time_mode='realtime', error_gain=GAINS[0], error_rate_gain=GAINS[1],
-                    output_gain=GAINS[2], feedback_timeout=0.05)))
+                    output_gain=GAINS[2], feedback_timeout=0.25)))
     procs.append(testing.start_node('ehas_load_profile.load_profile_node', namespace='rig',
                                     env=ros_env, log_path=folder / 'load_profile.log',
                                     params=SCENARIO))
@@ -140,7 +148,7 @@ def driver_graph(ros_env, ros_node, tmp_path_factory):
 def test_controller_tracks_emulated_actuator(driver_graph):
     client, procs = driver_graph
     assert client.mode == 'realtime'
-    episode = client.run_episode(duration=4.0, timeout=30.0,
+    episode = client.run_episode(duration=DURATION, timeout=30.0,
                                  limits=EpisodeLimits(error_limit=0.02))
     assert episode.ok, episode.reason
     error = episode.reference - episode.position
@@ -148,7 +156,12 @@ def test_controller_tracks_emulated_actuator(driver_graph):
     # The reference really moved, and the actuator followed it within the bound.
     assert episode.reference.max() - episode.reference.min() > 0.045
     assert np.max(np.abs(error)) < TRACKING_BOUND, np.max(np.abs(error))
-    assert 0.0 < episode.itae < 0.01
+    final = episode.time > DURATION - 0.5
+    assert np.max(np.abs(error[final])) < FINAL_BOUND, np.max(np.abs(error[final]))
+    # Against standing still at the start position, the ITAE is at least ten times smaller.
+    standing = itae_on_grid(episode.reference, np.full_like(episode.reference, START_POSITION),
+                            episode.control_period)
+    assert 0.0 < episode.itae < 0.1 * standing
     assert np.nanmax(np.abs(episode.command)) > 1.0
     assert all(p.is_running() for p in procs)
 
@@ -158,13 +171,16 @@ def test_tracking_abort_rolls_gains_back(driver_graph):
     client.set_gains(*GAINS)
     guard = GainRollback(client)
     assert guard.last_good == GAINS
-    # KU = 0 never moves the valve: the error reaches 5 mm during the extension and aborts.
-    bad = (GAINS[0], GAINS[1], 0.0)
+    with pytest.raises(GraphError, match='output_gain'):
+        guard.evaluate((GAINS[0], GAINS[1], -1.0), duration=DURATION)
+    assert client.get_gains() == GAINS
+    # A KU this small hardly moves the valve: the error passes 5 mm during the extension.
+    bad = (GAINS[0], GAINS[1], 1e-4)
     started = time.monotonic()
-    episode = guard.evaluate(bad, duration=4.0, timeout=30.0,
+    episode = guard.evaluate(bad, duration=DURATION, timeout=30.0,
                              limits=EpisodeLimits(error_limit=0.005))
     assert episode.status == 'error_limit' and math.isinf(episode.itae)
-    assert time.monotonic() - started < 4.0
+    assert time.monotonic() - started < DURATION
     assert client.get_gains() == GAINS and guard.last_good == GAINS
 
 
@@ -176,6 +192,7 @@ def test_watchdog_zero_volts_then_resumes(driver_graph):
                                    lambda msg: commands.append((time.monotonic(), msg.effort[0])),
                                    10)
     mute = node.create_client(SetBool, '/rig/actuator_emulator/mute')
+    client.set_parameters('fuzzy_controller', feedback_timeout=0.1)
     try:
         client.reset()
         client._trigger('load_profile/start_episode')
@@ -191,9 +208,9 @@ def test_watchdog_zero_volts_then_resumes(driver_graph):
         future = mute.call_async(SetBool.Request(data=True))
         client.executor.spin_until_future_complete(future, timeout_sec=5.0)
         muted_at = time.monotonic()
-        spin_for(0.5)
-        # feedback_timeout is 50 ms; allow scheduling delay, then every command must be 0 V.
-        late = [u for t, u in commands if t > muted_at + 0.2]
+        spin_for(0.8)
+        # feedback_timeout is 0.1 s; allow scheduling delay, then every command must be 0 V.
+        late = [u for t, u in commands if t > muted_at + 0.3]
         assert late and all(u == 0.0 for u in late)
         assert 'no feedback on actuator/state' in procs[1].read_log()
         future = mute.call_async(SetBool.Request(data=False))
@@ -203,6 +220,7 @@ def test_watchdog_zero_volts_then_resumes(driver_graph):
         assert any(abs(u) > 0.0 for t, u in commands if t > resumed_at + 0.2)
         assert 'control resumed' in procs[1].read_log()
     finally:
+        client.set_parameters('fuzzy_controller', feedback_timeout=0.25)
         node.destroy_subscription(sub)
         node.destroy_client(mute)
 

@@ -40,6 +40,19 @@ class QuadraticEvaluator:
         return np.where(particles[:, 0] > 8000.0, math.inf, values)
 
 
+def test_defaults_are_the_paper_apso_in_a_decade_box_around_the_default_gains():
+    from ehas_pso_tuner.episode import DEFAULT_GAINS
+
+    settings = TuningSettings()
+    assert (settings.algorithm, settings.n_particles, settings.n_iterations, settings.beta,
+            settings.alpha0, settings.gamma) == ('apso', 25, 500, 0.5, 0.2, 0.95)
+    assert (settings.space, settings.boundary, settings.duration) == ('log', 'clip', 20.0)
+    assert settings.leakage_openings == (235e-5,) and settings.variation_weight == 0.0
+    gains = (DEFAULT_GAINS.error_gain, DEFAULT_GAINS.error_rate_gain, DEFAULT_GAINS.output_gain)
+    assert settings.initial_gains == gains and settings.include_initial_gains
+    np.testing.assert_allclose(settings.bounds, [[g / 10.0, g * 10.0] for g in gains])
+
+
 def test_interrupted_run_resumes_without_losing_or_repeating_an_iteration(tmp_path):
     settings = small_settings()
     uninterrupted = QuadraticEvaluator()
@@ -217,3 +230,20 @@ def test_batch_evaluator_from_settings_runs_real_episodes():
     result = run_tuning(settings, evaluator)
     assert evaluator.last_itae.shape == (4, 2)
     assert math.isfinite(result.best_fitness)
+
+
+def test_command_line_runs_resumes_and_refuses_bad_config(tmp_path, capsys):
+    config = tmp_path / 'tuning.yaml'
+    small_settings(n_particles=3, n_iterations=2, duration=0.5,
+                   output_dir=str(tmp_path / 'run')).to_yaml(config)
+    assert tuning.main(['--config', str(config), '--quiet']) == 0
+    for name in ('settings.yaml', 'checkpoint.json', 'results.yaml', 'best_gains.yaml'):
+        assert (tmp_path / 'run' / name).is_file()
+    first = yaml.safe_load((tmp_path / 'run' / 'results.yaml').read_text())
+    # Second start finds the finished checkpoint: same result, nothing re-run.
+    assert tuning.main(['--config', str(config), '--quiet']) == 0
+    again = yaml.safe_load((tmp_path / 'run' / 'results.yaml').read_text())
+    assert again['history'] == first['history']
+    config.write_text('n_particles: -1\n')
+    assert tuning.main(['--config', str(config)]) == 2
+    assert 'n_particles=-1 is not allowed' in capsys.readouterr().err

@@ -84,7 +84,10 @@ def main(argv=None):
         if index:
             print()
         try:
-            print(describe(BagReader(path, recover=args.recover)))
+            reader = BagReader(path, recover=args.recover)
+            # info is for people checking a log: read every chunk so damage cannot hide.
+            reader.verify()
+            print(describe(reader))
         except BagError as error:
             print(f'info: {error}', file=sys.stderr)
             status = 1

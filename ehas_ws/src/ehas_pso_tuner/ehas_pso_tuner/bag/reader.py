@@ -1,17 +1,22 @@
 """MCAP reader: structure, messages, two decoders, and recovery of damaged files.
 
-The file is read linearly (``mcap.stream_reader.StreamReader``) record by record, chunks are
-decompressed and CRC-checked one at a time, so
+Opening a finalised file takes its structure (schemas, channels, counts, times, chunks,
+metadata) from the summary section without touching the data. A file without a usable summary
+(truncated: the recording was killed) is scanned linearly instead. Messages are always read
+linearly (``mcap.stream_reader.StreamReader``) record by record, chunks decompressed and
+CRC-checked one at a time, so
 
-* a truncated file (recording killed) yields every message of the chunks before the cut;
+* a truncated file yields every message of the chunks before the cut;
 * a chunk whose data is corrupted (CRC or decompression failure) is skipped and reading goes on
   with the next record;
 * corruption of the record framing itself stops reading at that byte.
 
 Without ``recover=True`` any damage raises :class:`BagDamagedError` naming the file, the byte
-offset, the problem and how many messages are recoverable. Messages come in file order, which is
-log-time order for files from :class:`~ehas_pso_tuner.bag.writer.BagWriter` with a monotonic
-clock; ``log_time_order=True`` sorts them (stable) in memory.
+offset, the problem and how many messages are recoverable (at open for a truncated file, while
+iterating for a corrupted chunk; :meth:`BagReader.verify` checks a whole file up front).
+Messages come in file order, which is log-time order for files from
+:class:`~ehas_pso_tuner.bag.writer.BagWriter` with a monotonic clock; ``log_time_order=True``
+sorts them (stable) in memory.
 """
 import json
 import os
@@ -20,6 +25,7 @@ import zlib
 from dataclasses import dataclass, field
 
 from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.records import Statistics
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
@@ -111,10 +117,11 @@ def _check_magic(path):
                              f'the MCAP magic {MCAP_MAGIC!r})')
 
 
-def _iterate(path, scan):
+def _iterate(path, scan, on_damage):
     """Yield ``(schema, channel, message)`` for every readable message, filling ``scan``.
 
-    Never raises on damage: problems are appended to ``scan.damage``.
+    Each problem found is appended to ``scan.damage`` and passed to ``on_damage(text)``, which
+    may raise to stop reading.
     """
     stream = _PositionFile(path)
     reader = StreamReader(stream, emit_chunks=True, record_size_limit=max(stream.size, 1))
@@ -130,10 +137,9 @@ def _iterate(path, scan):
             except _DAMAGE_ERRORS as error:
                 kind = 'truncated' if offset >= stream.size or stream.tell() >= stream.size \
                     else 'corrupted'
-                scan.damage.append(
-                    f'{kind} at byte {offset} of {stream.size}: '
-                    f'{type(error).__name__}: {str(error) or "unexpected end of data"}')
                 scan.stopped_at = offset
+                _damaged(scan, on_damage, f'{kind} at byte {offset} of {stream.size}: '
+                         f'{type(error).__name__}: {str(error) or "unexpected end of data"}')
                 break
             if isinstance(record, Chunk):
                 scan.chunk_count += 1
@@ -142,28 +148,33 @@ def _iterate(path, scan):
                     inner = breakup_chunk(record, validate_crc=True)
                 except _DAMAGE_ERRORS as error:
                     scan.bad_chunks += 1
-                    scan.damage.append(f'chunk at byte {offset} skipped ({type(error).__name__}:'
-                                       f' {error})')
+                    _damaged(scan, on_damage, f'chunk at byte {offset} skipped '
+                             f'({type(error).__name__}: {error})')
                     continue
             else:
                 inner = (record,)
             for item in inner:
-                message = _handle(item, scan, offset)
+                message = _handle(item, scan, offset, on_damage)
                 if message is not None:
                     yield message
     finally:
         stream.close()
     if not scan.footer_found and scan.stopped_at is None:
-        scan.damage.append(f'no footer: truncated at byte {stream.size}')
         scan.stopped_at = stream.size
+        _damaged(scan, on_damage, f'no footer: truncated at byte {stream.size}')
 
 
-def _handle(record, scan, offset):
+def _damaged(scan, on_damage, text):
+    scan.damage.append(text)
+    on_damage(text)
+
+
+def _handle(record, scan, offset, on_damage):
     if isinstance(record, Message):
         channel = scan.channels.get(record.channel_id)
         if channel is None:
-            scan.damage.append(f'message at byte {offset} names unknown channel '
-                               f'{record.channel_id}; skipped')
+            _damaged(scan, on_damage, f'message at byte {offset} names unknown channel '
+                     f'{record.channel_id}; skipped')
             return None
         scan.message_count += 1
         scan.counts[channel.topic] = scan.counts.get(channel.topic, 0) + 1
@@ -187,6 +198,39 @@ def _handle(record, scan, offset):
     elif isinstance(record, DataEnd):
         pass
     return None
+
+
+def _summary_scan(path):
+    """Structure of a finalised file from its summary section, or None if it has none usable."""
+    try:
+        with open(path, 'rb') as stream:
+            reader = SeekingReader(stream, record_size_limit=os.path.getsize(path))
+            header = reader.get_header()
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
+    except _DAMAGE_ERRORS:
+        return None
+    statistics = summary.statistics
+    scan = _Scan(header=header, schemas=dict(summary.schemas), channels=dict(summary.channels),
+                 metadata=metadata, statistics=statistics, footer_found=True)
+    for channel_id, count in statistics.channel_message_counts.items():
+        channel = scan.channels.get(channel_id)
+        if channel is None:
+            return None
+        scan.counts[channel.topic] = scan.counts.get(channel.topic, 0) + count
+    scan.message_count = statistics.message_count
+    if statistics.message_count:
+        scan.start_time_ns = statistics.message_start_time
+        scan.end_time_ns = statistics.message_end_time
+    scan.chunk_count = len(summary.chunk_indexes)
+    scan.compressions = {index.compression or 'none' for index in summary.chunk_indexes}
+    return scan
+
+
+def _ignore(text):
+    pass
 
 
 def decode_setting(text):
@@ -218,20 +262,36 @@ class BagReader:
 
     def __init__(self, path, recover=False):
         self.path = os.fspath(path)
-        _check_magic(self.path)
-        scan = _Scan()
-        for _ in _iterate(self.path, scan):
-            pass
-        self._scan = scan
-        self.recovered = bool(scan.damage)
-        if scan.damage and not recover:
-            raise BagDamagedError(
-                f'{self.path}: {"; ".join(scan.damage[:3])}'
-                f'{" ..." if len(scan.damage) > 3 else ""}. {scan.message_count} messages in '
-                f'{scan.chunk_count - scan.bad_chunks} intact chunks are recoverable: open with '
-                'BagReader(path, recover=True) or the tools\' --recover option',
-                scan.message_count)
+        self._recover = bool(recover)
         self._decoders = {}
+        _check_magic(self.path)
+        scan = _summary_scan(self.path)
+        if scan is None:
+            scan = self._full_scan()
+        self._scan = scan
+
+    def _full_scan(self):
+        scan = _Scan()
+        for _ in _iterate(self.path, scan, _ignore):
+            pass
+        if scan.damage and not self._recover:
+            self._raise_damaged(scan.damage, scan.message_count, scan.chunk_count - scan.bad_chunks)
+        return scan
+
+    def _raise_damaged(self, damage, messages, chunks):
+        raise BagDamagedError(
+            f'{self.path}: {"; ".join(damage[:3])}{" ..." if len(damage) > 3 else ""}. '
+            f'{messages} messages in {chunks} intact chunks are recoverable: open with '
+            "BagReader(path, recover=True) or the tools' --recover option", messages)
+
+    def verify(self):
+        """Read the whole file now; return the damage list (empty if intact).
+
+        Replaces the summary's figures by what was actually read. Raises
+        :class:`BagDamagedError` on damage unless the reader was opened with ``recover=True``.
+        """
+        self._scan = self._full_scan()
+        return self.damage
 
     @property
     def damage(self):
@@ -392,7 +452,16 @@ class BagReader:
         return iterator
 
     def _iter(self, selected, start_time_ns, end_time_ns, decoder):
-        for schema, channel, record in _iterate(self.path, _Scan()):
+        scan = _Scan()
+
+        def on_damage(text):
+            if text not in self._scan.damage:
+                self._scan.damage.append(text)
+            if not self._recover:
+                self._raise_damaged([text], scan.message_count,
+                                    scan.chunk_count - scan.bad_chunks)
+
+        for schema, channel, record in _iterate(self.path, scan, on_damage):
             if selected is not None and channel.topic not in selected:
                 continue
             if start_time_ns is not None and record.log_time < start_time_ns:

@@ -1,0 +1,28 @@
+# Parameters of the fuzzy PI controller node (ehas_fuzzy_controller.controller_node). Load with
+#   --ros-args --params-file ehas_ws/src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml
+# Safety behaviour: docs/driver.md. SI units.
+/**:
+  ros__parameters:
+    # 'sim' (default): lockstep with the plant on sim time; 'realtime': own wall timer. Read-only.
+    time_mode: sim
+    # Sim mode needs sim time (the node switches it on itself if this says false).
+    use_sim_time: true
+    # KI [1/m]: E = KI * e
+    error_gain: 1.0
+    # KP [s/m]: dE = KP * de/dt
+    error_rate_gain: 0.01
+    # KU [V]: command increment per period for dU = 1
+    output_gain: 1.0
+    # command saturation |u| <= output_limit [V]
+    output_limit: 10.0
+    # control rate [Hz], read-only; must match the plant's 1 / control_period in sim mode
+    control_rate: 1000.0
+    # 'literal' (Table 1 as printed) or 'odd_symmetric'
+    rule_table: literal
+    # stroke limits [m]: the reference is clamped to them
+    min_position: 0.0
+    max_position: 0.3
+    # feedback further than this outside the stroke limits gives 0 V [m]
+    position_tolerance: 0.005
+    # realtime mode watchdog: no feedback for this long gives 0 V [s]
+    feedback_timeout: 0.05

@@ -1,0 +1,134 @@
+"""MATLAB .fis export / import: exact syntax, round trip, MATLAB-rounded parameters, bad files."""
+import re
+
+import numpy as np
+import pytest
+
+from ehas_fuzzy_controller import fis, fis_io
+from ehas_fuzzy_controller.errors import FuzzyControllerError
+
+
+def test_export_uses_the_matlab_syntax():
+    text = fis_io.format_fis(fis.LITERAL_RULES, name='excavator_boom')
+    lines = text.splitlines()
+    assert lines[:12] == [
+        '[System]', "Name='excavator_boom'", "Type='mamdani'", 'Version=2.0', 'NumInputs=2',
+        'NumOutputs=1', 'NumRules=49', "AndMethod='min'", "OrMethod='max'", "ImpMethod='min'",
+        "AggMethod='max'", "DefuzzMethod='centroid'"]
+    for section in ('[Input1]', '[Input2]', '[Output1]'):
+        start = lines.index(section)
+        assert lines[start + 2:start + 4] == ['Range=[-1 1]', 'NumMFs=7']
+        mf = lines[start + 4:start + 11]
+        assert mf[0] == "MF1='NB':'trimf',[-1.3333333333333333 -1 -0.6666666666666666]"
+        assert mf[3] == "MF4='Z':'trimf',[-0.3333333333333333 0 0.3333333333333333]"
+        assert [re.match(r"MF(\d)='(\w+)'", line).groups() for line in mf] == [
+            (str(k + 1), name) for k, name in enumerate(fis.TERMS)]
+    rules = lines[lines.index('[Rules]') + 1:]
+    assert len(rules) == 49
+    assert rules[0] == '1 1, 1 (1) : 1'           # (NB, NB) -> NB
+    assert rules[2] == '1 3, 1 (1) : 1'           # (NB, NS) -> NB, the asymmetric cell
+    assert rules[48] == '7 7, 7 (1) : 1'
+    assert '1 3, 2 (1) : 1' in fis_io.format_fis(fis.ODD_SYMMETRIC_RULES)
+
+
+@pytest.mark.parametrize('table_name', sorted(fis.RULE_TABLES))
+def test_round_trip_through_a_file(tmp_path, table_name):
+    path = tmp_path / 'flc.fis'
+    fis_io.write_fis(path, fis.RULE_TABLES[table_name], name='boom',
+                     input_names=('e', 'de'), output_name='du')
+    model = fis_io.read_fis(path)
+    assert model.name == 'boom' and model.input_names == ('e', 'de') and model.output_name == 'du'
+    assert np.array_equal(model.rules, fis.RULE_TABLES[table_name])
+    assert model.rules.dtype == np.int64
+    assert fis_io.format_fis(model.rules, 'boom', ('e', 'de'), 'du') == path.read_text()
+
+
+def test_round_trip_of_a_table_with_gaps():
+    rules = fis.LITERAL_RULES.copy()
+    rules[0, :3] = fis.NO_RULE
+    text = fis_io.format_fis(rules)
+    assert 'NumRules=46' in text
+    assert np.array_equal(fis_io.parse_fis(text).rules, rules)
+
+
+def matlab_rounded(text):
+    """The same file as MATLAB's writefis prints it (4 significant digits)."""
+    def shorten(match):
+        return '[' + ' '.join(f'{float(v):.4g}' for v in match.group(1).split()) + ']'
+    return re.sub(r"\[([-0-9. ]+)\]$", shorten, text, flags=re.MULTILINE)
+
+
+def test_import_accepts_matlab_four_digit_parameters_and_no_output_rules():
+    text = matlab_rounded(fis_io.format_fis())
+    assert "MF1='NB':'trimf',[-1.333 -1 -0.6667]" in text
+    text = text.replace('4 4, 4 (1) : 1', '4 4, 0 (1) : 1')
+    rules = fis_io.parse_fis(text).rules
+    expected = fis.LITERAL_RULES.copy()
+    expected[3, 3] = fis.NO_RULE
+    assert np.array_equal(rules, expected)
+
+
+def line_of(text, fragment):
+    return next(n for n, line in enumerate(text.splitlines(), start=1) if fragment in line)
+
+
+GOOD = fis_io.format_fis()
+
+
+@pytest.mark.parametrize('old, new, at, message', [
+    ("Type='mamdani'", "Type='sugeno'", "Type=", "Type='sugeno' is not allowed"),
+    ("DefuzzMethod='centroid'", "DefuzzMethod='bisector'", 'Defuzz', 'expected \'centroid\''),
+    ("AggMethod='max'", "AggMethod='sum'", 'AggMethod', "AggMethod='sum'"),
+    ('NumInputs=2', 'NumInputs=3', 'NumInputs', 'NumInputs=3'),
+    ('NumRules=49', 'NumRules=48', 'NumRules', 'does not match the 49 rule lines'),
+    ('NumRules=49', 'NumRules=many', 'NumRules', 'expected an integer'),
+    ("Version=2.0", "Colour=2.0", 'Colour', "key 'Colour' is not allowed"),
+    ("Name='error'", "Name=error", "Name=error", 'expected a non-empty quoted string'),
+    ('Range=[-1 1]', 'Range=[0 10]', 'Range=[0 10]', 'expected [-1 1]'),
+    ('NumMFs=7', 'NumMFs=5', 'NumMFs=5', 'expected 7'),
+    ("MF2='NM':'trimf'", "MF2='NM':'gaussmf'", 'gaussmf', "type 'gaussmf' is not allowed"),
+    ("MF1='NB':'trimf',[-1.3333333333333333 -1", "MF1='NB':'trimf',[-1.3 -1", '[-1.3 -1',
+     'term NB'),
+    ("MF3='NS':'trimf',[", "MF3='NS':'trimf',[x ", '[x ', 'expected numbers'),
+    ("MF4='Z':'trimf'", "MF4='Z'", "MF4='Z',", "expected 'name':'trimf',[a b c]"),
+    ('1 1, 1 (1) : 1', '1 1, 1 (0.5) : 1', '(0.5)', 'weight (0.5) is not allowed'),
+    ('1 2, 1 (1) : 1', '1 2, 1 (1) : 2', '1 2, 1 (1) : 2', 'connection 2 is not allowed'),
+    ('1 3, 1 (1) : 1', '0 3, 1 (1) : 1', '0 3, 1', "don't-care 0"),
+    ('1 4, 2 (1) : 1', '1 -4, 2 (1) : 1', '1 -4', 'Input2 term -4 is not allowed'),
+    ('1 5, 3 (1) : 1', '1 5, 8 (1) : 1', '1 5, 8', 'Output1 term 8 is not allowed'),
+    ('1 6, 3 (1) : 1', '1 1, 3 (1) : 1', '1 1, 3', 'a second rule for E=NB, dE=NB'),
+    ('1 7, 4 (1) : 1', '1 7 -> 4', '1 7 -> 4', 'expected \'E dE, dU (weight) : connection\''),
+    ('[Input2]', '[Input3]', '[Input3]', 'section [Input3] is not allowed'),
+])
+def test_malformed_files_raise_with_the_line_number(old, new, at, message):
+    assert old in GOOD
+    text = GOOD.replace(old, new, 1)
+    line = line_of(text, at)
+    with pytest.raises(FuzzyControllerError) as raised:
+        fis_io.parse_fis(text, source='boom.fis')
+    assert str(raised.value).startswith(f'boom.fis:{line}: ')
+    assert message in str(raised.value)
+
+
+def test_structural_errors():
+    with pytest.raises(FuzzyControllerError, match=r'section \[Rules\] is missing'):
+        fis_io.parse_fis(GOOD[:GOOD.index('[Rules]')])
+    with pytest.raises(FuzzyControllerError, match=r'<string>:1: .* before the first section'):
+        fis_io.parse_fis('Name=x\n' + GOOD)
+    with pytest.raises(FuzzyControllerError, match=r'section \[System\] appears twice'):
+        fis_io.parse_fis(GOOD + '[System]\n')
+    with pytest.raises(FuzzyControllerError, match=r"\[Output1\] key 'MF7' is missing"):
+        fis_io.parse_fis(re.sub(r"MF7='PB'.*\n\n\[Rules\]", '\n[Rules]', GOOD))
+    with pytest.raises(FuzzyControllerError, match=r"key 'NumMFs' appears twice"):
+        fis_io.parse_fis(GOOD.replace('NumMFs=7', 'NumMFs=7\nNumMFs=7', 1))
+
+
+def test_read_and_write_errors(tmp_path):
+    with pytest.raises(FuzzyControllerError, match='cannot be read'):
+        fis_io.read_fis(tmp_path / 'missing.fis')
+    with pytest.raises(FuzzyControllerError, match='name'):
+        fis_io.format_fis(name="it's")
+    with pytest.raises(FuzzyControllerError, match='input_names'):
+        fis_io.format_fis(input_names=('only_one',))
+    with pytest.raises(FuzzyControllerError, match='rules'):
+        fis_io.format_fis(np.zeros((7, 7)))

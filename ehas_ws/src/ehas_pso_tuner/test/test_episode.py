@@ -1,0 +1,173 @@
+"""Tests of the ROS-free closed-loop episode (scenario -> fuzzy PI -> plant) and its batch."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from ehas_fuzzy_controller.control_law import FuzzyPIGains
+from ehas_load_profile.scenario import ExcavatorScenario, sample
+from ehas_plant import model
+from ehas_plant.parameters import PlantParameters
+from ehas_pso_tuner import analysis, episode
+from ehas_pso_tuner.errors import TunerError
+
+PERIOD = 1e-3
+SCENARIO = ExcavatorScenario()
+#: Integral-dominated gains, the ITAE optimum at X0 = 8e-5 m of the coarse grid in
+#: docs/results.md; they chatter at large X0 (the paper's phenomenon).
+AGGRESSIVE = FuzzyPIGains(error_gain=1e4, error_rate_gain=1.0, output_gain=1.0)
+#: Closed-loop bounds at X0 = 8e-5 m with DEFAULT_GAINS (figures in docs/results.md).
+ITAE_8E5 = 1.3762e-4          # m s^2, asserted to 1 %
+OVERSHOOT_BOUND = 0.1e-6      # m (measured 0.024 um past 0.15 m while the load falls)
+STEADY_STATE_BOUND = 0.1e-6   # m (measured 0.023 um)
+MAX_ERROR_BOUND = 5e-6        # m (measured 1.85 um, during the retraction)
+
+
+def gains_row(gains):
+    return [gains.error_gain, gains.error_rate_gain, gains.output_gain]
+
+
+def test_batch_equals_single_episodes_bit_for_bit():
+    duration = 4.0
+    error_limit = 2e-3
+    weak = FuzzyPIGains(error_gain=10.0, error_rate_gain=0.0, output_gain=0.01)
+    cases = [(PlantParameters(), episode.DEFAULT_GAINS),
+             (PlantParameters(leakage_opening=235e-5), AGGRESSIVE),
+             (PlantParameters(valve_dynamics='second_order'), episode.DEFAULT_GAINS),
+             (PlantParameters(), weak)]
+    singles = [episode.run_episode(p, g, SCENARIO, duration, error_limit=error_limit)
+               for p, g in cases]
+    _, reference, load = sample(SCENARIO, PERIOD, duration)
+    itae, status, variation = episode.run_episode_batch(
+        [p.to_vector() for p, _ in cases], [gains_row(g) for _, g in cases], reference, load,
+        error_limit=error_limit, return_total_variation=True)
+    assert [s.status for s in singles] == ['ok', 'ok', 'ok', 'error_limit']
+    assert list(status) == [episode.STATUS_OK] * 3 + [episode.STATUS_ERROR_LIMIT]
+    # Exact equality on purpose: the node graph and the tuner rely on one definition.
+    assert list(itae) == [s.itae for s in singles]
+    assert list(variation) == [s.total_variation for s in singles]
+
+
+def test_itae_and_variation_are_the_rectangle_sums_of_the_trace():
+    result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 3.0)
+    assert result.steps == 3000 and result.status == 'ok'
+    np.testing.assert_array_equal(result.time, np.arange(3000) * PERIOD)
+    np.testing.assert_array_equal(result.error, result.reference - result.position)
+    rectangle = np.sum(result.time * np.abs(result.error) * PERIOD)
+    assert result.itae == pytest.approx(rectangle, rel=1e-12)
+    variation = np.sum(np.abs(np.diff(result.command, prepend=0.0)))
+    assert result.total_variation == pytest.approx(variation, rel=1e-12)
+    # Starts at rest at r_0 in null-pressure equilibrium.
+    assert result.position[0] == result.reference[0] and result.velocity[0] == 0.0
+    assert result.chamber1_pressure[0] == result.chamber2_pressure[0] == 3.5e6
+
+
+def test_divergence_and_limits_give_inf_and_the_batch_goes_on():
+    _, reference, load = sample(SCENARIO, PERIOD, 3.0)
+    good = PlantParameters().to_vector()
+    poisoned = good.copy()
+    poisoned[model.P_INVERSE_MASS] = math.nan
+    stiff = PlantParameters(mass=0.1).to_vector()  # RK4 at 0.25 ms is unstable for 0.1 kg
+    rows = [gains_row(episode.DEFAULT_GAINS)] * 3
+    itae, status = episode.run_episode_batch([poisoned, stiff, good], rows, reference, load)
+    assert status[0] == episode.STATUS_DIVERGED and status[1] != episode.STATUS_OK
+    assert itae[0] == itae[1] == math.inf
+    assert status[2] == episode.STATUS_OK and math.isfinite(itae[2])
+    itae, status = episode.run_episode_batch([good], rows[:1], reference, load,
+                                             max_position=0.055)
+    assert status[0] == episode.STATUS_STROKE_LIMIT and itae[0] == math.inf
+
+
+def test_aborted_single_episode_keeps_the_steps_it_ran():
+    result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 3.0,
+                                 max_position=0.055)
+    assert result.status == 'stroke_limit' and result.itae == math.inf
+    assert 0 < result.steps < 3000
+    assert result.position[result.steps - 1] > 0.055
+    assert np.all(np.isnan(result.position[result.steps:]))
+    assert not np.any(np.isnan(result.position[:result.steps]))
+
+
+def test_closed_loop_at_x0_8e5_tracks_without_overshoot_or_steady_state_error():
+    result = episode.run_episode(PlantParameters(leakage_opening=8e-5), episode.DEFAULT_GAINS,
+                                 SCENARIO)
+    assert result.status == 'ok' and result.steps == 20000
+    assert result.itae == pytest.approx(ITAE_8E5, rel=1e-2)
+    figures = episode.hold_figures(result, SCENARIO)
+    assert figures['overshoot'] <= OVERSHOOT_BOUND
+    assert figures['steady_state_error'] <= STEADY_STATE_BOUND
+    assert figures['max_error'] <= MAX_ERROR_BOUND
+    metrics = analysis.metrics(result.time, result.reference, result.position, result.command)
+    assert metrics['chattering'] == []
+    assert np.max(np.abs(result.command)) < episode.DEFAULT_GAINS.output_limit
+
+
+def test_large_leakage_openings_default_gains_smooth_aggressive_gains_chatter():
+    for opening in (229e-5, 235e-5):
+        plant = PlantParameters(leakage_opening=opening)
+        calm = episode.run_episode(plant, episode.DEFAULT_GAINS, SCENARIO)
+        calm_metrics = analysis.metrics(calm.time, calm.reference, calm.position, calm.command)
+        assert calm.status == 'ok' and calm_metrics['chattering'] == []
+        assert calm_metrics['max_error'] < 20e-6
+        wild = episode.run_episode(plant, AGGRESSIVE, SCENARIO)
+        wild_metrics = analysis.metrics(wild.time, wild.reference, wild.position, wild.command)
+        assert wild_metrics['chattering_time'] > 10.0
+        assert wild.total_variation > 100 * calm.total_variation
+
+
+def test_hold_figures_on_a_synthetic_trace():
+    result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 20.0)
+    position = result.reference.copy()
+    position[10000] += 3e-6     # t = 10 s: past 0.15 m in the extension direction
+    position[11900] -= 2.5e-6   # t = 11.9 s: short of it, late in the hold
+    position[19800] -= 2e-6     # t = 19.8 s: past 0.05 m in the retraction direction
+    synthetic = dataclasses.replace(result, position=position,
+                                    error=result.reference - position)
+    figures = episode.hold_figures(synthetic, SCENARIO)
+    assert figures['overshoot'] == pytest.approx(3e-6, rel=1e-9)
+    assert figures['steady_state_error'] == pytest.approx(2.5e-6, rel=1e-9)
+    assert figures['max_error'] == pytest.approx(3e-6, rel=1e-9)
+    aborted = dataclasses.replace(result, status='stroke_limit')
+    with pytest.raises(TunerError, match="result.status='stroke_limit'"):
+        episode.hold_figures(aborted, SCENARIO)
+
+
+def test_plant_vectors_rows_per_leakage_opening():
+    rows = episode.plant_vectors(PlantParameters(), [8e-5, 235e-5])
+    assert rows.shape == (2, model.N_PARAMS)
+    assert list(rows[:, model.P_LEAKAGE_OPENING]) == [8e-5, 235e-5]
+    np.testing.assert_array_equal(rows[0], PlantParameters().to_vector())
+
+
+@pytest.mark.parametrize('kwargs, words', [
+    (dict(plant_pvecs=np.zeros((2, 3))), 'plant_pvecs shape'),
+    (dict(gains=[[1.0, 1.0]]), 'gains shape'),
+    (dict(gains=[[math.nan, 1.0, 1.0]]), 'gains shape'),
+    (dict(reference=[0.05, math.inf]), r'reference\[1\]=inf'),
+    (dict(load=[0.0]), 'load shape'),
+    (dict(control_period=0.0), 'control_period=0.0'),
+    (dict(n_substeps=0), 'n_substeps=0'),
+    (dict(output_limit=-1.0), 'output_limit=-1.0'),
+    (dict(error_limit=0.0), 'error_limit=0.0'),
+    (dict(max_position=-1.0), 'max_position=-1.0'),
+])
+def test_batch_rejects_bad_arguments(kwargs, words):
+    arguments = dict(plant_pvecs=[PlantParameters().to_vector()],
+                     gains=[gains_row(episode.DEFAULT_GAINS)], reference=[0.05, 0.05],
+                     load=[0.0, 0.0])
+    arguments.update(kwargs)
+    with pytest.raises(TunerError, match=words):
+        episode.run_episode_batch(**arguments)
+
+
+def test_run_episode_rejects_bad_arguments():
+    plant, gains = PlantParameters(), episode.DEFAULT_GAINS
+    with pytest.raises(TunerError, match='plant_params'):
+        episode.run_episode(plant.to_vector(), gains, SCENARIO)
+    with pytest.raises(TunerError, match='gains'):
+        episode.run_episode(plant, (2000.0, 10.0, 0.5), SCENARIO)
+    with pytest.raises(TunerError, match="control_period=0.002 is not allowed: use the gains'"):
+        episode.run_episode(plant, gains, SCENARIO, control_period=2e-3)
+    with pytest.raises(ValueError, match='rules'):
+        episode.run_episode(plant, gains, SCENARIO, 1.0, rules=np.zeros((6, 7), dtype=int))
