@@ -28,6 +28,19 @@ inputs_hash() {
   cat "$repo/requirements.txt" "$repo"/ehas_ws/src/*/setup.py "$repo"/ehas_ws/src/*/setup.cfg | sha256sum | cut -d' ' -f1
 }
 
+# numba's cache=True only checks the timestamp of the file that defines a kernel, not of the
+# kernels it calls from other modules, so a cached episode kernel can silently run old plant or
+# controller code. Drop every numba cache whenever any package source changed.
+sources_hash() {
+  find "$repo/ehas_ws/src" -name '*.py' -not -path '*/test/*' -print0 | sort -z | xargs -0 cat | sha256sum | cut -d' ' -f1
+}
+numba_stamp="$repo/ehas_ws/.numba-sources"
+sources="$(sources_hash)"
+if [ ! -f "$numba_stamp" ] || [ "$(cat "$numba_stamp")" != "$sources" ]; then
+  find "$repo/ehas_ws/src" -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete
+  echo "$sources" > "$numba_stamp"
+fi
+
 want="$(inputs_hash)"
 if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] \
    && "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' 2>/dev/null; then

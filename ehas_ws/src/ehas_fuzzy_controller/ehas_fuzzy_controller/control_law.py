@@ -82,6 +82,17 @@ class FuzzyPIGains:
             object.__setattr__(self, name, number)
 
 
+
+#: Default fuzzy PI scaling factors KI = 2000 1/m, KP = 10 s/m, KU = 0.5 V (10 V limit, 1 kHz),
+#: chosen on the plant with ehas_pso_tuner.episode.run_episode_batch (search and figures in docs/results.md): among
+#: gains with KU <= 1 V whose command stays smooth (no chattering) at X0 = 8e-5 m with a static
+#: valve, with a 100 Hz second-order valve and with KU doubled, the ITAE is lowest along one
+#: ridge (KI KU ~ 1e3 1/m V, KP / KI ~ 5e-3 s); this rounded point on it, with KU mid-range,
+#: is 6 % above the grid optimum. Equivalent linear PI at the origin: Kp = 7.6e3 V/m,
+#: Ki = 1.5e6 V/(m s).
+DEFAULT_GAINS = FuzzyPIGains(error_gain=2000.0, error_rate_gain=10.0, output_gain=0.5)
+
+
 @njit(cache=True, error_model='numpy')
 def fuzzy_pi_step(error, previous_error, previous_command, error_gain, error_rate_gain,
                   output_gain, output_limit, control_period, rules):

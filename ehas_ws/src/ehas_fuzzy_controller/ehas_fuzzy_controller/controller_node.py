@@ -11,6 +11,7 @@ import sys
 import time
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -283,7 +284,7 @@ def main(args=None):
         spin_lockstep(executor, node.polled, node.is_hot if node.polled else (lambda: False))
     except KeyboardInterrupt:
         pass
-    except FuzzyControllerError as exc:
+    except (FuzzyControllerError, ParameterException) as exc:
         print(f'fuzzy_controller: {exc}', file=sys.stderr)
         status = 1
     finally:

@@ -15,6 +15,7 @@ import signal
 import sys
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -177,7 +178,7 @@ class LoadProfileNode(Node):
             scenario = build_scenario(name, fields)
             if self.episode is not None and self.time_mode == 'sim':
                 arrays = self._samples(scenario, self.episode)
-        except ScenarioError as exc:
+        except (ScenarioError, ParameterException) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         for p in changed:
             old = self._scenario_name if p.name == 'scenario' else self._fields[p.name]
@@ -217,7 +218,7 @@ class LoadProfileNode(Node):
             try:
                 episode.reference, episode.reference_rate, episode.load = self._samples(
                     self.scenario, episode)
-            except ScenarioError as exc:
+            except (ScenarioError, ParameterException) as exc:
                 self.get_logger().error(f'episode {episode.number}: {exc}')
                 return
         self.episode = episode
@@ -307,7 +308,7 @@ def main(args=None):
             executor.spin_once(timeout_sec=0.1)
     except KeyboardInterrupt:
         pass
-    except ScenarioError as exc:
+    except (ScenarioError, ParameterException) as exc:
         print(f'load_profile: {exc}', file=sys.stderr)
         status = 1
     finally:

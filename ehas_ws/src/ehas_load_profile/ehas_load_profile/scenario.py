@@ -51,7 +51,10 @@ def _check_number(name, value):
 
 def _as_times(t):
     """Return ``(times as float64 array, True if t was a scalar)``; reject non-finite times."""
-    times = np.asarray(t, dtype=np.float64)
+    try:
+        times = np.asarray(t, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ScenarioError(f'time t = {t!r} is not a number or array of numbers (s)') from None
     if not np.all(np.isfinite(times)):
         bad = times[~np.isfinite(times)].ravel()[0] if times.ndim else float(times)
         raise ScenarioError(f'time t = {bad!r} s is not finite; allowed: finite times in s')
@@ -309,7 +312,7 @@ class FileScenario:
     stroke_length : float
         Piston stroke L (m) that bounds the reference; default 0.3 m (Table 2).
     default_reference : ExcavatorScenario
-        Supplies the reference when ``reference`` is None.
+        Supplies the reference when ``reference_samples`` is None.
     source : str
         Where the rows came from, used in error messages.
 

@@ -74,6 +74,8 @@ def test_array_evaluation_keeps_shape_and_matches_scalars():
 def test_non_finite_time_is_rejected():
     with pytest.raises(ScenarioError, match='not finite'):
         ExcavatorScenario().reference([0.0, math.nan])
+    with pytest.raises(ScenarioError, match='not a number'):
+        ExcavatorScenario().load('soon')
 
 
 @pytest.mark.parametrize('overrides, words', [

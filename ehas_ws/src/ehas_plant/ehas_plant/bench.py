@@ -145,11 +145,15 @@ def _run_batch_episode(states, pvecs, commands, loads, control_period, n_substep
                             n_substeps)
 
 
-def plant_batch_speedup_vs_lsoda(lsoda_duration=1.0, repeats=3):
+def plant_batch_speedup_vs_lsoda(window=0.2, sampled_plants=(0, 8, 16, 24),
+                                 window_starts=(0.0, 5.0, 10.0, 15.0), repeats=3):
     """Batch RK4 against LSODA (rtol 1e-6) on the same 20 s, 25-plant episode.
 
-    LSODA is restarted at every 1 ms period (the command is held per period) and timed on the
-    first ``lsoda_duration`` seconds of one plant's episode, then scaled to 25 plants x 20 s.
+    The batch (X0 from 8e-5 to 235e-5 m) is timed on the whole episode (best of ``repeats``).
+    LSODA is restarted at every 1 ms period (the command is held per period) and timed on
+    ``window``-second windows at ``window_starts`` of the ``sampled_plants``, each starting
+    from the batch's state at that instant (best of 2); its mean cost per period is scaled to
+    25 plants x 20 s.
     """
     n_plants, duration = 25, 20.0
     steps = int(round(duration / CONTROL_PERIOD))
@@ -168,16 +172,32 @@ def plant_batch_speedup_vs_lsoda(lsoda_duration=1.0, repeats=3):
         began = time.perf_counter()
         _run_batch_episode(states, pvecs, commands, loads, CONTROL_PERIOD, model.DEFAULT_SUBSTEPS)
         batch_seconds = min(batch_seconds, time.perf_counter() - began)
-    lsoda_steps = int(round(lsoda_duration / CONTROL_PERIOD))
-    y = start[0].copy()
-    began = time.perf_counter()
-    for k in range(lsoda_steps):
-        y = solve_ivp(model.derivative, (0.0, CONTROL_PERIOD), y, method='LSODA', rtol=1e-6,
-                      args=(pvecs[0], commands[0, k], loads[0, k])).y[:, -1]
-    lsoda_seconds = (time.perf_counter() - began) * (steps / lsoda_steps) * n_plants
-    return [('plant_batch_speedup_vs_lsoda', lsoda_seconds / batch_seconds, 'ratio'),
+    window_steps = int(round(window / CONTROL_PERIOD))
+    snapshots = {}
+    states = start.copy()
+    done = 0
+    for begin in sorted(int(round(w / CONTROL_PERIOD)) for w in window_starts):
+        _run_batch_episode(states, pvecs, commands[:, done:begin], loads[:, done:begin],
+                           CONTROL_PERIOD, model.DEFAULT_SUBSTEPS)
+        done = begin
+        snapshots[begin] = states.copy()
+    lsoda_seconds = 0.0
+    for begin, snapshot in snapshots.items():
+        for i in sampled_plants:
+            best = math.inf
+            for _ in range(2):
+                y = snapshot[i].copy()
+                began = time.perf_counter()
+                for k in range(begin, begin + window_steps):
+                    y = solve_ivp(model.derivative, (0.0, CONTROL_PERIOD), y, method='LSODA',
+                                  rtol=1e-6, args=(pvecs[i], commands[i, k], loads[i, k])).y[:, -1]
+                best = min(best, time.perf_counter() - began)
+            lsoda_seconds += best
+    sampled_periods = window_steps * len(snapshots) * len(sampled_plants)
+    lsoda_episode_seconds = lsoda_seconds / sampled_periods * steps * n_plants
+    return [('plant_batch_speedup_vs_lsoda', lsoda_episode_seconds / batch_seconds, 'ratio'),
             ('plant_batch_episode_seconds', batch_seconds, 's'),
-            ('plant_lsoda_episode_seconds_scaled', lsoda_seconds, 's')]
+            ('plant_lsoda_episode_seconds_scaled', lsoda_episode_seconds, 's')]
 
 
 @njit(cache=True, error_model='numpy')

@@ -16,6 +16,8 @@ Model (docs/model.md maps every line to the paper):
 - friction: LuGre, eqs 16-18;
 - spool: ``X_v = k_v u`` (eq 12), or first-order (eq 9) or second-order (eq 10) dynamics.
 """
+import math
+
 import numpy as np
 from numba import njit
 
@@ -110,13 +112,13 @@ def orifice_root(pressure_drop, pvec):
     float
         Root, sqrt(Pa).
     """
-    transition = pvec[P_LAMINAR_TRANSITION_PRESSURE]
-    if pressure_drop >= transition:
-        return np.sqrt(pressure_drop)
-    if pressure_drop <= -transition:
-        return -np.sqrt(-pressure_drop)
-    return pressure_drop * (pvec[P_LAMINAR_LINEAR]
-                            - pvec[P_LAMINAR_CUBIC] * pressure_drop * pressure_drop)
+    # Both branches are computed and one is selected: branch-free code lets the compiler emit a
+    # single sqrt per orifice (the branchy form cost two) and no jumps.
+    magnitude = abs(pressure_drop)
+    turbulent = math.copysign(np.sqrt(magnitude), pressure_drop)
+    laminar = pressure_drop * (pvec[P_LAMINAR_LINEAR]
+                               - pvec[P_LAMINAR_CUBIC] * pressure_drop * pressure_drop)
+    return turbulent if magnitude >= pvec[P_LAMINAR_TRANSITION_PRESSURE] else laminar
 
 
 @njit(**_JIT)

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -168,7 +169,7 @@ class PlantNode(Node):
             new_settings = self.settings.replace(**simulation)
             check_initial_position(new_settings.initial_position, new_parameters)
             new_pvec = new_parameters.to_vector()
-        except PlantError as exc:
+        except (PlantError, ParameterException) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         for name, value in physical.items():
             self.get_logger().info(f'parameter {name}: {getattr(self.parameters, name)!r} -> '
@@ -244,10 +245,11 @@ class PlantNode(Node):
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
                                             lookahead)
         self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
-        self._peers = ((self._state_publisher.get_subscription_count, 'a subscriber of actuator/state'),
-                       (command_sub.get_publisher_count, 'a publisher of actuator/valve_command'),
-                       (load_sub.get_publisher_count, 'a publisher of scenario/load'))
-        self.create_timer(0.1, self._check_lockstep_timeout, clock=self._steady)
+        self._peers = ((self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
+                       (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
+                       (load_sub.get_publisher_count, 'publisher of scenario/load'))
+        self._first_state_pending = False
+        self.create_timer(0.01, self._check_lockstep, clock=self._steady)
         self._publish_clock(0)
 
     def is_hot(self):
@@ -286,16 +288,11 @@ class PlantNode(Node):
                 response.success = False
                 response.message = 'no episode is ready; call reset first'
                 return response
-            # A reliable volatile sample sent before its reader is matched is lost.
-            absent = [what for count, what in self._peers if count() == 0]
-            if absent:
-                response.success = False
-                response.message = f'lockstep peers not connected yet: no {", no ".join(absent)}'
-                return response
             self.running = True
             self._progress_wall = time.monotonic()
+            self._first_state_pending = True
             self._publish_status('started')
-            self._publish_state(self.episode.stamp, 0, 0.0, self.episode.last_load)
+            self._publish_first_state()
         else:
             if self._realtime_start_ns is not None:
                 response.success = False
@@ -371,13 +368,30 @@ class PlantNode(Node):
         if self.time_mode == 'sim':
             self.episode = None
 
-    def _check_lockstep_timeout(self):
+    def _absent_peers(self):
+        return [what for count, what in self._peers if count() == 0]
+
+    def _publish_first_state(self):
+        # A reliable volatile sample sent before its reader is matched is lost, so step 0 waits
+        # until the controller and the load profile are connected.
+        if self._absent_peers():
+            return
+        self._first_state_pending = False
+        self._publish_state(self.episode.stamp, 0, 0.0, 0.0)
+
+    def _check_lockstep(self):
         if not self.running:
             return
+        if self._first_state_pending:
+            self._publish_first_state()
         silence = time.monotonic() - self._progress_wall
         if silence > self.settings.lockstep_timeout:
-            self.abort(f'no {self.episode.missing()} within lockstep_timeout = '
-                        f'{self.settings.lockstep_timeout} s')
+            if self._first_state_pending:
+                missing = 'connection: no ' + ', no '.join(self._absent_peers())
+            else:
+                missing = self.episode.missing()
+            self.abort(f'no {missing} within lockstep_timeout = '
+                       f'{self.settings.lockstep_timeout} s')
 
     # --- realtime mode ----------------------------------------------------------------------
 
@@ -452,7 +466,7 @@ def main(args=None):
         spin_lockstep(executor, node.polled, node.is_hot if node.polled else (lambda: False))
     except KeyboardInterrupt:
         pass
-    except PlantError as exc:
+    except (PlantError, ParameterException) as exc:
         print(f'plant: {exc}', file=sys.stderr)
         status = 1
     finally:

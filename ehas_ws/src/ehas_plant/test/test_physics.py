@@ -239,3 +239,24 @@ def test_command_saturates_at_max_command_voltage():
         a.step(10.0, 0.0)
         b.step(25.0, 0.0)
     np.testing.assert_array_equal(a.state, b.state)
+
+
+def test_laminar_transition_is_odd_c1_and_exact_beyond_the_transition():
+    params = PlantParameters()
+    pvec = params.to_vector()
+    transition = params.laminar_transition_pressure
+    for drop in (transition, 2.0 * transition, 3.5e6, 7e6):
+        assert model.orifice_root(drop, pvec) == math.sqrt(drop)
+        assert model.orifice_root(-drop, pvec) == -math.sqrt(drop)
+    for drop in (0.0, 1.0, 0.3 * transition, 0.999 * transition):
+        assert model.orifice_root(-drop, pvec) == -model.orifice_root(drop, pvec)
+    eps = 1e-6 * transition
+    inside = model.orifice_root(transition - eps, pvec)
+    assert inside == pytest.approx(math.sqrt(transition - eps), rel=1e-10)
+    slope_inside = (model.orifice_root(transition - eps, pvec)
+                    - model.orifice_root(transition - 2 * eps, pvec)) / eps
+    assert slope_inside == pytest.approx(0.5 / math.sqrt(transition), rel=1e-5)
+    slope_at_zero = (model.orifice_root(eps, pvec) - model.orifice_root(-eps, pvec)) / (2 * eps)
+    assert slope_at_zero == pytest.approx(1.25 / math.sqrt(transition), rel=1e-9)
+    drops = np.linspace(-2.0 * transition, 2.0 * transition, 2001)
+    assert np.all(np.diff([model.orifice_root(d, pvec) for d in drops]) > 0.0)

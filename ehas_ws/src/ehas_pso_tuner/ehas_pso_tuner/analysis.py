@@ -27,6 +27,8 @@ _NS_PER_S = 1_000_000_000
 #: Reversals at the ends of a chattering interval with less than this fraction of the interval's
 #: median swing are the moving average's echo of the burst, not chattering.
 EDGE_SWING_FRACTION = 0.25
+#: Smallest reference move (m) into a hold for which overshoot is measured.
+MIN_MOVE = 1e-6
 
 
 class AnalysisError(TunerError):
@@ -91,7 +93,7 @@ def itae(time, error):
 
 
 def iae(time, error):
-    """Integral of absolute error ``sum_k |e_k| dt_k`` (m s), same rectangle rule as :func:`itae`."""
+    """Integral of absolute error ``sum_k |e_k| dt_k`` (m s), the rectangle rule of :func:`itae`."""
     t = _time(time)
     e = _series('error', error, t.size)
     return float(np.sum(np.abs(e) * _widths(t)))
@@ -137,7 +139,8 @@ def hold_segments(time, reference, rate_tolerance=1e-4, min_duration=0.2):
     Returns
     -------
     list of Hold
-        ``start_value`` is the reference where the move into the hold began.
+        ``value`` is the median reference over the segment, ``start_value`` the reference
+        where the move into the hold began.
     """
     t = _time(time)
     r = _series('reference', reference, t.size)
@@ -157,8 +160,9 @@ def hold_segments(time, reference, rate_tolerance=1e-4, min_duration=0.2):
             k += 1
         last = k - 1
         if t[last] - t[first] >= min_duration:
-            holds.append(Hold(float(t[first]), float(t[last]), float(r[last]),
-                              float(r[move_start])))
+            # Median: the segment's ends may carry the first/last micrometres of a move.
+            holds.append(Hold(float(t[first]), float(t[last]),
+                              float(np.median(r[first:last + 1])), float(r[move_start])))
             move_start = last
     return holds
 
@@ -167,9 +171,12 @@ def overshoot(time, reference, position, rate_tolerance=1e-4, min_duration=0.2):
     """Largest overshoot past a held reference, absolute (m) and relative to the move (%).
 
     For every hold segment (:func:`hold_segments`) reached by a move of size
-    ``d = value - start_value``, the overshoot is ``max(sign(d) (y - value), 0)`` over the hold;
-    the percentage divides by ``|d|``. Holds without a preceding move (``|d|`` below 1 um) count
-    only in metres. Without any hold segment the run is treated as one step to its final value.
+    ``d = value - start_value`` with ``|d| >= MIN_MOVE``, the overshoot is
+    ``max(sign(d) (y - value), 0)`` over the hold; the percentage divides by ``|d|``. A hold
+    that no move leads into (the initial rest) cannot be overshot and is skipped: the rate
+    threshold also admits the first micrometres of the next minimum-jerk move into a hold, which
+    would otherwise read as overshoot. Without any hold segment the run is treated as one step
+    from its first to its final reference.
 
     Returns
     -------
@@ -185,12 +192,13 @@ def overshoot(time, reference, position, rate_tolerance=1e-4, min_duration=0.2):
     worst_m, worst_percent = 0.0, 0.0
     for hold in holds:
         move = hold.value - hold.start_value
+        if abs(move) < MIN_MOVE:
+            continue
         inside = (t >= hold.start) & (t <= hold.end)
-        direction = 1.0 if move >= 0 else -1.0
+        direction = 1.0 if move > 0 else -1.0
         past = float(np.max(direction * (y[inside] - hold.value), initial=0.0))
         worst_m = max(worst_m, past)
-        if abs(move) >= 1e-6:
-            worst_percent = max(worst_percent, 100.0 * past / abs(move))
+        worst_percent = max(worst_percent, 100.0 * past / abs(move))
     return worst_m, worst_percent
 
 
@@ -348,8 +356,9 @@ def chattering(time, signal, settings=ChatteringSettings()):
     """Detect the time intervals where ``signal`` chatters.
 
     Metric: the signal minus its centred moving average over ``trend_window`` is the chatter
-    candidate; its turning points with hysteresis ``min_amplitude`` are the reversals; a reversal is chattering if the reversal rate in the window of length ``window``
-    centred on it is at least ``min_rate``. Consecutive chattering reversals less than
+    candidate; its turning points with hysteresis ``min_amplitude`` are the reversals; a
+    reversal is chattering if the reversal rate in the window of length ``window`` centred on it
+    is at least ``min_rate``. Consecutive chattering reversals less than
     ``merge_gap`` apart form one interval from the first to the last reversal whose swing is at
     least ``EDGE_SWING_FRACTION`` of the interval's median swing; intervals shorter than
     ``min_duration`` are dropped. A smooth trajectory reverses a few times per cycle (well

@@ -89,14 +89,18 @@ class SwarmSettings:
 
     def __post_init__(self):
         check_choice('algorithm', self.algorithm, ALGORITHMS)
-        object.__setattr__(self, 'n_particles', check_integer('n_particles', self.n_particles, 1, 100000))
-        object.__setattr__(self, 'n_iterations', check_integer('n_iterations', self.n_iterations, 1, 10**7))
-        object.__setattr__(self, 'beta', check_real('beta', self.beta, 0.0, 1.0, min_inclusive=False))
-        object.__setattr__(self, 'alpha0', check_real('alpha0', self.alpha0, 0.0, 1.0, min_inclusive=False))
-        object.__setattr__(self, 'gamma', check_real('gamma', self.gamma, 0.0, 1.0, min_inclusive=False))
-        object.__setattr__(self, 'inertia', check_real('inertia', self.inertia, 0.0, 1.0, max_inclusive=False))
-        object.__setattr__(self, 'cognitive', check_real('cognitive', self.cognitive, 0.0, 4.0))
-        object.__setattr__(self, 'social', check_real('social', self.social, 0.0, 4.0))
+        checked = {
+            'n_particles': check_integer('n_particles', self.n_particles, 1, 100000),
+            'n_iterations': check_integer('n_iterations', self.n_iterations, 1, 10**7),
+            'beta': check_real('beta', self.beta, 0.0, 1.0, min_inclusive=False),
+            'alpha0': check_real('alpha0', self.alpha0, 0.0, 1.0, min_inclusive=False),
+            'gamma': check_real('gamma', self.gamma, 0.0, 1.0, min_inclusive=False),
+            'inertia': check_real('inertia', self.inertia, 0.0, 1.0, max_inclusive=False),
+            'cognitive': check_real('cognitive', self.cognitive, 0.0, 4.0),
+            'social': check_real('social', self.social, 0.0, 4.0),
+        }
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
         check_choice('space', self.space, SPACES)
         check_choice('boundary', self.boundary, BOUNDARY_MODES)
         if self.algorithm == 'pso' and self.cognitive + self.social == 0.0:
@@ -258,12 +262,15 @@ class SwarmOptimizer(abc.ABC):
         return np.clip(positions, self._lower, self._upper)
 
     def _apply_boundary(self, unit):
-        """Bring moved particles back into the box; returns (unit, mask of dims changed, flipped)."""
+        """Bring moved particles back into the box.
+
+        Returns the new unit positions, the mask of coordinates that had left the box and the
+        mask of coordinates reflected an odd number of times (always False for clip).
+        """
+        outside = (unit < 0.0) | (unit > 1.0)
         if self._settings.boundary == 'clip':
-            outside = (unit < 0.0) | (unit > 1.0)
             return np.clip(unit, 0.0, 1.0), outside, np.zeros_like(outside)
         folded, flipped = _fold_into_unit_box(unit)
-        outside = (unit < 0.0) | (unit > 1.0)
         return folded, outside, flipped
 
     # -- ask / tell --------------------------------------------------------------------------
@@ -331,8 +338,8 @@ class SwarmOptimizer(abc.ABC):
                              f'({n_particles},), one value per particle of ask()')
         bad = np.flatnonzero(np.isnan(fitness) | (fitness == -np.inf))
         if bad.size:
-            raise TunerError(f'fitness[{bad[0]}]={float(fitness[bad[0]])!r} is not allowed: use a number '
-                             'or +inf for a failed evaluation')
+            raise TunerError(f'fitness[{bad[0]}]={float(fitness[bad[0]])!r} is not allowed: use '
+                             'a number or +inf for a failed evaluation')
         best_index = int(np.argmin(fitness))
         iteration_best = float(fitness[best_index])
         if iteration_best < self._best_fitness:
@@ -343,7 +350,8 @@ class SwarmOptimizer(abc.ABC):
         self._history.append({
             'iteration': self._iteration,
             'best_fitness': self._best_fitness,
-            'best_position': None if self._best_position is None else self._best_position.tolist(),
+            'best_position': (None if self._best_position is None
+                              else self._best_position.tolist()),
             'iteration_best_fitness': iteration_best,
             'n_infinite': int(np.count_nonzero(np.isinf(fitness))),
         })

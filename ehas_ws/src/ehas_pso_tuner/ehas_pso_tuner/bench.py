@@ -33,7 +33,8 @@ def pso_paper_scale():
     list of (str, float, str)
         ``pso_paper_scale_s`` (s), ``pso_jit_warmup_s`` (s), ``pso_batch_iteration_s``
         (s per 25-episode batch), ``pso_episode_ms`` (ms of one 20 s episode, both cores) and
-        ``pso_loop_overhead_ms`` (optimiser, checkpoint and bookkeeping per iteration, ms).
+        ``pso_loop_overhead_ms`` (optimiser, checkpoint and bookkeeping per iteration, ms) and
+        ``pso_paper_scale_best_itae`` (m s^2, the result, to spot behaviour changes).
     """
     settings = TuningSettings()
     evaluator = make_batch_evaluator(settings)
@@ -53,4 +54,5 @@ def pso_paper_scale():
         ('pso_batch_iteration_s', round(per_batch, 4), 's'),
         ('pso_episode_ms', round(1e3 * timed.seconds / episodes, 3), 'ms'),
         ('pso_loop_overhead_ms', round(1e3 * (total - timed.seconds) / result.iterations, 3), 'ms'),
+        ('pso_paper_scale_best_itae', result.best_fitness, 'm s^2'),
     ]

@@ -22,10 +22,11 @@ import dataclasses
 import math
 from time import perf_counter, process_time
 
+import numba
 import numpy as np
 from numba import njit, prange
 
-from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
+from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
@@ -44,14 +45,6 @@ STATUS_STROKE_LIMIT = 2
 STATUS_ERROR_LIMIT = 3
 STATUS_NAMES = ('ok', 'diverged', 'stroke_limit', 'error_limit')
 
-#: Default fuzzy PI scaling factors KI = 2000 1/m, KP = 10 s/m, KU = 0.5 V (10 V limit, 1 kHz),
-#: chosen on the plant with run_episode_batch (search and figures in docs/results.md): among
-#: gains with KU <= 1 V whose command stays smooth (no chattering) at X0 = 8e-5 m with a static
-#: valve, with a 100 Hz second-order valve and with KU doubled, the ITAE is lowest along one
-#: ridge (KI KU ~ 1e3 1/m V, KP / KI ~ 5e-3 s); this rounded point on it, with KU mid-range,
-#: is 6 % above the grid optimum. Equivalent linear PI at the origin: Kp = 7.6e3 V/m,
-#: Ki = 1.5e6 V/(m s).
-DEFAULT_GAINS = FuzzyPIGains(error_gain=2000.0, error_rate_gain=10.0, output_gain=0.5)
 
 #: Abort threshold on the tracking error (m): two thirds of the default scenario's 0.15 m travel,
 #: far beyond any useful controller, so it only cuts short hopeless particles.
@@ -285,14 +278,15 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
         plant_params.to_vector(), float(gains.error_gain), float(gains.error_rate_gain),
         float(gains.output_gain), float(gains.output_limit), reference, load, control_period,
         n_substeps, table, min_position, max_position, error_limit, trace)
-    return EpisodeResult(
-        time=time, reference=reference, load=load,
-        position=trace[:, _TRACE_POSITION], velocity=trace[:, _TRACE_VELOCITY],
-        chamber1_pressure=trace[:, _TRACE_CHAMBER1_PRESSURE],
-        chamber2_pressure=trace[:, _TRACE_CHAMBER2_PRESSURE],
-        spool_position=trace[:, _TRACE_SPOOL_POSITION], command=trace[:, _TRACE_COMMAND],
-        error=trace[:, _TRACE_ERROR], itae=float(itae), total_variation=float(total_variation),
-        status=STATUS_NAMES[status], steps=int(steps))
+    columns = {name: np.ascontiguousarray(trace[:, column]) for name, column in (
+        ('position', _TRACE_POSITION), ('velocity', _TRACE_VELOCITY),
+        ('chamber1_pressure', _TRACE_CHAMBER1_PRESSURE),
+        ('chamber2_pressure', _TRACE_CHAMBER2_PRESSURE),
+        ('spool_position', _TRACE_SPOOL_POSITION), ('command', _TRACE_COMMAND),
+        ('error', _TRACE_ERROR))}
+    return EpisodeResult(time=time, reference=reference, load=load, itae=float(itae),
+                         total_variation=float(total_variation), status=STATUS_NAMES[status],
+                         steps=int(steps), **columns)
 
 
 def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
@@ -311,7 +305,9 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     plant_pvecs : array_like, shape (B, N_PARAMS)
         Plant parameter vectors (``PlantParameters.to_vector()``).
     gains : array_like, shape (B, 3)
-        Columns ``[KI, KP, KU]`` (error gain 1/m, error-rate gain s/m, output gain V).
+        Columns ``[KI, KP, KU]`` (error gain 1/m, error-rate gain s/m, output gain V), finite;
+        their signs are not checked, so a swarm may probe any value (``FuzzyPIGains`` checks
+        the gains of a single controller).
     reference, load : array_like, shape (N,)
         ``r_k`` (m) and ``F_k`` (N) on the control grid (from ``scenario.sample``).
     control_period : float
@@ -363,8 +359,15 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     itae = np.empty(pvecs.shape[0])
     status = np.empty(pvecs.shape[0], dtype=np.int64)
     total_variation = np.empty(pvecs.shape[0])
-    _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps, table,
-                  min_position, max_position, error_limit, itae, status, total_variation)
+    # Hand out rows one at a time: rows that abort early free their thread for the others
+    # (numba's default splits the rows into one fixed block per thread).
+    previous_chunksize = numba.set_parallel_chunksize(1)
+    try:
+        _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps,
+                      table, min_position, max_position, error_limit, itae, status,
+                      total_variation)
+    finally:
+        numba.set_parallel_chunksize(previous_chunksize)
     if return_total_variation:
         return itae, status, total_variation
     return itae, status
@@ -383,9 +386,16 @@ def plant_vectors(plant_params, leakage_openings):
     Returns
     -------
     numpy.ndarray, shape (len(leakage_openings), N_PARAMS)
+
+    Raises
+    ------
+    TunerError
+        If ``leakage_openings`` is empty; ``PlantError`` for an invalid X0.
     """
-    return np.array([plant_params.replace(leakage_opening=float(x0)).to_vector()
-                     for x0 in leakage_openings])
+    openings = list(leakage_openings)
+    if not openings:
+        raise TunerError('leakage_openings=[] is not allowed: use at least one X0 value (m)')
+    return np.array([plant_params.replace(leakage_opening=x0).to_vector() for x0 in openings])
 
 
 def hold_figures(result, scenario, settle_window=0.5):

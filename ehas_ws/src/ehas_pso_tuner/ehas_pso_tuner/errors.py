@@ -100,8 +100,8 @@ def check_real(name, value, minimum=None, maximum=None, *, min_inclusive=True,
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TunerError(message)
     number = float(value)
-    if (not math.isfinite(number)
-            or (minimum is not None and (number < minimum or (not min_inclusive and number == minimum)))
-            or (maximum is not None and (number > maximum or (not max_inclusive and number == maximum)))):
+    below = minimum is not None and (number < minimum or (not min_inclusive and number == minimum))
+    above = maximum is not None and (number > maximum or (not max_inclusive and number == maximum))
+    if not math.isfinite(number) or below or above:
         raise TunerError(message)
     return number

@@ -34,7 +34,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT
+from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
+from ehas_plant.parameters import PlantParameters
+from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT, run_episode
 from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 from ehas_pso_tuner.tools.param import ParamClient, ParamToolError, python_value
 
@@ -114,6 +117,37 @@ def itae_on_grid(reference, position, control_period):
     terms = (np.arange(error.size) * control_period) * error * control_period
     # cumsum adds left to right like the kernel's loop, so the sums agree bit for bit.
     return float(np.cumsum(terms)[-1]) if terms.size else 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class GraphSettings:
+    """The settings a graph copy runs with, as the ROS-free cores' objects.
+
+    Attributes
+    ----------
+    plant_params : ehas_plant.parameters.PlantParameters
+        Every PlantParameters field, read from the plant node.
+    controller : ehas_fuzzy_controller.safety.ControllerSettings
+        Gains, output limit, control rate, rule table and limits, read from the controller.
+    scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
+        Built from the load profile's parameters as the node builds it.
+    n_substeps : int
+        The plant's RK4 substeps per control period.
+    initial_position : float
+        The plant's reset position (m); ``run_episode`` starts at ``r_0``, so the two agree
+        only when this equals the scenario's start.
+    """
+
+    plant_params: object
+    controller: object
+    scenario: object
+    n_substeps: int
+    initial_position: float
+
+    def run_ros_free(self, duration=None):
+        """Run ``episode.run_episode`` with these settings; return its ``EpisodeResult``."""
+        return run_episode(self.plant_params, self.controller.gains, self.scenario, duration,
+                           n_substeps=self.n_substeps, rules=self.controller.rules)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -335,6 +369,39 @@ class GraphClient:
         """Set plant parameters (e.g. ``leakage_opening=235e-5``) atomically; see set_parameters."""
         self.set_parameters(PLANT, **values)
 
+    def settings(self):
+        """Read the plant, controller and load-profile parameters; return :class:`GraphSettings`.
+
+        Raises
+        ------
+        GraphError
+            If a node does not answer or a value is refused by the core's dataclass.
+        """
+        plant_names = list(PlantParameters.specs())
+        controller_names = [f.name for f in dataclasses.fields(ControllerSettings)]
+        scenario_names = [f.name for f in dataclasses.fields(ExcavatorScenario)]
+        plant = self.get_parameters(PLANT, plant_names + ['n_substeps', 'initial_position'])
+        controller = self.get_parameters(CONTROLLER, controller_names)
+        profile = self.get_parameters(LOAD_PROFILE, scenario_names + ['scenario'])
+        fields = {name: profile[name] for name in scenario_names}
+        try:
+            if profile['scenario'] == 'excavator':
+                scenario = load_scenario('excavator', **fields)
+            else:
+                # As the load-profile node builds it: the excavator fields give the stroke and
+                # the reference of a file without a reference column.
+                excavator = ExcavatorScenario(**fields)
+                scenario = load_scenario(profile['scenario'],
+                                         stroke_length=excavator.stroke_length,
+                                         default_reference=excavator)
+            return GraphSettings(
+                plant_params=PlantParameters(**{name: plant[name] for name in plant_names}),
+                controller=ControllerSettings(**controller), scenario=scenario,
+                n_substeps=plant['n_substeps'], initial_position=plant['initial_position'])
+        except (ValueError, TypeError) as exc:
+            raise GraphError(f'the graph in namespace {self.namespace!r} runs settings the '
+                             f'cores refuse: {exc}') from None
+
     def _param_client(self, node_name):
         if node_name not in self._params:
             raise GraphError(f'node_name={node_name!r} is not allowed: use one of '
@@ -415,6 +482,18 @@ class GraphClient:
             raise GraphError(f'services {missing} are not available after {timeout:g} s: start '
                              f'the graph in namespace {self.namespace!r} on this ROS_DOMAIN_ID '
                              f'(scripts/run_sim.sh)') from None
+        endpoints = [('actuator/state', 'publisher'), ('actuator/state', 'subscription'),
+                     ('actuator/valve_command', 'publisher'),
+                     ('scenario/reference', 'publisher'),
+                     ('scenario/reference', 'subscription')]
+        if self.with_plant:
+            endpoints += [('actuator/valve_command', 'subscription'),
+                          ('scenario/load', 'publisher'), ('scenario/load', 'subscription')]
+        # Samples a reliable volatile writer sends before its reader is matched are lost, so
+        # every lockstep endpoint must be in the graph before the first episode.
+        self._spin_until(lambda: not self._missing_endpoints(endpoints),
+                         max(deadline - time.monotonic(), 0.1),
+                         f'the graph endpoints {self._missing_endpoints(endpoints)}')
         if self.mode == 'realtime':
             # A real-time loop runs all the time: wait until the controller answers feedback,
             # so that an episode does not start while nodes are still discovering each other.
@@ -426,6 +505,16 @@ class GraphClient:
                                  'the controller to answer feedback')
             finally:
                 self._recorder = None
+
+    def _missing_endpoints(self, endpoints):
+        own = self._recorder_node.get_name()
+        missing = []
+        for topic, kind in endpoints:
+            get = (self.node.get_publishers_info_by_topic if kind == 'publisher'
+                   else self.node.get_subscriptions_info_by_topic)
+            if not any(info.node_name != own for info in get(self._full(topic))):
+                missing.append(f'{kind} of {self._full(topic)}')
+        return missing
 
     @property
     def mode(self):
@@ -481,15 +570,32 @@ class GraphClient:
         elif not self.with_plant:
             raise GraphError('duration=None is not allowed without a plant node: give the '
                              'episode length in seconds')
+        # Record from before the reset: the load profile publishes its first samples the moment
+        # the plant announces ready. Older leftovers fall outside the episode's stamp window.
+        recorder = self._recorder = _Recorder()
         ready = self.reset()
-        run = _EpisodeRun(self, ready, duration, limits, fallback_gains)
-        self._recorder = run.recorder
+        run = _EpisodeRun(self, ready, duration, limits, fallback_gains, recorder)
         if self.with_plant:
-            self._trigger(f'{PLANT}/start_episode')
+            self._start_plant_episode()
         else:
             self._trigger(f'{LOAD_PROFILE}/start_episode')
             run.start_ns = self.node.get_clock().now().nanoseconds
         return run
+
+    def _start_plant_episode(self):
+        service = self._full(f'{PLANT}/start_episode')
+        deadline = time.monotonic() + self.timeout
+        while True:
+            response = self._call(Trigger, f'{PLANT}/start_episode', Trigger.Request())
+            if response.success:
+                return
+            # The plant refuses while it does not yet see its lockstep peers (discovery of
+            # freshly started nodes); anything else is a real refusal.
+            if 'not connected' not in response.message or time.monotonic() > deadline:
+                raise GraphError(f'{service} failed: {response.message}')
+            end = time.monotonic() + 0.1
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.02)
 
     def finish_episode(self, run, timeout=None):
         """Wait for the episode of ``run`` to end and return its :class:`GraphEpisode`."""
@@ -585,9 +691,9 @@ def _noop(_msg):
 class _EpisodeRun:
     """One running episode of a GraphClient: its announcement, recorder and abort monitor."""
 
-    def __init__(self, client, ready, duration, limits, fallback_gains):
+    def __init__(self, client, ready, duration, limits, fallback_gains, recorder):
         self.client = client
-        self.recorder = _Recorder()
+        self.recorder = recorder
         self.limits = limits
         self.fallback_gains = fallback_gains
         self.episode = ready.get('episode', -1)

@@ -24,7 +24,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from ehas_fuzzy_controller.fis import LITERAL_RULES, ODD_SYMMETRIC_RULES
@@ -34,10 +33,9 @@ from ehas_plant.errors import PlantError
 from ehas_plant.model import DEFAULT_SUBSTEPS
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
-from ehas_pso_tuner.apso import (ALGORITHMS, BOUNDARY_MODES, SPACES, SwarmOptimizer,
-                                 SwarmSettings, make_optimizer)
+from ehas_pso_tuner.apso import SwarmOptimizer, SwarmSettings, make_optimizer
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check_real
-from ehas_pso_tuner.fitness import AGGREGATES, BatchEvaluator, FitnessSettings
+from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
 
 EVALUATORS = ('batch', 'graph')
 RULE_TABLES = {'literal': LITERAL_RULES, 'odd_symmetric': ODD_SYMMETRIC_RULES}
@@ -297,7 +295,8 @@ class TuningSettings:
             with open(path, encoding='utf-8') as stream:
                 data = yaml.safe_load(stream)
         except OSError as error:
-            raise TunerError(f'settings file {str(path)!r} cannot be read: {error.strerror}') from None
+            raise TunerError(f'settings file {str(path)!r} cannot be read: '
+                             f'{error.strerror}') from None
         except yaml.YAMLError as error:
             raise TunerError(f'settings file {str(path)!r} is not valid YAML: {error}') from None
         if data is None:

@@ -117,7 +117,8 @@ def test_clip_reaches_a_minimum_on_the_bound(algorithm, space):
     # The minimum of a linear function lies on the lower bound: clipping must put particles
     # exactly there and never outside.
     bounds = np.array([[0.5, 50.0], [2.0, 20.0], [1e-3, 1.0]])
-    opt = make_optimizer(bounds, SwarmSettings(algorithm=algorithm, n_iterations=60, space=space), 0)
+    settings = SwarmSettings(algorithm=algorithm, n_iterations=60, space=space)
+    opt = make_optimizer(bounds, settings, 0)
     while not opt.done:
         swarm = opt.ask()
         assert np.all(swarm >= bounds[:, 0]) and np.all(swarm <= bounds[:, 1])

@@ -149,10 +149,11 @@ def _bag_to_replay(path):
                 bag.write('/note', String(data=str(k)), log_time)
 
 
-def _replay(tmp_path, env, *options):
+def _replay(tmp_path, env, *options, subscribers=1):
     proc = testing.start_process(
         [sys.executable, '-m', 'ehas_pso_tuner.bag.replay', *options, '--wait-for-subscribers',
-         '1', '--delay', '0.3'], tmp_path / 'replay.log', env=env, description='replay')
+         str(subscribers), '--delay', '0.3'], tmp_path / 'replay.log', env=env,
+        description='replay')
     assert proc.popen.wait(60) == 0, proc.read_log()
     return proc
 
@@ -163,16 +164,25 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
     output = tmp_path / 'replayed.mcap'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '/b', '/c', '/clock',
                                '/scenario/reference', '/actuator/state', '/note')
+    sim_output = tmp_path / 'sim_time.mcap'
+    sim_recorder = _start_recorder(tmp_path, ros_env, processes, sim_output, '/b',
+                                   '--use-sim-time')
     _replay(tmp_path, ros_env, str(source), '--topics', '/a', '--remap', '/a:=/b', '--rate',
-            '2', '--clock', '50')
+            '2', '--clock', '50', subscribers=2)
     _replay(tmp_path, ros_env, str(source), '--topics', 'a', '--remap', 'a:=c',
             '--start-offset', '0.5')
     started = time.time_ns()
     _replay(tmp_path, ros_env, str(source), '--scenario-only')
     time.sleep(0.5)
-    recorder.send_signal(signal.SIGINT)
-    assert recorder.popen.wait(15) == 0, recorder.read_log()
+    for proc in (recorder, sim_recorder):
+        proc.send_signal(signal.SIGINT)
+        assert proc.popen.wait(15) == 0, proc.read_log()
     reader = BagReader(output)
+    # --use-sim-time: log times follow the replayed /clock (0 only before its first sample).
+    sim_times = np.array([m.log_time_ns for m in BagReader(sim_output).messages('/b')])
+    assert sim_times.size == 100
+    on_clock = sim_times[sim_times > 0]
+    assert on_clock.size >= 90 and np.all((on_clock >= 7e9) & (on_clock < 8e9))
     original = [m.message for m in BagReader(source).messages('/a')]
     b = list(reader.messages('/b'))
     assert [m.message for m in b] == original

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from ehas_fuzzy_controller.control_law import FuzzyPIGains
+from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
+from ehas_fuzzy_controller.fis import LITERAL_RULES
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant import model
 from ehas_plant.parameters import PlantParameters
@@ -49,6 +50,28 @@ def test_batch_equals_single_episodes_bit_for_bit():
     assert list(variation) == [s.total_variation for s in singles]
 
 
+def test_episode_is_the_documented_step_order_of_the_public_kernels():
+    # Spelled out in Python with the plant and controller kernels as their modules export them;
+    # also catches an episode kernel left stale in the numba cache after those modules changed.
+    plant = PlantParameters(leakage_opening=235e-5)
+    gains = episode.DEFAULT_GAINS
+    result = episode.run_episode(plant, gains, SCENARIO, 2.0)
+    _, reference, load = sample(SCENARIO, PERIOD, 2.0)
+    pvec = plant.to_vector()
+    state = model.initial_state(pvec, reference[0])
+    previous_error, previous_command, itae = None, 0.0, 0.0
+    for k in range(reference.size):
+        error = reference[k] - state[model.POSITION]
+        command = fuzzy_pi_step(error, error if k == 0 else previous_error, previous_command,
+                                gains.error_gain, gains.error_rate_gain, gains.output_gain,
+                                gains.output_limit, PERIOD, LITERAL_RULES)
+        assert result.position[k] == state[model.POSITION] and result.command[k] == command
+        itae += (k * PERIOD) * abs(error) * PERIOD
+        model.advance(state, pvec, command, load[k], PERIOD, model.DEFAULT_SUBSTEPS)
+        previous_error, previous_command = error, command
+    assert result.itae == itae
+
+
 def test_itae_and_variation_are_the_rectangle_sums_of_the_trace():
     result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 3.0)
     assert result.steps == 3000 and result.status == 'ok'
@@ -68,12 +91,15 @@ def test_divergence_and_limits_give_inf_and_the_batch_goes_on():
     good = PlantParameters().to_vector()
     poisoned = good.copy()
     poisoned[model.P_INVERSE_MASS] = math.nan
-    stiff = PlantParameters(mass=0.1).to_vector()  # RK4 at 0.25 ms is unstable for 0.1 kg
-    rows = [gains_row(episode.DEFAULT_GAINS)] * 3
-    itae, status = episode.run_episode_batch([poisoned, stiff, good], rows, reference, load)
-    assert status[0] == episode.STATUS_DIVERGED and status[1] != episode.STATUS_OK
-    assert itae[0] == itae[1] == math.inf
-    assert status[2] == episode.STATUS_OK and math.isfinite(itae[2])
+    rows = [gains_row(episode.DEFAULT_GAINS)] * 2
+    itae, status = episode.run_episode_batch([poisoned, good], rows, reference, load)
+    assert status[0] == episode.STATUS_DIVERGED and itae[0] == math.inf
+    assert status[1] == episode.STATUS_OK and math.isfinite(itae[1])
+    # A 0.1 kg piston has a hydraulic eigenvalue near 2e4 rad/s: one RK4 step per 1 ms blows up.
+    stiff = PlantParameters(mass=0.1).to_vector()
+    itae, status = episode.run_episode_batch([stiff], rows[:1], reference, load, n_substeps=1)
+    assert status[0] in (episode.STATUS_DIVERGED, episode.STATUS_STROKE_LIMIT)
+    assert itae[0] == math.inf
     itae, status = episode.run_episode_batch([good], rows[:1], reference, load,
                                              max_position=0.055)
     assert status[0] == episode.STATUS_STROKE_LIMIT and itae[0] == math.inf
@@ -138,6 +164,10 @@ def test_plant_vectors_rows_per_leakage_opening():
     assert rows.shape == (2, model.N_PARAMS)
     assert list(rows[:, model.P_LEAKAGE_OPENING]) == [8e-5, 235e-5]
     np.testing.assert_array_equal(rows[0], PlantParameters().to_vector())
+    with pytest.raises(TunerError, match='leakage_openings'):
+        episode.plant_vectors(PlantParameters(), [])
+    with pytest.raises(ValueError, match='leakage_opening'):
+        episode.plant_vectors(PlantParameters(), [-1e-5])
 
 
 @pytest.mark.parametrize('kwargs, words', [

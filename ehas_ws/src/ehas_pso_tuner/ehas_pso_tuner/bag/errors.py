@@ -34,4 +34,4 @@ class BagTopicError(BagError):
 
 
 class BagSchemaError(BagError):
-    """A message type cannot be resolved: no installed definition, or a schema that cannot decode."""
+    """A message type cannot be resolved: no installed definition, or an undecodable schema."""

@@ -93,7 +93,8 @@ def profiles_from_yaml(text, where='offered_qos_profiles'):
     except yaml.YAMLError as error:
         raise BagError(f'{where}: not valid YAML ({error})') from error
     if not isinstance(entries, list):
-        raise BagError(f'{where}: expected a YAML list of QoS profiles, got {type(entries).__name__}')
+        raise BagError(f'{where}: expected a YAML list of QoS profiles, got '
+                       f'{type(entries).__name__}')
     profiles = []
     for entry in entries:
         if not isinstance(entry, dict):
@@ -109,14 +110,14 @@ def profiles_from_yaml(text, where='offered_qos_profiles'):
     return profiles
 
 
-def request_for_offers(offered):
+def request_for_offers(offered, depth=DEFAULT_DEPTH):
     """QoS a recorder requests so that it matches every publisher (rosbag2's rule).
 
     Reliable only if every publisher offers reliable, transient_local only if every publisher
     offers it (then latched samples are received); otherwise best_effort / volatile, which match
-    any publisher.
+    any publisher. ``depth`` is the keep_last depth of the subscription queue.
     """
-    request = QoSProfile(depth=DEFAULT_DEPTH)
+    request = QoSProfile(depth=depth)
     if not offered:
         return request
     if all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered):

@@ -6,8 +6,9 @@ The graph is polled every ``--discovery-interval`` seconds: with ``-a`` every to
 is subscribed, otherwise the listed topics are subscribed as soon as a publisher shows their type.
 Each subscription requests the QoS that matches all publishers seen (rosbag2's rule: reliable and
 transient_local only if every publisher offers them) and the channel stores their offered
-profiles. Messages are taken as CDR bytes (no deserialisation); log time is the recorder's clock
-at reception (``/clock`` with ``--use-sim-time``), publish time the DDS source timestamp.
+profiles. Messages are taken as CDR bytes (no deserialisation); log time is the DDS reception
+time (with ``--use-sim-time``: the ROS clock, i.e. ``/clock``, when the callback runs), publish
+time the DDS source timestamp.
 
 SIGINT or SIGTERM finalise the file. Chunks are completed at ``--chunk-size`` bytes or every
 ``--max-chunk-interval`` seconds, whichever comes first, and go to the OS at once: after SIGKILL
@@ -19,9 +20,9 @@ import re
 import signal
 import sys
 import threading
-import time
 
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,6 +33,11 @@ from . import msgdefs, qos
 from .cli import split_ros_args
 from .errors import BagError
 from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, MAX_CHUNK_SIZE, MIN_CHUNK_SIZE, BagWriter
+
+#: Subscription queue depth. rosbag2 requests 10; a Python executor can lag behind a 1 kHz loop
+#: for a moment, and the DDS layer then drops what does not fit, so the queue is deeper (it only
+#: costs memory while the recorder catches up).
+QUEUE_DEPTH = 1000
 
 
 class Recorder(Node):
@@ -62,13 +68,16 @@ class Recorder(Node):
                          parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)],
                          start_parameter_services=False)
         self.writer = writer
+        self._use_sim_time = use_sim_time
         self._wanted = {self.resolve_topic_name(t) for t in topics}
         self._all = all_topics
         self._exclude = re.compile(exclude) if exclude else None
         self._recorded = {}
         self._warned = set()
-        self.create_timer(discovery_interval, self.discover)
-        self.create_timer(max_chunk_interval, self.writer.flush)
+        # Steady clock: with sim time a ROS-clock timer would not fire before the first /clock.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(discovery_interval, self.discover, clock=steady)
+        self.create_timer(max_chunk_interval, self.writer.flush, clock=steady)
         self.discover()
 
     def _selected(self, topic):
@@ -96,8 +105,8 @@ class Recorder(Node):
                 continue
             self.writer.add_topic(topic, type_name, offered)
             self._recorded[topic] = self.create_subscription(
-                message_class, topic, self._callback_for(topic), qos.request_for_offers(offered),
-                raw=True)
+                message_class, topic, self._callback_for(topic),
+                qos.request_for_offers(offered, QUEUE_DEPTH), raw=True)
             self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def _warn_once(self, topic, text):
@@ -108,9 +117,14 @@ class Recorder(Node):
     def _callback_for(self, topic):
         clock = self.get_clock()
         write = self.writer.write
+        # Wall-clock logs use the DDS reception time: the Python executor may take a message
+        # milliseconds later under load, which would distort the recorded timing. Sim-time logs
+        # need the ROS clock (reception time is wall time).
+        use_reception_time = not self._use_sim_time
 
         def callback(data, info):
-            write(topic, data, clock.now().nanoseconds,
+            received = info.get('received_timestamp', 0) if use_reception_time else 0
+            write(topic, data, received or clock.now().nanoseconds,
                   publish_time_ns=info.get('source_timestamp') or None,
                   sequence=info.get('publication_sequence_number', 0))
         return callback

@@ -1,0 +1,368 @@
+"""The main job (``scripts/run_demo.sh``): FLC against PSO-FLC at X0 = 235e-5 m, end to end.
+
+Steps: start the node graph (plant, fuzzy controller, load profile) on an isolated ROS domain;
+run the controller with the default gains through the graph (recorded); tune KI, KP, KU with
+accelerated PSO (the ROS-free batch evaluator by default, the live graph with
+``--evaluator graph``), checkpointing every iteration; run the best gains through the graph
+(recorded) and compare its ITAE with the batch ITAE; write the logs, the results, the parameter
+file and the comparison figures into ``--out DIR``; print a summary table.
+
+Ctrl-C (or SIGTERM) stops every node process by its PID and leaves only complete files: logs,
+results and figures are written to a temporary name and renamed; the checkpoint is kept, so
+``--resume`` continues the tuning where it stopped.
+
+Run: ``scripts/run_demo.sh [--out DIR] [--paper] [--resume] ...`` (``--help`` lists the options).
+"""
+import argparse
+import datetime
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from ehas_pso_tuner import analysis, testing
+from ehas_pso_tuner.episode import DEFAULT_GAINS
+from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
+from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
+                                   make_batch_evaluator, run_tuning, write_outputs)
+
+#: Default budget: the paper's swarm of 25 particles for 100 iterations (the paper runs 500).
+#: With gamma = 0.95 the random step has shrunk to 0.6 % of alpha0 after 100 iterations, so
+#: the swarm has settled; on the 2-core machine the whole job takes about two minutes
+#: (measured figures in docs/demo.md).
+DEFAULT_PARTICLES = 25
+DEFAULT_ITERATIONS = 100
+PAPER_PARTICLES = 25
+PAPER_ITERATIONS = 500
+#: Repository root (this file is ehas_ws/src/ehas_pso_tuner/ehas_pso_tuner/demo.py).
+REPO = Path(__file__).resolve().parents[4]
+GRAPH_MODULES = (('plant', 'ehas_plant.plant_node'),
+                 ('fuzzy_controller', 'ehas_fuzzy_controller.controller_node'),
+                 ('load_profile', 'ehas_load_profile.load_profile_node'))
+DEFAULT_LOG = 'flc_default.mcap'
+BEST_LOG = 'pso_flc_best.mcap'
+SUMMARY = 'summary.yaml'
+CHECKPOINT = 'checkpoint.json'
+
+
+def start_graph(env, log_dir, namespace='', plant=None, controller=None, load_profile=None):
+    """Start the three graph nodes as child processes (sim mode), stopped later by PID.
+
+    Parameters
+    ----------
+    env : mapping
+        Environment of the graph (:func:`ehas_pso_tuner.testing.isolated_ros_env`).
+    log_dir : str or pathlib.Path
+        Directory for each node's log file ``<namespace>_<node>.log``.
+    namespace : str
+        Namespace of this graph copy (``''`` for the root).
+    plant, controller, load_profile : mapping, optional
+        Parameter overrides per node.
+
+    Returns
+    -------
+    list of ehas_pso_tuner.testing.NodeProcess
+        Plant, controller, load profile.
+    """
+    overrides = {'plant': plant, 'fuzzy_controller': controller, 'load_profile': load_profile}
+    prefix = f'{namespace.strip("/")}_' if namespace.strip('/') else ''
+    processes = []
+    try:
+        for name, module in GRAPH_MODULES:
+            processes.append(testing.start_node(
+                module, overrides[name] or None, namespace=namespace, env=env,
+                log_path=Path(log_dir) / f'{prefix}{name}.log'))
+    except BaseException:
+        testing.stop_all(reversed(processes))
+        raise
+    return processes
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _parse(argv):
+    parser = argparse.ArgumentParser(
+        prog='run_demo.sh', description='Tune the fuzzy PI controller of the electro-hydraulic '
+        'actuator with accelerated PSO at X0 = 235e-5 m and compare FLC with PSO-FLC.')
+    parser.add_argument('--out', type=Path,
+                        help='output directory (default out/demo-<UTC timestamp> in the repo; '
+                             'with --resume the newest out/demo-* that has a checkpoint)')
+    parser.add_argument('--paper', action='store_true',
+                        help=f'the paper\'s budget: {PAPER_PARTICLES} particles x '
+                             f'{PAPER_ITERATIONS} iterations')
+    parser.add_argument('--particles', type=int, help=f'swarm size (default {DEFAULT_PARTICLES})')
+    parser.add_argument('--iterations', type=int,
+                        help=f'iterations (default {DEFAULT_ITERATIONS})')
+    parser.add_argument('--duration', type=float, default=20.0,
+                        help='episode length in s (default 20, the paper\'s)')
+    parser.add_argument('--seed', type=int, default=0, help='optimiser seed (default 0)')
+    parser.add_argument('--leakage-opening', type=float, default=PAPER_TUNING_LEAKAGE_OPENING,
+                        help='X0 in m (default 235e-5, the paper\'s tuning case)')
+    parser.add_argument('--evaluator', choices=('batch', 'graph'), default='batch',
+                        help='score particles with ROS-free episodes (default) or on the graph')
+    parser.add_argument('--copies', type=int, default=1,
+                        help='graph copies (namespaces copy1..copyN) for --evaluator graph')
+    parser.add_argument('--record-all', action='store_true',
+                        help='with --evaluator graph, record every episode of the search')
+    parser.add_argument('--resume', action='store_true',
+                        help='continue the interrupted run in --out from its checkpoint')
+    parser.add_argument('--domain-id', type=int,
+                        help='ROS_DOMAIN_ID of the graph (default: a free-running id in 1..101 '
+                             'derived from the PID, isolated from other graphs)')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    args = parser.parse_args(argv)
+    if args.paper and (args.particles or args.iterations):
+        parser.error('--paper fixes the budget; drop --particles/--iterations')
+    if args.copies < 1:
+        parser.error(f'--copies={args.copies} is not allowed: use 1 or more')
+    if args.copies > 1 and args.evaluator != 'graph':
+        parser.error('--copies > 1 needs --evaluator graph (the batch evaluator runs no graph '
+                     'episodes during the search)')
+    return args
+
+
+def _output_dir(args):
+    if args.out is not None:
+        return args.out.resolve()
+    base = REPO / 'out'
+    if args.resume:
+        candidates = sorted(p for p in base.glob('demo-*') if (p / CHECKPOINT).is_file())
+        if not candidates:
+            raise TunerError(f'--resume needs an interrupted run: no {base}/demo-*/{CHECKPOINT} '
+                             'found; pass --out DIR')
+        return candidates[-1]
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    return base / f'demo-{stamp}'
+
+
+def _settings(args, out):
+    if args.paper:
+        particles, iterations = PAPER_PARTICLES, PAPER_ITERATIONS
+    else:
+        particles = args.particles or DEFAULT_PARTICLES
+        iterations = args.iterations or DEFAULT_ITERATIONS
+    return TuningSettings(n_particles=particles, n_iterations=iterations, seed=args.seed,
+                          duration=args.duration, leakage_openings=(args.leakage_opening,),
+                          evaluator=args.evaluator, output_dir=str(out),
+                          record_episodes='all' if args.record_all else 'initial_and_best')
+
+
+def _gains_text(gains):
+    return 'KI={:.6g} KP={:.6g} KU={:.6g}'.format(*gains)
+
+
+def _row_metrics(series):
+    metrics = series.metrics()
+    return {
+        'overshoot_m': metrics['overshoot'], 'overshoot_percent': metrics['overshoot_percent'],
+        'max_error_m': metrics['max_error'], 'steady_state_error_m':
+        metrics['steady_state_error'], 'total_variation_V': metrics['total_variation'],
+        'chattering_s': [list(interval) for interval in metrics['chattering']],
+        'chattering_time_s': metrics['chattering_time'],
+    }
+
+
+def _format_table(summary):
+    rows = summary['runs']
+    header = ('run', 'KI 1/m', 'KP s/m', 'KU V', 'ITAE batch', 'ITAE graph', 'rel diff',
+              'overshoot', 'max error', 'chattering (s)', 'wall s')
+    lines = []
+    for label, row in rows.items():
+        gains = row['gains']
+        chatter = ', '.join(f'{a:.2f}-{b:.2f}' for a, b in row['chattering_s']) or 'none'
+        lines.append((label, f"{gains['error_gain']:.5g}", f"{gains['error_rate_gain']:.5g}",
+                      f"{gains['output_gain']:.5g}", f"{row['itae_batch']:.6e}",
+                      f"{row['itae_graph']:.6e}", f"{row['itae_relative_difference']:.1e}",
+                      f"{row['overshoot_percent']:.2f} %", f"{row['max_error_m'] * 1e3:.3f} mm",
+                      chatter, f"{row['graph_wall_s']:.1f}"))
+    widths = [max(len(str(c)) for c in column) for column in zip(header, *lines)]
+    text = ['  '.join(str(c).ljust(w) for c, w in zip(line, widths)) for line in [header] + lines]
+    text.insert(1, '  '.join('-' * w for w in widths))
+    times = summary['wall_times_s']
+    text.append('')
+    text.append('wall times: ' + ', '.join(f'{name} {value:.1f} s' for name, value in
+                                            times.items()))
+    tuning = summary['tuning']
+    text.append(f"tuning: {tuning['algorithm']} {tuning['n_particles']} particles x "
+                f"{tuning['iterations']} iterations, {tuning['evaluator']} evaluator, best "
+                f"fitness {tuning['best_fitness']:.6e} m s^2 (ITAE improved by "
+                f"{tuning['improvement_percent']:.1f} %)")
+    return '\n'.join(text)
+
+
+def run(args):
+    """Run the main job with parsed ``args``; return the exit code."""
+    out = args.out = _output_dir(args)
+    settings = _settings(args, out)
+    checkpoint = out / CHECKPOINT
+    if checkpoint.exists() and not args.resume:
+        raise TunerError(f'--out {out} holds the checkpoint of an unfinished run: pass --resume '
+                         'to continue it or choose another --out')
+    if args.resume and not checkpoint.exists():
+        raise TunerError(f'--resume is not allowed: {checkpoint} does not exist')
+    batch = make_batch_evaluator(settings)
+    env = testing.isolated_ros_env(args.domain_id)
+    out.mkdir(parents=True, exist_ok=True)
+    settings.to_yaml(out / 'settings.yaml')
+    print(f'demo: output {out}, ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}', flush=True)
+    # The in-process client joins the children's isolated domain.
+    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        os.environ[key] = env[key]
+    os.environ.pop('ROS_STATIC_PEERS', None)
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from ehas_pso_tuner.graph_client import GraphClient
+    from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+
+    namespaces = [f'copy{i + 1}' for i in range(args.copies)] if args.copies > 1 else ['']
+    wall = {}
+    processes = []
+    context = Context()
+    node = None
+    clients = []
+    started = time.perf_counter()
+    try:
+        for namespace in namespaces:
+            processes += start_graph(env, out / 'logs', namespace,
+                                     plant={'leakage_opening': args.leakage_opening,
+                                            'episode_duration': settings.duration})
+        for proc in processes:
+            print(f'demo: started {proc.description} pid {proc.pid} (log {proc.log_path})',
+                  flush=True)
+        # Python's own SIGINT handling (KeyboardInterrupt) stays in charge of Ctrl-C.
+        rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']),
+                   signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node('ehas_demo', context=context, start_parameter_services=False)
+        clients = [GraphClient(node, namespace, timeout=30.0) for namespace in namespaces]
+        for client in clients:
+            client.wait_for_graph(120.0)
+        graph = GraphEvaluator(clients, settings, record_dir=out / 'episodes',
+                               record=settings.record_episodes)
+        wall['graph_startup'] = time.perf_counter() - started
+
+        default_gains = (DEFAULT_GAINS.error_gain, DEFAULT_GAINS.error_rate_gain,
+                         DEFAULT_GAINS.output_gain)
+        print(f'demo: FLC with the default gains {_gains_text(default_gains)} through the '
+              'graph', flush=True)
+        t0 = time.perf_counter()
+        default = verify_gains(graph, batch, default_gains, out / DEFAULT_LOG,
+                               {'label': 'FLC (default gains)'})
+        wall['default_graph_episode'] = time.perf_counter() - t0
+
+        print(f'demo: tuning with {settings.algorithm.upper()}, {settings.n_particles} particles '
+              f'x {settings.n_iterations} iterations, {settings.evaluator} evaluator', flush=True)
+        if args.resume:
+            state = json.loads(checkpoint.read_text())['optimizer']
+            graph.iteration = int(state['iteration']) + 1
+        t0 = time.perf_counter()
+        result = run_tuning(settings, graph if settings.evaluator == 'graph' else batch,
+                            progress=None if args.quiet else ProgressBar(),
+                            checkpoint_path=checkpoint)
+        wall['tuning'] = time.perf_counter() - t0
+        paths = write_outputs(result, out)
+        if result.best_gains is None:
+            raise TunerError('every particle of the run failed (+inf): no gains to verify')
+        if settings.evaluator == 'graph':
+            graph.write_best_episodes()
+
+        print(f'demo: PSO-FLC with the tuned gains {_gains_text(result.best_gains)} through '
+              'the graph', flush=True)
+        t0 = time.perf_counter()
+        best = verify_gains(graph, batch, result.best_gains, out / BEST_LOG,
+                            {'label': 'PSO-FLC (tuned gains)'})
+        wall['best_graph_episode'] = time.perf_counter() - t0
+    finally:
+        for client in clients:
+            client.close()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        # Load profile and controller first: the controller publishes 0 V on its way out.
+        testing.stop_all(reversed(processes))
+
+    t0 = time.perf_counter()
+    series = {label: analysis.load_log(out / name, label=label)
+              for label, name in (('FLC', DEFAULT_LOG), ('PSO-FLC', BEST_LOG))}
+    figures = _plot(list(series.values()), out / 'figures')
+    wall['analysis_and_figures'] = time.perf_counter() - t0
+    wall['total'] = time.perf_counter() - started
+    runs = {}
+    for (label, verification), wall_s in zip(
+            (('FLC', default), ('PSO-FLC', best)),
+            (wall['default_graph_episode'], wall['best_graph_episode'])):
+        runs[label] = {
+            'gains': dict(zip(('error_gain', 'error_rate_gain', 'output_gain'),
+                              verification.gains)),
+            'itae_batch': verification.batch_fitness, 'itae_graph': verification.graph_fitness,
+            'itae_relative_difference': verification.relative_difference,
+            'graph_status': [e.status if e is not None else 'failed'
+                             for e in verification.run.episodes],
+            'graph_wall_s': wall_s, **_row_metrics(series[label])}
+    improvement = 100.0 * (1.0 - best.batch_fitness / default.batch_fitness) if math.isfinite(
+        default.batch_fitness) else math.nan
+    summary = {
+        'leakage_opening_m': args.leakage_opening, 'duration_s': settings.duration,
+        'runs': runs,
+        'tuning': {'algorithm': settings.algorithm, 'n_particles': settings.n_particles,
+                   'iterations': result.iterations, 'evaluator': settings.evaluator,
+                   'seed': settings.seed, 'best_fitness': result.best_fitness,
+                   'resumed_at': result.resumed_at, 'tuning_elapsed_s': result.elapsed_s,
+                   'improvement_percent': improvement},
+        'wall_times_s': wall,
+        'files': {'results': str(paths['results'].name),
+                  'parameters': str(paths['parameters'].name),
+                  'logs': [DEFAULT_LOG, BEST_LOG], 'figures': [str(p.relative_to(out))
+                                                               for p in figures]},
+        'ros_domain_id': int(env['ROS_DOMAIN_ID']),
+    }
+    atomic_write_text(out / SUMMARY, yaml.safe_dump(summary, sort_keys=False))
+    # The run is complete: a later --resume must not pick it up again.
+    checkpoint.unlink(missing_ok=True)
+    print()
+    print(_format_table(summary))
+    print(f'\ndemo: wrote {out} ({SUMMARY}, results.yaml, best_gains.yaml, {DEFAULT_LOG}, '
+          f'{BEST_LOG}, figures/)')
+    return 0
+
+
+def _plot(series, directory):
+    from ehas_pso_tuner.bag.plot import plot_runs
+    # Figures go to a temporary directory first, so an interrupted run leaves none half-drawn.
+    temporary = directory.with_name(f'.{directory.name}.part')
+    temporary.mkdir(parents=True, exist_ok=True)
+    names = [Path(p).name for p in plot_runs(series, temporary)]
+    directory.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        os.replace(temporary / name, directory / name)
+    temporary.rmdir()
+    return [directory / name for name in names]
+
+
+def main(argv=None):
+    """Entry point of ``scripts/run_demo.sh``; returns the exit code."""
+    args = _parse(argv)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        return run(args)
+    except TunerError as error:
+        print(f'demo: error: {error}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('\ndemo: interrupted; every node stopped. Continue with: scripts/run_demo.sh '
+              '--resume' + (f' --out {args.out}' if args.out else ''), file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

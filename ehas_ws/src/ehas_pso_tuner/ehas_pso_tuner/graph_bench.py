@@ -1,0 +1,229 @@
+"""Benchmarks of the ROS 2 node graph (registered in scripts/bench.py).
+
+Every graph runs in its own isolated ROS domain (ehas_pso_tuner.testing), each node in its own
+process, and every process is stopped by its PID.
+
+* :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
+  20 s sim-mode episode at 1 kHz, from ``plant/start_episode`` to the ``completed`` status, with
+  no recorder attached) and ``graph_vs_batch_itae_rel_diff`` (a second, recorded episode of the
+  same graph against ``episode.run_episode`` with the same settings; sim mode is deterministic,
+  so both graph episodes are the same episode).
+* :func:`realtime_figures`: ``realtime_period_jitter_p99_us`` and
+  ``realtime_missed_periods`` of the controller's 1 kHz timer over 10 s in realtime mode.
+* :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
+  to the first valve command (the first control step).
+"""
+import json
+import os
+import re
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_load_profile.scenario import ExcavatorScenario
+from ehas_plant.parameters import PlantParameters
+from ehas_pso_tuner import testing
+from ehas_pso_tuner.episode import run_episode
+from ehas_pso_tuner.errors import GraphError
+
+#: Gains of the benchmark episodes (KI 1/m, KP s/m, KU V): a controller that tracks the default
+#: scenario, so the episode exercises the whole stroke.
+GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
+EPISODE_DURATION = 20.0
+REALTIME_WINDOW = 10.0
+REPO = Path(__file__).resolve().parents[4]
+_TIMING = re.compile(r'timing: (\d+) periods, interval jitter p99 ([0-9.]+) us, max ([0-9.]+) '
+                     r'us, missed periods (\d+)')
+
+
+class _Client:
+    """Minimal episode client in its own context: status, triggers, optional recording."""
+
+    def __init__(self, env):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
+        self.node = rclpy.create_node('graph_bench_client', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.statuses = []
+        self.node.create_subscription(
+            String, 'episode/status', lambda m: self.statuses.append(json.loads(m.data)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.recording = None
+
+    def record(self):
+        """Record states and references (stamp ns -> position m) from now on."""
+        self.recording = {'actuator/state': {}, 'scenario/reference': {}}
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        for topic, table in self.recording.items():
+            self.node.create_subscription(JointState, topic, lambda m, t=table: t.__setitem__(
+                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.position[0]), qos)
+
+    def spin_until(self, predicate, timeout, what, processes=()):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            for proc in processes:
+                if not proc.is_running():
+                    raise GraphError(f'{proc.description} exited while waiting for {what}:\n'
+                                     f'{proc.read_log()[-2000:]}')
+            if time.monotonic() > deadline:
+                raise GraphError(f'timed out after {timeout} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def trigger(self, service, processes=()):
+        client = self.node.create_client(Trigger, service)
+        self.spin_until(client.service_is_ready, 60.0, service, processes)
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done, 10.0, f'{service} to answer', processes)
+        if not future.result().success:
+            raise GraphError(f'{service}: {future.result().message}')
+
+    def episode(self, processes):
+        """Reset and run one episode; return (final status, wall seconds start -> end)."""
+        for service in ('fuzzy_controller/reset', 'load_profile/reset', 'plant/reset'):
+            self.trigger(service, processes)
+        self.spin_until(lambda: self.statuses and self.statuses[-1]['status'] == 'ready', 10.0,
+                        'the ready status', processes)
+        number = self.statuses[-1]['episode']
+        start = time.monotonic()
+        self.trigger('plant/start_episode', processes)
+        self.spin_until(lambda: self.statuses[-1]['episode'] == number
+                        and self.statuses[-1]['status'] in ('completed', 'aborted'),
+                        600.0, f'the end of episode {number}', processes)
+        wall = time.monotonic() - start
+        status = self.statuses[-1]
+        if status['status'] != 'completed':
+            raise GraphError(f'episode {number} aborted: {status["reason"]}')
+        return status, wall
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _start_graph(env, log_dir, mode, duration):
+    common = {'time_mode': mode}
+    return [
+        testing.start_node('ehas_fuzzy_controller.controller_node', {**common, **GAINS},
+                           log_path=log_dir / 'fuzzy_controller.log', env=env),
+        testing.start_node('ehas_load_profile.load_profile_node', common,
+                           log_path=log_dir / 'load_profile.log', env=env),
+        testing.start_node('ehas_plant.plant_node', {**common, 'episode_duration': duration},
+                           log_path=log_dir / 'plant.log', env=env),
+    ]
+
+
+def lockstep_figures():
+    """Realtime factor of the sim lockstep and equality with the ROS-free episode.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``lockstep_realtime_factor`` (x), ``lockstep_period_us`` (wall us per control period),
+        ``graph_vs_batch_itae_rel_diff`` (1).
+    """
+    env = testing.isolated_ros_env()
+    log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_lockstep_'))
+    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION)
+    client = _Client(env)
+    try:
+        status, wall = client.episode(processes)
+        client.record()
+        recorded, _ = client.episode(processes)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            client.executor.spin_once(timeout_sec=0.05)
+    finally:
+        client.close()
+        testing.stop_all(processes)
+    states = client.recording['actuator/state']
+    references = client.recording['scenario/reference']
+    period_ns = round(recorded['control_period'] * 1e9)
+    itae = 0.0
+    for k in range(recorded['steps_total']):
+        stamp = recorded['start_time_ns'] + k * period_ns
+        itae += (k * recorded['control_period']) * abs(references[stamp] - states[stamp]) \
+            * recorded['control_period']
+    expected = run_episode(PlantParameters(), ControllerSettings(**GAINS).gains,
+                           ExcavatorScenario(), duration=EPISODE_DURATION).itae
+    return [('lockstep_realtime_factor', status['sim_time'] / wall, 'x'),
+            ('lockstep_period_us', wall / status['steps'] * 1e6, 'us'),
+            ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
+
+
+def realtime_figures():
+    """Jitter and missed periods of the controller's timer in realtime mode (10 s window).
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``realtime_period_jitter_p99_us`` (us), ``realtime_period_jitter_max_us`` (us),
+        ``realtime_missed_periods`` (periods in the window).
+    """
+    env = testing.isolated_ros_env()
+    log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_realtime_'))
+    processes = _start_graph(env, log_dir, 'realtime', REALTIME_WINDOW)
+    client = _Client(env)
+    try:
+        client.episode(processes)
+        time.sleep(1.0)   # the controller's first 10 s report has been written
+    finally:
+        client.close()
+        testing.stop_all(processes)
+    reports = _TIMING.findall(processes[0].read_log())
+    if not reports:
+        raise GraphError(f'no timing report in {processes[0].log_path}')
+    periods, p99, worst, missed = reports[0]
+    return [('realtime_period_jitter_p99_us', float(p99), 'us'),
+            ('realtime_period_jitter_max_us', float(worst), 'us'),
+            ('realtime_missed_periods', float(missed), f'periods of {periods}')]
+
+
+def startup_figures():
+    """Time from launching ``scripts/run_sim.sh --episode`` to the first control step.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``graph_startup_s`` (s).
+    """
+    env = testing.isolated_ros_env()
+    log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_startup_'))
+    client = _Client(env)
+    commands = []
+    client.node.create_subscription(
+        JointState, 'actuator/valve_command', lambda m: commands.append(time.monotonic()),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    start = time.monotonic()
+    script = subprocess.Popen(
+        ['bash', str(REPO / 'scripts' / 'run_sim.sh'), '--episode', '--duration', '1',
+         '--log-dir', str(log_dir), '--ki', str(GAINS['error_gain']),
+         '--kp', str(GAINS['error_rate_gain']), '--ku', str(GAINS['output_gain'])],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = start + 120.0
+        while not commands and time.monotonic() < deadline and script.poll() is None:
+            client.executor.spin_once(timeout_sec=0.01)
+        if not commands:
+            raise GraphError(f'no valve command after launching run_sim.sh (logs in {log_dir})')
+        startup = commands[0] - start
+        script.wait(timeout=120.0)
+    finally:
+        if script.poll() is None:
+            os.kill(script.pid, signal.SIGINT)
+            script.wait(timeout=30.0)
+        client.close()
+    return [('graph_startup_s', startup, 's')]

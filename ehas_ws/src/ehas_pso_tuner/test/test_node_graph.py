@@ -1,0 +1,204 @@
+"""The three nodes in one process (one executor): lockstep equality, parameters, episodes, safety.
+
+Cross-process tests of the same protocol (run script, driver swap, shutdown) are in the
+integration tests; these run the real node classes without process start-up so they stay fast.
+"""
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from ehas_fuzzy_controller.control_law import FuzzyPIGains  # noqa: E402
+from ehas_fuzzy_controller.controller_node import FuzzyControllerNode  # noqa: E402
+from ehas_load_profile.load_profile_node import LoadProfileNode  # noqa: E402
+from ehas_load_profile.scenario import ExcavatorScenario  # noqa: E402
+from ehas_plant.parameters import PlantParameters  # noqa: E402
+from ehas_plant.plant_node import PlantNode  # noqa: E402
+from ehas_pso_tuner.episode import run_episode  # noqa: E402
+
+GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
+DURATION = 0.3
+PERIOD_NS = 1_000_000
+
+
+@pytest.fixture(scope='module')
+def context(ros_env):
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+class Graph:
+    """Plant, controller and load profile in sim mode plus a client, on one executor."""
+
+    def __init__(self, context, plant_overrides=()):
+        overrides = [Parameter(name, value=value) for name, value in GAINS.items()]
+        self.plant = PlantNode(context=context, parameter_overrides=[
+            Parameter('episode_duration', value=DURATION), *plant_overrides])
+        self.controller = FuzzyControllerNode(context=context, parameter_overrides=overrides)
+        self.load_profile = LoadProfileNode(context=context)
+        self.client = rclpy.create_node('graph_test_client', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.nodes = [self.plant, self.controller, self.load_profile, self.client]
+        for node in self.nodes:
+            self.executor.add_node(node)
+        self.statuses, self.states, self.references, self.commands = [], {}, {}, {}
+        reliable = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self.client.create_subscription(
+            String, 'episode/status', lambda m: self.statuses.append(json.loads(m.data)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        for topic, table, field in (('actuator/state', self.states, 'position'),
+                                    ('scenario/reference', self.references, 'position'),
+                                    ('actuator/valve_command', self.commands, 'effort')):
+            self.client.create_subscription(
+                JointState, topic, lambda m, t=table, f=field: t.__setitem__(
+                    m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                    getattr(m, f)[0]), reliable)
+
+    def spin_until(self, predicate, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, 'timed out'
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def trigger(self, service):
+        client = self.client.create_client(Trigger, service)
+        self.spin_until(lambda: client.service_is_ready())
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done)
+        self.client.destroy_client(client)
+        return future.result()
+
+    def run_episode(self):
+        for service in ('fuzzy_controller/reset', 'load_profile/reset', 'plant/reset'):
+            assert self.trigger(service).success
+        episode = self.statuses[-1]['episode']
+        assert self.trigger('plant/start_episode').success
+        self.spin_until(lambda: self.statuses[-1]['episode'] == episode
+                        and self.statuses[-1]['status'] in ('completed', 'aborted'))
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:   # let the recorder drain
+            self.executor.spin_once(timeout_sec=0.01)
+        return self.statuses[-1]
+
+    def remove(self, node):
+        self.nodes.remove(node)
+        self.executor.remove_node(node)
+        node.destroy_node()
+
+    def close(self):
+        for node in list(self.nodes):
+            self.remove(node)
+        self.executor.shutdown()
+
+
+@pytest.fixture
+def graph(context):
+    graph = Graph(context)
+    yield graph
+    graph.close()
+
+
+def graph_itae(graph, status):
+    start, itae = status['start_time_ns'], 0.0
+    steps = status['steps_total']
+    for k in range(steps):
+        stamp = start + k * PERIOD_NS
+        itae += (k * 1e-3) * abs(graph.references[stamp] - graph.states[stamp]) * 1e-3
+    return itae
+
+
+def test_graph_episode_equals_the_ros_free_episode_and_repeats(graph):
+    expected = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), ExcavatorScenario(),
+                           duration=DURATION)
+    first = graph.run_episode()
+    assert first['status'] == 'completed' and first['steps'] == round(DURATION / 1e-3)
+    positions = [graph.states[first['start_time_ns'] + k * PERIOD_NS] for k in range(300)]
+    commands = [graph.commands[first['start_time_ns'] + k * PERIOD_NS] for k in range(300)]
+    np.testing.assert_array_equal(positions, expected.position)
+    np.testing.assert_array_equal(commands, expected.command)
+    assert graph_itae(graph, first) == expected.itae
+    assert len(graph.commands) == 300   # exactly one command per control period
+
+    second = graph.run_episode()
+    assert second['episode'] == first['episode'] + 1
+    assert second['start_time_ns'] == first['start_time_ns'] + 300 * PERIOD_NS
+    assert graph_itae(graph, second) == expected.itae
+
+
+def test_parameter_change_takes_effect_and_refusals_change_nothing(graph):
+    controller, plant = graph.controller, graph.plant
+    result = controller.set_parameters([Parameter('output_gain', value=3.0)])[0]
+    assert result.successful and controller.law.settings.output_gain == 3.0
+    refused = {
+        ('error_gain', 0.0): 'error_gain',                   # dataclass: must be > 0
+        ('error_gain', math.nan): 'out of range',            # descriptor range
+        ('error_gain', 5): 'Wrong parameter type',           # integer for a double
+        ('max_position', -0.5): 'max_position = -0.5 m',     # below min_position
+        ('rule_table', 'table1'): "rule_table = 'table1'",
+        ('control_rate', 500.0): 'read-only',
+    }
+    for (name, value), words in refused.items():
+        result = controller.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and words in result.reason, (name, result.reason)
+    assert controller.settings.error_gain == GAINS['error_gain']
+    assert controller.settings.output_gain == 3.0
+
+    old_pvec = plant.pvec
+    assert plant.set_parameters([Parameter('leakage_opening', value=235e-5)])[0].successful
+    assert plant.parameters.leakage_opening == 235e-5 and plant.pvec is not old_pvec
+    for (name, value), words in {('return_pressure', 8e6): 'return_pressure',
+                                 ('piston_area', 1e-3): 'read-only',
+                                 ('leakage_opening', -1e-5): 'out of range',
+                                 ('initial_position', 0.5): 'initial_position = 0.5 m',
+                                 ('valve_dynamics', 'third_order'): 'read-only'}.items():
+        result = plant.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and words in result.reason, (name, result.reason)
+    assert plant.parameters.return_pressure == 0.0
+
+
+def test_set_parameters_service_returns_the_reason(graph):
+    client = graph.client.create_client(SetParameters, 'fuzzy_controller/set_parameters')
+    graph.spin_until(client.service_is_ready)
+    request = SetParameters.Request(parameters=[ParameterMsg(
+        name='output_limit', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                  double_value=0.0))])
+    future = client.call_async(request)
+    graph.spin_until(future.done)
+    result = future.result().results[0]
+    assert not result.successful and 'output_limit' in result.reason
+
+
+def test_missing_controller_aborts_with_a_reason_and_reset_rearms(context):
+    graph = Graph(context, plant_overrides=[Parameter('lockstep_timeout', value=0.2)])
+    try:
+        graph.remove(graph.controller)   # nobody answers the plant's states
+        assert graph.trigger('load_profile/reset').success
+        assert graph.trigger('plant/reset').success
+        assert graph.trigger('plant/start_episode').success
+        graph.spin_until(lambda: graph.statuses[-1]['status'] == 'aborted', timeout=10.0)
+        assert 'within lockstep_timeout = 0.2 s' in graph.statuses[-1]['reason']
+        assert not graph.trigger('plant/start_episode').success
+        assert graph.trigger('plant/reset').success
+        graph.spin_until(lambda: graph.statuses[-1]['status'] == 'ready')
+        # Sim time jumped past every stamp the aborted episode could have used.
+        assert graph.statuses[-1]['start_time_ns'] == 300 * PERIOD_NS
+    finally:
+        graph.close()
