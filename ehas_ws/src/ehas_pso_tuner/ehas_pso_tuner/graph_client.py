@@ -57,6 +57,15 @@ RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
 # Executor wait between recorder drains (s): sim episodes run several times faster than real
 # time and are waited for by the tuner; in real time a slower poll leaves the CPU to the loop.
 _POLL_S = {'sim': 0.001, 'realtime': 0.005}
+#: Wall seconds to wait, after the plant announced the end, for samples still in flight.
+RECORDING_GRACE_S = 2.0
+#: Sim episodes re-run when samples were lost on the way to this recorder (they are
+#: deterministic, so a re-run records the same episode).
+RECORD_RETRIES = 2
+
+
+class RecordingIncomplete(GraphError):
+    """Samples of a completed episode never reached this client (see RECORD_RETRIES)."""
 
 
 def _stamp_ns(header):
@@ -622,11 +631,18 @@ class GraphClient:
         Raises
         ------
         GraphError
-            If a node does not answer, the episode does not end in time, or feedback or
-            reference samples were lost (the ITAE would be wrong).
+            If a node does not answer or the episode does not end in time;
+            :class:`RecordingIncomplete` if feedback or reference samples were lost (the ITAE
+            would be wrong) in real time, or in sim mode ``RECORD_RETRIES + 1`` times in a row.
         """
-        run = self.start_episode(duration, limits, fallback_gains)
-        return self.finish_episode(run, timeout)
+        for attempt in range(RECORD_RETRIES + 1):
+            run = self.start_episode(duration, limits, fallback_gains)
+            try:
+                return self.finish_episode(run, timeout)
+            except RecordingIncomplete as exc:
+                if run.mode != 'sim' or attempt == RECORD_RETRIES:
+                    raise
+                self.node.get_logger().warning(f'{exc}; re-running the deterministic episode')
 
     def _episode_timeout(self, run, timeout):
         if timeout is None:
@@ -707,6 +723,7 @@ class _EpisodeRun:
         self.abort_reason = ''
         self.abort_status = ''
         self.end_status = None
+        self.ended_at = None
 
     def poll(self):
         """Check new samples against the limits; return True once the episode has ended."""
@@ -728,8 +745,13 @@ class _EpisodeRun:
                 self.end_status = {'status': 'completed', 'reason': ''}
         if self.end_status is None:
             return False
-        # Every sample the result needs must have arrived before it is built.
+        # Every sample the result needs must have arrived before it is built; result() reports
+        # what is still missing after the grace period.
         if self.abort_status or self.end_status.get('status') != 'completed':
+            return True
+        if self.ended_at is None:
+            self.ended_at = time.monotonic()
+        if time.monotonic() - self.ended_at > RECORDING_GRACE_S:
             return True
         return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
 
@@ -802,9 +824,11 @@ class _EpisodeRun:
         if status == 'completed':
             missing = n - steps
             if missing:
-                raise GraphError(f'episode {self.episode} in namespace '
-                                 f'{self.client.namespace!r}: feedback of {missing} of {n} '
-                                 f'control periods was not recorded; the ITAE would be wrong')
+                raise RecordingIncomplete(
+                    f'episode {self.episode} in namespace {self.client.namespace!r}: feedback '
+                    f'or reference of {missing} of {n} control periods never reached this '
+                    f'client (a reliable writer drops what its history depth cannot hold while '
+                    f'a reader lags); the ITAE would be wrong')
             itae = itae_on_grid(columns['reference'], columns['position'], period)
         return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
                             status=status, reason=reason, mode=self.mode,
@@ -871,12 +895,27 @@ def run_episodes(clients, duration=None, timeout=None, limits=None):
     clients = list(clients)
     if len({id(c.executor) for c in clients}) > 1:
         raise GraphError('clients must share one node/executor to run episodes concurrently')
-    runs = [client.start_episode(duration, limits) for client in clients]
-    deadline_s = max(client._episode_timeout(run, timeout) for client, run in zip(clients, runs))
-    # Every run is polled each round (no short-circuit): each one checks its own limits.
-    _spin_until(clients, lambda: all([run.poll() for run in runs]), deadline_s,
-                f'episodes {[run.episode for run in runs]} to end')
-    return [run.result() for run in runs]
+    results = [None] * len(clients)
+    pending = list(range(len(clients)))
+    for attempt in range(RECORD_RETRIES + 1):
+        runs = [clients[i].start_episode(duration, limits) for i in pending]
+        deadline_s = max(run.client._episode_timeout(run, timeout) for run in runs)
+        # Every run is polled each round (no short-circuit): each one checks its own limits.
+        _spin_until(clients, lambda: all([run.poll() for run in runs]), deadline_s,
+                    f'episodes {[run.episode for run in runs]} to end')
+        retry = []
+        for i, run in zip(pending, runs):
+            try:
+                results[i] = run.result()
+            except RecordingIncomplete as exc:
+                if run.mode != 'sim' or attempt == RECORD_RETRIES:
+                    raise
+                run.client.node.get_logger().warning(f'{exc}; re-running the episode')
+                retry.append(i)
+        if not retry:
+            break
+        pending = retry
+    return results
 
 
 class GainRollback:
