@@ -46,9 +46,29 @@ def tracking_scenario(duration, control_period=CONTROL_PERIOD):
 
 @njit(cache=True, error_model='numpy')
 def closed_loop_rk4(state, pvec, reference, load, gain, control_period, n_substeps):
-    """Proportional position loop around the RK4 plant; returns the measured positions, m.
+    """Proportional position loop around the RK4 plant.
 
     Step order as in the tuner's episode: measure, command, advance.
+
+    Parameters
+    ----------
+    state : ndarray
+        Initial state (``N_STATES``), advanced in place.
+    pvec : ndarray
+        Parameter vector.
+    reference, load : ndarray
+        Reference position (m) and load (N) per control period.
+    gain : float
+        Proportional gain, V/m.
+    control_period : float
+        Period, s.
+    n_substeps : int
+        RK4 steps per period.
+
+    Returns
+    -------
+    ndarray
+        Measured positions y_k, m.
     """
     positions = np.empty(reference.shape[0])
     for k in range(reference.shape[0]):
@@ -63,6 +83,17 @@ def closed_loop_reference(state, pvec, reference, load, gain, control_period=CON
     """Same loop as :func:`closed_loop_rk4` with solve_ivp restarted at every control period.
 
     Restarting keeps each held command a smooth interval for the adaptive integrator.
+
+    Parameters
+    ----------
+    state, pvec, reference, load, gain, control_period
+        As for :func:`closed_loop_rk4` (``state`` is not modified).
+    method : str
+        solve_ivp method.
+    rtol : float
+        Relative tolerance.
+    atol : ndarray
+        Absolute tolerance per state (SI units of each state).
 
     Returns
     -------
@@ -85,12 +116,42 @@ def closed_loop_reference(state, pvec, reference, load, gain, control_period=CON
 
 
 def itae(t, reference, positions, control_period=CONTROL_PERIOD):
-    """ITAE (eq 37) by the rectangle rule on the control grid, m*s^2."""
+    """ITAE (eq 37) by the rectangle rule on the control grid.
+
+    Parameters
+    ----------
+    t, reference, positions : ndarray
+        Control-grid times (s), reference and measured positions (m).
+    control_period : float
+        Period, s.
+
+    Returns
+    -------
+    float
+        ``sum_k t_k |r_k - y_k| T``, m*s^2.
+    """
     return float(np.sum(t * np.abs(reference - positions)) * control_period)
 
 
 def end_stop_run(pvec, n_substeps, duration=0.6, control_period=CONTROL_PERIOD, reference=False):
-    """Full command from 10 mm before the rod-end stop into it; returns the positions, m."""
+    """Full command (10 V) from 10 mm before the rod-end stop into it.
+
+    Parameters
+    ----------
+    pvec : ndarray
+        Parameter vector.
+    n_substeps : int
+        RK4 steps per period (ignored with ``reference=True``).
+    duration, control_period : float
+        Run length and period, s.
+    reference : bool
+        Integrate with Radau (rtol 1e-10) instead of RK4.
+
+    Returns
+    -------
+    ndarray
+        Positions at the start of each period, m.
+    """
     steps = int(round(duration / control_period))
     state = model.initial_state(pvec, pvec[model.P_STROKE] - 0.01)
     positions = np.empty(steps)
@@ -106,8 +167,23 @@ def end_stop_run(pvec, n_substeps, duration=0.6, control_period=CONTROL_PERIOD, 
 
 
 def convergence_table(duration=3.0, substeps=(2, 4, 5, 10), leakage_openings=(8e-5, 235e-5)):
-    """Rows ``(X0, substeps, step, ITAE rel error, max tracking position error, max end-stop
-    position error)`` against Radau (rtol 1e-10)."""
+    """Convergence of the fixed-step RK4 against Radau (rtol 1e-10), the table of docs/model.md.
+
+    Parameters
+    ----------
+    duration : float
+        Length of the closed-loop tracking episode, s.
+    substeps : sequence of int
+        RK4 steps per 1 ms period to compare.
+    leakage_openings : sequence of float
+        X0 values, m.
+
+    Returns
+    -------
+    list of tuple
+        ``(X0 m, substeps, step s, ITAE rel. error, max tracking position error m, max end-stop
+        position error m)``.
+    """
     rows = []
     t, reference, load = tracking_scenario(duration)
     for x0 in leakage_openings:

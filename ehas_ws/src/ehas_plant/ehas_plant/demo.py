@@ -108,7 +108,8 @@ def main(argv=None):
         for t_show in np.linspace(0.0, args.duration, 6):
             k = int(np.argmin(np.abs(series['time'] - t_show)))
             print(f'{x0:9.2e} {series["time"][k]:6.3f} {series["position"][k] * 1e3:9.3f} '
-                  f'{series["velocity"][k] * 1e3:9.3f} {series["chamber1_pressure"][k] * 1e-6:9.4f} '
+                  f'{series["velocity"][k] * 1e3:9.3f} '
+                  f'{series["chamber1_pressure"][k] * 1e-6:9.4f} '
                   f'{series["chamber2_pressure"][k] * 1e-6:9.4f} '
                   f'{series["internal_leakage_flow"][k] * 6e4:11.4f}')
     os.makedirs(args.out, exist_ok=True)

@@ -2,4 +2,7 @@
 
 
 class PlantError(ValueError):
-    """Invalid plant setting or input; the message names the setting, its value and what is allowed."""
+    """Invalid plant setting or input.
+
+    The message names the setting, its value and what is allowed.
+    """

@@ -160,21 +160,66 @@ def orifice_flows(chamber1_pressure, chamber2_pressure, spool_position, pvec):
 
 @njit(**_JIT)
 def stribeck_force(velocity, pvec):
-    """Stribeck curve ``sigma_0 g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2)`` (eq 18), N."""
+    """Stribeck curve ``sigma_0 g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2)`` (eq 18).
+
+    Parameters
+    ----------
+    velocity : float
+        Piston velocity, m/s.
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    float
+        Steady sliding friction magnitude without the viscous part, N.
+    """
     return pvec[P_COULOMB_FRICTION] + pvec[P_STRIBECK_DROP] * np.exp(
         -velocity * velocity * pvec[P_INVERSE_STRIBECK_VELOCITY_SQUARED])
 
 
 @njit(**_JIT)
 def bristle_rate(bristle_deflection, velocity, pvec):
-    """LuGre bristle dynamics ``dz/dt = v - sigma_0 |v| z / (sigma_0 g(v))`` (eq 17), m/s."""
+    """LuGre bristle dynamics ``dz/dt = v - sigma_0 |v| z / (sigma_0 g(v))`` (eq 17).
+
+    Parameters
+    ----------
+    bristle_deflection : float
+        Bristle state z, m.
+    velocity : float
+        Piston velocity, m/s.
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    float
+        ``dz/dt``, m/s.
+    """
     return velocity - pvec[P_BRISTLE_STIFFNESS] * abs(velocity) * bristle_deflection / (
         stribeck_force(velocity, pvec))
 
 
 @njit(**_JIT)
 def friction_force(bristle_deflection, velocity, bristle_deflection_rate, pvec):
-    """LuGre friction ``F_f = sigma_0 z + sigma_1 dz/dt + sigma_2 v`` (eq 16), N."""
+    """LuGre friction ``F_f = sigma_0 z + sigma_1 dz/dt + sigma_2 v`` (eq 16).
+
+    Parameters
+    ----------
+    bristle_deflection : float
+        Bristle state z, m.
+    velocity : float
+        Piston velocity, m/s.
+    bristle_deflection_rate : float
+        ``dz/dt`` from :func:`bristle_rate`, m/s.
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    float
+        Friction force opposing motion (positive for positive velocity), N.
+    """
     return (pvec[P_BRISTLE_STIFFNESS] * bristle_deflection
             + pvec[P_BRISTLE_DAMPING] * bristle_deflection_rate
             + pvec[P_VISCOUS_FRICTION] * velocity)
@@ -182,10 +227,24 @@ def friction_force(bristle_deflection, velocity, bristle_deflection_rate, pvec):
 
 @njit(**_JIT)
 def end_stop_force(position, velocity, pvec):
-    """Unilateral spring-damper at ``x = 0`` and ``x = L``, N (positive pushes toward extension).
+    """Unilateral spring-damper end stops at ``x = 0`` and ``x = L``.
 
     The force is clamped so that a stop only pushes, never pulls: the damper cannot glue the
     piston to the stop while it leaves, and the contact cannot add energy.
+
+    Parameters
+    ----------
+    position : float
+        Piston position, m.
+    velocity : float
+        Piston velocity, m/s.
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    float
+        Force on the piston, N (positive pushes toward extension; zero inside the stroke).
     """
     stiffness = pvec[P_END_STOP_STIFFNESS]
     damping = pvec[P_END_STOP_DAMPING]
@@ -199,7 +258,20 @@ def end_stop_force(position, velocity, pvec):
 
 @njit(**_JIT)
 def spool_target(command_voltage, pvec):
-    """Steady spool position ``k_v u`` (eq 12) for the saturated command, m."""
+    """Steady spool position ``k_v u`` (eq 12) for the saturated command.
+
+    Parameters
+    ----------
+    command_voltage : float
+        Valve command, V (clipped to +-``max_command_voltage``).
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    float
+        Spool position, m.
+    """
     limit = pvec[P_MAX_COMMAND_VOLTAGE]
     return pvec[P_VALVE_GAIN] * min(max(command_voltage, -limit), limit)
 
@@ -211,6 +283,24 @@ def rates(position, velocity, chamber1_pressure, chamber2_pressure, bristle_defl
 
     With static valve dynamics the spool sits at ``target_spool_position`` and its two state
     derivatives are zero.
+
+    Parameters
+    ----------
+    position, velocity, chamber1_pressure, chamber2_pressure, bristle_deflection, \
+spool_position, spool_velocity : float
+        State entries (m, m/s, Pa, Pa, m, m, m/s).
+    target_spool_position : float
+        ``k_v sat(u)`` from :func:`spool_target`, m.
+    load_force : float
+        External load, N (positive opposes extension).
+    pvec : ndarray
+        Parameter vector.
+
+    Returns
+    -------
+    tuple of float
+        ``(dx/dt, dv/dt, dP1/dt, dP2/dt, dz/dt, dX_v/dt, d2X_v/dt2)`` in m/s, m/s^2, Pa/s, Pa/s,
+        m/s, m/s, m/s^2.
     """
     mode = pvec[P_VALVE_MODE]
     if mode == VALVE_STATIC:
@@ -278,10 +368,19 @@ def derivative(time, state, pvec, command_voltage, load_force):
 
 @njit(**_JIT)
 def set_initial_state(state, pvec, position):
-    """Fill ``state`` in place: at rest at ``position`` (m), null-pressure equilibrium.
+    """Fill ``state`` in place: at rest at ``position``, null-pressure equilibrium.
 
     At zero spool, the symmetric valve holds both chambers at ``(P_S + P_R) / 2``; the bristles
     are relaxed and the spool is centred.
+
+    Parameters
+    ----------
+    state : ndarray
+        State vector (``N_STATES``), overwritten.
+    pvec : ndarray
+        Parameter vector.
+    position : float
+        Piston position, m.
     """
     null_pressure = 0.5 * (pvec[P_SUPPLY_PRESSURE] + pvec[P_RETURN_PRESSURE])
     state[POSITION] = position
@@ -295,7 +394,20 @@ def set_initial_state(state, pvec, position):
 
 @njit(**_JIT)
 def initial_state(pvec, position):
-    """New state at rest at ``position`` (m) in null-pressure equilibrium (see `set_initial_state`)."""
+    """New state at rest at ``position`` in null-pressure equilibrium (see `set_initial_state`).
+
+    Parameters
+    ----------
+    pvec : ndarray
+        Parameter vector.
+    position : float
+        Piston position, m.
+
+    Returns
+    -------
+    ndarray
+        State vector (``N_STATES``).
+    """
     state = np.empty(N_STATES)
     set_initial_state(state, pvec, position)
     return state
@@ -386,6 +498,20 @@ def outputs(state, pvec, command_voltage, load_force, out):
     ``INTERNAL_LEAKAGE_FLOW`` is the total supply flow ``Q_S = Q_1S + Q_2S`` (eq 20); with the
     ports blocked and the pressures settled it equals eq 27. ``RETURN_FLOW`` is ``Q_R``.
     ``ACCELERATION`` is ``dv/dt`` for the given command and load.
+
+    Parameters
+    ----------
+    state : ndarray
+        State vector (``N_STATES``).
+    pvec : ndarray
+        Parameter vector.
+    command_voltage : float
+        Valve command, V.
+    load_force : float
+        External load, N (positive opposes extension).
+    out : ndarray
+        Output vector (``N_OUTPUTS``), overwritten; units per entry: Pa, N, N, m^3/s (four
+        flows and the cross-port leakage), N, m/s^2, m (see ``OUTPUT_NAMES``).
     """
     target = spool_target(command_voltage, pvec)
     if pvec[P_VALVE_MODE] == VALVE_STATIC:

@@ -102,8 +102,8 @@ class PlantParameters:
     end_stop_stiffness: float = _field(1e8, 'end-stop contact stiffness', 'N/m', 0.0, 1e12, True)
     end_stop_damping: float = _field(4e4, 'end-stop contact damping', 'N*s/m', 0.0, 1e10)
     valve_dynamics: str = _field('static', "spool model: 'static' X_v = k_v u (eq 12), "
-                                 "'first_order' (eq 9) or 'second_order' (eq 10)", '', read_only=True,
-                                 choices=tuple(VALVE_DYNAMICS))
+                                 "'first_order' (eq 9) or 'second_order' (eq 10)", '',
+                                 read_only=True, choices=tuple(VALVE_DYNAMICS))
     valve_time_constant: float = _field(1.6e-3, 'spool time constant tau_v (first_order)', 's',
                                         0.0, 10.0, True)
     valve_natural_frequency: float = _field(628.0, 'spool natural frequency omega_v '
@@ -149,7 +149,8 @@ class PlantParameters:
         """Effective orifice gain K of eqs 21-27, m^2/(s*sqrt(Pa))."""
         if self.flow_gain > 0.0:
             return self.flow_gain
-        return self.discharge_coefficient * self.area_gradient * math.sqrt(2.0 / self.fluid_density)
+        return (self.discharge_coefficient * self.area_gradient
+                * math.sqrt(2.0 / self.fluid_density))
 
     @property
     def total_volume(self):
@@ -192,5 +193,6 @@ class PlantParameters:
         p[model.P_VALVE_MODE] = VALVE_DYNAMICS[self.valve_dynamics]
         p[model.P_VALVE_INVERSE_TIME_CONSTANT] = 1.0 / self.valve_time_constant
         p[model.P_VALVE_NATURAL_FREQUENCY_SQUARED] = self.valve_natural_frequency ** 2
-        p[model.P_VALVE_TWO_ZETA_OMEGA] = 2.0 * self.valve_damping_ratio * self.valve_natural_frequency
+        p[model.P_VALVE_TWO_ZETA_OMEGA] = (2.0 * self.valve_damping_ratio
+                                           * self.valve_natural_frequency)
         return p

@@ -56,13 +56,13 @@ class Plant:
 
     @params.setter
     def params(self, params):
-        """Swap parameters between steps; read-only fields (geometry, valve states) must not change."""
+        """Swap parameters between steps; read-only fields (geometry, valve model) are fixed."""
         if not isinstance(params, PlantParameters):
             raise PlantError(f'params = {params!r} must be a PlantParameters')
         for name, spec in PlantParameters.specs().items():
             if spec.read_only and getattr(params, name) != getattr(self._params, name):
-                raise PlantError(f'{name} is read-only while the plant runs '
-                                 f'({getattr(self._params, name)!r} -> {getattr(params, name)!r}); '
+                old, new = getattr(self._params, name), getattr(params, name)
+                raise PlantError(f'{name} is read-only while the plant runs ({old!r} -> {new!r}); '
                                  f'create a new Plant instead')
         self._params = params
         self._pvec = params.to_vector()
@@ -164,7 +164,8 @@ class PlantBatch:
             positions = [0.5 * p.stroke for p in self.params]
         positions = np.broadcast_to(np.asarray(positions, dtype=float), (len(self),))
         for i, (params, position) in enumerate(zip(self.params, positions)):
-            model.set_initial_state(self.states[i], self.pvecs[i], _check_position(position, params))
+            model.set_initial_state(self.states[i], self.pvecs[i],
+                                    _check_position(position, params))
         self.time = 0.0
         self._steps = 0
         return self.states.copy()

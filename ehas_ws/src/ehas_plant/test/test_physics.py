@@ -123,7 +123,8 @@ def test_mirrored_command_gives_mirrored_motion(leakage_opening, valve_dynamics)
     forward.reset(0.15)
     backward.reset(0.15)
     t = np.arange(800) * 1e-3
-    commands = 4.0 + 5.0 * np.sin(2.0 * np.pi * 1.5 * t) + 3.0 * np.sign(np.sin(2.0 * np.pi * 9.0 * t))
+    commands = (4.0 + 5.0 * np.sin(2.0 * np.pi * 1.5 * t)
+                + 3.0 * np.sign(np.sin(2.0 * np.pi * 9.0 * t)))
     for command in commands:
         a = forward.step(command, 0.0)
         b = backward.step(-command, 0.0)
@@ -216,7 +217,8 @@ def test_first_order_spool_follows_eq9(command):
     plant = Plant(params)
     for k in range(1, 11):
         spool = plant.step(command, 0.0)[model.SPOOL_POSITION]
-        expected = params.valve_gain * command * (1.0 - math.exp(-k * 1e-3 / params.valve_time_constant))
+        expected = params.valve_gain * command * (
+            1.0 - math.exp(-k * 1e-3 / params.valve_time_constant))
         assert spool == pytest.approx(expected, rel=1e-5)
 
 

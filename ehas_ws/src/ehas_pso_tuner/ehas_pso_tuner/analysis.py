@@ -27,6 +27,8 @@ _NS_PER_S = 1_000_000_000
 #: Reversals at the ends of a chattering interval with less than this fraction of the interval's
 #: median swing are the moving average's echo of the burst, not chattering.
 EDGE_SWING_FRACTION = 0.25
+#: A step between consecutive states longer than this many median steps is a recording gap.
+GAP_FACTOR = 1.5
 #: Smallest reference move (m) into a hold for which overshoot is measured.
 MIN_MOVE = 1e-6
 
@@ -456,7 +458,9 @@ class LogSeries:
     status, from the first state. Reference, load and command are the latest sample whose stamp
     is not after the state's stamp (in lockstep logs that is the sample with exactly that stamp);
     diagnostics are interpolated linearly and NaN outside their time range; NaN where no sample
-    exists yet.
+    exists yet. ``gaps`` lists ``(t_before, t_after)`` (s) where consecutive states are more than
+    ``GAP_FACTOR`` median periods apart: samples lost in recording (metrics across a gap are
+    distorted, e.g. a held command jumps).
     """
 
     label: str
@@ -470,6 +474,7 @@ class LogSeries:
     load: np.ndarray
     diagnostics: dict
     settings: dict
+    gaps: tuple = ()
 
     @property
     def chamber1_pressure(self):
@@ -663,8 +668,14 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
     settings = reader.settings
     if window is not None:
         settings = dict(settings, episode_status=window[2])
+    time = (state_stamps - origin) / _NS_PER_S
+    steps = np.diff(time)
+    gaps = ()
+    if steps.size:
+        late = np.flatnonzero(steps > GAP_FACTOR * np.median(steps))
+        gaps = tuple((float(time[k]), float(time[k + 1])) for k in late)
     return LogSeries(
         label=label or os.path.splitext(os.path.basename(reader.path))[0],
-        time=(state_stamps - origin) / _NS_PER_S, stamp_ns=state_stamps, reference=reference,
-        position=position, velocity=velocity, error=reference - position, command=command,
-        load=load, diagnostics=diagnostics, settings=settings)
+        time=time, stamp_ns=state_stamps, reference=reference, position=position,
+        velocity=velocity, error=reference - position, command=command, load=load,
+        diagnostics=diagnostics, settings=settings, gaps=gaps)

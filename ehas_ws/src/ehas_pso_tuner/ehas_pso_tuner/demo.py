@@ -27,7 +27,7 @@ import yaml
 
 from ehas_pso_tuner import analysis, testing
 from ehas_pso_tuner.episode import DEFAULT_GAINS
-from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
 from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
                                    make_batch_evaluator, run_tuning, write_outputs)
@@ -198,6 +198,18 @@ def _format_table(summary):
     return '\n'.join(text)
 
 
+def _check_graph_run(verification, what):
+    failed = [(episode, error) for episode, error in zip(verification.run.episodes,
+                                                         verification.run.errors)
+              if episode is None or not episode.ok]
+    if failed:
+        episode, error = failed[0]
+        reason = error if episode is None else f'{episode.status}: {episode.reason}'
+        raise GraphError(f'the graph episode of {what} {_gains_text(verification.gains)} '
+                         f'failed ({reason}); the node logs are in logs/ of the output '
+                         'directory')
+
+
 def run(args):
     """Run the main job with parsed ``args``; return the exit code."""
     out = args.out = _output_dir(args)
@@ -258,6 +270,7 @@ def run(args):
         t0 = time.perf_counter()
         default = verify_gains(graph, batch, default_gains, out / DEFAULT_LOG,
                                {'label': 'FLC (default gains)'})
+        _check_graph_run(default, 'the default gains')
         wall['default_graph_episode'] = time.perf_counter() - t0
 
         print(f'demo: tuning with {settings.algorithm.upper()}, {settings.n_particles} particles '
@@ -281,6 +294,7 @@ def run(args):
         t0 = time.perf_counter()
         best = verify_gains(graph, batch, result.best_gains, out / BEST_LOG,
                             {'label': 'PSO-FLC (tuned gains)'})
+        _check_graph_run(best, 'the tuned gains')
         wall['best_graph_episode'] = time.perf_counter() - t0
     finally:
         for client in clients:

@@ -36,12 +36,18 @@ from ehas_pso_tuner.errors import GraphError, TunerError, check_choice, check_in
 from ehas_pso_tuner.fitness import combine_fitness
 from ehas_pso_tuner.graph_client import (CONTROLLER, LOAD_PROFILE, PLANT, EpisodeLimits,
                                          GainRollback, GraphClient, run_episodes)
+from ehas_pso_tuner.testing import wait_until
 from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after
 #: which the graph is taken to be gone: the run stops with a GraphError instead of scoring
 #: every remaining particle +inf.
 DEFAULT_MAX_CONSECUTIVE_ERRORS = 10
+
+#: Topics an episode needs, with the subscribers each must have: the node that reads it plus
+#: this client's recorder (or, for ``episode/status``, the load profile plus the client).
+_LOCKSTEP_TOPICS = (('actuator/state', 2), ('actuator/valve_command', 2),
+                    ('scenario/reference', 2), ('scenario/load', 2), ('episode/status', 2))
 
 
 def _relative_difference(value, reference):
@@ -201,6 +207,7 @@ class GraphEvaluator:
         self._leakage = {}
         self._rollbacks = {}
         self.configure()
+        self.wait_for_connections()
         modes = {c.namespace: c.mode for c in self.clients}
         if len(set(modes.values())) > 1:
             raise TunerError(f'graph copies with time modes {modes} are not allowed: run every '
@@ -246,6 +253,39 @@ class GraphEvaluator:
             if client.get_parameters(LOAD_PROFILE, ['scenario'])['scenario'] != scenario:
                 client.set_parameters(LOAD_PROFILE, scenario=scenario)
             client.set_plant_parameters(initial_position=self._initial_position())
+
+    def wait_for_connections(self, timeout=30.0):
+        """Wait until every lockstep topic of every copy has its publisher and subscribers.
+
+        The graph's services answer before DDS has matched the nodes' topics, and an episode
+        started then times out on its first step; the graph view of the shared node shows
+        when the endpoints exist (each topic: a publisher, and besides this client's recorder a
+        node that reads it).
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds, s.
+
+        Raises
+        ------
+        GraphError
+            Naming the topics still unmatched after ``timeout``.
+        """
+        node = self.clients[0].node
+        topics = [(c._full(name), subscribers) for c in self.clients
+                  for name, subscribers in _LOCKSTEP_TOPICS
+                  if c.with_plant or name != 'episode/status']
+
+        def missing():
+            return [name for name, subscribers in topics
+                    if node.count_publishers(name) < 1
+                    or node.count_subscribers(name) < subscribers]
+        try:
+            wait_until(lambda: not missing(), timeout, 'the lockstep topics to connect')
+        except GraphError:
+            raise GraphError(f'topics {missing()} have no publisher or no reader after '
+                             f'{timeout:g} s: is every node of the graph running?') from None
 
     def _initial_position(self):
         return float(load_scenario(self.settings.scenario).reference(0.0))

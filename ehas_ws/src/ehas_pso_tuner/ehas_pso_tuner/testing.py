@@ -6,6 +6,7 @@ never see each other, and every process is stopped by its PID, never by name: ot
 processes of other users may be running on the same host.
 """
 import atexit
+import importlib
 import math
 import os
 import signal
@@ -216,7 +217,7 @@ def start_process(argv, log_path, env=None, description=None):
 
 
 def start_node(module, params=None, namespace='', log_path=None, env=None, node_name=None,
-               ros_args=()):
+               params_files=(), ros_args=()):
     """Start ``python -m module --ros-args ...`` in a child process.
 
     Parameters
@@ -225,7 +226,7 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         Module with a ``main()`` run as ``__main__`` (e.g. ``ehas_plant.plant_node``).
     params : mapping, optional
         Parameter overrides, written to a parameter file next to the log and passed with
-        ``--params-file``.
+        ``--params-file`` after ``params_files`` (so they win).
     namespace : str
         Node namespace (``''`` for the root, e.g. ``'copy1'`` or ``'/copy1'``).
     log_path : str or Path, optional
@@ -235,6 +236,8 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         graph, they must share the domain id).
     node_name : str, optional
         Remap the node name (``__node:=``).
+    params_files : sequence of str or Path
+        Parameter files loaded first (e.g. :func:`config_file`).
     ros_args : sequence of str
         Further arguments after ``--ros-args``.
 
@@ -251,6 +254,8 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         argv += ['-r', '__ns:=' + ('' if namespace.startswith('/') else '/') + namespace]
     if node_name:
         argv += ['-r', '__node:=' + node_name]
+    for path in params_files:
+        argv += ['--params-file', str(path)]
     if params:
         params_path = log_path.with_suffix('.params.yaml')
         log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -259,6 +264,72 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
     argv += list(ros_args)
     description = f'{module} (namespace {namespace!r})' if namespace else module
     return start_process(argv, log_path, env=env, description=description)
+
+
+#: The three nodes of a graph: (module, package, config file stem), in start order.
+GRAPH_NODES = (
+    ('ehas_fuzzy_controller.controller_node', 'ehas_fuzzy_controller', 'fuzzy_controller_node'),
+    ('ehas_load_profile.load_profile_node', 'ehas_load_profile', 'load_profile_node'),
+    ('ehas_plant.plant_node', 'ehas_plant', 'plant_node'),
+)
+
+
+def config_file(package, stem):
+    """Return the path of ``<package>/config/<stem>.yaml`` in the source tree.
+
+    Raises
+    ------
+    GraphError
+        If the file does not exist (the packages must be installed editable, scripts/setup.sh).
+    """
+    module = importlib.import_module(package)
+    path = Path(module.__file__).resolve().parent.parent / 'config' / f'{stem}.yaml'
+    if not path.is_file():
+        raise GraphError(f'config file {path} of {package} not found: install the packages '
+                         f'editable from the repository (scripts/setup.sh)')
+    return path
+
+
+def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,
+                load_profile=None, plant=None):
+    """Start controller, load profile and plant with their config files (plus overrides).
+
+    Parameters
+    ----------
+    log_dir : str or Path
+        Folder for the logs (``<node>.log``) and override parameter files.
+    namespace : str
+        Namespace of this graph copy.
+    env : mapping, optional
+        Environment shared by the nodes (default :func:`isolated_ros_env`).
+    time_mode : str
+        ``'sim'`` or ``'realtime'``, given to all three nodes.
+    controller, load_profile, plant : mapping, optional
+        Parameter overrides per node.
+
+    Returns
+    -------
+    list of NodeProcess
+        In start order (controller, load profile, plant); stop them in reverse.
+    """
+    if time_mode not in ('sim', 'realtime'):
+        raise GraphError(f'time_mode={time_mode!r} is not allowed: use sim or realtime')
+    env = isolated_ros_env() if env is None else env
+    log_dir = Path(log_dir)
+    overrides = (controller, load_profile, plant)
+    procs = []
+    try:
+        for (module, package, stem), params in zip(GRAPH_NODES, overrides):
+            # The plant is the clock in sim mode; the other two follow it only in sim mode.
+            mode = dict(time_mode=time_mode, use_sim_time=time_mode == 'sim' and
+                        package != 'ehas_plant')
+            procs.append(start_node(module, dict(mode, **(params or {})), namespace,
+                                    log_dir / f'{stem}.log', env,
+                                    params_files=[config_file(package, stem)]))
+    except BaseException:
+        stop_all(reversed(procs))
+        raise
+    return procs
 
 
 def stop_all(processes, timeout=10.0):

@@ -177,3 +177,36 @@ def test_load_log_selects_an_episode_from_episode_status(tmp_path):
     assert analysis.load_log(copy, episode=1).time.size == 500
     with pytest.raises(AnalysisError, match=r'episode 7 not in the log; episodes: \[1, 2\]'):
         analysis.load_log(copy, episode=7)
+
+
+def test_load_log_reports_recording_gaps(tmp_path):
+    time, reference, position, command, load, _ = _run_arrays(1.0)
+    kept = np.r_[0:300, 350:1000]
+    path = tmp_path / 'gappy.mcap'
+    write_run(path, time[kept], reference[kept], position[kept], command[kept], load=load[kept])
+    series = analysis.load_log(path)
+    assert series.gaps == (pytest.approx((0.299, 0.35)),)
+    write_run(tmp_path / 'whole.mcap', time, reference, position, command)
+    assert analysis.load_log(tmp_path / 'whole.mcap').gaps == ()
+
+
+def test_episode_result_logs_like_a_recording(tmp_path):
+    from types import SimpleNamespace
+
+    from ehas_pso_tuner.bag.episode_log import write_episode_result
+    time, reference, position, command, load, pressures = _run_arrays(1.0)
+    aborted = np.r_[position[:800], np.full(200, np.nan)]
+    result = SimpleNamespace(
+        time=time, reference=reference, load=load, position=aborted,
+        velocity=np.gradient(position), command=command, spool_position=np.zeros(time.size),
+        chamber1_pressure=pressures['chamber1_pressure'],
+        chamber2_pressure=pressures['chamber2_pressure'], itae=float('inf'),
+        status='error_limit', steps=800)
+    path = tmp_path / 'episode.mcap'
+    write_episode_result(path, result, {'X0': 8e-5})
+    series = analysis.load_log(path)
+    assert series.time.size == 800
+    np.testing.assert_array_equal(series.position, position[:800])
+    np.testing.assert_array_equal(series.chamber2_pressure, pressures['chamber2_pressure'][:800])
+    assert series.settings['status'] == 'error_limit' and series.settings['itae'] == float('inf')
+    assert series.settings['X0'] == 8e-5

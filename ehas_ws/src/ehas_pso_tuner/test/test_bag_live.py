@@ -204,3 +204,37 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
                        for m in reference])
     assert np.all(stamps >= started)
     assert np.all(np.abs(np.array([m.log_time_ns for m in reference]) - stamps) < 0.2e9)
+
+
+def test_replay_loop_until_interrupted(tmp_path, ros_env, ros_node, processes):
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+
+    source = tmp_path / 'short.mcap'
+    with BagWriter(source) as bag:
+        bag.add_topic('/value', 'std_msgs/msg/Float64', QoSProfile(depth=10))
+        for k in range(20):
+            bag.write('/value', Float64(data=float(k)), 1_000_000_000 + k * 10_000_000)
+    received = []
+    subscription = ros_node.create_subscription(Float64, '/looped',
+                                                lambda m: received.append(m.data), 100)
+    executor = SingleThreadedExecutor(context=ros_node.context)
+    executor.add_node(ros_node)
+    try:
+        player = testing.start_process(
+            [sys.executable, '-m', 'ehas_pso_tuner.bag.replay', str(source), '--loop',
+             '--remap', '/value:=/looped', '--wait-for-subscribers', '1'],
+            tmp_path / 'loop.log', env=ros_env, description='looping replay')
+        processes.append(player)
+
+        def enough():
+            executor.spin_once(timeout_sec=0.05)
+            return len(received) >= 50
+        testing.wait_until(enough, 30, 'three passes of the loop', poll=0.0,
+                           processes=[player])
+        player.send_signal(signal.SIGINT)
+        assert player.popen.wait(10) == 0, player.read_log()
+    finally:
+        executor.remove_node(ros_node)
+        ros_node.destroy_subscription(subscription)
+    assert received[:50] == [float(k % 20) for k in range(50)]

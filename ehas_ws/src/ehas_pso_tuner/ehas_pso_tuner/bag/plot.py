@@ -100,6 +100,10 @@ def main(argv=None):
         for index, path in enumerate(args.files):
             series = analysis.load_log(path, args.namespace, args.episode, recover=args.recover)
             label = _label(series, args.labels[index] if args.labels else None)
+            if series.gaps:
+                print(f'plot: warning: {path} lost states in {len(series.gaps)} gap(s), first '
+                      f'{series.gaps[0][0]:.3f}-{series.gaps[0][1]:.3f} s; curves and chattering '
+                      'there are not trustworthy', file=sys.stderr)
             runs.append(analysis.replace_label(series, label))
         for path in plot_runs(runs, args.output_dir, shade_chattering=not args.no_chattering):
             print(path)

@@ -100,6 +100,9 @@ class _PositionFile:
     def tell(self):
         return self._file.tell()
 
+    def seek(self, offset):
+        self._file.seek(offset)
+
     def close(self):
         self._file.close()
 
@@ -117,15 +120,23 @@ def _check_magic(path):
                              f'the MCAP magic {MCAP_MAGIC!r})')
 
 
-def _iterate(path, scan, on_damage):
+def _iterate(path, scan, on_damage, summary=None):
     """Yield ``(schema, channel, message)`` for every readable message, filling ``scan``.
 
     Each problem found is appended to ``scan.damage`` and passed to ``on_damage(text)``, which
-    may raise to stop reading.
+    may raise to stop reading. With the file's ``summary``, reading resumes at the next indexed
+    chunk after corrupted record framing, and messages missing against the summary's statistics
+    are reported.
     """
     stream = _PositionFile(path)
-    reader = StreamReader(stream, emit_chunks=True, record_size_limit=max(stream.size, 1))
-    records = reader.records
+    limit = max(stream.size, 1)
+    resume_points = sorted(index.chunk_start_offset for index in summary.chunk_indexes) \
+        if summary is not None else []
+    if summary is not None:
+        # Records before a damaged spot may be unreadable; the summary repeats them.
+        scan.schemas.update(summary.schemas)
+        scan.channels.update(summary.channels)
+    records = StreamReader(stream, emit_chunks=True, record_size_limit=limit).records
     offset = 0
     try:
         while True:
@@ -135,11 +146,20 @@ def _iterate(path, scan, on_damage):
             except StopIteration:
                 break
             except _DAMAGE_ERRORS as error:
-                kind = 'truncated' if offset >= stream.size or stream.tell() >= stream.size \
-                    else 'corrupted'
+                truncated = offset >= stream.size or stream.tell() >= stream.size
+                text = (f'{"truncated" if truncated else "corrupted"} at byte {offset} of '
+                        f'{stream.size}: {type(error).__name__}: '
+                        f'{str(error) or "unexpected end of data"}')
+                following = [point for point in resume_points if point > offset]
+                if following:
+                    _damaged(scan, on_damage, f'{text}; resumed at the next chunk, byte '
+                             f'{following[0]}')
+                    stream.seek(following[0])
+                    records = StreamReader(stream, skip_magic=True, emit_chunks=True,
+                                           record_size_limit=limit).records
+                    continue
                 scan.stopped_at = offset
-                _damaged(scan, on_damage, f'{kind} at byte {offset} of {stream.size}: '
-                         f'{type(error).__name__}: {str(error) or "unexpected end of data"}')
+                _damaged(scan, on_damage, text)
                 break
             if isinstance(record, Chunk):
                 scan.chunk_count += 1
@@ -162,6 +182,11 @@ def _iterate(path, scan, on_damage):
     if not scan.footer_found and scan.stopped_at is None:
         scan.stopped_at = stream.size
         _damaged(scan, on_damage, f'no footer: truncated at byte {stream.size}')
+    if summary is not None and summary.statistics is not None and (
+            scan.message_count < summary.statistics.message_count) and not scan.damage:
+        _damaged(scan, on_damage, f'{summary.statistics.message_count - scan.message_count} of '
+                 f'{summary.statistics.message_count} messages in the summary were not found '
+                 '(unreadable records skipped)')
 
 
 def _damaged(scan, on_damage, text):
@@ -200,8 +225,8 @@ def _handle(record, scan, offset, on_damage):
     return None
 
 
-def _summary_scan(path):
-    """Structure of a finalised file from its summary section, or None if it has none usable."""
+def _read_summary(path):
+    """``(header, summary, metadata)`` of a finalised file, or None if it has no usable summary."""
     try:
         with open(path, 'rb') as stream:
             reader = SeekingReader(stream, record_size_limit=os.path.getsize(path))
@@ -212,14 +237,20 @@ def _summary_scan(path):
             metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
     except _DAMAGE_ERRORS:
         return None
+    if any(channel_id not in summary.channels
+           for channel_id in summary.statistics.channel_message_counts):
+        return None
+    return header, summary, metadata
+
+
+def _summary_scan(header, summary, metadata):
+    """Structure of a finalised file from its summary section."""
     statistics = summary.statistics
     scan = _Scan(header=header, schemas=dict(summary.schemas), channels=dict(summary.channels),
                  metadata=metadata, statistics=statistics, footer_found=True)
     for channel_id, count in statistics.channel_message_counts.items():
-        channel = scan.channels.get(channel_id)
-        if channel is None:
-            return None
-        scan.counts[channel.topic] = scan.counts.get(channel.topic, 0) + count
+        topic = scan.channels[channel_id].topic
+        scan.counts[topic] = scan.counts.get(topic, 0) + count
     scan.message_count = statistics.message_count
     if statistics.message_count:
         scan.start_time_ns = statistics.message_start_time
@@ -265,14 +296,13 @@ class BagReader:
         self._recover = bool(recover)
         self._decoders = {}
         _check_magic(self.path)
-        scan = _summary_scan(self.path)
-        if scan is None:
-            scan = self._full_scan()
-        self._scan = scan
+        found = _read_summary(self.path)
+        self._summary = found[1] if found is not None else None
+        self._scan = _summary_scan(*found) if found is not None else self._full_scan()
 
     def _full_scan(self):
         scan = _Scan()
-        for _ in _iterate(self.path, scan, _ignore):
+        for _ in _iterate(self.path, scan, _ignore, self._summary):
             pass
         if scan.damage and not self._recover:
             self._raise_damaged(scan.damage, scan.message_count, scan.chunk_count - scan.bad_chunks)
@@ -461,7 +491,7 @@ class BagReader:
                 self._raise_damaged([text], scan.message_count,
                                     scan.chunk_count - scan.bad_chunks)
 
-        for schema, channel, record in _iterate(self.path, scan, on_damage):
+        for schema, channel, record in _iterate(self.path, scan, on_damage, self._summary):
             if selected is not None and channel.topic not in selected:
                 continue
             if start_time_ns is not None and record.log_time < start_time_ns:

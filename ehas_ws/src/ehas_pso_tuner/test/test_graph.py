@@ -1,0 +1,161 @@
+"""The sim-mode node graph through GraphClient: lockstep equality, parameters, episodes, copies.
+
+Two copies of the graph (namespaces /g1 and /g2, three node processes each, the real nodes with
+their config files) run in one isolated ROS domain for the whole module. Episodes are 2 s, long
+enough for the reference to move (the dig cycle starts at 1 s) and short enough for the suite.
+"""
+import math
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from ehas_pso_tuner import testing
+from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.graph_client import GraphClient, run_episodes
+
+DURATION = 2.0
+REL_TOL = 1e-6
+# Gains that make the 2 s episode differ visibly from the config defaults.
+OTHER_GAINS = (2.0, 0.02, 2.0)
+
+
+@pytest.fixture(scope='module')
+def graphs(ros_env, ros_node, tmp_path_factory):
+    """{namespace: (GraphClient, processes)} for /g1 and /g2."""
+    started = {}
+    try:
+        for namespace in ('g1', 'g2'):
+            started[namespace] = (None, testing.start_graph(
+                tmp_path_factory.mktemp(namespace), namespace, ros_env))
+        for namespace, (_, procs) in started.items():
+            client = GraphClient(ros_node, namespace, timeout=20.0)
+            started[namespace] = (client, procs)
+            client.wait_for_graph(timeout=60.0)
+        yield started
+    finally:
+        for client, procs in started.values():
+            if client is not None:
+                client.close()
+            testing.stop_all(reversed(procs), timeout=5.0)
+
+
+def assert_equal_to_ros_free(episode, reference):
+    assert episode.status == 'completed' and reference.status == 'ok'
+    assert abs(episode.itae - reference.itae) <= REL_TOL * reference.itae
+    np.testing.assert_allclose(episode.position, reference.position, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(episode.command, reference.command, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(episode.reference, reference.reference)
+    np.testing.assert_array_equal(episode.load, reference.load)
+
+
+def test_lockstep_equals_ros_free_episode_and_repeats(graphs):
+    client, _ = graphs['g1']
+    settings = client.settings()
+    reference = settings.run_ros_free(DURATION)
+    first = client.run_episode(DURATION)
+    assert first.steps == round(DURATION / settings.controller.control_period)
+    assert first.itae > 0.0
+    assert_equal_to_ros_free(first, reference)
+    second = client.run_episode(DURATION)
+    assert second.episode == first.episode + 1
+    assert second.itae == first.itae
+    np.testing.assert_array_equal(second.position, first.position)
+    np.testing.assert_array_equal(second.command, first.command)
+
+
+def test_gain_changes_applied_or_refused_unchanged(graphs):
+    client, _ = graphs['g1']
+    before = client.get_gains()
+    try:
+        client.set_gains(*OTHER_GAINS)
+        assert client.get_gains() == OTHER_GAINS
+        for bad, reason in (((-1.0, 0.02, 2.0), 'error_gain'),
+                            ((math.nan, 0.02, 2.0), 'error_gain'),
+                            ((2.0, 0.02, math.inf), 'output_gain')):
+            with pytest.raises(GraphError, match=reason):
+                client.set_gains(*bad)
+            assert client.get_gains() == OTHER_GAINS
+        with pytest.raises(GraphError, match='fuzzy_controller refused'):
+            client.set_parameters('fuzzy_controller', error_gain='strong')
+        with pytest.raises(GraphError, match='rule_table'):
+            client.set_parameters('fuzzy_controller', rule_table='diagonal')
+        with pytest.raises(GraphError, match='read-only|read_only|control_rate'):
+            client.set_parameters('fuzzy_controller', control_rate=500.0)
+        assert client.get_gains() == OTHER_GAINS
+        # The changed gains are what the next episode runs with.
+        settings = client.settings()
+        assert (settings.controller.error_gain, settings.controller.output_gain) == (2.0, 2.0)
+        assert_equal_to_ros_free(client.run_episode(DURATION), settings.run_ros_free(DURATION))
+    finally:
+        client.set_gains(*before)
+
+
+def test_plant_parameter_change_reaches_the_episode(graphs):
+    client, _ = graphs['g2']
+    original = client.get_parameters('plant', ['leakage_opening'])['leakage_opening']
+    try:
+        client.set_plant_parameters(leakage_opening=235e-5)
+        with pytest.raises(GraphError, match='leakage_opening'):
+            client.set_plant_parameters(leakage_opening=-1.0)
+        settings = client.settings()
+        assert settings.plant_params.leakage_opening == 235e-5
+        assert_equal_to_ros_free(client.run_episode(DURATION), settings.run_ros_free(DURATION))
+    finally:
+        client.set_plant_parameters(leakage_opening=original)
+
+
+def run_param_cli(ros_env, *args):
+    """The param tool as a user runs it (own process); returns (exit code, stdout, stderr)."""
+    done = subprocess.run([sys.executable, '-m', 'ehas_pso_tuner.tools.param', *args],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    return done.returncode, done.stdout, done.stderr
+
+
+def test_param_tool_against_the_real_controller(graphs, ros_env):
+    client, _ = graphs['g2']
+    node = '/g2/fuzzy_controller'
+    before = client.get_gains()
+    try:
+        code, out, err = run_param_cli(ros_env, 'set', node, 'error_gain', '3.5')
+        assert (code, out.strip()) == (0, 'Set parameter successful'), err
+        assert client.get_gains()[0] == 3.5
+        # Out of range, non-finite, a string and an integer (YAML typing) are all refused.
+        for value in ('-3.5', '.nan', 'strong', '3'):
+            code, out, err = run_param_cli(ros_env, 'set', node, 'error_gain', value)
+            assert code == 1 and err.startswith('Setting parameter failed'), (value, out, err)
+        code, out, _ = run_param_cli(ros_env, 'get', node, 'error_gain')
+        assert out.strip() == 'Double value is: 3.5'
+        code, out, _ = run_param_cli(ros_env, 'describe', node, 'error_gain')
+        assert code == 0 and 'Min value: 0.0' in out and 'KI' in out
+    finally:
+        client.set_gains(*before)
+
+
+def test_two_namespaced_copies_at_the_same_time(graphs):
+    one, _ = graphs['g1']
+    two, _ = graphs['g2']
+    before = two.get_gains()
+    try:
+        two.set_gains(*OTHER_GAINS)
+        expected = [one.settings().run_ros_free(DURATION), two.settings().run_ros_free(DURATION)]
+        episodes = run_episodes([one, two], DURATION)
+        assert [e.namespace for e in episodes] == ['g1', 'g2']
+        for episode, reference in zip(episodes, expected):
+            assert_equal_to_ros_free(episode, reference)
+        assert episodes[0].itae != episodes[1].itae
+    finally:
+        two.set_gains(*before)
+
+
+def test_clean_shutdown_of_the_graph(graphs):
+    client, procs = graphs['g1']
+    controller = procs[0]
+    for proc in reversed(procs):
+        proc.send_signal(signal.SIGINT)
+    codes = [proc.popen.wait(10.0) for proc in procs]
+    assert codes == [0, 0, 0], [p.read_log()[-2000:] for p in procs]
+    assert 'shutdown: 0 V published' in controller.read_log()
+    assert not any(proc.is_running() for proc in procs)

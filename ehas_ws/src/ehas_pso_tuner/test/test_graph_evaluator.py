@@ -1,0 +1,99 @@
+"""Graph evaluator on live node graphs: equality with the batch evaluator, two copies, +inf."""
+import math
+
+import numpy as np
+import pytest
+
+from ehas_pso_tuner import analysis
+from ehas_pso_tuner.demo import start_graph
+from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.graph_client import GraphClient
+from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator
+
+# Short episodes keep the test fast; the lockstep makes them as exact as 20 s ones.
+DURATION = 2.0
+# Tight enough that a nearly open-loop particle (KU = 1e-4 V) breaks it within 2 s, loose
+# enough (250x) for the tracking particles.
+ERROR_LIMIT = 1e-3
+SETTINGS = TuningSettings(duration=DURATION, error_limit=ERROR_LIMIT)
+NAMESPACES = ('copy1', 'copy2')
+GOOD = [(3000.0, 15.0, 0.4), (2000.0, 10.0, 0.5)]
+ABORTS = (2000.0, 10.0, 1e-4)
+# Above the controller's declared range of error_gain (1e6 1/m): SetParameters refuses it.
+REFUSED = (2e6, 10.0, 0.5)
+
+
+@pytest.fixture(scope='module')
+def clients(ros_env, ros_node, tmp_path_factory):
+    logs = tmp_path_factory.mktemp('graph_logs')
+    processes = []
+    try:
+        for namespace in NAMESPACES:
+            processes += start_graph(ros_env, logs, namespace,
+                                     plant={'leakage_opening': 235e-5,
+                                            'episode_duration': DURATION})
+        graph_clients = [GraphClient(ros_node, namespace) for namespace in NAMESPACES]
+        for client in graph_clients:
+            client.wait_for_graph(120.0)
+        yield graph_clients
+        for client in graph_clients:
+            client.close()
+    finally:
+        for proc in reversed(processes):
+            proc.stop(timeout=5.0)
+        assert not any(proc.is_running() for proc in processes)
+
+
+@pytest.fixture(scope='module')
+def batch():
+    return make_batch_evaluator(SETTINGS)
+
+
+def test_one_particle_equals_the_batch_evaluator_and_is_recorded(clients, batch, tmp_path):
+    evaluator = GraphEvaluator(clients[:1], SETTINGS, record_dir=tmp_path, record='all')
+    particle = np.array([GOOD[0]])
+    fitness = evaluator.evaluate(particle)
+    expected = batch.evaluate(particle)
+    assert math.isfinite(expected[0])
+    assert abs(fitness[0] - expected[0]) <= 1e-6 * expected[0]
+    assert clients[0].get_gains() == GOOD[0]
+    log = tmp_path / 'iter0001_particle000_x0-0.mcap'
+    series = analysis.load_log(log)
+    assert series.settings['iteration'] == 1 and series.settings['particle'] == 0
+    assert series.settings['gains'] == dict(zip(('error_gain', 'error_rate_gain',
+                                                 'output_gain'), GOOD[0]))
+    assert series.settings['itae'] == fitness[0]
+    assert series.position.size == round(DURATION / SETTINGS.control_period)
+    assert evaluator.iteration == 2 and evaluator.best.gains == GOOD[0]
+
+    check = verify_gains(evaluator, batch, GOOD[1], tmp_path / 'verify.mcap')
+    assert check.relative_difference <= 1e-6
+    assert check.batch_fitness == batch.evaluate(np.array([GOOD[1]]))[0]
+    assert (tmp_path / 'verify.mcap').is_file()
+
+
+def test_two_copies_share_the_swarm_and_failed_particles_score_inf(clients, batch):
+    evaluator = GraphEvaluator(clients, SETTINGS)
+    particles = np.array([GOOD[0], GOOD[1], REFUSED, ABORTS])
+    fitness = evaluator.evaluate(particles)
+    expected = batch.evaluate(particles)
+    assert np.all(np.isfinite(fitness[:2]))
+    np.testing.assert_allclose(fitness[:2], expected[:2], rtol=1e-6, atol=0.0)
+    # Refused gains never run; the aborted episode is cut off at the error limit like the
+    # batch one. Neither stops the evaluation of the swarm.
+    assert fitness[2] == math.inf and fitness[3] == math.inf and expected[3] == math.inf
+    # Waves of two: copy1 ran particle 0 (then refused particle 2), copy2 particles 1 and 3.
+    assert clients[0].get_gains() == GOOD[0]
+    assert clients[1].get_gains() == ABORTS
+    assert evaluator.episodes_run == 4
+    # The run goes on after +inf particles: the next swarm is scored normally.
+    again = evaluator.evaluate(np.array([GOOD[1]]))
+    assert abs(again[0] - expected[1]) <= 1e-6 * expected[1]
+
+
+def test_bad_configuration_is_refused_naming_the_setting(clients):
+    with pytest.raises(TunerError, match='n_substeps=7'):
+        GraphEvaluator(clients[:1], SETTINGS.replace(n_substeps=7))
+    with pytest.raises(TunerError, match='clients'):
+        GraphEvaluator([clients[0], clients[0]], SETTINGS)
