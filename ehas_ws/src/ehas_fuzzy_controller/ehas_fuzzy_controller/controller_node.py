@@ -6,6 +6,7 @@ docs/interfaces.md and docs/driver.md. Run with::
     python -m ehas_fuzzy_controller.controller_node --ros-args \
         --params-file ehas_ws/src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml
 """
+import math
 import signal
 import sys
 import time
@@ -13,7 +14,6 @@ import time
 import rclpy
 from rclpy.exceptions import ParameterException
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -26,8 +26,9 @@ from std_srvs.srv import Trigger
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.node_support import (DEFAULT_BUFFER_CAPACITY, PeriodMonitor,
                                                 StampBuffer, joint_value, set_stamp,
-                                                spin_lockstep, stamp_to_ns)
-from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
+                                                spin_lockstep, spin_periodic, stamp_to_ns)
+from ehas_fuzzy_controller.safety import (RULE_TABLES, ControllerSettings, FeedbackWatchdog,
+                                          SafeFuzzyPI)
 
 TIME_MODES = ('sim', 'realtime')
 FEEDBACK_JOINT = 'piston'
@@ -36,6 +37,8 @@ COMMAND_JOINT = 'servo_valve'
 HOT_WINDOW = 0.05
 #: Seconds between repeated (throttled) error messages of the same kind.
 THROTTLE = 1.0
+#: History of the command publisher (samples; 1 s at 1 kHz).
+PUBLISHER_HISTORY = 1000
 #: Seconds between timing reports in realtime mode.
 TIMING_REPORT_PERIOD = 10.0
 
@@ -87,14 +90,19 @@ class FuzzyControllerNode(Node):
         self.settings = ControllerSettings(
             **{name: self.get_parameter(name).value for name in _PARAMETERS})
         self.law = SafeFuzzyPI(self.settings)
+        # The first call of the numba kernel with each rule table compiles or loads it (up to a
+        # second); do it now, not in the first control period.
+        for rule_table in RULE_TABLES:
+            position = self.settings.min_position
+            SafeFuzzyPI(self.settings.replace(rule_table=rule_table)).step(position, position)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._command = JointState(name=[COMMAND_JOINT], effort=[0.0])
+        # Deep history: a recorder that falls behind catches up instead of losing commands.
         self._command_publisher = self.create_publisher(
             JointState, 'actuator/valve_command',
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self.commands_published = 0
         if self.time_mode == 'sim':
             self._setup_sim()
         else:
@@ -139,7 +147,6 @@ class FuzzyControllerNode(Node):
         set_stamp(self._command.header.stamp, stamp_ns)
         self._command.effort[0] = command
         self._command_publisher.publish(self._command)
-        self.commands_published += 1
 
     def publish_safe_command(self):
         """Publish 0 V stamped now and wait (bounded) until reliable readers have it."""
@@ -213,13 +220,13 @@ class FuzzyControllerNode(Node):
         self._fault = None
         self._monitor = PeriodMonitor(self.settings.control_period)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
-        self.create_subscription(JointState, 'actuator/state', self._on_state_realtime,
-                                 best_effort)
-        self.create_subscription(JointState, 'scenario/reference', self._on_reference_realtime,
-                                 best_effort)
-        self.polled = []
-        self.create_timer(self.settings.control_period, self._on_control_timer,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        state_sub = self.create_subscription(JointState, 'actuator/state',
+                                             self._on_state_realtime, best_effort)
+        reference_sub = self.create_subscription(JointState, 'scenario/reference',
+                                                 self._on_reference_realtime, best_effort)
+        # Drained right before each control tick by spin_periodic (the node's control timer).
+        self.polled = [(state_sub, self._on_state_realtime),
+                       (reference_sub, self._on_reference_realtime)]
 
     def _on_state_realtime(self, msg):
         self._watchdog.feed(time.monotonic())
@@ -229,14 +236,17 @@ class FuzzyControllerNode(Node):
     def _on_reference_realtime(self, msg):
         self._reference = joint_value(msg.name, msg.position, FEEDBACK_JOINT)
 
-    def _on_control_timer(self):
+    def control_tick(self):
+        """One realtime control period: newest feedback and reference -> one command."""
         now = time.monotonic()
         self._monitor.tick(time.monotonic_ns())
         if now >= self._next_report:
             self.report_timing()
             self._next_report = now + TIMING_REPORT_PERIOD
         if self._watchdog.expired(now, self.settings.feedback_timeout):
-            fault = (f'no feedback on actuator/state for {self._watchdog.silence(now):.3f} s '
+            silence = self._watchdog.silence(now)
+            fault = ('no feedback on actuator/state yet' if math.isinf(silence) else
+                     f'no feedback on actuator/state for {silence:.3f} s '
                      f'(feedback_timeout {self.settings.feedback_timeout} s)')
             command = self.law.hold()
             stamp = self.get_clock().now().nanoseconds
@@ -281,7 +291,10 @@ def main(args=None):
         node = FuzzyControllerNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spin_lockstep(executor, node.polled, node.is_hot if node.polled else (lambda: False))
+        if node.time_mode == 'sim':
+            spin_lockstep(executor, node.polled, node.is_hot)
+        else:
+            spin_periodic(executor, node.settings.control_period, node.polled, node.control_tick)
     except KeyboardInterrupt:
         pass
     except (FuzzyControllerError, ParameterException) as exc:

@@ -5,7 +5,6 @@ controller never imports plant code and both packages are independent of each ot
 (docs/architecture.md).
 """
 import math
-import os
 import time
 
 import numpy as np
@@ -92,13 +91,16 @@ class StampBuffer:
         self.last_served = None
 
 
-def spin_lockstep(executor, polled, is_hot, service_interval=0.002, idle_timeout=0.1):
-    """Spin until interrupted; while lockstep traffic flows, poll subscriptions directly.
+def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=2e-4,
+                  idle_timeout=0.1):
+    """Spin until interrupted; while lockstep traffic flows, take its messages directly.
 
-    The default executor adds about 0.3 ms per message in rclpy (docs/interfaces.md,
-    measurements); polling ``take_message`` on the lockstep subscriptions and yielding the CPU in
-    between removes that. Services, parameters and timers are still served through the executor,
-    every ``service_interval`` seconds while hot and continuously while idle.
+    rclpy's executor costs a few hundred microseconds per message (docs/interfaces.md,
+    measurements), more than the whole lockstep budget of a control period. While ``is_hot()``
+    this loop instead polls ``take_message`` on the lockstep subscriptions for ``spin_budget``
+    seconds (the peer usually answers within that) and then blocks in a wait set on them, so a
+    slow peer or a loaded machine costs no CPU. Services, parameters and timers are still served
+    through the executor, every ``service_interval`` seconds while hot and continuously while idle.
 
     Parameters
     ----------
@@ -110,31 +112,93 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.002, idle_timeout
     is_hot : callable
         Returns True while the node expects lockstep messages.
     service_interval : float
-        Wall seconds between executor passes while hot.
+        Wall seconds between executor passes while hot (bounds the delay of a parameter change
+        or a service call during an episode).
+    spin_budget : float
+        Seconds of busy polling before blocking.
     idle_timeout : float
         Executor wait (s) while not hot; bounds the reaction to a signal.
     """
+    # The low-level wait set is what rclpy.wait_for_message uses; the executor's would add the
+    # node's services and timers to every wait.
+    from rclpy.impl.implementation_singleton import rclpy_implementation
+    wait_set = rclpy_implementation.WaitSet(len(polled), 0, 0, 0, 0, 0, executor.context.handle)
     handles = [(sub.handle, sub.msg_type, sub.raw, callback) for sub, callback in polled]
     next_service = 0.0
     while executor.context.ok():
         if not is_hot():
             executor.spin_once(timeout_sec=idle_timeout)
             continue
-        took = False
-        for handle, msg_type, raw, callback in handles:
-            taken = handle.take_message(msg_type, raw)
-            if taken is not None:
-                callback(taken[0])
-                took = True
-        if took:
-            continue
+        now = time.monotonic()
+        if now >= next_service:
+            executor.spin_once(timeout_sec=0.0)
+            next_service = time.monotonic() + service_interval
+        spin_until = now + spin_budget
+        while True:
+            took = False
+            for handle, msg_type, raw, callback in handles:
+                taken = handle.take_message(msg_type, raw)
+                if taken is not None:
+                    callback(taken[0])
+                    took = True
+            if took:
+                spin_until = time.monotonic() + spin_budget
+                continue
+            now = time.monotonic()
+            if now >= spin_until or now >= next_service or not is_hot():
+                break
+        if now < next_service and is_hot():
+            wait_set.clear_entities()
+            for handle, _, _, _ in handles:
+                wait_set.add_subscription(handle)
+            wait_set.wait(int((next_service - now) * 1e9))
+
+def spin_periodic(executor, period, polled, on_tick, service_interval=0.005):
+    """Spin until interrupted, calling ``on_tick()`` every ``period`` seconds (realtime mode).
+
+    A deadline loop on the monotonic clock instead of an executor timer: rclpy's executor costs a
+    few hundred microseconds per timer or subscription callback, which at 1 kHz would take most
+    of a core per node. Before each tick the lockstep subscriptions are drained with
+    ``take_message`` (so the tick sees the newest samples); services, parameters and timers are
+    served through the executor every ``service_interval`` seconds. Ticks are scheduled at
+    ``t_0 + n period``; after an overrun the missed ticks are skipped, not made up in a burst.
+
+    Parameters
+    ----------
+    executor : rclpy.executors.Executor
+        Executor the node was added to.
+    period : float
+        Tick period (s), > 0.
+    polled : list of (subscription, callback)
+        Subscriptions to drain before each tick and the callbacks they were created with.
+    on_tick : callable
+        Called once per period.
+    service_interval : float
+        Wall seconds between executor passes.
+    """
+    handles = [(sub.handle, sub.msg_type, sub.raw, callback) for sub, callback in polled]
+    next_tick = time.monotonic()
+    next_service = next_tick
+    while executor.context.ok():
         now = time.monotonic()
         if now >= next_service:
             executor.spin_once(timeout_sec=0.0)
             next_service = now + service_interval
-        else:
-            # Both lockstep peers poll on 2 cores: yielding lets the DDS receive threads run.
-            os.sched_yield()
+            now = time.monotonic()
+        if now < next_tick:
+            time.sleep(min(next_tick, next_service) - now)
+            continue
+        for handle, msg_type, raw, callback in handles:
+            while True:
+                taken = handle.take_message(msg_type, raw)
+                if taken is None:
+                    break
+                callback(taken[0])
+        on_tick()
+        next_tick += period
+        if next_tick < now:
+            next_tick += period * math.ceil((now - next_tick) / period)
+
 
 
 class PeriodMonitor:

@@ -11,15 +11,16 @@ The protocol is in docs/interfaces.md. Run with::
 """
 import dataclasses
 import json
+import math
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -151,10 +152,6 @@ class LoadProfileNode(Node):
                 self.set_parameters([Parameter('use_sim_time', value=True)])
             self.create_subscription(ClockMsg, '/clock', self._on_clock, QoSProfile(
                 depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-        else:
-            rate = self.get_parameter('control_rate').value
-            self.create_timer(1.0 / rate, self._on_timer,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'load profile ready ({self.time_mode} mode, scenario '
                                f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
 
@@ -278,7 +275,8 @@ class LoadProfileNode(Node):
         now = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
         self._publish_ahead(max(0, (now - episode.start_time_ns) // episode.control_period_ns))
 
-    def _on_timer(self):
+    def realtime_tick(self):
+        """Publish the scenario at the elapsed episode time, stamped now (realtime mode)."""
         now = self.get_clock().now().nanoseconds
         episode = self.episode
         scenario_time = 0.0
@@ -287,6 +285,26 @@ class LoadProfileNode(Node):
         scenario = self.scenario
         self._publish(now, scenario.reference(scenario_time),
                       scenario.reference_rate(scenario_time), scenario.load(scenario_time))
+
+
+def _spin_periodic(executor, period, on_tick, service_interval=0.005):
+    # A deadline loop instead of an executor timer: rclpy's executor costs a few hundred
+    # microseconds per timer callback, most of a core at 1 kHz. Ticks at t_0 + n period; missed
+    # ticks after an overrun are skipped, not made up in a burst.
+    next_tick = next_service = time.monotonic()
+    while executor.context.ok():
+        now = time.monotonic()
+        if now >= next_service:
+            executor.spin_once(timeout_sec=0.0)
+            next_service = now + service_interval
+            now = time.monotonic()
+        if now < next_tick:
+            time.sleep(min(next_tick, next_service) - now)
+            continue
+        on_tick()
+        next_tick += period
+        if next_tick < now:
+            next_tick += period * math.ceil((now - next_tick) / period)
 
 
 def _raise_keyboard_interrupt(signum, frame):
@@ -304,8 +322,12 @@ def main(args=None):
         node = LoadProfileNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        if node.time_mode == 'sim':
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            _spin_periodic(executor, 1.0 / node.get_parameter('control_rate').value,
+                           node.realtime_tick)
     except KeyboardInterrupt:
         pass
     except (ScenarioError, ParameterException) as exc:

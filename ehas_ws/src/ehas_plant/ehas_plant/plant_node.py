@@ -35,7 +35,8 @@ from ehas_plant import model
 from ehas_plant.errors import PlantError
 from ehas_plant.node_support import (DEFAULT_BUFFER_CAPACITY, LockstepEpisode,
                                      SimulationSettings, check_initial_position, joint_value,
-                                     set_stamp, spin_lockstep, stamp_to_ns)
+                                     set_stamp, spin_lockstep, spin_periodic,
+                                     stamp_to_ns)
 from ehas_plant.parameters import PlantParameters
 
 TIME_MODES = ('sim', 'realtime')
@@ -52,6 +53,8 @@ DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
 #: many periods, so one late timer cannot make the explicit integration unstable.
 MAX_REALTIME_GAP_PERIODS = 10
 THROTTLE = 1.0
+#: History of the state and diagnostics publishers (samples; 1 s at 1 kHz).
+PUBLISHER_HISTORY = 1000
 
 # SimulationSettings fields as parameters: (description, unit, range, read_only).
 _SIMULATION_PARAMETERS = {
@@ -126,10 +129,12 @@ class PlantNode(Node):
         self.state = model.initial_state(self.pvec, self.settings.initial_position)
         self._outputs = np.zeros(model.N_OUTPUTS)
         self._warm_up()
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self._state_publisher = self.create_publisher(JointState, 'actuator/state', reliable)
+        # Deep history: a recorder that falls behind (a bag, a tuner client) catches up instead of
+        # losing samples; the lockstep itself never has more than one state in flight.
+        history = QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE)
+        self._state_publisher = self.create_publisher(JointState, 'actuator/state', history)
         self._diagnostics_publisher = self.create_publisher(JointState, 'actuator/diagnostics',
-                                                            reliable)
+                                                            history)
         self._status_publisher = self.create_publisher(String, 'episode/status', QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -403,13 +408,13 @@ class PlantNode(Node):
         self._realtime_now_ns = 0
         self._realtime_steps = 0
         self._last_tick = None
-        self.create_subscription(JointState, 'actuator/valve_command', self._on_command_realtime,
-                                 best_effort)
-        self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_realtime,
-                                 best_effort)
-        self.polled = []
-        self.create_timer(self.settings.control_period, self._on_realtime_timer,
-                          clock=self._steady)
+        command_sub = self.create_subscription(JointState, 'actuator/valve_command',
+                                               self._on_command_realtime, best_effort)
+        load_sub = self.create_subscription(WrenchStamped, 'scenario/load',
+                                            self._on_load_realtime, best_effort)
+        # Drained right before each integration tick by spin_periodic.
+        self.polled = [(command_sub, self._on_command_realtime),
+                       (load_sub, self._on_load_realtime)]
 
     def _on_command_realtime(self, msg):
         command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
@@ -423,7 +428,8 @@ class PlantNode(Node):
         if math.isfinite(msg.wrench.force.x):
             self._load = msg.wrench.force.x
 
-    def _on_realtime_timer(self):
+    def realtime_tick(self):
+        """Integrate the elapsed wall time with the newest command and load; publish the state."""
         tick = time.monotonic()
         period = self.settings.control_period
         if self._last_tick is not None:
@@ -463,7 +469,10 @@ def main(args=None):
         node = PlantNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        spin_lockstep(executor, node.polled, node.is_hot if node.polled else (lambda: False))
+        if node.time_mode == 'sim':
+            spin_lockstep(executor, node.polled, node.is_hot)
+        else:
+            spin_periodic(executor, node.settings.control_period, node.polled, node.realtime_tick)
     except KeyboardInterrupt:
         pass
     except (PlantError, ParameterException) as exc:

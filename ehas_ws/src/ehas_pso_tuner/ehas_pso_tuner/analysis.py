@@ -450,6 +450,20 @@ def metrics(time, reference, position, command, chattering_settings=ChatteringSe
     }
 
 
+def episode_metrics(result, chattering_settings=ChatteringSettings()):
+    """:func:`metrics` of an ``episode.EpisodeResult`` over its completed steps.
+
+    An aborted episode's arrays are NaN past ``result.steps``; the metrics cover the steps that
+    ran (its ITAE stays ``inf`` in the result itself).
+    """
+    steps = int(result.steps)
+    if steps < 1:
+        raise AnalysisError(f'episode result has steps={steps}; no step to measure')
+    rows = slice(0, steps)
+    return metrics(result.time[rows], result.reference[rows], result.position[rows],
+                   result.command[rows], chattering_settings)
+
+
 @dataclass(frozen=True, eq=False)
 class LogSeries:
     """Time-aligned arrays of one run from a log (SI units, one row per ``actuator/state``).

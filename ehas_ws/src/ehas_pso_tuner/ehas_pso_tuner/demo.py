@@ -181,7 +181,7 @@ def _format_table(summary):
         lines.append((label, f"{gains['error_gain']:.5g}", f"{gains['error_rate_gain']:.5g}",
                       f"{gains['output_gain']:.5g}", f"{row['itae_batch']:.6e}",
                       f"{row['itae_graph']:.6e}", f"{row['itae_relative_difference']:.1e}",
-                      f"{row['overshoot_percent']:.2f} %", f"{row['max_error_m'] * 1e3:.3f} mm",
+                      f"{row['overshoot_percent']:.2f} %", f"{row['max_error_m'] * 1e6:.3f} um",
                       chatter, f"{row['graph_wall_s']:.1f}"))
     widths = [max(len(str(c)) for c in column) for column in zip(header, *lines)]
     text = ['  '.join(str(c).ljust(w) for c, w in zip(line, widths)) for line in [header] + lines]

@@ -143,9 +143,9 @@ def lockstep_figures():
         status, wall = client.episode(processes)
         client.record()
         recorded, _ = client.episode(processes)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:
-            client.executor.spin_once(timeout_sec=0.05)
+        steps = recorded['steps_total']
+        client.spin_until(lambda: all(len(t) >= steps for t in client.recording.values()),
+                          60.0, 'the recorder to receive every sample', processes)
     finally:
         client.close()
         testing.stop_all(processes)

@@ -16,6 +16,7 @@ The recording subscriptions live on a private node that no executor spins: they 
 ``take_message`` between short executor waits, which costs a fraction of the executor's per-message
 overhead and keeps this process off the lockstep's critical path.
 """
+import collections
 import dataclasses
 import json
 import math
@@ -57,11 +58,17 @@ RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
 # Executor wait between recorder drains (s): sim episodes run several times faster than real
 # time and are waited for by the tuner; in real time a slower poll leaves the CPU to the loop.
 _POLL_S = {'sim': 0.001, 'realtime': 0.005}
+#: Wall seconds given to the transient-local episode/status history after discovery.
+STATUS_SETTLE_S = 0.3
 #: Wall seconds to wait, after the plant announced the end, for samples still in flight.
 RECORDING_GRACE_S = 2.0
 #: Sim episodes re-run when samples were lost on the way to this recorder (they are
 #: deterministic, so a re-run records the same episode).
 RECORD_RETRIES = 2
+
+
+class ParameterRefused(GraphError):
+    """A graph node refused a SetParameters request (nothing changed); the message has why."""
 
 
 class RecordingIncomplete(GraphError):
@@ -268,8 +275,9 @@ class GraphClient:
         self.executor = executor
         self._params = {name: ParamClient(node, self._full(name), self.timeout, executor)
                         for name in (PLANT, CONTROLLER, LOAD_PROFILE)}
-        self._triggers = {}
-        self._statuses = []
+        self._service_clients = {}
+        # Only the last few matter: a reset waits for the newest 'ready'.
+        self._statuses = collections.deque(maxlen=100)
         if self.with_plant:
             node.create_subscription(String, self._full('episode/status'), self._on_status,
                                      STATUS_QOS)
@@ -336,9 +344,10 @@ class GraphClient:
 
         Raises
         ------
+        ParameterRefused
+            With the node's reason when it refuses the change (nothing changed then).
         GraphError
-            With the node's reason when it refuses the change (nothing changed then), or if it
-            does not answer.
+            If it does not answer.
         """
         client = self._param_client(node_name)
         integers = [name for name, value in values.items()
@@ -356,14 +365,14 @@ class GraphClient:
         result = self._call(SetParametersAtomically, f'{node_name}/set_parameters_atomically',
                             request).result
         if not result.successful:
-            raise GraphError(f'{client.remote_node} refused {values}: {result.reason}')
+            raise ParameterRefused(f'{client.remote_node} refused {values}: {result.reason}')
 
     def set_gains(self, ki, kp, ku):
         """Set the controller's KI (1/m), KP (s/m) and KU (V) together.
 
         Raises
         ------
-        GraphError
+        ParameterRefused
             With the controller's reason if it refuses them (the old gains stay).
         """
         self.set_parameters(CONTROLLER, **dict(zip(GAIN_NAMES, (float(ki), float(kp),
@@ -375,7 +384,7 @@ class GraphClient:
         return tuple(values[name] for name in GAIN_NAMES)
 
     def set_plant_parameters(self, **values):
-        """Set plant parameters (e.g. ``leakage_opening=235e-5``) atomically; see set_parameters."""
+        """Set plant parameters (e.g. ``leakage_opening=235e-5``) at once; see set_parameters."""
         self.set_parameters(PLANT, **values)
 
     def settings(self):
@@ -421,9 +430,9 @@ class GraphClient:
 
     def _call(self, srv_type, service, request):
         full = self._full(service)
-        client = self._triggers.get(full)
+        client = self._service_clients.get(full)
         if client is None:
-            client = self._triggers[full] = self.node.create_client(srv_type, full)
+            client = self._service_clients[full] = self.node.create_client(srv_type, full)
         if not client.wait_for_service(timeout_sec=self.timeout):
             raise GraphError(f'service {full} is not available after {self.timeout:g} s: is the '
                              f'graph running in namespace {self.namespace!r} on this '
@@ -479,9 +488,9 @@ class GraphClient:
         clients = []
         for name in names:
             full = self._full(name)
-            if full not in self._triggers:
-                self._triggers[full] = self.node.create_client(Trigger, full)
-            clients.append(self._triggers[full])
+            if full not in self._service_clients:
+                self._service_clients[full] = self.node.create_client(Trigger, full)
+            clients.append(self._service_clients[full])
         deadline = time.monotonic() + timeout
         try:
             self._spin_until(lambda: all(c.service_is_ready() for c in clients), timeout,
@@ -497,12 +506,19 @@ class GraphClient:
                      ('scenario/reference', 'subscription')]
         if self.with_plant:
             endpoints += [('actuator/valve_command', 'subscription'),
-                          ('scenario/load', 'publisher'), ('scenario/load', 'subscription')]
+                          ('scenario/load', 'publisher'), ('scenario/load', 'subscription'),
+                          ('episode/status', 'publisher')]
         # Samples a reliable volatile writer sends before its reader is matched are lost, so
         # every lockstep endpoint must be in the graph before the first episode.
         self._spin_until(lambda: not self._missing_endpoints(endpoints),
                          max(deadline - time.monotonic(), 0.1),
                          f'the graph endpoints {self._missing_endpoints(endpoints)}')
+        if self.with_plant:
+            # The transient-local history of episode/status arrives shortly after matching;
+            # reset() must know the plant's last episode number to recognise the new 'ready'.
+            settle = time.monotonic() + STATUS_SETTLE_S
+            self._spin_until(lambda: time.monotonic() > settle, STATUS_SETTLE_S + 1.0,
+                             'the episode/status history')
         if self.mode == 'realtime':
             # A real-time loop runs all the time: wait until the controller answers feedback,
             # so that an episode does not start while nodes are still discovering each other.
@@ -764,8 +780,9 @@ class _EpisodeRun:
     def _sim_complete(self):
         steps = self.end_status.get('steps', self.steps_total)
         window = range(self.start_ns, self.start_ns + steps * self.period_ns, self.period_ns)
-        recorder = self.recorder
-        return all(s in recorder.state and s in recorder.reference for s in window)
+        tables = (self.recorder.state, self.recorder.reference, self.recorder.command,
+                  self.recorder.load)
+        return all(s in table for table in tables for s in window)
 
     def _check_limits(self):
         if self.start_ns is None:
@@ -822,13 +839,17 @@ class _EpisodeRun:
                              f'twice with the same stamp; the lockstep is broken')
         itae = math.inf
         if status == 'completed':
-            missing = n - steps
+            # Sim mode: every signal of every step exists; real time: the ITAE's two.
+            needed = ('position', 'reference', 'command', 'load') if self.mode == 'sim' \
+                else ('position', 'reference')
+            missing = {name: int(np.count_nonzero(np.isnan(columns[name]))) for name in needed}
+            missing = {name: count for name, count in missing.items() if count}
             if missing:
                 raise RecordingIncomplete(
-                    f'episode {self.episode} in namespace {self.client.namespace!r}: feedback '
-                    f'or reference of {missing} of {n} control periods never reached this '
-                    f'client (a reliable writer drops what its history depth cannot hold while '
-                    f'a reader lags); the ITAE would be wrong')
+                    f'episode {self.episode} in namespace {self.client.namespace!r}: samples '
+                    f'{missing} of {n} control periods never reached this client (a reliable '
+                    f'writer drops what its history depth cannot hold while a reader lags); '
+                    f'the episode record would be wrong')
             itae = itae_on_grid(columns['reference'], columns['position'], period)
         return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
                             status=status, reason=reason, mode=self.mode,
@@ -941,13 +962,10 @@ class GainRollback:
         """Run one episode with ``gains`` = (KI, KP, KU); return its :class:`GraphEpisode`.
 
         A completed episode makes ``gains`` the new last good set; an aborted one (by a limit
-        or by the plant) or refused gains leave the controller on the last good set.
+        or by the plant) or a failed one leaves the controller on the last good set. Refused
+        gains raise :class:`ParameterRefused` and change nothing.
         """
-        try:
-            self.client.set_gains(*gains)
-        except GraphError:
-            self.client.set_gains(*self.last_good)
-            raise
+        self.client.set_gains(*gains)
         try:
             episode = self.client.run_episode(duration, timeout, limits, self.last_good)
         except GraphError:
@@ -958,3 +976,77 @@ class GainRollback:
         else:
             self.client.set_gains(*self.last_good)
         return episode
+
+
+class GraphEvaluator:
+    """Fitness of PSO particles through the live graph: one episode per particle.
+
+    Any object with ``evaluate(particles) -> fitness`` drives the tuner (``tuning.run_tuning``);
+    this one spreads the particles over the graph copies (one :class:`GraphClient` each) and
+    runs their episodes at the same time. Refused gains, aborted or limit-breaking episodes
+    score ``inf`` and the run goes on. In real-time mode each copy evaluates through a
+    :class:`GainRollback`, so an aborted particle leaves the last good gains on the controller.
+
+    Parameters
+    ----------
+    clients : sequence of GraphClient
+        Graph copies sharing one node.
+    duration : float
+        Episode length (s).
+    timeout : float, optional
+        Wall seconds per episode round (default as :meth:`GraphClient.run_episode`).
+    limits : EpisodeLimits, optional
+        Abort limits (default ``EpisodeLimits()``, those of ``episode.run_episode``).
+    """
+
+    def __init__(self, clients, duration, timeout=None, limits=None):
+        self.clients = list(clients)
+        if not self.clients:
+            raise GraphError('clients=[] is not allowed: give at least one GraphClient')
+        self.duration = check_real('duration', duration, 0.0, min_inclusive=False, unit='s')
+        self.timeout = timeout
+        self.limits = limits
+        self.realtime = any(client.mode == 'realtime' for client in self.clients)
+        self._guards = [GainRollback(client) for client in self.clients] if self.realtime \
+            else None
+        #: GraphEpisode (or None for refused gains) of each particle of the last evaluate().
+        self.episodes = []
+
+    def evaluate(self, particles):
+        """Return the ITAE (m s^2) of each row (KI, KP, KU) of ``particles`` (n, 3)."""
+        particles = np.asarray(particles, dtype=float)
+        if particles.ndim != 2 or particles.shape[1] != 3:
+            raise GraphError(f'particles shape {particles.shape} is not allowed: use (n, 3) '
+                             f'rows [KI, KP, KU]')
+        self.episodes = [None] * len(particles)
+        width = len(self.clients)
+        for first in range(0, len(particles), width):
+            rows = list(range(first, min(first + width, len(particles))))
+            if self.realtime:
+                for row, guard in zip(rows, self._guards):
+                    self.episodes[row] = self._guarded(guard, particles[row], self.duration,
+                                                       self.timeout, self.limits)
+                continue
+            ready = []
+            for row, client in zip(rows, self.clients):
+                try:
+                    client.set_gains(*particles[row])
+                except ParameterRefused as exc:
+                    client.node.get_logger().warning(f'particle {row}: {exc}; fitness inf')
+                    continue
+                ready.append((row, client))
+            if ready:
+                episodes = run_episodes([client for _, client in ready], self.duration,
+                                        self.timeout, self.limits)
+                for (row, _), episode in zip(ready, episodes):
+                    self.episodes[row] = episode
+        return np.array([math.inf if episode is None else episode.itae
+                         for episode in self.episodes])
+
+    @staticmethod
+    def _guarded(guard, gains, duration, timeout, limits):
+        try:
+            return guard.evaluate(gains, duration, timeout, limits)
+        except ParameterRefused as exc:
+            guard.client.node.get_logger().warning(f'gains {tuple(gains)}: {exc}; fitness inf')
+            return None

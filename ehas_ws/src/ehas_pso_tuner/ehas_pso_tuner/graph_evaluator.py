@@ -44,10 +44,22 @@ from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 #: every remaining particle +inf.
 DEFAULT_MAX_CONSECUTIVE_ERRORS = 10
 
+#: Sim episodes the plant aborts because a lockstep message did not arrive in time (its reason
+#: names ``lockstep_timeout``) say nothing about the gains: they are run again, up to
+#: ``transport_retries`` times, before the particle is scored +inf.
+TRANSPORT_ABORT_MARK = 'lockstep_timeout'
+DEFAULT_TRANSPORT_RETRIES = 2
+
 #: Topics an episode needs, with the subscribers each must have: the node that reads it plus
 #: this client's recorder (or, for ``episode/status``, the load profile plus the client).
 _LOCKSTEP_TOPICS = (('actuator/state', 2), ('actuator/valve_command', 2),
                     ('scenario/reference', 2), ('scenario/load', 2), ('episode/status', 2))
+
+
+def _transport_abort(episode):
+    """True if the plant aborted a sim episode because a message never came (not the gains)."""
+    return (episode.mode == 'sim' and episode.status == 'aborted'
+            and TRANSPORT_ABORT_MARK in episode.reason)
 
 
 def _relative_difference(value, reference):
@@ -152,6 +164,9 @@ class GraphEvaluator:
     max_consecutive_errors : int
         Episodes in a row that fail with a service or transport error (not a limit abort) after
         which :meth:`evaluate` raises GraphError: the graph is gone.
+    transport_retries : int
+        Re-runs of a sim episode the plant aborted for a lockstep timeout (see
+        :data:`TRANSPORT_ABORT_MARK`).
     logger : object, optional
         Has ``warning(str)`` and ``info(str)`` (an rclpy logger or ``logging.Logger``); default
         the clients' node logger.
@@ -178,7 +193,7 @@ class GraphEvaluator:
 
     def __init__(self, clients, settings, record_dir=None, record='initial_and_best',
                  timeout=None, max_consecutive_errors=DEFAULT_MAX_CONSECUTIVE_ERRORS,
-                 logger=None):
+                 transport_retries=DEFAULT_TRANSPORT_RETRIES, logger=None):
         self.clients = list(clients)
         if not self.clients or not all(isinstance(c, GraphClient) for c in self.clients):
             raise TunerError(f'clients={clients!r} is not allowed: use a non-empty list of '
@@ -198,6 +213,7 @@ class GraphEvaluator:
         self.timeout = timeout
         self.max_consecutive_errors = check_integer('max_consecutive_errors',
                                                     max_consecutive_errors, 1)
+        self.transport_retries = check_integer('transport_retries', transport_retries, 0, 100)
         self.logger = logger if logger is not None else self.clients[0].node.get_logger()
         self.iteration = 1
         self.best = None
@@ -398,25 +414,33 @@ class GraphEvaluator:
     def _run_wave_sim(self, wave, gain_sets):
         openings = self.settings.leakage_openings
         results = [(None, '')] * len(wave)
-        ready = []
+        pending = []
         for index, (client, (i, j)) in enumerate(wave):
             try:
                 self._prepare(client, gain_sets[i], openings[j])
-                ready.append(index)
+                pending.append(index)
             except GraphError as error:
                 results[index] = (None, str(error))
-        if not ready:
-            return results
-        clients = [wave[index][0] for index in ready]
-        try:
-            episodes = self._run_concurrently(clients)
-        except GraphError as error:
-            self._leakage.clear()
-            for index in ready:
-                results[index] = (None, str(error))
-            return results
-        for index, episode in zip(ready, episodes):
-            results[index] = (episode, '')
+        for attempt in range(1 + self.transport_retries):
+            if not pending:
+                break
+            try:
+                episodes = self._run_concurrently([wave[index][0] for index in pending])
+            except GraphError as error:
+                self._leakage.clear()
+                for index in pending:
+                    results[index] = (None, str(error))
+                break
+            retry = []
+            for index, episode in zip(pending, episodes):
+                results[index] = (episode, '')
+                if _transport_abort(episode) and attempt < self.transport_retries:
+                    self.logger.warning(
+                        f'episode {episode.episode} in namespace {episode.namespace!r} '
+                        f'aborted by the transport ({episode.reason}); the lockstep episode is '
+                        'deterministic, so it runs again')
+                    retry.append(index)
+            pending = retry
         return results
 
     def _run_concurrently(self, clients):
@@ -507,6 +531,9 @@ class GraphEvaluator:
             return
         if run.gains == tuple(self.settings.initial_gains):
             self._initial_recorded = True
+            if (self.record_dir / 'initial.mcap').exists():
+                # Already recorded (by the tuner node before the search, or before a resume).
+                return
             self._write(run, self.record_dir / 'initial.mcap',
                         {'label': 'initial gains', 'iteration': self.iteration,
                          'particle': particle})

@@ -299,7 +299,8 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
     log_dir : str or Path
         Folder for the logs (``<node>.log``) and override parameter files.
     namespace : str
-        Namespace of this graph copy.
+        Namespace of this graph copy; a non-empty one also moves ``/clock`` to
+        ``/<namespace>/clock`` so that copies in one ROS domain keep their own sim time.
     env : mapping, optional
         Environment shared by the nodes (default :func:`isolated_ros_env`).
     time_mode : str
@@ -317,6 +318,11 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
     env = isolated_ros_env() if env is None else env
     log_dir = Path(log_dir)
     overrides = (controller, load_profile, plant)
+    ns = namespace.strip('/')
+    # /clock is absolute: copies sharing a domain would each follow every plant's clock (a
+    # load profile refilling on another copy's time stalls its lockstep), so each copy gets
+    # its own. The remap covers rclpy's TimeSource subscription too.
+    remap = ['-r', f'/clock:=/{ns}/clock'] if ns else []
     procs = []
     try:
         for (module, package, stem), params in zip(GRAPH_NODES, overrides):
@@ -325,7 +331,8 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
                         package != 'ehas_plant')
             procs.append(start_node(module, dict(mode, **(params or {})), namespace,
                                     log_dir / f'{stem}.log', env,
-                                    params_files=[config_file(package, stem)]))
+                                    params_files=[config_file(package, stem)],
+                                    ros_args=remap))
     except BaseException:
         stop_all(reversed(procs))
         raise

@@ -210,3 +210,8 @@ def test_episode_result_logs_like_a_recording(tmp_path):
     np.testing.assert_array_equal(series.chamber2_pressure, pressures['chamber2_pressure'][:800])
     assert series.settings['status'] == 'error_limit' and series.settings['itae'] == float('inf')
     assert series.settings['X0'] == 8e-5
+    measured = analysis.episode_metrics(result)
+    assert measured == analysis.metrics(time[:800], reference[:800], position[:800],
+                                        command[:800])
+    with pytest.raises(AnalysisError, match='steps=0'):
+        analysis.episode_metrics(SimpleNamespace(steps=0))

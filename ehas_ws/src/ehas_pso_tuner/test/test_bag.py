@@ -329,3 +329,36 @@ def test_unknown_schema(tmp_path):
         list(BagReader(broken).messages(decoder='mcap_ros2'))
     with pytest.raises(BagError, match="decoder 'json'"):
         list(reader.messages(decoder='json'))
+
+
+def _without_chunk(original, bad):
+    return [m.data for m in original
+            if not bad.message_start_time <= m.log_time_ns <= bad.message_end_time]
+
+
+def test_corrupted_record_framing_resumes_at_the_next_indexed_chunk(tmp_path):
+    path = tmp_path / 'full.mcap'
+    _write_all(path, count=60, compression='none')
+    chunks = _chunk_message_counts(path)
+    original = list(BagReader(path).messages(decoder=None))
+    bad = chunks[3]
+    data = bytearray(path.read_bytes())
+    # Opcode and length of the chunk record: the framing itself is destroyed.
+    data[bad.chunk_start_offset:bad.chunk_start_offset + 9] = b'\xff' * 9
+    garbled = tmp_path / 'garbled.mcap'
+    garbled.write_bytes(bytes(data))
+    with pytest.raises(BagDamagedError, match=f'corrupted at byte {bad.chunk_start_offset}'):
+        list(BagReader(garbled).messages())
+    reader = BagReader(garbled, recover=True)
+    assert [m.data for m in reader.messages(decoder=None)] == _without_chunk(original, bad)
+    assert 'resumed at the next chunk' in reader.damage[0]
+    # An unknown opcode with a plausible length is skipped by the mcap parser without error;
+    # the summary's message count still reveals the loss.
+    data = bytearray(path.read_bytes())
+    data[bad.chunk_start_offset] = 0x7f
+    silent = tmp_path / 'silent.mcap'
+    silent.write_bytes(bytes(data))
+    with pytest.raises(BagDamagedError, match='messages in the summary were not found'):
+        BagReader(silent).verify()
+    kept = list(BagReader(silent, recover=True).messages(decoder=None))
+    assert [m.data for m in kept] == _without_chunk(original, bad)

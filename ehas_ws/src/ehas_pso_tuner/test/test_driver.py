@@ -7,8 +7,9 @@ to ``actuator/valve_command`` (effort[0] in V), integrates a second-order positi
 
 on the wall clock, and publishes ``actuator/state`` (name ``piston``, position m, velocity m/s,
 effort N) stamped with the measurement time at 500 Hz (the controller runs at 1 kHz on the
-latest sample; the load profile publishes at 250 Hz: both keep this test's CPU share small). No plant node runs, so the episode is a
-window of wall time started with ``load_profile/start_episode``. Its ``~/mute`` service
+latest sample; the load profile publishes at 250 Hz: both keep this test's CPU share small).
+No plant node runs, so the episode is a window of wall time started with
+``load_profile/start_episode``. Its ``~/mute`` service
 (std_srvs/SetBool) stops the feedback to exercise the controller's watchdog.
 
 Gains and bound: velocity_gain 5 mm/s per V and tau 20 ms are a small valve-cylinder (the
@@ -114,8 +115,9 @@ EMULATOR = textwrap.dedent('''
 ''' % START_POSITION)
 
 # A dig cycle scaled to the test's window: 50 mm out in 4 s, starting after 0.5 s.
-SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=START_POSITION, extended_position=0.10,
-                extend_start_time=0.5, extend_end_time=4.5, peak_load=0.0)
+SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=START_POSITION,
+                extended_position=0.10, extend_start_time=0.5, extend_end_time=4.5,
+                peak_load=0.0)
 
 
 @pytest.fixture(scope='module')
@@ -194,8 +196,8 @@ def test_watchdog_zero_volts_then_resumes(driver_graph):
     mute = node.create_client(SetBool, '/rig/actuator_emulator/mute')
     client.set_parameters('fuzzy_controller', feedback_timeout=0.1)
     try:
-        client.reset()
-        client._trigger('load_profile/start_episode')
+        # An episode window longer than the test: only the live commands matter here.
+        client.start_episode(duration=30.0)
         testing.wait_until(lambda: mute.service_is_ready(), 10.0, 'the emulator mute service')
 
         def spin_for(seconds):
@@ -233,8 +235,8 @@ def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):
     sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
                                    lambda msg: commands.append(msg.effort[0]), 10)
     try:
-        client.reset()
-        client._trigger('load_profile/start_episode')
+        # An episode window longer than the test: only the live commands matter here.
+        client.start_episode(duration=30.0)
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
             client.executor.spin_once(timeout_sec=0.01)

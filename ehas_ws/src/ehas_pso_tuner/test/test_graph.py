@@ -4,6 +4,7 @@ Two copies of the graph (namespaces /g1 and /g2, three node processes each, the 
 their config files) run in one isolated ROS domain for the whole module. Episodes are 2 s, long
 enough for the reference to move (the dig cycle starts at 1 s) and short enough for the suite.
 """
+import io
 import math
 import signal
 import subprocess
@@ -12,9 +13,12 @@ import sys
 import numpy as np
 import pytest
 
+from ehas_load_profile.scenario import sample
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.errors import GraphError
-from ehas_pso_tuner.graph_client import GraphClient, run_episodes
+from ehas_pso_tuner.episode import run_episode_batch
+from ehas_pso_tuner.graph_client import GraphClient, GraphEvaluator
+from ehas_pso_tuner.tools import param
 
 DURATION = 2.0
 REL_TOL = 1e-6
@@ -114,7 +118,15 @@ def run_param_cli(ros_env, *args):
     return done.returncode, done.stdout, done.stderr
 
 
-def test_param_tool_against_the_real_controller(graphs, ros_env):
+def param_in_process(ros_node, *argv):
+    """One ``param`` command through the test's node (the tool's code without its start-up)."""
+    out, err = io.StringIO(), io.StringIO()
+    code = param.execute(ros_node, param.build_parser().parse_args(['--timeout', '10', *argv]),
+                         out, err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def test_param_tool_against_the_real_controller(graphs, ros_env, ros_node):
     client, _ = graphs['g2']
     node = '/g2/fuzzy_controller'
     before = client.get_gains()
@@ -122,32 +134,43 @@ def test_param_tool_against_the_real_controller(graphs, ros_env):
         code, out, err = run_param_cli(ros_env, 'set', node, 'error_gain', '3.5')
         assert (code, out.strip()) == (0, 'Set parameter successful'), err
         assert client.get_gains()[0] == 3.5
-        # Out of range, non-finite, a string and an integer (YAML typing) are all refused.
-        for value in ('-3.5', '.nan', 'strong', '3'):
-            code, out, err = run_param_cli(ros_env, 'set', node, 'error_gain', value)
+        code, out, err = run_param_cli(ros_env, 'set', node, 'error_gain', '-3.5')
+        assert code == 1 and err.startswith('Setting parameter failed'), (out, err)
+        # Non-finite, a string and an integer (YAML typing) are refused as well.
+        for value in ('.nan', 'strong', '3'):
+            code, out, err = param_in_process(ros_node, 'set', node, 'error_gain', value)
             assert code == 1 and err.startswith('Setting parameter failed'), (value, out, err)
-        code, out, _ = run_param_cli(ros_env, 'get', node, 'error_gain')
+        code, out, _ = param_in_process(ros_node, 'get', node, 'error_gain')
         assert out.strip() == 'Double value is: 3.5'
-        code, out, _ = run_param_cli(ros_env, 'describe', node, 'error_gain')
+        code, out, _ = param_in_process(ros_node, 'describe', node, 'error_gain')
         assert code == 0 and 'Min value: 0.0' in out and 'KI' in out
     finally:
         client.set_gains(*before)
 
 
-def test_two_namespaced_copies_at_the_same_time(graphs):
+def test_graph_evaluator_runs_two_copies_at_once_and_equals_the_batch(graphs):
     one, _ = graphs['g1']
     two, _ = graphs['g2']
-    before = two.get_gains()
+    defaults = one.get_gains()
+    particles = np.array([OTHER_GAINS, defaults, (-1.0, 0.02, 2.0)])
+    evaluator = GraphEvaluator([one, two], DURATION)
     try:
-        two.set_gains(*OTHER_GAINS)
-        expected = [one.settings().run_ros_free(DURATION), two.settings().run_ros_free(DURATION)]
-        episodes = run_episodes([one, two], DURATION)
-        assert [e.namespace for e in episodes] == ['g1', 'g2']
-        for episode, reference in zip(episodes, expected):
-            assert_equal_to_ros_free(episode, reference)
-        assert episodes[0].itae != episodes[1].itae
+        fitness = evaluator.evaluate(particles)
     finally:
-        two.set_gains(*before)
+        one.set_gains(*defaults)
+        two.set_gains(*defaults)
+    # Rows 0 and 1 ran at the same time on /g1 and /g2; row 2 was refused by /g1.
+    assert [e.namespace for e in evaluator.episodes[:2]] == ['g1', 'g2']
+    assert evaluator.episodes[2] is None and math.isinf(fitness[2])
+    settings = one.settings()
+    time, reference, load = sample(settings.scenario, settings.controller.control_period,
+                                   DURATION)
+    batch, status = run_episode_batch(
+        np.tile(settings.plant_params.to_vector(), (2, 1)), particles[:2], reference, load,
+        settings.controller.control_period, settings.n_substeps, settings.controller.rules,
+        settings.controller.output_limit)
+    assert list(status) == [0, 0] and batch[0] != batch[1]
+    np.testing.assert_allclose(fitness[:2], batch, rtol=REL_TOL, atol=0.0)
 
 
 def test_clean_shutdown_of_the_graph(graphs):

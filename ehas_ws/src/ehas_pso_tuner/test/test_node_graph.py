@@ -202,3 +202,75 @@ def test_missing_controller_aborts_with_a_reason_and_reset_rearms(context):
         assert graph.statuses[-1]['start_time_ns'] == 300 * PERIOD_NS
     finally:
         graph.close()
+
+
+def _state(position, stamp_ns=0):
+    msg = JointState(name=['piston'], position=[position], velocity=[0.0], effort=[0.0])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    return msg
+
+
+def test_realtime_controller_watchdog_bad_feedback_and_resume(context):
+    node = FuzzyControllerNode(context=context, parameter_overrides=[
+        Parameter('time_mode', value='realtime'), Parameter('feedback_timeout', value=0.5),
+        *[Parameter(name, value=value) for name, value in GAINS.items()]])
+    published = []
+    node._publish_command = lambda stamp, command: published.append((stamp, command))
+    try:
+        node.control_tick()                       # no feedback yet
+        assert published[-1][1] == 0.0 and node._fault == 'no feedback on actuator/state yet'
+        node._on_reference_realtime(_state(0.2))
+        node._on_state_realtime(_state(0.05, 7))
+        node.control_tick()
+        first = published[-1]
+        assert first[0] == 7 and first[1] > 0.0 and node._fault is None
+        node.control_tick()
+        assert published[-1][1] > first[1]       # integrating
+        time.sleep(0.55)                          # feedback silent for longer than the timeout
+        node.control_tick()
+        assert published[-1][1] == 0.0 and 'feedback_timeout 0.5 s' in node._fault
+        node._on_state_realtime(_state(0.05, 9))  # feedback returns: restart from 0 V
+        node.control_tick()
+        assert published[-1] == (9, first[1])
+        node._on_state_realtime(_state(math.nan, 10))
+        node.control_tick()
+        assert published[-1] == (10, 0.0) and 'not finite' in node._fault
+        node._on_state_realtime(_state(0.4, 11))  # beyond max_position + tolerance
+        node.control_tick()
+        assert published[-1] == (11, 0.0) and 'outside the stroke limits' in node._fault
+    finally:
+        node.destroy_node()
+
+
+class _FakeExecutor:
+    """Executor stand-in: counts passes, stops the loop after ``duration`` seconds."""
+
+    def __init__(self, duration):
+        self.passes = 0
+        self.end = time.monotonic() + duration
+        self.context = self
+
+    def ok(self):
+        return time.monotonic() < self.end
+
+    def spin_once(self, timeout_sec):
+        self.passes += 1
+
+
+def test_spin_periodic_keeps_the_rate_and_skips_missed_ticks():
+    from ehas_plant.node_support import spin_periodic
+    ticks = []
+
+    def tick():
+        ticks.append(time.monotonic())
+        if len(ticks) == 3:
+            time.sleep(0.035)   # an overrun of 3.5 periods
+
+    executor = _FakeExecutor(0.2)
+    spin_periodic(executor, 0.01, [], tick)
+    # Grid slots of the ticks (the first tick is at t_0): at most one tick per slot, never
+    # early, and the slots covered by the 35 ms overrun are skipped rather than made up.
+    slots = np.floor((np.array(ticks) - ticks[0]) / 0.01 + 1e-3).astype(int)
+    assert np.all(np.diff(slots) >= 1)
+    assert slots[3] - slots[2] >= 3
+    assert len(ticks) >= 5 and executor.passes >= len(ticks)

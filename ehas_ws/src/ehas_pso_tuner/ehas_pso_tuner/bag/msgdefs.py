@@ -159,11 +159,3 @@ def message_class(type_name):
             f'message type {type_name!r} has no installed Python class ({error}); install the '
             "package or decode with the schema text (decoder='mcap_ros2')") from error
 
-
-def type_name_of(message):
-    """Return the three-part type name of a generated ROS message instance."""
-    cls = type(message)
-    module = cls.__module__.split('.')
-    if len(module) < 2 or not hasattr(cls, 'get_fields_and_field_types'):
-        raise BagSchemaError(f'{cls.__qualname__} is not a generated ROS message class')
-    return f'{module[0]}/{module[1]}/{cls.__name__}'

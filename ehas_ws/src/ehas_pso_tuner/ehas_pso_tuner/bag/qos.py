@@ -131,14 +131,14 @@ def request_for_offers(offered, depth=DEFAULT_DEPTH):
     return request
 
 
-def offer_for_recorded(recorded):
+def offer_for_recorded(recorded, depth=DEFAULT_DEPTH):
     """QoS a player offers for a topic, from the profiles recorded for it (rosbag2's rule).
 
     If all recorded publishers agree on the policies that affect matching, their profile is
-    offered (with default history depth); otherwise the default reliable/volatile depth-10 offer.
+    offered (keep_last ``depth``); otherwise the default reliable/volatile offer.
     """
     if not recorded:
-        return QoSProfile(depth=DEFAULT_DEPTH)
+        return QoSProfile(depth=depth)
     first = recorded[0]
     same = all(
         p.reliability == first.reliability and p.durability == first.durability
@@ -146,9 +146,9 @@ def offer_for_recorded(recorded):
         and p.liveliness_lease_duration == first.liveliness_lease_duration
         for p in recorded[1:])
     if not same:
-        return QoSProfile(depth=DEFAULT_DEPTH)
+        return QoSProfile(depth=depth)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=DEFAULT_DEPTH,
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
         reliability=first.reliability, durability=first.durability,
         deadline=first.deadline, lifespan=first.lifespan, liveliness=first.liveliness,
         liveliness_lease_duration=first.liveliness_lease_duration,

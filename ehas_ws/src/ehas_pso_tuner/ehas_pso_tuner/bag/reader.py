@@ -26,8 +26,7 @@ from dataclasses import dataclass, field
 
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, DataEnd, Footer, Header, Message, Metadata, Schema
-from mcap.records import Statistics
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 from rclpy.serialization import deserialize_message
 
@@ -75,7 +74,6 @@ class _Scan:
     channels: dict = field(default_factory=dict)
     metadata: dict = field(default_factory=dict)
     counts: dict = field(default_factory=dict)
-    statistics: Statistics = None
     footer_found: bool = False
     compressions: set = field(default_factory=set)
     chunk_count: int = 0
@@ -216,12 +214,8 @@ def _handle(record, scan, offset, on_damage):
         scan.header = record
     elif isinstance(record, Metadata):
         scan.metadata[record.name] = dict(record.metadata)
-    elif isinstance(record, Statistics):
-        scan.statistics = record
     elif isinstance(record, Footer):
         scan.footer_found = True
-    elif isinstance(record, DataEnd):
-        pass
     return None
 
 
@@ -247,7 +241,7 @@ def _summary_scan(header, summary, metadata):
     """Structure of a finalised file from its summary section."""
     statistics = summary.statistics
     scan = _Scan(header=header, schemas=dict(summary.schemas), channels=dict(summary.channels),
-                 metadata=metadata, statistics=statistics, footer_found=True)
+                 metadata=metadata, footer_found=True)
     for channel_id, count in statistics.channel_message_counts.items():
         topic = scan.channels[channel_id].topic
         scan.counts[topic] = scan.counts.get(topic, 0) + count
@@ -488,8 +482,10 @@ class BagReader:
             if text not in self._scan.damage:
                 self._scan.damage.append(text)
             if not self._recover:
-                self._raise_damaged([text], scan.message_count,
-                                    scan.chunk_count - scan.bad_chunks)
+                raise BagDamagedError(
+                    f'{self.path}: {text}. {scan.message_count} messages were read before the '
+                    'damage; open with BagReader(path, recover=True) or the tools\' --recover '
+                    'option to skip the damaged parts', scan.message_count)
 
         for schema, channel, record in _iterate(self.path, scan, on_damage, self._summary):
             if selected is not None and channel.topic not in selected:

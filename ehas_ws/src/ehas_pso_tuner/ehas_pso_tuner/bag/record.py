@@ -205,21 +205,25 @@ def main(argv=None):
         output += '.mcap'
     try:
         settings = _metadata_pairs(args.metadata)
-        writer = BagWriter(output, settings, compression=args.compression,
-                           chunk_size=args.chunk_size)
     except BagError as error:
-        print(f'record: {error}', file=sys.stderr)
-        return 2
+        parser.error(str(error))
     stop = threading.Event()
 
     def request_stop(signum, frame):
         stop.set()
 
-    # Own handlers: rclpy's would shut the context down while a message may be half written.
-    rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    # Own handlers, installed before the file exists: rclpy's would shut the context down while
+    # a message may be half written, and a default SIGINT would skip the finalisation.
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    recorder = None
+    rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    writer = recorder = None
     try:
+        try:
+            writer = BagWriter(output, settings, compression=args.compression,
+                               chunk_size=args.chunk_size)
+        except BagError as error:
+            print(f'record: {error}', file=sys.stderr)
+            return 2
         recorder = Recorder(writer, args.topics, args.all, args.exclude,
                             args.discovery_interval, args.max_chunk_interval, args.use_sim_time)
         print(f'record: recording to {output} (chunk size {args.chunk_size} B, '
@@ -229,12 +233,13 @@ def main(argv=None):
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.1)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        writer.close()
+        if writer is not None:
+            writer.close()
         if recorder is not None:
             recorder.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     counts = writer.message_counts
     print(f'record: wrote {sum(counts.values())} messages on {len(counts)} topics to {output}: '
           f'{counts}', file=sys.stderr, flush=True)

@@ -18,6 +18,7 @@ import threading
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.signals import SignalHandlerOptions
@@ -29,6 +30,12 @@ from .errors import BagError
 from .reader import BagReader
 
 SCENARIO_TOPICS = ('scenario/reference', 'scenario/load')
+#: Publisher history. rosbag2 offers depth 10; a reliable writer can only retransmit what its
+#: history still holds, so a subscriber starved of CPU for a moment would lose samples. Depth
+#: does not affect QoS matching.
+HISTORY_DEPTH = 1000
+#: Longest wait at the end for subscribers to acknowledge the last samples, s.
+ACK_TIMEOUT = 5.0
 CLOCK_TOPIC = '/clock'
 _NS_PER_S = 1_000_000_000
 
@@ -97,7 +104,7 @@ class Player(Node):
             info = reader.topics[name]
             message_class = msgdefs.message_class(info.type)
             offered = qos.offer_for_recorded(qos.profiles_from_yaml(
-                info.offered_qos_profiles, where=f'{reader.path} topic {name}'))
+                info.offered_qos_profiles, where=f'{reader.path} topic {name}'), HISTORY_DEPTH)
             self._players[name] = self.create_publisher(
                 message_class, remaps.get(name, name), offered)
             self._classes[name] = message_class
@@ -111,6 +118,17 @@ class Player(Node):
     def message_count(self):
         """Messages played per pass."""
         return len(self._messages)
+
+    def wait_for_acknowledgements(self, timeout=ACK_TIMEOUT):
+        """Wait until reliable subscribers acknowledged everything (or ``timeout`` s passed).
+
+        Without it the last samples die with the process before a retransmission could reach a
+        subscriber that missed them.
+        """
+        deadline = time.monotonic() + timeout
+        for publisher in self._players.values():
+            remaining = max(0.0, deadline - time.monotonic())
+            publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * _NS_PER_S)))
 
     def publishers_matched(self):
         """Number of subscriptions matched on each played topic (for ``--wait-for-subscribers``)."""
@@ -220,6 +238,7 @@ def main(argv=None):
               f'{args.rate}', file=sys.stderr, flush=True)
         while player.play_once(stop) and args.loop:
             pass
+        player.wait_for_acknowledgements()
     except BagError as error:
         print(f'replay: {error}', file=sys.stderr)
         return 2

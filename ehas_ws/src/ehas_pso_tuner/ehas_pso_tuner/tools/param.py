@@ -339,6 +339,18 @@ def run(args, client, out=sys.stdout, err=sys.stderr):
     return EXIT_OK
 
 
+def execute(node, args, out=sys.stdout, err=sys.stderr):
+    """Run one parsed command through ``node`` (any rclpy node); return the exit code.
+
+    Errors are printed to ``err`` as ``param: <message>``, as the command line prints them.
+    """
+    try:
+        return run(args, ParamClient(node, args.node_name, args.timeout), out, err)
+    except ParamToolError as exc:
+        print(f'param: {exc}', file=err)
+        return exc.exit_code
+
+
 def main(argv=None):
     """Entry point of ``param`` (see the module doc)."""
     parser = build_parser()
@@ -349,11 +361,7 @@ def main(argv=None):
     node = None
     try:
         node = rclpy.create_node(f'param_tool_{os.getpid()}', start_parameter_services=False)
-        client = ParamClient(node, args.node_name, args.timeout)
-        return run(args, client)
-    except ParamToolError as exc:
-        print(f'param: {exc}', file=sys.stderr)
-        return exc.exit_code
+        return execute(node, args)
     except KeyboardInterrupt:
         return 130
     finally:

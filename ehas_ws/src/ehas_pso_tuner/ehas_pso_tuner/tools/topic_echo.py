@@ -141,10 +141,13 @@ def extract_field(msg, path, label):
 
 
 def publisher_qos(node, topic, depth=10):
-    """Return a QoS compatible with every publisher on ``topic`` (``ros2 topic echo`` rule)."""
+    """Return a QoS compatible with every publisher on ``topic`` (``ros2 topic echo`` rule).
+
+    Without known publishers (``--type`` given before the topic exists) the subscription is
+    reliable and volatile: it matches reliable writers, which every node of this project uses.
+    """
     infos = node.get_publishers_info_by_topic(topic)
-    reliable = bool(infos) and all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                                   for i in infos)
+    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
     latched = bool(infos) and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                                   for i in infos)
     return QoSProfile(depth=depth,

@@ -1,0 +1,71 @@
+# Parameters of the PSO tuner node (ehas_pso_tuner.tuner_node). Load with
+#   python -m ehas_pso_tuner.tuner_node --ros-args --params-file ehas_ws/src/ehas_pso_tuner/config/tuner_node.yaml
+# (or `ros2 run ehas_pso_tuner tuner_node --ros-args --params-file ...`). Every tuning setting is
+# read-only: it defines the run and its checkpoint. Defaults are the paper's APSO (section 4.2).
+# Settings and their reasons: docs/tuner.md; the node and its outputs: docs/demo.md. SI units.
+/**:
+  ros__parameters:
+    # --- optimiser
+    # 'apso' (accelerated PSO, the paper's) or 'pso' (standard PSO, eqs 30-32)
+    algorithm: apso
+    n_particles: 25
+    # swarm evaluations including the first one (the paper: 500)
+    n_iterations: 500
+    # APSO: x <- (1 - beta) x + beta g* + alpha_t eps, alpha_t = alpha0 gamma^t
+    beta: 0.5
+    alpha0: 0.2
+    gamma: 0.95
+    # standard PSO only
+    inertia: 0.7298
+    cognitive: 1.49618
+    social: 1.49618
+    # search in 'log' (default: the gains span decades) or 'linear' space
+    space: log
+    # particles leaving the box: 'clip' or 'reflect'
+    boundary: clip
+    # search box [lower, upper]: one decade either side of the default gains (docs/tuner.md)
+    error_gain_bounds: [200.0, 20000.0]        # KI [1/m]
+    error_rate_gain_bounds: [1.0, 100.0]       # KP [s/m]
+    output_gain_bounds: [0.05, 5.0]            # KU [V]
+    # [KI, KP, KU] put into the first swarm and run through the graph first
+    initial_gains: [2000.0, 10.0, 0.5]
+    include_initial_gains: true
+    seed: 0
+    # --- fitness: ITAE (eq 37) of one episode per leakage opening X0 [m]
+    leakage_openings: [0.00235]
+    # 'mean' or 'worst' over the X0 list
+    aggregate: mean
+    # weight of the command total variation [m s^2/V] (0: the paper's plain ITAE)
+    variation_weight: 0.0
+    # --- episode
+    # 'excavator' or the path of a .csv/.yaml duty cycle
+    scenario: excavator
+    # episode length [s]
+    duration: 20.0
+    # controller period [s] and plant RK4 substeps: must match the running graph
+    control_period: 0.001
+    n_substeps: 4
+    # 'literal' (Table 1 as printed) or 'odd_symmetric'
+    rule_table: literal
+    # command saturation [V]
+    output_limit: 10.0
+    # episode abort threshold on the tracking error [m]
+    error_limit: 0.1
+    # --- evaluation and outputs
+    # 'batch' (ROS-free episodes, numba-parallel) or 'graph' (live nodes)
+    evaluator: batch
+    # checkpoint.json, results.yaml, best_gains.yaml, verification.yaml, episodes/*.mcap
+    output_dir: out/tuning
+    # graph episodes recorded: 'initial_and_best' or 'all'
+    record_episodes: initial_and_best
+    # --- node
+    # namespaces of the graph copies ('' = the root graph)
+    graph_namespaces: ['']
+    # re-run the best gains through the graph and compare with the batch ITAE
+    verify_best: true
+    # set the best gains on the live controller(s) at the end
+    apply_best: false
+    # continue from output_dir/checkpoint.json if it exists
+    resume: true
+    # seconds to wait for graph services and answers [s]
+    graph_timeout: 30.0

@@ -1,0 +1,385 @@
+"""ROS 2 tuner node: APSO over KI, KP, KU with ITAE fitness, batch or live-graph evaluation.
+
+``ros2 run ehas_pso_tuner tuner_node --ros-args --params-file config/tuner_node.yaml`` (or
+``python -m ehas_pso_tuner.tuner_node ...``). Every :class:`~ehas_pso_tuner.tuning.TuningSettings`
+field is a read-only parameter (they define the run and its checkpoint); the whole set is
+validated before anything runs and a bad one is refused with a message naming the setting. The
+node then
+
+1. connects to the graph copies in ``graph_namespaces`` if it needs them (``evaluator: graph``,
+   ``verify_best`` or ``apply_best``) and runs the initial gains through the graph (recorded);
+2. tunes with :func:`~ehas_pso_tuner.tuning.run_tuning`, checkpointing every iteration to
+   ``output_dir/checkpoint.json`` (started again it resumes: no iteration lost or repeated),
+   with a progress bar on the terminal and JSON progress on ``tuner/progress``;
+3. writes ``results.yaml`` and ``best_gains.yaml`` (loads into the controller with
+   ``--params-file``), re-runs the best through the graph and compares it with the batch ITAE
+   (``verification.yaml``), optionally sets the best gains on the live controllers, and exits.
+"""
+import json
+import math
+import signal
+import sys
+import threading
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+import yaml
+
+from ehas_pso_tuner.errors import GraphError, TunerError
+from ehas_pso_tuner.tuning import (GAIN_NAMES, ProgressBar, TuningSettings, atomic_write_text,
+                                   make_batch_evaluator, run_tuning, write_outputs)
+
+CHECKPOINT = 'checkpoint.json'
+PROGRESS_TOPIC = 'tuner/progress'
+#: Late subscribers (a monitoring tool started mid-run) get the latest progress at once.
+PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_UNBOUNDED = 1e300
+#: Parameter descriptions: setting -> (description, unit, lower, upper). Ranges mirror the
+#: checks of TuningSettings/SwarmSettings (which stay the authority, e.g. for open intervals).
+_SETTINGS = {
+    'algorithm': ("optimiser: 'apso' (accelerated PSO, the paper's) or 'pso' (eqs 30-32)", '',
+                  None, None),
+    'n_particles': ('swarm size (the paper: 25)', '', 1, 100000),
+    'n_iterations': ('swarm evaluations including the first (the paper: 500)', '', 1, 10**7),
+    'beta': ('APSO attraction to the best point, in (0, 1]', '', 0.0, 1.0),
+    'alpha0': ('APSO initial random step, as a fraction of the normalised box, in (0, 1]', '',
+               0.0, 1.0),
+    'gamma': ('APSO step decay per iteration, alpha_t = alpha0 gamma^t, in (0, 1]', '', 0.0,
+              1.0),
+    'inertia': ('standard PSO inertia weight, in [0, 1)', '', 0.0, 1.0),
+    'cognitive': ('standard PSO cognitive coefficient', '', 0.0, 4.0),
+    'social': ('standard PSO social coefficient', '', 0.0, 4.0),
+    'space': ("search space of the gains: 'log' (default) or 'linear'", '', None, None),
+    'boundary': ("particles leaving the box: 'clip' or 'reflect'", '', None, None),
+    'error_gain_bounds': ('search range [lower, upper] of KI', '1/m', None, None),
+    'error_rate_gain_bounds': ('search range [lower, upper] of KP', 's/m', None, None),
+    'output_gain_bounds': ('search range [lower, upper] of KU', 'V', None, None),
+    'initial_gains': ('[KI, KP, KU] put into the first swarm and run through the graph first',
+                      '1/m, s/m, V', None, None),
+    'include_initial_gains': ('put initial_gains into the first swarm', '', None, None),
+    'seed': ('random seed of the optimiser (same seed, same run)', '', 0, 2**62),
+    'leakage_openings': ('leakage openings X0 each particle is evaluated at', 'm', None, None),
+    'aggregate': ("robust fitness over several X0: 'mean' or 'worst'", '', None, None),
+    'variation_weight': ('weight of the command total variation in the fitness (0: ITAE only)',
+                         'm s^2/V', 0.0, _UNBOUNDED),
+    'scenario': ("'excavator' or the path of a .csv/.yaml duty cycle", '', None, None),
+    'duration': ('episode length', 's', 0.0, 3600.0),
+    'control_period': ('controller period T (must match the graph)', 's', 0.0, 0.1),
+    'n_substeps': ('plant RK4 substeps per control period (must match the graph)', '', 1,
+                   1000),
+    'rule_table': ("FIS rule table: 'literal' (Table 1) or 'odd_symmetric'", '', None, None),
+    'output_limit': ('controller command saturation', 'V', 0.0, 1000.0),
+    'error_limit': ('episode abort threshold on the tracking error', 'm', 0.0, _UNBOUNDED),
+    'evaluator': ("'batch' (ROS-free episodes) or 'graph' (live nodes)", '', None, None),
+    'output_dir': ('directory of checkpoint, results, parameter file and MCAP logs', '', None,
+                   None),
+    'record_episodes': ("graph episodes recorded: 'initial_and_best' or 'all'", '', None, None),
+}
+#: Node parameters beyond the tuning settings: name -> (default, description, read_only).
+_NODE_PARAMETERS = {
+    'graph_namespaces': ([''], "namespaces of the graph copies ('' = root); the graph "
+                         'evaluator deals the particles out over them', True),
+    'verify_best': (True, 're-run the best gains through the graph and compare its ITAE with '
+                    'the batch ITAE (needs a running graph)', True),
+    'apply_best': (False, 'set the best gains on the live controller(s) at the end', False),
+    'resume': (True, 'continue from output_dir/checkpoint.json if it exists (false: start '
+               'afresh and replace it)', True),
+    'graph_timeout': (30.0, 'seconds to wait for the graph services and each answer [s]',
+                      True),
+}
+
+
+_KINDS = {int: 'an integer', float: 'a number with a decimal point', str: 'a string',
+          bool: 'true or false', list: 'a list'}
+
+
+def _descriptor(name, description, unit, lower, upper, read_only):
+    text = description + (f' [{unit}]' if unit else '')
+    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    if isinstance(lower, float):
+        descriptor.floating_point_range = [FloatingPointRange(from_value=lower,
+                                                              to_value=upper)]
+    elif isinstance(lower, int):
+        descriptor.integer_range = [IntegerRange(from_value=lower, to_value=upper, step=1)]
+    return descriptor
+
+
+def _parameter_default(value):
+    # ROS parameters have no tuples; arrays of doubles must be lists of floats.
+    if isinstance(value, tuple):
+        return [float(v) for v in value]
+    return value
+
+
+def progress_message(info, state='running'):
+    """JSON text of one progress report (``tuner/progress``).
+
+    Parameters
+    ----------
+    info : ehas_pso_tuner.tuning.ProgressInfo
+    state : str
+        ``'running'`` or ``'done'``.
+
+    Returns
+    -------
+    str
+        ``{"state", "iteration", "total", "best_fitness", "best_gains": {error_gain,
+        error_rate_gain, output_gain} or null, "iteration_best_fitness", "n_infinite",
+        "elapsed_s", "eta_s"}``; an infinite fitness is ``null``.
+    """
+    def number(value):
+        return value if math.isfinite(value) else None
+    return json.dumps({
+        'state': state, 'iteration': info.iteration, 'total': info.total,
+        'best_fitness': number(info.best_fitness),
+        'best_gains': None if info.best_gains is None else dict(zip(GAIN_NAMES,
+                                                                    info.best_gains)),
+        'iteration_best_fitness': number(info.iteration_best_fitness),
+        'n_infinite': info.n_infinite, 'elapsed_s': info.elapsed_s,
+        'eta_s': number(info.eta_s)})
+
+
+class TunerNode(Node):
+    """The tuner: parameters, validation, progress topic; :meth:`run` does the work.
+
+    Raises
+    ------
+    TunerError
+        From the constructor, if the parameters do not make valid settings (the message names
+        the setting).
+    """
+
+    def __init__(self):
+        super().__init__('tuner')
+        defaults = TuningSettings()
+        for name, (description, unit, lower, upper) in _SETTINGS.items():
+            self._declare(name, _parameter_default(getattr(defaults, name)),
+                          _descriptor(name, description, unit, lower, upper, True))
+        for name, (default, description, read_only) in _NODE_PARAMETERS.items():
+            lower, upper = ((0.0, 3600.0) if name == 'graph_timeout' else (None, None))
+            self._declare(name, default, _descriptor(name, description, '', lower, upper,
+                                                     read_only))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.settings = self._settings()
+        self.namespaces = list(self.get_parameter('graph_namespaces').value)
+        if len(set(self.namespaces)) != len(self.namespaces) or not self.namespaces:
+            raise TunerError(f'graph_namespaces={self.namespaces!r} is not allowed: use a '
+                             'non-empty list of distinct namespaces')
+        timeout = self.get_parameter('graph_timeout').value
+        if not (isinstance(timeout, float) and 0.0 < timeout <= 3600.0):
+            raise TunerError(f'graph_timeout={timeout!r} is not allowed: use a finite number '
+                             'in (0, 3600] s')
+        self.progress_publisher = self.create_publisher(String, PROGRESS_TOPIC, PROGRESS_QOS)
+
+    def _declare(self, name, default, descriptor):
+        try:
+            self.declare_parameter(name, default, descriptor)
+        except Exception as error:  # rclpy raises several types for a bad override value
+            raise TunerError(f'{name}: the value given is not allowed ({error}); use '
+                             f'{_KINDS[type(default)]} like the default {default!r}') from None
+
+    def _settings(self):
+        values = {name: self.get_parameter(name).value for name in _SETTINGS}
+        return TuningSettings.from_dict(values, source='tuner parameters')
+
+    def _on_set_parameters(self, parameters):
+        # The tuning settings are read-only (rclpy refuses changes to them); what is left is
+        # checked here so a wrong type never reaches the run.
+        for parameter in parameters:
+            if parameter.name == 'apply_best' and not isinstance(parameter.value, bool):
+                return SetParametersResult(successful=False, reason=(
+                    f'apply_best={parameter.value!r} is not allowed: use true or false'))
+        for parameter in parameters:
+            if parameter.name in _NODE_PARAMETERS:
+                self.get_logger().info(f'parameter {parameter.name}: '
+                                       f'{self.get_parameter(parameter.name).value!r} -> '
+                                       f'{parameter.value!r}')
+        return SetParametersResult(successful=True)
+
+    def publish_progress(self, info, state='running'):
+        """Publish ``info`` (a ProgressInfo) on ``tuner/progress``."""
+        self.progress_publisher.publish(String(data=progress_message(info, state)))
+
+
+def _checkpoint_iteration(path):
+    """Iterations already completed in the checkpoint at ``path`` (0 without one)."""
+    if not Path(path).exists():
+        return 0
+    try:
+        return int(json.loads(Path(path).read_text())['optimizer']['iteration'])
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise TunerError(f'checkpoint {str(path)!r} cannot be read ({error}); delete it or set '
+                         'resume false') from None
+
+
+class _Progress:
+    """Progress callback: the terminal bar and the progress topic."""
+
+    def __init__(self, node):
+        self.node = node
+        self.bar = ProgressBar()
+        self.last = None
+
+    def __call__(self, info):
+        self.bar(info)
+        self.node.publish_progress(info)
+        self.last = info
+
+
+def _verification_entry(verification):
+    return {'gains': dict(zip(GAIN_NAMES, verification.gains)),
+            'graph_fitness': verification.graph_fitness,
+            'batch_fitness': verification.batch_fitness,
+            'relative_difference': verification.relative_difference,
+            'graph_status': [e.status if e is not None else 'failed'
+                             for e in verification.run.episodes]}
+
+
+def run(node):
+    """Run the tuning described by the node's parameters; return the exit code.
+
+    Parameters
+    ----------
+    node : TunerNode
+
+    Returns
+    -------
+    int
+        0 on success.
+    """
+    from ehas_pso_tuner.graph_client import GraphClient
+    from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+
+    settings = node.settings
+    logger = node.get_logger()
+    output = Path(settings.output_dir)
+    checkpoint = output / CHECKPOINT
+    if not node.get_parameter('resume').value:
+        checkpoint.unlink(missing_ok=True)
+    completed = _checkpoint_iteration(checkpoint)
+    batch = make_batch_evaluator(settings)
+    verify = node.get_parameter('verify_best').value
+    apply = node.get_parameter('apply_best').value
+    output.mkdir(parents=True, exist_ok=True)
+    settings.to_yaml(output / 'settings.yaml')
+    graph = None
+    client_node = None
+    clients = []
+    verification = {}
+    try:
+        if settings.evaluator == 'graph' or verify or apply:
+            # A node of its own, spun only by the graph clients (the tuner node's executor
+            # runs in another thread).
+            client_node = rclpy.create_node('tuner_graph_client', context=node.context,
+                                            start_parameter_services=False)
+            timeout = node.get_parameter('graph_timeout').value
+            clients = [GraphClient(client_node, namespace, timeout=timeout)
+                       for namespace in node.namespaces]
+            for client in clients:
+                client.wait_for_graph(timeout)
+            graph = GraphEvaluator(clients, settings, record_dir=output / 'episodes',
+                                   record=settings.record_episodes, logger=logger)
+            graph.iteration = completed + 1
+            if completed == 0:
+                logger.info('initial gains through the graph: '
+                            f'{dict(zip(GAIN_NAMES, settings.initial_gains))}')
+                initial = verify_gains(graph, batch, settings.initial_gains,
+                                       output / 'episodes' / 'initial.mcap',
+                                       {'label': 'initial gains'})
+                verification['initial'] = _verification_entry(initial)
+        if completed:
+            logger.info(f'resuming from {checkpoint} after iteration {completed}')
+        progress = _Progress(node)
+        result = run_tuning(settings, graph if settings.evaluator == 'graph' else batch,
+                            progress=progress, checkpoint_path=checkpoint)
+        paths = write_outputs(result, output)
+        if progress.last is not None:
+            node.publish_progress(progress.last, state='done')
+        logger.info(f'best fitness {result.best_fitness!r} with '
+                    f'{None if result.best_gains is None else dict(zip(GAIN_NAMES, result.best_gains))}'
+                    f'; wrote {paths["results"]} and {paths["parameters"]}')
+        if result.best_gains is None:
+            logger.error('every particle failed (+inf): nothing to verify or apply')
+            return 1
+        if graph is not None and settings.evaluator == 'graph':
+            graph.write_best_episodes()
+        if verify:
+            best = verify_gains(graph, batch, result.best_gains,
+                                output / 'episodes' / 'verify_best.mcap',
+                                {'label': 'best gains (verification)'})
+            verification['best'] = _verification_entry(best)
+            logger.info(f'best gains through the graph: ITAE graph {best.graph_fitness!r}, '
+                        f'batch {best.batch_fitness!r}, relative difference '
+                        f'{best.relative_difference:.3g}')
+        if verification:
+            atomic_write_text(output / 'verification.yaml',
+                              yaml.safe_dump(verification, sort_keys=False))
+        if apply:
+            for client in clients:
+                client.set_gains(*result.best_gains)
+            logger.info(f'applied the best gains to {[c.namespace or "/" for c in clients]}')
+        return 0
+    finally:
+        for client in clients:
+            client.close()
+        if client_node is not None:
+            client_node.destroy_node()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def main(args=None):
+    """Entry point ``tuner_node``: exit code 0 on success, 2 for a refused configuration."""
+    # Ctrl-C and SIGTERM raise KeyboardInterrupt in the main thread, where the tuning runs; the
+    # checkpoint then holds every completed iteration.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    node = None
+    executor = None
+    spinner = None
+    code = 1
+    try:
+        try:
+            node = TunerNode()
+        except TunerError as error:
+            print(f'tuner_node: configuration refused: {error}', file=sys.stderr)
+            code = 2
+            return code
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+        # Parameter services and the progress topic stay live while the tuning runs.
+        spinner = threading.Thread(target=executor.spin, daemon=True)
+        spinner.start()
+        code = run(node)
+    except TunerError as error:
+        kind = 'graph error' if isinstance(error, GraphError) else 'error'
+        print(f'tuner_node: {kind}: {error}', file=sys.stderr)
+        code = 2 if not isinstance(error, GraphError) else 1
+    except KeyboardInterrupt:
+        print('\ntuner_node: interrupted; start it again with the same parameters to resume '
+              'from the checkpoint', file=sys.stderr)
+        code = 130
+    finally:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if spinner is not None:
+            spinner.join(timeout=2.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

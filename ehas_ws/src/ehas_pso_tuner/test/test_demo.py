@@ -1,0 +1,107 @@
+"""The main job end to end with a tiny budget, and Ctrl-C of it leaving nothing behind."""
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+from ehas_pso_tuner import analysis
+from ehas_pso_tuner.bag import BagReader
+
+# Two iterations of three particles on 2 s episodes: every step of the job, in well under a
+# minute. The domain id comes from the test run, so the job's graph stays isolated.
+TINY = ['--particles', '3', '--iterations', '2', '--duration', '2', '--quiet']
+
+
+def _demo(ros_env, out, *extra):
+    return subprocess.Popen(
+        [sys.executable, '-m', 'ehas_pso_tuner.demo', '--out', str(out), '--domain-id',
+         ros_env['ROS_DOMAIN_ID'], *TINY, *extra], env=ros_env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+
+
+def _pids(text):
+    return [int(pid) for pid in re.findall(r'^demo: started .* pid (\d+) ', text, re.M)]
+
+
+def _alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is gone for our purposes only once reaped; the demo reaps its children.
+    with open(f'/proc/{pid}/stat') as stat:
+        return stat.read().split(')')[-1].split()[0] != 'Z'
+
+
+def test_demo_writes_every_output(ros_env, tmp_path):
+    out = tmp_path / 'demo'
+    proc = _demo(ros_env, out)
+    text, _ = proc.communicate(timeout=240)
+    assert proc.returncode == 0, text
+    pids = _pids(text)
+    assert len(pids) == 3 and not any(_alive(pid) for pid in pids)
+    summary = yaml.safe_load((out / 'summary.yaml').read_text())
+    for label in ('FLC', 'PSO-FLC'):
+        row = summary['runs'][label]
+        assert row['itae_relative_difference'] <= 1e-6, row
+        assert row['graph_status'] == ['completed']
+        assert row['max_error_m'] > 0.0 and isinstance(row['chattering_s'], list)
+    assert summary['runs']['PSO-FLC']['itae_batch'] <= summary['runs']['FLC']['itae_batch']
+    results = yaml.safe_load((out / 'results.yaml').read_text())
+    assert results['iterations'] == 2 and len(results['best_fitness_per_iteration']) == 2
+    params = yaml.safe_load((out / 'best_gains.yaml').read_text())
+    assert params['fuzzy_controller']['ros__parameters'] == results['best_gains']
+    for name in ('flc_default.mcap', 'pso_flc_best.mcap'):
+        reader = BagReader(out / name)
+        assert reader.finalised and not reader.damage
+        series = analysis.load_log(out / name)
+        assert series.position.size == 2000
+    assert BagReader(out / 'pso_flc_best.mcap').settings['gains'] == results['best_gains']
+    for figure in ('position', 'error', 'valve_command', 'load'):
+        assert (out / 'figures' / f'{figure}.png').stat().st_size > 0
+    assert not (out / 'checkpoint.json').exists()
+    assert 'ITAE batch' in text and 'PSO-FLC' in text
+    assert not list(out.rglob('*.part')) and not list(out.rglob('.*.tmp'))
+
+
+def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
+    out = tmp_path / 'demo'
+    # 20 s episodes: the first graph episode is still running when the signal comes.
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'ehas_pso_tuner.demo', '--out', str(out), '--domain-id',
+         ros_env['ROS_DOMAIN_ID'], '--particles', '3', '--iterations', '2', '--quiet'],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if 'through the graph' in line or not line:
+                break
+        assert 'through the graph' in lines[-1], ''.join(lines)
+        pids = _pids(''.join(lines))
+        assert len(pids) == 3 and all(_alive(pid) for pid in pids)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        text, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = ''.join(lines) + text
+    assert proc.returncode == 130, text
+    assert 'interrupted' in text and '--resume' in text
+    assert not any(_alive(pid) for pid in pids)
+    # Nothing half-written: no partial log, no temporary file; whatever exists is complete.
+    assert not list(out.rglob('*.part')) and not list(out.rglob('.*.tmp'))
+    for log in out.rglob('*.mcap'):
+        assert BagReader(log).finalised
+    assert yaml.safe_load((out / 'settings.yaml').read_text())['n_particles'] == 3
+    # Stopped by PID only: the controller got SIGINT and published 0 V on its way out.
+    controller_log = (out / 'logs' / 'fuzzy_controller.log').read_text()
+    assert '0 V' in controller_log, controller_log

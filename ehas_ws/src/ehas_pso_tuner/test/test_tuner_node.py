@@ -1,0 +1,124 @@
+"""The tuner node as a process: refused configurations, outputs, progress topic, resume, graph."""
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+
+from ehas_pso_tuner import testing
+from ehas_pso_tuner.bag import BagReader
+from ehas_pso_tuner.demo import start_graph
+from ehas_pso_tuner.graph_client import GraphClient
+from ehas_pso_tuner.tuner_node import PROGRESS_QOS
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'tuner_node.yaml'
+
+
+def _tuner(tmp_path, env, name, *parameters, config=CONFIG):
+    argv = [sys.executable, '-m', 'ehas_pso_tuner.tuner_node', '--ros-args']
+    if config is not None:
+        argv += ['--params-file', str(config)]
+    for parameter in parameters:
+        argv += ['-p', parameter]
+    return testing.start_process(argv, tmp_path / f'{name}.log', env=env, description=name)
+
+
+def _executor(node):
+    # The session's node may already belong to a GraphClient's executor; a node has only one.
+    if node.executor is None:
+        executor = SingleThreadedExecutor(context=node.context)
+        executor.add_node(node)
+    return node.executor
+
+
+# A wrongly typed value is tested without the config file: rcl drops a -p override whose type
+# differs from the same parameter's value in a --params-file (the file's value then applies).
+@pytest.mark.parametrize('parameter, named, config', [
+    ('n_particles:=0', 'n_particles', CONFIG),
+    ('gamma:=0.0', 'gamma=0.0', CONFIG),
+    ('error_gain_bounds:=[5.0, 1.0]', 'error_gain_bounds', CONFIG),
+    ('evaluator:=swarm', 'evaluator', CONFIG),
+    ('n_iterations:=2.5', 'n_iterations', None),
+])
+def test_bad_configuration_is_refused_before_anything_runs(tmp_path, ros_env, parameter,
+                                                           named, config):
+    output = tmp_path / 'out'
+    proc = _tuner(tmp_path, ros_env, 'tuner', parameter, f'output_dir:={output}',
+                  config=config)
+    assert proc.popen.wait(60) == 2, proc.read_log()
+    log = proc.read_log()
+    assert 'configuration refused' in log and named in log, log
+    assert not output.exists()
+
+
+def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
+        tmp_path, ros_env, ros_node, processes):
+    received = []
+    subscription = ros_node.create_subscription(
+        String, '/tuner/progress', lambda msg: received.append(json.loads(msg.data)),
+        PROGRESS_QOS)
+    executor = _executor(ros_node)
+    output = tmp_path / 'out'
+    # 25 particles of 20 s episodes: about half a second per iteration here, time to interrupt.
+    parameters = ('n_iterations:=20', 'verify_best:=false', f'output_dir:={output}')
+    proc = _tuner(tmp_path, ros_env, 'tuner', *parameters)
+    processes.append(proc)
+    deadline = time.monotonic() + 120
+    while not any(r['iteration'] >= 2 for r in received):
+        assert proc.is_running(), proc.read_log()
+        assert time.monotonic() < deadline, proc.read_log()
+        executor.spin_once(timeout_sec=0.1)
+    proc.send_signal(signal.SIGINT)
+    assert proc.popen.wait(60) == 130, proc.read_log()
+    done = json.loads((output / 'checkpoint.json').read_text())['optimizer']['iteration']
+    assert 2 <= done < 20
+    assert received[0]['total'] == 20 and received[0]['best_gains'] is not None
+    assert not (output / 'results.yaml').exists()
+
+    resumed = _tuner(tmp_path, ros_env, 'tuner_resumed', *parameters)
+    processes.append(resumed)
+    assert resumed.popen.wait(120) == 0, resumed.read_log()
+    assert f'resuming from {output / "checkpoint.json"} after iteration {done}' in \
+        resumed.read_log()
+    results = yaml.safe_load((output / 'results.yaml').read_text())
+    # No iteration lost or repeated: one history record per iteration, numbered in order.
+    assert [record['iteration'] for record in results['history']] == list(range(20))
+    assert results['iterations'] == 20
+    params = yaml.safe_load((output / 'best_gains.yaml').read_text())
+    assert params['fuzzy_controller']['ros__parameters'] == results['best_gains']
+    deadline = time.monotonic() + 10
+    while not any(r['state'] == 'done' for r in received) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.1)
+    assert received[-1]['state'] == 'done' and received[-1]['iteration'] == 20
+    ros_node.destroy_subscription(subscription)
+
+
+def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_node,
+                                                         processes):
+    processes += start_graph(ros_env, tmp_path / 'logs', 'tuned',
+                             plant={'leakage_opening': 235e-5})
+    output = tmp_path / 'out'
+    proc = _tuner(tmp_path, ros_env, 'tuner', 'evaluator:=graph', 'n_particles:=2',
+                  'n_iterations:=2', 'duration:=2.0', 'apply_best:=true',
+                  "graph_namespaces:=['tuned']", f'output_dir:={output}', 'graph_timeout:=60.0')
+    processes.append(proc)
+    assert proc.popen.wait(240) == 0, proc.read_log()
+    results = yaml.safe_load((output / 'results.yaml').read_text())
+    verification = yaml.safe_load((output / 'verification.yaml').read_text())
+    for name in ('initial', 'best'):
+        assert verification[name]['relative_difference'] <= 1e-6, verification
+        assert verification[name]['graph_status'] == ['completed']
+    assert verification['best']['gains'] == results['best_gains']
+    for log in ('initial', 'best', 'verify_best'):
+        reader = BagReader(output / 'episodes' / f'{log}.mcap')
+        assert reader.finalised
+        assert set(reader.settings) >= {'iteration', 'particle', 'gains', 'itae'}
+    client = GraphClient(ros_node, 'tuned')
+    assert client.get_gains() == tuple(results['best_gains'][name] for name in (
+        'error_gain', 'error_rate_gain', 'output_gain'))
+    client.close()
