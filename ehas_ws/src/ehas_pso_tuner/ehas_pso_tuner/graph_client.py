@@ -278,9 +278,9 @@ class GraphClient:
         self._service_clients = {}
         # Only the last few matter: a reset waits for the newest 'ready'.
         self._statuses = collections.deque(maxlen=100)
-        if self.with_plant:
-            node.create_subscription(String, self._full('episode/status'), self._on_status,
-                                     STATUS_QOS)
+        self._status_sub = node.create_subscription(
+            String, self._full('episode/status'), self._on_status, STATUS_QOS) \
+            if self.with_plant else None
         self._recorder_node = rclpy.create_node(
             f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
             if self.namespace else '/', context=node.context, start_parameter_services=False)
@@ -299,7 +299,14 @@ class GraphClient:
         return f'/{self.namespace}/{name}' if self.namespace else f'/{name}'
 
     def close(self):
-        """Destroy the recording node (the shared ``node`` stays the caller's)."""
+        """Destroy what this client created (the shared ``node`` stays the caller's)."""
+        for client in self._params.values():
+            client.close()
+        for client in self._service_clients.values():
+            self.node.destroy_client(client)
+        self._service_clients.clear()
+        if self._status_sub is not None:
+            self.node.destroy_subscription(self._status_sub)
         self._recorder_node.destroy_node()
 
     # --- parameters -------------------------------------------------------------------------

@@ -9,8 +9,9 @@ on the wall clock, and publishes ``actuator/state`` (name ``piston``, position m
 effort N) stamped with the measurement time at 500 Hz (the controller runs at 1 kHz on the
 latest sample; the load profile publishes at 250 Hz: both keep this test's CPU share small).
 No plant node runs, so the episode is a window of wall time started with
-``load_profile/start_episode``. Its ``~/mute`` service
-(std_srvs/SetBool) stops the feedback to exercise the controller's watchdog.
+``load_profile/start_episode``. Its ``~/mute`` service (std_srvs/SetBool) stops the feedback to
+exercise the controller's watchdog; ``~/corrupt`` makes it publish NaN positions (a failed
+sensor).
 
 Gains and bound: velocity_gain 5 mm/s per V and tau 20 ms are a small valve-cylinder (the
 project's plant at 10 V moves about 47 mm/s unloaded). KI=30 1/m, KP=3 s/m, KU=0.2 V were chosen
@@ -63,6 +64,7 @@ EMULATOR = textwrap.dedent('''
             self.position, self.velocity, self.command = START, 0.0, 0.0
             self.last_command = time.monotonic()
             self.muted = False
+            self.corrupt = False
             self.last = time.monotonic()
             self.state = self.create_publisher(
                 JointState, 'actuator/state', QoSProfile(depth=10,
@@ -71,8 +73,9 @@ EMULATOR = textwrap.dedent('''
                                      QoSProfile(depth=1,
                                                 reliability=ReliabilityPolicy.BEST_EFFORT))
             self.create_service(SetBool, '~/mute', self.on_mute)
-            self.msg = JointState(name=['piston'], position=[START], velocity=[0.0],
-                                  effort=[0.0])
+            self.create_service(SetBool, '~/corrupt', self.on_corrupt)
+            # No pressure sensors: effort stays empty, as docs/driver.md allows.
+            self.msg = JointState(name=['piston'], position=[START], velocity=[0.0])
             self.create_timer(0.002, self.tick)
 
         def on_command(self, msg):
@@ -82,6 +85,11 @@ EMULATOR = textwrap.dedent('''
 
         def on_mute(self, request, response):
             self.muted = request.data
+            response.success = True
+            return response
+
+        def on_corrupt(self, request, response):
+            self.corrupt = request.data
             response.success = True
             return response
 
@@ -98,7 +106,7 @@ EMULATOR = textwrap.dedent('''
             if self.muted:
                 return
             self.msg.header.stamp = self.get_clock().now().to_msg()
-            self.msg.position[0] = self.position
+            self.msg.position[0] = math.nan if self.corrupt else self.position
             self.msg.velocity[0] = self.velocity
             self.state.publish(self.msg)
 
@@ -186,45 +194,52 @@ def test_tracking_abort_rolls_gains_back(driver_graph):
     assert client.get_gains() == GAINS and guard.last_good == GAINS
 
 
-def test_watchdog_zero_volts_then_resumes(driver_graph):
+def test_watchdog_and_bad_feedback_give_zero_volts_then_resume(driver_graph):
     client, procs = driver_graph
     node = client.node
     commands = []
     sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
                                    lambda msg: commands.append((time.monotonic(), msg.effort[0])),
                                    10)
-    mute = node.create_client(SetBool, '/rig/actuator_emulator/mute')
+    switches = {name: node.create_client(SetBool, f'/rig/actuator_emulator/{name}')
+                for name in ('mute', 'corrupt')}
+
+    def spin_for(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            client.executor.spin_once(timeout_sec=0.01)
+
+    def switch(name, on):
+        future = switches[name].call_async(SetBool.Request(data=on))
+        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
+        assert future.done()
+        return time.monotonic()
+
     client.set_parameters('fuzzy_controller', feedback_timeout=0.1)
     try:
         # An episode window longer than the test: only the live commands matter here.
         client.start_episode(duration=30.0)
-        testing.wait_until(lambda: mute.service_is_ready(), 10.0, 'the emulator mute service')
-
-        def spin_for(seconds):
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                client.executor.spin_once(timeout_sec=0.01)
-
+        testing.wait_until(lambda: all(c.service_is_ready() for c in switches.values()), 10.0,
+                           'the emulator services')
         spin_for(1.5)
         assert any(abs(u) > 0.1 for _, u in commands), 'the controller never moved the valve'
-        future = mute.call_async(SetBool.Request(data=True))
-        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
-        muted_at = time.monotonic()
-        spin_for(0.8)
-        # feedback_timeout is 0.1 s; allow scheduling delay, then every command must be 0 V.
-        late = [u for t, u in commands if t > muted_at + 0.3]
-        assert late and all(u == 0.0 for u in late)
-        assert 'no feedback on actuator/state' in procs[1].read_log()
-        future = mute.call_async(SetBool.Request(data=False))
-        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
-        resumed_at = time.monotonic()
-        spin_for(1.0)
-        assert any(abs(u) > 0.0 for t, u in commands if t > resumed_at + 0.2)
-        assert 'control resumed' in procs[1].read_log()
+        for fault, message in (('mute', 'no feedback on actuator/state'),
+                               ('corrupt', 'is not finite')):
+            since = switch(fault, True)
+            spin_for(0.8)
+            # feedback_timeout is 0.1 s; allow scheduling delay, then every command is 0 V.
+            late = [u for t, u in commands if t > since + 0.3]
+            assert late and all(u == 0.0 for u in late), fault
+            assert message in procs[1].read_log()
+            resumed = switch(fault, False)
+            spin_for(1.0)
+            assert any(u != 0.0 for t, u in commands if t > resumed + 0.2), fault
+        assert procs[1].read_log().count('control resumed') >= 2
     finally:
         client.set_parameters('fuzzy_controller', feedback_timeout=0.25)
         node.destroy_subscription(sub)
-        node.destroy_client(mute)
+        for c in switches.values():
+            node.destroy_client(c)
 
 
 def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):

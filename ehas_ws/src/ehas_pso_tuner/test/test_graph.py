@@ -13,11 +13,14 @@ import sys
 import numpy as np
 import pytest
 
-from ehas_load_profile.scenario import sample
+from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_load_profile.scenario import ExcavatorScenario, sample
+from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import testing
-from ehas_pso_tuner.errors import GraphError
-from ehas_pso_tuner.episode import run_episode_batch
-from ehas_pso_tuner.graph_client import GraphClient, GraphEvaluator
+from ehas_pso_tuner.errors import GraphError, TunerError
+from ehas_pso_tuner.episode import run_episode, run_episode_batch
+from ehas_pso_tuner.graph_client import (EpisodeLimits, GraphClient, GraphEvaluator,
+                                         itae_on_grid)
 from ehas_pso_tuner.tools import param
 
 DURATION = 2.0
@@ -182,3 +185,24 @@ def test_clean_shutdown_of_the_graph(graphs):
     assert codes == [0, 0, 0], [p.read_log()[-2000:] for p in procs]
     assert 'shutdown: 0 V published' in controller.read_log()
     assert not any(proc.is_running() for proc in procs)
+
+
+def test_itae_on_grid_sums_like_the_episode_kernel():
+    settings = ControllerSettings()
+    result = run_episode(PlantParameters(), settings.gains, ExcavatorScenario(), DURATION,
+                         rules=settings.rules)
+    assert result.status == 'ok' and result.itae > 0.0
+    assert itae_on_grid(result.reference, result.position, settings.control_period) == \
+        result.itae
+
+
+def test_episode_limits_validate_and_name_the_violation():
+    limits = EpisodeLimits(error_limit=0.01, min_position=0.0, max_position=0.3)
+    assert limits.violation(0.10, 0.105) == ''
+    assert limits.violation(0.10, 0.12).startswith('error_limit')
+    assert limits.violation(0.30, 0.31).startswith('stroke_limit')
+    assert limits.violation(0.10, math.nan).startswith('stroke_limit')
+    for bad in (dict(error_limit=0.0), dict(error_limit=math.nan),
+                dict(min_position=0.2, max_position=0.1), dict(max_position='far')):
+        with pytest.raises(TunerError, match=next(iter(bad))):
+            EpisodeLimits(**bad)

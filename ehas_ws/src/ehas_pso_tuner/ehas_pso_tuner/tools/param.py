@@ -223,6 +223,12 @@ class ParamClient:
             raise self._unreachable(f'a {service} request')
         return future.result()
 
+    def close(self):
+        """Destroy the service clients this object created on ``node``."""
+        for client in self._clients.values():
+            self.node.destroy_client(client)
+        self._clients.clear()
+
     def list(self):
         """Return the sorted parameter names of the remote node."""
         result = self._call(ListParameters, 'list_parameters', ListParameters.Request())
