@@ -398,58 +398,6 @@ def plant_vectors(plant_params, leakage_openings):
     return np.array([plant_params.replace(leakage_opening=x0).to_vector() for x0 in openings])
 
 
-def hold_figures(result, scenario, settle_window=0.5):
-    """Overshoot and steady-state error of an excavator-scenario episode on its exact holds.
-
-    The holds are the scenario's constant-reference segments after each move:
-    ``[extend_end_time, retract_start_time)`` at the extended position (reached by an extending
-    move) and ``[retract_end_time, duration)`` at the retracted position (a retracting move).
-    Taking them from the scenario, not from a rate threshold, keeps the reference's own slow
-    start and finish out of the figures.
-
-    Parameters
-    ----------
-    result : EpisodeResult
-        A completed episode (status ``'ok'``) of ``scenario``.
-    scenario : ehas_load_profile.scenario.ExcavatorScenario
-        The scenario it ran.
-    settle_window : float
-        Length of the end of each hold over which the steady-state error is taken (s), > 0.
-
-    Returns
-    -------
-    dict
-        ``overshoot`` (m): largest ``y - r_hold`` in the direction of the move into the hold,
-        0 if none; ``steady_state_error`` (m): largest ``|e_k|`` in the last ``settle_window``
-        of each hold; ``max_error`` (m): largest ``|e_k|`` of the episode.
-
-    Raises
-    ------
-    TunerError
-        If the episode did not complete or ``settle_window`` is not positive.
-    """
-    if result.status != 'ok':
-        raise TunerError(f'result.status={result.status!r} is not allowed: use a completed '
-                         f'episode (status ok)')
-    settle_window = check_real('settle_window', settle_window, 0.0, min_inclusive=False,
-                               unit='s')
-    time, position, error = result.time, result.position, result.error
-    holds = ((scenario.extend_end_time, scenario.retract_start_time,
-              scenario.extended_position, 1.0),
-             (scenario.retract_end_time, scenario.duration, scenario.retracted_position, -1.0))
-    overshoot = 0.0
-    steady_state_error = 0.0
-    for start, end, value, direction in holds:
-        inside = (time >= start) & (time < end)
-        settled = inside & (time >= end - settle_window)
-        if not np.any(settled):
-            continue
-        overshoot = max(overshoot, float(np.max(direction * (position[inside] - value))))
-        steady_state_error = max(steady_state_error, float(np.max(np.abs(error[settled]))))
-    return {'overshoot': overshoot, 'steady_state_error': steady_state_error,
-            'max_error': float(np.max(np.abs(error)))}
-
-
 def benchmark(repeats=5):
     """Benchmark figures of the episode (registered in scripts/bench.py as ``episode_batch_s``).
 

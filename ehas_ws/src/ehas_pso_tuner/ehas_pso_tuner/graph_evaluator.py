@@ -246,17 +246,15 @@ class GraphEvaluator:
         """
         settings = self.settings
         for client in self.clients:
-            fixed = client.get_parameters(PLANT, ['control_period', 'n_substeps'])
-            if fixed['control_period'] != settings.control_period:
-                raise TunerError(f'control_period={settings.control_period!r} is not allowed: '
-                                 f'the plant in namespace {client.namespace!r} runs '
-                                 f'control_period={fixed["control_period"]!r} s (read-only; '
-                                 'use that value or restart the graph)')
-            if fixed['n_substeps'] != settings.n_substeps:
-                raise TunerError(f'n_substeps={settings.n_substeps!r} is not allowed: the plant '
-                                 f'in namespace {client.namespace!r} runs n_substeps='
-                                 f'{fixed["n_substeps"]!r} (read-only; use that value or '
-                                 'restart the graph)')
+            if not client.with_plant:
+                # A real actuator driver: no plant parameters, one physical X0.
+                if len(settings.leakage_openings) > 1:
+                    raise TunerError(f'leakage_openings={list(settings.leakage_openings)!r} '
+                                     'is not allowed without a plant node: a real actuator '
+                                     'has one leakage opening; give one value')
+                self._leakage[client.namespace] = settings.leakage_openings[0]
+            else:
+                self._check_plant(client)
             rate = client.get_parameters(CONTROLLER, ['control_rate'])['control_rate']
             if abs(rate * settings.control_period - 1.0) > 1e-9:
                 raise TunerError(f'control_period={settings.control_period!r} is not allowed: '
@@ -268,7 +266,22 @@ class GraphEvaluator:
                 Path(settings.scenario).resolve())
             if client.get_parameters(LOAD_PROFILE, ['scenario'])['scenario'] != scenario:
                 client.set_parameters(LOAD_PROFILE, scenario=scenario)
-            client.set_plant_parameters(initial_position=self._initial_position())
+            if client.with_plant:
+                client.set_plant_parameters(initial_position=self._initial_position())
+
+    def _check_plant(self, client):
+        settings = self.settings
+        fixed = client.get_parameters(PLANT, ['control_period', 'n_substeps'])
+        if fixed['control_period'] != settings.control_period:
+            raise TunerError(f'control_period={settings.control_period!r} is not allowed: '
+                             f'the plant in namespace {client.namespace!r} runs '
+                             f'control_period={fixed["control_period"]!r} s (read-only; '
+                             'use that value or restart the graph)')
+        if fixed['n_substeps'] != settings.n_substeps:
+            raise TunerError(f'n_substeps={settings.n_substeps!r} is not allowed: the plant '
+                             f'in namespace {client.namespace!r} runs n_substeps='
+                             f'{fixed["n_substeps"]!r} (read-only; use that value or '
+                             'restart the graph)')
 
     def wait_for_connections(self, timeout=30.0):
         """Wait until every lockstep topic of every copy has its publisher and subscribers.
@@ -307,6 +320,12 @@ class GraphEvaluator:
         return float(load_scenario(self.settings.scenario).reference(0.0))
 
     def _limits(self, client):
+        if not client.with_plant:
+            # A real cylinder: the controller's stroke limits are the safe range.
+            stroke = client.get_parameters(CONTROLLER, ['min_position', 'max_position'])
+            return EpisodeLimits(error_limit=self.settings.error_limit,
+                                 min_position=float(stroke['min_position']),
+                                 max_position=float(stroke['max_position']))
         stroke = client.get_parameters(PLANT, ['stroke'])['stroke']
         # The ROS-free episode's limits: position within [0, stroke], |error| <= error_limit.
         return EpisodeLimits(error_limit=self.settings.error_limit, min_position=0.0,
@@ -401,8 +420,8 @@ class GraphEvaluator:
                 episodes[i][j], errors[i][j] = episode, error
                 self._count(client, episode, error)
                 if self.record == 'all' and self.record_dir is not None and episode is not None:
-                    self._write_one(episode, self._all_path(iteration, i, j),
-                                    self._metadata(gain_sets[i], iteration, i, j, episode))
+                    write_graph_episode(self._all_path(iteration, i, j), episode,
+                                        self._metadata(gain_sets[i], iteration, i, j, episode))
         return [self._score(gains, episodes[i], errors[i]) for i, gains in enumerate(gain_sets)]
 
     def _prepare(self, client, gains, opening):
@@ -548,11 +567,8 @@ class GraphEvaluator:
             metadata = self._metadata(run.gains, extra.get('iteration'),
                                       extra.get('particle'), j, episode)
             metadata.update(extra, fitness=run.fitness)
-            written.append(self._write_one(episode, target, metadata))
+            written.append(write_graph_episode(target, episode, metadata))
         return written
-
-    def _write_one(self, episode, path, metadata):
-        return write_graph_episode(path, episode, metadata)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -304,9 +304,10 @@ def run(node):
         paths = write_outputs(result, output)
         if progress.last is not None:
             node.publish_progress(progress.last, state='done')
-        logger.info(f'best fitness {result.best_fitness!r} with '
-                    f'{None if result.best_gains is None else dict(zip(GAIN_NAMES, result.best_gains))}'
-                    f'; wrote {paths["results"]} and {paths["parameters"]}')
+        best_gains = None if result.best_gains is None else dict(zip(GAIN_NAMES,
+                                                                     result.best_gains))
+        logger.info(f'best fitness {result.best_fitness!r} with {best_gains}; wrote '
+                    f'{paths["results"]} and {paths["parameters"]}')
         if result.best_gains is None:
             logger.error('every particle failed (+inf): nothing to verify or apply')
             return 1

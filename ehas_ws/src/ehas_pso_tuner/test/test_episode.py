@@ -1,5 +1,4 @@
 """Tests of the ROS-free closed-loop episode (scenario -> fuzzy PI -> plant) and its batch."""
-import dataclasses
 import math
 
 import numpy as np
@@ -20,8 +19,8 @@ SCENARIO = ExcavatorScenario()
 AGGRESSIVE = FuzzyPIGains(error_gain=1e4, error_rate_gain=1.0, output_gain=1.0)
 #: Closed-loop bounds at X0 = 8e-5 m with DEFAULT_GAINS (figures in docs/results.md).
 ITAE_8E5 = 1.3762e-4          # m s^2, asserted to 1 %
-OVERSHOOT_BOUND = 0.1e-6      # m (measured 0.024 um past 0.15 m while the load falls)
-STEADY_STATE_BOUND = 0.1e-6   # m (measured 0.023 um)
+OVERSHOOT_BOUND = 0.1e-6      # m (measured 0.044 um past 0.15 m while the load falls)
+STEADY_STATE_BOUND = 0.1e-6   # m (measured 0.046 um)
 MAX_ERROR_BOUND = 5e-6        # m (measured 1.85 um, during the retraction)
 
 
@@ -120,11 +119,10 @@ def test_closed_loop_at_x0_8e5_tracks_without_overshoot_or_steady_state_error():
                                  SCENARIO)
     assert result.status == 'ok' and result.steps == 20000
     assert result.itae == pytest.approx(ITAE_8E5, rel=1e-2)
-    figures = episode.hold_figures(result, SCENARIO)
-    assert figures['overshoot'] <= OVERSHOOT_BOUND
-    assert figures['steady_state_error'] <= STEADY_STATE_BOUND
-    assert figures['max_error'] <= MAX_ERROR_BOUND
     metrics = analysis.metrics(result.time, result.reference, result.position, result.command)
+    assert metrics['overshoot'] <= OVERSHOOT_BOUND
+    assert metrics['steady_state_error'] <= STEADY_STATE_BOUND
+    assert metrics['max_error'] <= MAX_ERROR_BOUND
     assert metrics['chattering'] == []
     assert np.max(np.abs(result.command)) < episode.DEFAULT_GAINS.output_limit
 
@@ -140,23 +138,6 @@ def test_large_leakage_openings_default_gains_smooth_aggressive_gains_chatter():
         wild_metrics = analysis.metrics(wild.time, wild.reference, wild.position, wild.command)
         assert wild_metrics['chattering_time'] > 10.0
         assert wild.total_variation > 100 * calm.total_variation
-
-
-def test_hold_figures_on_a_synthetic_trace():
-    result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 20.0)
-    position = result.reference.copy()
-    position[10000] += 3e-6     # t = 10 s: past 0.15 m in the extension direction
-    position[11900] -= 2.5e-6   # t = 11.9 s: short of it, late in the hold
-    position[19800] -= 2e-6     # t = 19.8 s: past 0.05 m in the retraction direction
-    synthetic = dataclasses.replace(result, position=position,
-                                    error=result.reference - position)
-    figures = episode.hold_figures(synthetic, SCENARIO)
-    assert figures['overshoot'] == pytest.approx(3e-6, rel=1e-9)
-    assert figures['steady_state_error'] == pytest.approx(2.5e-6, rel=1e-9)
-    assert figures['max_error'] == pytest.approx(3e-6, rel=1e-9)
-    aborted = dataclasses.replace(result, status='stroke_limit')
-    with pytest.raises(TunerError, match="result.status='stroke_limit'"):
-        episode.hold_figures(aborted, SCENARIO)
 
 
 def test_plant_vectors_rows_per_leakage_opening():

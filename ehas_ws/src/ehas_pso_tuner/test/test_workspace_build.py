@@ -27,7 +27,7 @@ import pytest
 SOURCE_SPACE = Path(__file__).resolve().parents[2]
 PACKAGES = tuple(sorted(path.parent.name for path in SOURCE_SPACE.glob('*/package.xml')))
 BUILD_MODES = ('copy', 'symlink')
-BUILD_TIMEOUT = 300.0  # s; a build takes about 6 s (copy) and 17 s (symlink) on 2 busy cores
+BUILD_TIMEOUT = 300.0  # s; a build takes 3-4 s on an idle machine, 12-17 s on 2 busy cores
 RUN_TIMEOUT = 120.0  # s; draw_surface compiles its numba kernels on the first run
 
 # Python module -> rosdep key. ROS packages are their own key; third-party modules use the
@@ -202,6 +202,7 @@ def test_console_entry_points_name_existing_main_functions():
 
 
 def copy_source_space(workspace):
+    """Copy ``ehas_ws/src`` to ``workspace/src`` without caches and setuptools metadata."""
     shutil.copytree(SOURCE_SPACE, workspace / 'src',
                     ignore=shutil.ignore_patterns('__pycache__', '*.egg-info'))
 
