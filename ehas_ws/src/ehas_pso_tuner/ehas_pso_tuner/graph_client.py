@@ -602,6 +602,9 @@ class GraphClient:
         elif not self.with_plant:
             raise GraphError('duration=None is not allowed without a plant node: give the '
                              'episode length in seconds')
+        if not self.with_plant and self.mode != 'realtime':
+            raise GraphError(f'with_plant=False is not allowed in {self.mode!r} mode: a driver '
+                             f'graph runs in realtime mode (docs/driver.md)')
         # Record from before the reset: the load profile publishes its first samples the moment
         # the plant announces ready. Older leftovers fall outside the episode's stamp window.
         recorder = self._recorder = _Recorder()
