@@ -37,6 +37,8 @@ from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 TIME_MODES = ('sim', 'realtime')
 JOINT = 'piston'
 MAX_LOOKAHEAD_STEPS = 250
+#: History of the reference and load publishers (samples), >= 2 * MAX_LOOKAHEAD_STEPS.
+PUBLISHER_HISTORY = 1000
 
 # Descriptions of the ExcavatorScenario fields: (text, unit, from, to).
 _SCENARIO_FIELDS = {
@@ -132,7 +134,9 @@ class LoadProfileNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # Transient local: a reader matched after a burst was sent still receives the window.
-        reliable = QoSProfile(depth=2 * self.lookahead_steps, reliability=ReliabilityPolicy.RELIABLE,
+        # The history holds 1 s at 1 kHz (at least two windows), so a recorder that falls behind
+        # catches up instead of losing samples.
+        reliable = QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
                                                           reliable)

@@ -7,6 +7,7 @@ controller never imports plant code and both packages are independent of each ot
 import dataclasses
 import math
 import numbers
+import os
 import time
 
 from ehas_plant import model
@@ -93,14 +94,14 @@ class StampBuffer:
         self.last_served = None
 
 
-def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=2e-4,
+def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=1e-3,
                   idle_timeout=0.1):
     """Spin until interrupted; while lockstep traffic flows, take its messages directly.
 
     rclpy's executor costs a few hundred microseconds per message (docs/interfaces.md,
     measurements), more than the whole lockstep budget of a control period. While ``is_hot()``
     this loop instead polls ``take_message`` on the lockstep subscriptions for ``spin_budget``
-    seconds (the peer usually answers within that) and then blocks in a wait set on them, so a
+    seconds, yielding the CPU between polls (the peer usually answers within that) and then blocks in a wait set on them, so a
     slow peer or a loaded machine costs no CPU. Services, parameters and timers are still served
     through the executor, every ``service_interval`` seconds while hot and continuously while idle.
 
@@ -149,6 +150,9 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=
             now = time.monotonic()
             if now >= spin_until or now >= next_service or not is_hot():
                 break
+            # On 2 cores both peers poll; yielding lets the DDS receive threads (and the peer)
+            # run instead of waiting for the end of a time slice.
+            os.sched_yield()
         if now < next_service and is_hot():
             wait_set.clear_entities()
             for handle, _, _, _ in handles:

@@ -23,12 +23,17 @@ import sys
 import time
 from pathlib import Path
 
+import rclpy
+from rclpy.context import Context
+from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ehas_pso_tuner import analysis, testing
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
+from ehas_pso_tuner.graph_client import GraphClient
+from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
 from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
@@ -84,7 +89,12 @@ def start_graph(env, log_dir, namespace='', plant=None, controller=None, load_pr
     return processes
 
 
+#: Signals received; see main() for why a signal can surface as another exception.
+_SIGNALLED = []
+
+
 def _raise_interrupt(signum, frame):
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt
 
 
@@ -230,13 +240,6 @@ def run(args):
         os.environ[key] = env[key]
     os.environ.pop('ROS_STATIC_PEERS', None)
 
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.signals import SignalHandlerOptions
-
-    from ehas_pso_tuner.graph_client import GraphClient
-    from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
-
     namespaces = [f'copy{i + 1}' for i in range(args.copies)] if args.copies > 1 else ['']
     wall = {}
     processes = []
@@ -366,15 +369,27 @@ def _plot(series, directory):
 def main(argv=None):
     """Entry point of ``scripts/run_demo.sh``; returns the exit code."""
     args = _parse(argv)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupt)
     try:
-        return run(args)
+        try:
+            return run(args)
+        except Exception:
+            # A KeyboardInterrupt raised while rclpy's C++ code calls back into Python (e.g.
+            # deserialising a message in take_message) comes out as pybind11's RuntimeError.
+            if _SIGNALLED:
+                raise KeyboardInterrupt from None
+            raise
     except TunerError as error:
         print(f'demo: error: {error}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print('\ndemo: interrupted; every node stopped. Continue with: scripts/run_demo.sh '
-              '--resume' + (f' --out {args.out}' if args.out else ''), file=sys.stderr)
+        if args.out is not None and (args.out / CHECKPOINT).exists():
+            hint = (f'the checkpoint is kept; continue with: scripts/run_demo.sh --resume '
+                    f'--out {args.out} (and the same options)')
+        else:
+            hint = 'the search had not started; run the same command again'
+        print(f'\ndemo: interrupted; every node stopped; {hint}', file=sys.stderr)
         return 130
 
 

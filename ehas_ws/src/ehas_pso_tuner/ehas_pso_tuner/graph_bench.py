@@ -64,23 +64,40 @@ class _Client:
         self.recording = None
 
     def record(self):
-        """Record states and references (stamp ns -> position m) from now on."""
+        """Record states and references (stamp ns -> position m) from now on.
+
+        The recorder drains its subscriptions with ``take_message`` (about 15 us a sample)
+        instead of executor callbacks (a few hundred us), so it keeps up with the lockstep.
+        """
         self.recording = {'actuator/state': {}, 'scenario/reference': {}}
         qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self._recorded = []
         for topic, table in self.recording.items():
-            self.node.create_subscription(JointState, topic, lambda m, t=table: t.__setitem__(
-                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, m.position[0]), qos)
+            def put(msg, table=table):
+                table[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = \
+                    msg.position[0]
+            subscription = self.node.create_subscription(JointState, topic, put, qos)
+            self._recorded.append((subscription, put))
+
+    def _drain(self):
+        for subscription, put in self._recorded if self.recording else ():
+            while True:
+                taken = subscription.handle.take_message(subscription.msg_type, False)
+                if taken is None:
+                    break
+                put(taken[0])
 
     def spin_until(self, predicate, timeout, what, processes=()):
         deadline = time.monotonic() + timeout
         while not predicate():
+            self._drain()
             for proc in processes:
                 if not proc.is_running():
                     raise GraphError(f'{proc.description} exited while waiting for {what}:\n'
                                      f'{proc.read_log()[-2000:]}')
             if time.monotonic() > deadline:
                 raise GraphError(f'timed out after {timeout} s waiting for {what}')
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.001 if self.recording else 0.05)
 
     def trigger(self, service, processes=()):
         client = self.node.create_client(Trigger, service)

@@ -55,9 +55,10 @@ STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
 RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
 
-# Executor wait between recorder drains (s): sim episodes run several times faster than real
-# time and are waited for by the tuner; in real time a slower poll leaves the CPU to the loop.
-_POLL_S = {'sim': 0.001, 'realtime': 0.005}
+# Executor wait between recorder drains (s). Every executor pass costs tens of microseconds of
+# Python, so a shorter wait only burns the CPU the lockstep needs; the readers' depth holds
+# what arrives in between, and an episode's end is seen at most this late.
+_POLL_S = 0.005
 #: Wall seconds given to the transient-local episode/status history after discovery.
 STATUS_SETTLE_S = 0.3
 #: Wall seconds to wait, after the plant announced the end, for samples still in flight.
@@ -260,9 +261,15 @@ class GraphClient:
         False when a real actuator driver replaces the plant node: there is then no
         ``plant/reset`` / ``episode/status``, and an episode is a window of wall time started
         with ``load_profile/start_episode`` (real-time mode only).
+    record_command_and_load : bool
+        Also record ``actuator/valve_command`` and ``scenario/load`` (for plots and logs).
+        The fitness needs only feedback and reference; without the other two this process
+        takes half the messages (about 40 us of Python each), which matters on a loaded
+        machine where a recorder that lags loses samples.
     """
 
-    def __init__(self, node, namespace='', timeout=10.0, with_plant=True):
+    def __init__(self, node, namespace='', timeout=10.0, with_plant=True,
+                 record_command_and_load=True):
         self.node = node
         self.namespace = namespace.strip('/')
         self.timeout = check_real('timeout', timeout, 0.0, min_inclusive=False, unit='s')
@@ -285,14 +292,16 @@ class GraphClient:
             f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
             if self.namespace else '/', context=node.context, start_parameter_services=False)
         self._recorder = None
+        self.record_command_and_load = bool(record_command_and_load)
+        topics = [('actuator/state', JointState, self._on_state),
+                  ('scenario/reference', JointState, self._on_reference)]
+        if self.record_command_and_load:
+            topics += [('actuator/valve_command', JointState, self._on_command),
+                       ('scenario/load', WrenchStamped, self._on_load)]
         self._record_subs = [
-            (self._recorder_node.create_subscription(JointState, self._full(topic), _noop,
+            (self._recorder_node.create_subscription(msg_type, self._full(topic), _noop,
                                                      RECORD_QOS), handler)
-            for topic, handler in (('actuator/state', self._on_state),
-                                   ('scenario/reference', self._on_reference),
-                                   ('actuator/valve_command', self._on_command))]
-        self._record_subs.append((self._recorder_node.create_subscription(
-            WrenchStamped, self._full('scenario/load'), _noop, RECORD_QOS), self._on_load))
+            for topic, msg_type, handler in topics]
         self._mode = None
 
     def _full(self, name):
@@ -529,10 +538,14 @@ class GraphClient:
         if self.mode == 'realtime':
             # A real-time loop runs all the time: wait until the controller answers feedback,
             # so that an episode does not start while nodes are still discovering each other.
-            self._recorder = _Recorder()
+            recorder = self._recorder = _Recorder()
+
+            def flowing():
+                answered = (set(recorder.command) & set(recorder.state)
+                            if self.record_command_and_load else recorder.state)
+                return bool(answered) and bool(recorder.reference)
             try:
-                self._spin_until(lambda: set(self._recorder.command) & set(self._recorder.state)
-                                 and self._recorder.reference,
+                self._spin_until(flowing,
                                  max(deadline - time.monotonic(), 0.1),
                                  'the controller to answer feedback')
             finally:
@@ -723,7 +736,7 @@ def _spin_until(clients, predicate, timeout, what):
         if time.monotonic() > deadline:
             raise GraphError(f'timed out after {timeout:g} s waiting for {what} (namespaces '
                              f'{[client.namespace for client in clients]})')
-        clients[0].executor.spin_once(timeout_sec=_POLL_S[clients[0]._mode or 'sim'])
+        clients[0].executor.spin_once(timeout_sec=_POLL_S)
 
 
 def _noop(_msg):
@@ -790,8 +803,9 @@ class _EpisodeRun:
     def _sim_complete(self):
         steps = self.end_status.get('steps', self.steps_total)
         window = range(self.start_ns, self.start_ns + steps * self.period_ns, self.period_ns)
-        tables = (self.recorder.state, self.recorder.reference, self.recorder.command,
-                  self.recorder.load)
+        tables = [self.recorder.state, self.recorder.reference]
+        if self.client.record_command_and_load:
+            tables += [self.recorder.command, self.recorder.load]
         return all(s in table for table in tables for s in window)
 
     def _check_limits(self):
@@ -850,7 +864,8 @@ class _EpisodeRun:
         itae = math.inf
         if status == 'completed':
             # Sim mode: every signal of every step exists; real time: the ITAE's two.
-            needed = ('position', 'reference', 'command', 'load') if self.mode == 'sim' \
+            needed = ('position', 'reference', 'command', 'load') if (
+                self.mode == 'sim' and self.client.record_command_and_load) \
                 else ('position', 'reference')
             missing = {name: int(np.count_nonzero(np.isnan(columns[name]))) for name in needed}
             missing = {name: count for name, count in missing.items() if count}
@@ -987,76 +1002,3 @@ class GainRollback:
             self.client.set_gains(*self.last_good)
         return episode
 
-
-class GraphEvaluator:
-    """Fitness of PSO particles through the live graph: one episode per particle.
-
-    Any object with ``evaluate(particles) -> fitness`` drives the tuner (``tuning.run_tuning``);
-    this one spreads the particles over the graph copies (one :class:`GraphClient` each) and
-    runs their episodes at the same time. Refused gains, aborted or limit-breaking episodes
-    score ``inf`` and the run goes on. In real-time mode each copy evaluates through a
-    :class:`GainRollback`, so an aborted particle leaves the last good gains on the controller.
-
-    Parameters
-    ----------
-    clients : sequence of GraphClient
-        Graph copies sharing one node.
-    duration : float
-        Episode length (s).
-    timeout : float, optional
-        Wall seconds per episode round (default as :meth:`GraphClient.run_episode`).
-    limits : EpisodeLimits, optional
-        Abort limits (default ``EpisodeLimits()``, those of ``episode.run_episode``).
-    """
-
-    def __init__(self, clients, duration, timeout=None, limits=None):
-        self.clients = list(clients)
-        if not self.clients:
-            raise GraphError('clients=[] is not allowed: give at least one GraphClient')
-        self.duration = check_real('duration', duration, 0.0, min_inclusive=False, unit='s')
-        self.timeout = timeout
-        self.limits = limits
-        self.realtime = any(client.mode == 'realtime' for client in self.clients)
-        self._guards = [GainRollback(client) for client in self.clients] if self.realtime \
-            else None
-        #: GraphEpisode (or None for refused gains) of each particle of the last evaluate().
-        self.episodes = []
-
-    def evaluate(self, particles):
-        """Return the ITAE (m s^2) of each row (KI, KP, KU) of ``particles`` (n, 3)."""
-        particles = np.asarray(particles, dtype=float)
-        if particles.ndim != 2 or particles.shape[1] != 3:
-            raise GraphError(f'particles shape {particles.shape} is not allowed: use (n, 3) '
-                             f'rows [KI, KP, KU]')
-        self.episodes = [None] * len(particles)
-        width = len(self.clients)
-        for first in range(0, len(particles), width):
-            rows = list(range(first, min(first + width, len(particles))))
-            if self.realtime:
-                for row, guard in zip(rows, self._guards):
-                    self.episodes[row] = self._guarded(guard, particles[row], self.duration,
-                                                       self.timeout, self.limits)
-                continue
-            ready = []
-            for row, client in zip(rows, self.clients):
-                try:
-                    client.set_gains(*particles[row])
-                except ParameterRefused as exc:
-                    client.node.get_logger().warning(f'particle {row}: {exc}; fitness inf')
-                    continue
-                ready.append((row, client))
-            if ready:
-                episodes = run_episodes([client for _, client in ready], self.duration,
-                                        self.timeout, self.limits)
-                for (row, _), episode in zip(ready, episodes):
-                    self.episodes[row] = episode
-        return np.array([math.inf if episode is None else episode.itae
-                         for episode in self.episodes])
-
-    @staticmethod
-    def _guarded(guard, gains, duration, timeout, limits):
-        try:
-            return guard.evaluate(gains, duration, timeout, limits)
-        except ParameterRefused as exc:
-            guard.client.node.get_logger().warning(f'gains {tuple(gains)}: {exc}; fitness inf')
-            return None

@@ -36,7 +36,6 @@ from ehas_pso_tuner.errors import GraphError, TunerError, check_choice, check_in
 from ehas_pso_tuner.fitness import combine_fitness
 from ehas_pso_tuner.graph_client import (CONTROLLER, LOAD_PROFILE, PLANT, EpisodeLimits,
                                          GainRollback, GraphClient, run_episodes)
-from ehas_pso_tuner.testing import wait_until
 from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after
@@ -45,15 +44,11 @@ from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 DEFAULT_MAX_CONSECUTIVE_ERRORS = 10
 
 #: Sim episodes the plant aborts because a lockstep message did not arrive in time (its reason
-#: names ``lockstep_timeout``) say nothing about the gains: they are run again, up to
-#: ``transport_retries`` times, before the particle is scored +inf.
+#: names ``lockstep_timeout``), and sim episodes that time out or lose samples on the way to
+#: this client, say nothing about the gains: they are run again, up to ``transport_retries``
+#: times, before the particle is scored +inf.
 TRANSPORT_ABORT_MARK = 'lockstep_timeout'
 DEFAULT_TRANSPORT_RETRIES = 2
-
-#: Topics an episode needs, with the subscribers each must have: the node that reads it plus
-#: this client's recorder (or, for ``episode/status``, the load profile plus the client).
-_LOCKSTEP_TOPICS = (('actuator/state', 2), ('actuator/valve_command', 2),
-                    ('scenario/reference', 2), ('scenario/load', 2), ('episode/status', 2))
 
 
 def _transport_abort(episode):
@@ -166,7 +161,7 @@ class GraphEvaluator:
         which :meth:`evaluate` raises GraphError: the graph is gone.
     transport_retries : int
         Re-runs of a sim episode the plant aborted for a lockstep timeout (see
-        :data:`TRANSPORT_ABORT_MARK`).
+        :data:`TRANSPORT_ABORT_MARK`) or that timed out or lost samples on the way here.
     logger : object, optional
         Has ``warning(str)`` and ``info(str)`` (an rclpy logger or ``logging.Logger``); default
         the clients' node logger.
@@ -223,7 +218,6 @@ class GraphEvaluator:
         self._leakage = {}
         self._rollbacks = {}
         self.configure()
-        self.wait_for_connections()
         modes = {c.namespace: c.mode for c in self.clients}
         if len(set(modes.values())) > 1:
             raise TunerError(f'graph copies with time modes {modes} are not allowed: run every '
@@ -282,39 +276,6 @@ class GraphEvaluator:
                              f'in namespace {client.namespace!r} runs n_substeps='
                              f'{fixed["n_substeps"]!r} (read-only; use that value or '
                              'restart the graph)')
-
-    def wait_for_connections(self, timeout=30.0):
-        """Wait until every lockstep topic of every copy has its publisher and subscribers.
-
-        The graph's services answer before DDS has matched the nodes' topics, and an episode
-        started then times out on its first step; the graph view of the shared node shows
-        when the endpoints exist (each topic: a publisher, and besides this client's recorder a
-        node that reads it).
-
-        Parameters
-        ----------
-        timeout : float
-            Seconds, s.
-
-        Raises
-        ------
-        GraphError
-            Naming the topics still unmatched after ``timeout``.
-        """
-        node = self.clients[0].node
-        topics = [(c._full(name), subscribers) for c in self.clients
-                  for name, subscribers in _LOCKSTEP_TOPICS
-                  if c.with_plant or name != 'episode/status']
-
-        def missing():
-            return [name for name, subscribers in topics
-                    if node.count_publishers(name) < 1
-                    or node.count_subscribers(name) < subscribers]
-        try:
-            wait_until(lambda: not missing(), timeout, 'the lockstep topics to connect')
-        except GraphError:
-            raise GraphError(f'topics {missing()} have no publisher or no reader after '
-                             f'{timeout:g} s: is every node of the graph running?') from None
 
     def _initial_position(self):
         return float(load_scenario(self.settings.scenario).reference(0.0))
@@ -433,22 +394,35 @@ class GraphEvaluator:
     def _run_wave_sim(self, wave, gain_sets):
         openings = self.settings.leakage_openings
         results = [(None, '')] * len(wave)
-        pending = []
-        for index, (client, (i, j)) in enumerate(wave):
-            try:
-                self._prepare(client, gain_sets[i], openings[j])
-                pending.append(index)
-            except GraphError as error:
-                results[index] = (None, str(error))
+
+        def prepared(indices):
+            ready = []
+            for index in indices:
+                client, (i, j) = wave[index]
+                try:
+                    self._prepare(client, gain_sets[i], openings[j])
+                    ready.append(index)
+                except GraphError as error:
+                    results[index] = (None, str(error))
+            return ready
+
+        pending = prepared(range(len(wave)))
         for attempt in range(1 + self.transport_retries):
             if not pending:
                 break
             try:
                 episodes = self._run_concurrently([wave[index][0] for index in pending])
             except GraphError as error:
+                # A timeout or samples lost on the way to this client: the episode itself is
+                # deterministic, so the wave runs again.
                 self._leakage.clear()
                 for index in pending:
                     results[index] = (None, str(error))
+                if attempt < self.transport_retries:
+                    self.logger.warning(f'graph episodes failed ({error}); running the wave '
+                                        'again')
+                    pending = prepared(pending)
+                    continue
                 break
             retry = []
             for index, episode in zip(pending, episodes):

@@ -32,8 +32,11 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 import yaml
 
+from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
 from ehas_pso_tuner.errors import GraphError, TunerError
-from ehas_pso_tuner.tuning import (GAIN_NAMES, ProgressBar, TuningSettings, atomic_write_text,
+from ehas_pso_tuner.fitness import AGGREGATES
+from ehas_pso_tuner.tuning import (EVALUATORS, GAIN_NAMES, RECORD_MODES, RULE_TABLES,
+                                   ProgressBar, TuningSettings, atomic_write_text,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
 CHECKPOINT = 'checkpoint.json'
@@ -98,13 +101,18 @@ _NODE_PARAMETERS = {
 }
 
 
+_CHOICES = {name: f'one of {list(choices)}' for name, choices in (
+    ('algorithm', ALGORITHMS), ('space', SPACES), ('boundary', BOUNDARY_MODES),
+    ('aggregate', AGGREGATES), ('rule_table', tuple(RULE_TABLES)), ('evaluator', EVALUATORS),
+    ('record_episodes', RECORD_MODES))}
 _KINDS = {int: 'an integer', float: 'a number with a decimal point', str: 'a string',
           bool: 'true or false', list: 'a list'}
 
 
 def _descriptor(name, description, unit, lower, upper, read_only):
     text = description + (f' [{unit}]' if unit else '')
-    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only,
+                                     additional_constraints=_CHOICES.get(name, ''))
     if isinstance(lower, float):
         descriptor.floating_point_range = [FloatingPointRange(from_value=lower,
                                                               to_value=upper)]
@@ -336,7 +344,12 @@ def run(node):
             client_node.destroy_node()
 
 
+#: Signals received; see main() for why a signal can surface as another exception.
+_SIGNALLED = []
+
+
 def _raise_interrupt(signum, frame):
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt
 
 
@@ -345,7 +358,8 @@ def main(args=None):
     # Ctrl-C and SIGTERM raise KeyboardInterrupt in the main thread, where the tuning runs; the
     # checkpoint then holds every completed iteration.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupt)
     node = None
     executor = None
     spinner = None
@@ -362,7 +376,14 @@ def main(args=None):
         # Parameter services and the progress topic stay live while the tuning runs.
         spinner = threading.Thread(target=executor.spin, daemon=True)
         spinner.start()
-        code = run(node)
+        try:
+            code = run(node)
+        except Exception:
+            # A KeyboardInterrupt raised while rclpy's C++ code calls back into Python comes
+            # out as pybind11's RuntimeError.
+            if _SIGNALLED:
+                raise KeyboardInterrupt from None
+            raise
     except TunerError as error:
         kind = 'graph error' if isinstance(error, GraphError) else 'error'
         print(f'tuner_node: {kind}: {error}', file=sys.stderr)

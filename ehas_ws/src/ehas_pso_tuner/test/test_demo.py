@@ -95,7 +95,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
             proc.wait()
     text = ''.join(lines) + text
     assert proc.returncode == 130, text
-    assert 'interrupted' in text and '--resume' in text
+    assert 'interrupted; every node stopped; the search had not started' in text
     assert not any(_alive(pid) for pid in pids)
     # Nothing half-written: no partial log, no temporary file; whatever exists is complete.
     assert not list(out.rglob('*.part')) and not list(out.rglob('.*.tmp'))

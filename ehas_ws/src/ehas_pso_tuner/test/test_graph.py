@@ -19,8 +19,7 @@ from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.episode import run_episode, run_episode_batch
-from ehas_pso_tuner.graph_client import (EpisodeLimits, GraphClient, GraphEvaluator,
-                                         itae_on_grid)
+from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, itae_on_grid, run_episodes
 from ehas_pso_tuner.tools import param
 
 DURATION = 2.0
@@ -151,29 +150,25 @@ def test_param_tool_against_the_real_controller(graphs, ros_env, ros_node):
         client.set_gains(*before)
 
 
-def test_graph_evaluator_runs_two_copies_at_once_and_equals_the_batch(graphs):
+def test_two_copies_at_once_equal_the_batch_evaluator(graphs):
     one, _ = graphs['g1']
     two, _ = graphs['g2']
     defaults = one.get_gains()
-    particles = np.array([OTHER_GAINS, defaults, (-1.0, 0.02, 2.0)])
-    evaluator = GraphEvaluator([one, two], DURATION)
     try:
-        fitness = evaluator.evaluate(particles)
+        two.set_gains(*OTHER_GAINS)
+        episodes = run_episodes([one, two], DURATION)
     finally:
-        one.set_gains(*defaults)
         two.set_gains(*defaults)
-    # Rows 0 and 1 ran at the same time on /g1 and /g2; row 2 was refused by /g1.
-    assert [e.namespace for e in evaluator.episodes[:2]] == ['g1', 'g2']
-    assert evaluator.episodes[2] is None and math.isinf(fitness[2])
+    assert [e.namespace for e in episodes] == ['g1', 'g2']
     settings = one.settings()
     time, reference, load = sample(settings.scenario, settings.controller.control_period,
                                    DURATION)
     batch, status = run_episode_batch(
-        np.tile(settings.plant_params.to_vector(), (2, 1)), particles[:2], reference, load,
-        settings.controller.control_period, settings.n_substeps, settings.controller.rules,
-        settings.controller.output_limit)
+        np.tile(settings.plant_params.to_vector(), (2, 1)), np.array([defaults, OTHER_GAINS]),
+        reference, load, settings.controller.control_period, settings.n_substeps,
+        settings.controller.rules, settings.controller.output_limit)
     assert list(status) == [0, 0] and batch[0] != batch[1]
-    np.testing.assert_allclose(fitness[:2], batch, rtol=REL_TOL, atol=0.0)
+    np.testing.assert_allclose([e.itae for e in episodes], batch, rtol=REL_TOL, atol=0.0)
 
 
 def test_clean_shutdown_of_the_graph(graphs):

@@ -97,3 +97,29 @@ def test_bad_configuration_is_refused_naming_the_setting(clients):
         GraphEvaluator(clients[:1], SETTINGS.replace(n_substeps=7))
     with pytest.raises(TunerError, match='clients'):
         GraphEvaluator([clients[0], clients[0]], SETTINGS)
+
+
+# In real time the limit compares a measurement with the newest reference, tens of ms apart on
+# a loaded machine: 1 cm of error limit, and 3 s so the open-loop particle breaks it.
+REALTIME_SETTINGS = TuningSettings(duration=3.0, error_limit=1e-2)
+
+
+def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path):
+    realtime = {'time_mode': 'realtime', 'use_sim_time': False}
+    processes = start_graph(ros_env, tmp_path, 'rig',
+                            plant=dict(realtime, leakage_opening=235e-5),
+                            controller=realtime, load_profile=realtime)
+    try:
+        client = GraphClient(ros_node, 'rig')
+        client.wait_for_graph(120.0)
+        evaluator = GraphEvaluator([client], REALTIME_SETTINGS)
+        assert evaluator.mode == 'realtime'
+        fitness = evaluator.evaluate(np.array([GOOD[0], ABORTS]))
+        # Wall-clock episodes are not bit-exact, but a tracking particle completes.
+        assert math.isfinite(fitness[0]) and fitness[1] == math.inf
+        # The aborted particle's gains were replaced by the last good set at once.
+        assert client.get_gains() == GOOD[0]
+        client.close()
+    finally:
+        for proc in reversed(processes):
+            proc.stop(timeout=5.0)
