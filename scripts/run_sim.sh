@@ -3,20 +3,24 @@
 #
 #   scripts/run_sim.sh [--mode sim|realtime] [--x0 M] [--ki K] [--kp K] [--ku V]
 #                      [--scenario excavator|FILE] [--duration S] [--log-dir DIR]
-#                      [--namespace NS] [--episode] [--no-plant] [-p NODE:NAME:=VALUE ...]
+#                      [--namespace NS] [--episode] [--no-plant] [--pin-cpu CPU]
+#                      [-p NODE:NAME:=VALUE ...]
 #
 # Each node's log goes to DIR/<node>.log and to the terminal, prefixed with the node name.
 # Ctrl-C (or SIGTERM) stops the controller first (it publishes 0 V), then the load profile and
 # the plant, each by its PID; nothing is left behind. With --episode the script resets the graph,
 # runs one episode of --duration seconds, prints its result and exits (status 0 if completed).
 # --no-plant starts only the controller and the load profile (in realtime mode), for a real
-# actuator driver that takes the plant's place (docs/driver.md).
+# actuator driver that takes the plant's place (docs/driver.md). --pin-cpu runs the plant and the
+# controller on one CPU (taskset): in sim mode the two alternate, and on one core each hands the
+# CPU straight to the other (1.3-1.5x faster lockstep on the loaded 2-core development machine).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,15p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 
 mode=sim x0='' ki='' kp='' ku='' scenario='' duration='' namespace='' episode=0 with_plant=1
+pin_cpu=''
 log_dir="$repo/out/run_sim/$(date +%Y%m%d-%H%M%S)"
 extra_plant=() extra_controller=() extra_load_profile=()
 while [ $# -gt 0 ]; do
@@ -32,6 +36,7 @@ while [ $# -gt 0 ]; do
     --namespace) namespace="$2"; shift 2 ;;
     --episode) episode=1; shift ;;
     --no-plant) with_plant=0; shift ;;
+    --pin-cpu) pin_cpu="$2"; shift 2 ;;
     -p)
       node="${2%%:*}" assignment="${2#*:}"
       case "$node" in
@@ -85,12 +90,21 @@ load_profile_args=(-p "time_mode:=$mode" -p "use_sim_time:=$sim_time")
 [ -n "$scenario" ] && load_profile_args+=(-p "scenario:=$scenario")
 if [ -n "$duration" ] && [ "$with_plant" = 0 ]; then load_profile_args+=(-p "duration:=$duration"); fi
 
+pin=()
+if [ -n "$pin_cpu" ]; then
+  if ! [[ "$pin_cpu" =~ ^[0-9]+$ ]] || ! taskset -c "$pin_cpu" true 2>/dev/null; then
+    echo "run_sim.sh: --pin-cpu $pin_cpu: not a CPU number this machine allows (see nproc)" >&2; exit 2
+  fi
+  pin=(taskset -c "$pin_cpu")
+fi
+
 names=() pids=()
-start() {  # start NAME MODULE CONFIG ARGS...: python -m MODULE, log to file and terminal
-  local name="$1" module="$2" config="$3"; shift 3
-  local log="$log_dir/$name.log"
+start() {  # start NAME PIN MODULE CONFIG ARGS...: python -m MODULE, log to file and terminal
+  local name="$1" pinned="$2" module="$3" config="$4"; shift 4
+  local log="$log_dir/$name.log" prefix=()
+  [ "$pinned" = 1 ] && prefix=(${pin[@]+"${pin[@]}"})
   # setsid: a terminal Ctrl-C reaches only this script, which stops the nodes in order.
-  setsid "$py" -m "$module" "${ros_common[@]}" --params-file "$config" "$@" \
+  setsid ${prefix[@]+"${prefix[@]}"} "$py" -m "$module" "${ros_common[@]}" --params-file "$config" "$@" \
     > >(tee "$log" | sed -u "s/^/[$name] /") 2>&1 < /dev/null &
   names+=("$name") pids+=("$!")
   echo "run_sim.sh: started $name (pid $!, log $log)"
@@ -121,14 +135,14 @@ trap 'stop_all; exit 130' INT
 trap 'stop_all; exit 143' TERM
 trap 'stop_all' EXIT
 
-start fuzzy_controller ehas_fuzzy_controller.controller_node \
+start fuzzy_controller 1 ehas_fuzzy_controller.controller_node \
   "$src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml" \
   "${controller_args[@]}" ${extra_controller[@]+"${extra_controller[@]}"}
-start load_profile ehas_load_profile.load_profile_node \
+start load_profile 0 ehas_load_profile.load_profile_node \
   "$src/ehas_load_profile/config/load_profile_node.yaml" \
   "${load_profile_args[@]}" ${extra_load_profile[@]+"${extra_load_profile[@]}"}
 if [ "$with_plant" = 1 ]; then
-  start plant ehas_plant.plant_node "$src/ehas_plant/config/plant_node.yaml" \
+  start plant 1 ehas_plant.plant_node "$src/ehas_plant/config/plant_node.yaml" \
     "${plant_args[@]}" ${extra_plant[@]+"${extra_plant[@]}"}
 fi
 

@@ -99,9 +99,10 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=
     rclpy's executor costs a few hundred microseconds per message (docs/interfaces.md,
     measurements), more than the whole lockstep budget of a control period. While ``is_hot()``
     this loop instead polls ``take_message`` on the lockstep subscriptions for ``spin_budget``
-    seconds, yielding the CPU between polls (the peer usually answers within that) and then blocks in a wait set on them, so a
-    slow peer or a loaded machine costs no CPU. Services, parameters and timers are still served
-    through the executor, every ``service_interval`` seconds while hot and continuously while idle.
+    seconds, yielding the CPU between polls (the peer usually answers within that), and then
+    blocks in a wait set on just those subscriptions, so a slow peer costs no CPU. Services,
+    parameters and timers are still served through the executor, every ``service_interval``
+    seconds while hot and continuously while idle.
 
     Parameters
     ----------

@@ -101,9 +101,10 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=
     rclpy's executor costs a few hundred microseconds per message (docs/interfaces.md,
     measurements), more than the whole lockstep budget of a control period. While ``is_hot()``
     this loop instead polls ``take_message`` on the lockstep subscriptions for ``spin_budget``
-    seconds, yielding the CPU between polls (the peer usually answers within that) and then blocks in a wait set on them, so a
-    slow peer or a loaded machine costs no CPU. Services, parameters and timers are still served
-    through the executor, every ``service_interval`` seconds while hot and continuously while idle.
+    seconds, yielding the CPU between polls (the peer usually answers within that), and then
+    blocks in a wait set on just those subscriptions, so a slow peer costs no CPU. Services,
+    parameters and timers are still served through the executor, every ``service_interval``
+    seconds while hot and continuously while idle.
 
     Parameters
     ----------
@@ -297,7 +298,7 @@ class SimulationSettings:
 
 
 def check_initial_position(initial_position, parameters):
-    """Raise PlantError unless ``initial_position`` (m) lies within the stroke of ``parameters``."""
+    """Raise PlantError unless ``initial_position`` (m) is within the stroke of ``parameters``."""
     if not 0.0 <= initial_position <= parameters.stroke:
         raise PlantError(f'initial_position = {initial_position!r} m is not allowed; use a '
                          f'position within the stroke [0, {parameters.stroke!r}] m')

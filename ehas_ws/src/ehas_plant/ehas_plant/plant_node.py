@@ -105,7 +105,8 @@ class PlantNode(Node):
         super().__init__('plant', **kwargs)
         self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
             description="'sim': owns time, lockstep with the controller; 'realtime': integrates "
-                        "on the wall clock", read_only=True, additional_constraints=str(TIME_MODES)))
+                        "on the wall clock", read_only=True,
+            additional_constraints=str(TIME_MODES)))
         self._specs = PlantParameters.specs()
         for spec in self._specs.values():
             default = spec.default if spec.choices else float(spec.default)
@@ -250,9 +251,10 @@ class PlantNode(Node):
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
                                             lookahead)
         self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
-        self._peers = ((self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
-                       (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
-                       (load_sub.get_publisher_count, 'publisher of scenario/load'))
+        self._peers = (
+            (self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
+            (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
+            (load_sub.get_publisher_count, 'publisher of scenario/load'))
         self._first_state_pending = False
         self.create_timer(0.01, self._check_lockstep, clock=self._steady)
         self._publish_clock(0)
@@ -314,8 +316,9 @@ class PlantNode(Node):
 
     def _on_command_sim(self, msg):
         if self.episode is None or not self.running:
-            self.get_logger().warning('actuator/valve_command while no episode runs; dropped',
-                                      throttle_duration_sec=THROTTLE)
+            # E.g. the controller's 0 V on shutdown: nothing to integrate between episodes.
+            self.get_logger().info('actuator/valve_command outside an episode; ignored',
+                                   throttle_duration_sec=THROTTLE)
             return
         command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
         if not math.isfinite(command):

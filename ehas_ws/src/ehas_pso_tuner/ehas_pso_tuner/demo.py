@@ -129,7 +129,7 @@ def _parse(argv):
                              'derived from the PID, isolated from other graphs)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
-    if args.paper and (args.particles or args.iterations):
+    if args.paper and (args.particles is not None or args.iterations is not None):
         parser.error('--paper fixes the budget; drop --particles/--iterations')
     if args.copies < 1:
         parser.error(f'--copies={args.copies} is not allowed: use 1 or more')
@@ -157,8 +157,8 @@ def _settings(args, out):
     if args.paper:
         particles, iterations = PAPER_PARTICLES, PAPER_ITERATIONS
     else:
-        particles = args.particles or DEFAULT_PARTICLES
-        iterations = args.iterations or DEFAULT_ITERATIONS
+        particles = DEFAULT_PARTICLES if args.particles is None else args.particles
+        iterations = DEFAULT_ITERATIONS if args.iterations is None else args.iterations
     return TuningSettings(n_particles=particles, n_iterations=iterations, seed=args.seed,
                           duration=args.duration, leakage_openings=(args.leakage_opening,),
                           evaluator=args.evaluator, output_dir=str(out),

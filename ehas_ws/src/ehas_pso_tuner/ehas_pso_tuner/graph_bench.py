@@ -5,9 +5,10 @@ process, and every process is stopped by its PID.
 
 * :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
   20 s sim-mode episode at 1 kHz, from ``plant/start_episode`` to the ``completed`` status, with
-  no recorder attached) and ``graph_vs_batch_itae_rel_diff`` (a second, recorded episode of the
-  same graph against ``episode.run_episode`` with the same settings; sim mode is deterministic,
-  so both graph episodes are the same episode).
+  no recorder attached), ``lockstep_realtime_factor_pinned`` (the same with the plant and the
+  controller on one CPU, as ``run_sim.sh --pin-cpu``) and ``graph_vs_batch_itae_rel_diff`` (a
+  third, recorded episode of the same graph against ``episode.run_episode`` with the same
+  settings; sim mode is deterministic, so all graph episodes are the same episode).
 * :func:`realtime_figures`: ``realtime_period_jitter_p99_us`` and
   ``realtime_missed_periods`` of the controller's 1 kHz timer over 10 s in realtime mode.
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
@@ -143,6 +144,12 @@ def _start_graph(env, log_dir, mode, duration):
     ]
 
 
+def _pin(process, cpu):
+    # Every thread: the DDS threads exist already, and a new affinity applies per thread.
+    for task in Path(f'/proc/{process.pid}/task').iterdir():
+        os.sched_setaffinity(int(task.name), {cpu})
+
+
 def lockstep_figures():
     """Realtime factor of the sim lockstep and equality with the ROS-free episode.
 
@@ -150,6 +157,7 @@ def lockstep_figures():
     -------
     list of (str, float, str)
         ``lockstep_realtime_factor`` (x), ``lockstep_period_us`` (wall us per control period),
+        ``lockstep_realtime_factor_pinned`` (x, plant and controller on one CPU),
         ``graph_vs_batch_itae_rel_diff`` (1).
     """
     env = testing.isolated_ros_env()
@@ -158,6 +166,10 @@ def lockstep_figures():
     client = _Client(env)
     try:
         status, wall = client.episode(processes)
+        cpu = max(os.sched_getaffinity(0))
+        _pin(processes[0], cpu)
+        _pin(processes[2], cpu)
+        pinned, pinned_wall = client.episode(processes)
         client.record()
         recorded, _ = client.episode(processes)
         steps = recorded['steps_total']
@@ -178,6 +190,7 @@ def lockstep_figures():
                            ExcavatorScenario(), duration=EPISODE_DURATION).itae
     return [('lockstep_realtime_factor', status['sim_time'] / wall, 'x'),
             ('lockstep_period_us', wall / status['steps'] * 1e6, 'us'),
+            ('lockstep_realtime_factor_pinned', pinned['sim_time'] / pinned_wall, 'x'),
             ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
 
 

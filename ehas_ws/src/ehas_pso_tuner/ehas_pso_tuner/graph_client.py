@@ -59,6 +59,8 @@ RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
 # Python, so a shorter wait only burns the CPU the lockstep needs; the readers' depth holds
 # what arrives in between, and an episode's end is seen at most this late.
 _POLL_S = 0.005
+#: Without a plant: seconds the actuator must stay within settle_tolerance before a start.
+SETTLE_HOLD_S = 0.2
 #: Wall seconds given to the transient-local episode/status history after discovery.
 STATUS_SETTLE_S = 0.3
 #: Wall seconds to wait, after the plant announced the end, for samples still in flight.
@@ -261,6 +263,9 @@ class GraphClient:
         False when a real actuator driver replaces the plant node: there is then no
         ``plant/reset`` / ``episode/status``, and an episode is a window of wall time started
         with ``load_profile/start_episode`` (real-time mode only).
+    settle_tolerance : float
+        Without a plant node: distance to the scenario's start position (m) the actuator must
+        reach before an episode starts.
     record_command_and_load : bool
         Also record ``actuator/valve_command`` and ``scenario/load`` (for plots and logs).
         The fitness needs only feedback and reference; without the other two this process
@@ -269,11 +274,13 @@ class GraphClient:
     """
 
     def __init__(self, node, namespace='', timeout=10.0, with_plant=True,
-                 record_command_and_load=True):
+                 settle_tolerance=1e-3, record_command_and_load=True):
         self.node = node
         self.namespace = namespace.strip('/')
         self.timeout = check_real('timeout', timeout, 0.0, min_inclusive=False, unit='s')
         self.with_plant = bool(with_plant)
+        self.settle_tolerance = check_real('settle_tolerance', settle_tolerance, 0.0,
+                                           min_inclusive=False, unit='m')
         executor = node.executor
         if executor is None:
             executor = SingleThreadedExecutor(context=node.context)
@@ -413,21 +420,10 @@ class GraphClient:
         """
         plant_names = list(PlantParameters.specs())
         controller_names = [f.name for f in dataclasses.fields(ControllerSettings)]
-        scenario_names = [f.name for f in dataclasses.fields(ExcavatorScenario)]
         plant = self.get_parameters(PLANT, plant_names + ['n_substeps', 'initial_position'])
         controller = self.get_parameters(CONTROLLER, controller_names)
-        profile = self.get_parameters(LOAD_PROFILE, scenario_names + ['scenario'])
-        fields = {name: profile[name] for name in scenario_names}
+        scenario = self.scenario()
         try:
-            if profile['scenario'] == 'excavator':
-                scenario = load_scenario('excavator', **fields)
-            else:
-                # As the load-profile node builds it: the excavator fields give the stroke and
-                # the reference of a file without a reference column.
-                excavator = ExcavatorScenario(**fields)
-                scenario = load_scenario(profile['scenario'],
-                                         stroke_length=excavator.stroke_length,
-                                         default_reference=excavator)
             return GraphSettings(
                 plant_params=PlantParameters(**{name: plant[name] for name in plant_names}),
                 controller=ControllerSettings(**controller), scenario=scenario,
@@ -435,6 +431,28 @@ class GraphClient:
         except (ValueError, TypeError) as exc:
             raise GraphError(f'the graph in namespace {self.namespace!r} runs settings the '
                              f'cores refuse: {exc}') from None
+
+    def scenario(self):
+        """Return the load profile's scenario, built from its parameters as the node builds it.
+
+        Raises
+        ------
+        GraphError
+            If the node does not answer or the scenario core refuses its parameters.
+        """
+        scenario_names = [f.name for f in dataclasses.fields(ExcavatorScenario)]
+        profile = self.get_parameters(LOAD_PROFILE, scenario_names + ['scenario'])
+        fields = {name: profile[name] for name in scenario_names}
+        try:
+            if profile['scenario'] == 'excavator':
+                return load_scenario('excavator', **fields)
+            # The excavator fields give the stroke and the reference of a file without one.
+            excavator = ExcavatorScenario(**fields)
+            return load_scenario(profile['scenario'], stroke_length=excavator.stroke_length,
+                                 default_reference=excavator)
+        except (ValueError, TypeError) as exc:
+            raise GraphError(f'the load profile in namespace {self.namespace!r} runs a scenario '
+                             f'the core refuses: {exc}') from None
 
     def _param_client(self, node_name):
         if node_name not in self._params:
@@ -591,19 +609,34 @@ class GraphClient:
 
     # --- episodes ---------------------------------------------------------------------------
 
-    def start_episode(self, duration=None, limits=None, fallback_gains=None):
+    def start_episode(self, duration=None, limits=None, fallback_gains=None, gains=None):
         """Reset the graph and start one episode; return a handle for :meth:`finish_episode`.
+
+        Without a plant node nothing can teleport the actuator back to the start, so after the
+        reset (the load profile then holds the scenario's start reference) the client waits
+        until the actuator has stayed within ``settle_tolerance`` of it for ``SETTLE_HOLD_S``,
+        under the gains already on the controller, then resets the controller, applies
+        ``gains`` and starts the scenario.
 
         Parameters
         ----------
         duration : float, optional
-            Episode length (s); sets the plant's ``episode_duration`` first. Required without a
-            plant node.
+            Episode length (s); sets the plant's ``episode_duration`` first. Default: the
+            plant's ``episode_duration``, or without a plant node the scenario's duration.
         limits : EpisodeLimits, optional
             Abort limits checked on every recorded sample (default ``EpisodeLimits()``).
         fallback_gains : tuple of float, optional
             (KI, KP, KU) to put back on the controller the moment a limit is broken (the
             last good set; see :class:`GainRollback`).
+        gains : tuple of float, optional
+            (KI, KP, KU) to run the episode with (default: the controller's current ones).
+
+        Raises
+        ------
+        ParameterRefused
+            If the controller refuses ``gains`` (the episode does not start).
+        GraphError
+            If a node does not answer, or a driver's actuator does not settle in time.
         """
         limits = EpisodeLimits() if limits is None else limits
         if not isinstance(limits, EpisodeLimits):
@@ -613,15 +646,21 @@ class GraphClient:
             if self.with_plant:
                 self.set_parameters(PLANT, episode_duration=duration)
         elif not self.with_plant:
-            raise GraphError('duration=None is not allowed without a plant node: give the '
-                             'episode length in seconds')
+            duration = float(self.scenario().duration)
         if not self.with_plant and self.mode != 'realtime':
             raise GraphError(f'with_plant=False is not allowed in {self.mode!r} mode: a driver '
                              f'graph runs in realtime mode (docs/driver.md)')
         # Record from before the reset: the load profile publishes its first samples the moment
         # the plant announces ready. Older leftovers fall outside the episode's stamp window.
         recorder = self._recorder = _Recorder()
+        if gains is not None and self.with_plant:
+            self.set_gains(*gains)
+        reset_ns = self.node.get_clock().now().nanoseconds
         ready = self.reset()
+        if not self.with_plant:
+            self._settle(recorder, reset_ns)
+            if gains is not None:
+                self.set_gains(*gains)
         run = _EpisodeRun(self, ready, duration, limits, fallback_gains, recorder)
         if self.with_plant:
             self._start_plant_episode()
@@ -629,6 +668,25 @@ class GraphClient:
             self._trigger(f'{LOAD_PROFILE}/start_episode')
             run.start_ns = self.node.get_clock().now().nanoseconds
         return run
+
+    def _settle(self, recorder, since_ns):
+        hold_ns = round(SETTLE_HOLD_S * 1e9)
+
+        def settled():
+            latest = recorder.latest_reference
+            fresh = sorted(s for s in recorder.state if s >= since_ns)
+            if not fresh or latest is None or latest[0] < since_ns or \
+                    fresh[-1] - fresh[0] < hold_ns:
+                return False
+            # In tolerance for the whole hold window: there, not just passing through.
+            window = [s for s in fresh if s >= fresh[-1] - hold_ns]
+            return all(abs(latest[1] - recorder.state[s][0]) <= self.settle_tolerance
+                       for s in window)
+        self._spin_until(settled, self.timeout,
+                         f'the actuator to settle within {self.settle_tolerance} m of the '
+                         f'scenario start')
+        # The episode starts from a fresh law (u_{-1} = 0), as after a plant reset.
+        self._trigger(f'{CONTROLLER}/reset')
 
     def _start_plant_episode(self):
         service = self._full(f'{PLANT}/start_episode')
@@ -651,16 +709,17 @@ class GraphClient:
         self._spin_until(run.poll, timeout, f'episode {run.episode} to end')
         return run.result()
 
-    def run_episode(self, duration=None, timeout=None, limits=None, fallback_gains=None):
+    def run_episode(self, duration=None, timeout=None, limits=None, fallback_gains=None,
+                    gains=None):
         """Reset, run one episode and return it recorded, with its ITAE.
 
         Parameters
         ----------
         duration : float, optional
-            Episode length (s); default: the plant's ``episode_duration``.
+            Episode length (s); default as :meth:`start_episode`.
         timeout : float, optional
             Wall seconds to wait for the end (default: 30 s plus ten times the episode length).
-        limits, fallback_gains
+        limits, fallback_gains, gains
             See :meth:`start_episode`.
 
         Returns
@@ -675,7 +734,7 @@ class GraphClient:
             would be wrong) in real time, or in sim mode ``RECORD_RETRIES + 1`` times in a row.
         """
         for attempt in range(RECORD_RETRIES + 1):
-            run = self.start_episode(duration, limits, fallback_gains)
+            run = self.start_episode(duration, limits, fallback_gains, gains)
             try:
                 return self.finish_episode(run, timeout)
             except RecordingIncomplete as exc:
@@ -990,9 +1049,8 @@ class GainRollback:
         or by the plant) or a failed one leaves the controller on the last good set. Refused
         gains raise :class:`ParameterRefused` and change nothing.
         """
-        self.client.set_gains(*gains)
         try:
-            episode = self.client.run_episode(duration, timeout, limits, self.last_good)
+            episode = self.client.run_episode(duration, timeout, limits, self.last_good, gains)
         except GraphError:
             self.client.set_gains(*self.last_good)
             raise

@@ -32,7 +32,8 @@ import numpy as np
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
 from ehas_pso_tuner.bag.episode_log import write_run
-from ehas_pso_tuner.errors import GraphError, TunerError, check_choice, check_integer
+from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_integer,
+                                   check_real)
 from ehas_pso_tuner.fitness import combine_fitness
 from ehas_pso_tuner.graph_client import (CONTROLLER, LOAD_PROFILE, PLANT, EpisodeLimits,
                                          GainRollback, GraphClient, run_episodes)
@@ -205,7 +206,8 @@ class GraphEvaluator:
         self.settings = settings
         self.record_dir = None if record_dir is None else Path(record_dir)
         self.record = check_choice('record', record, RECORD_MODES)
-        self.timeout = timeout
+        self.timeout = None if timeout is None else check_real('timeout', timeout, 0.0,
+                                                               min_inclusive=False, unit='s')
         self.max_consecutive_errors = check_integer('max_consecutive_errors',
                                                     max_consecutive_errors, 1)
         self.transport_retries = check_integer('transport_retries', transport_retries, 0, 100)

@@ -332,7 +332,12 @@ def run(node):
         if verification:
             atomic_write_text(output / 'verification.yaml',
                               yaml.safe_dump(verification, sort_keys=False))
-        if apply:
+        # Read again: apply_best may be switched during the run.
+        if node.get_parameter('apply_best').value:
+            if not clients:
+                logger.error('apply_best was set during the run, but the node is not connected '
+                             'to a graph (start it with apply_best true): gains not applied')
+                return 1
             for client in clients:
                 client.set_gains(*result.best_gains)
             logger.info(f'applied the best gains to {[c.namespace or "/" for c in clients]}')

@@ -105,3 +105,13 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
     # Stopped by PID only: the controller got SIGINT and published 0 V on its way out.
     controller_log = (out / 'logs' / 'fuzzy_controller.log').read_text()
     assert '0 V' in controller_log, controller_log
+
+
+def test_bad_option_is_refused_before_anything_starts(ros_env, tmp_path):
+    out = tmp_path / 'demo'
+    proc = subprocess.run([sys.executable, '-m', 'ehas_pso_tuner.demo', '--out', str(out),
+                           '--particles', '0'], env=ros_env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'n_particles=0 is not allowed' in proc.stderr
+    assert 'started' not in proc.stdout and not out.exists()

@@ -184,12 +184,15 @@ def test_tracking_abort_rolls_gains_back(driver_graph):
     with pytest.raises(GraphError, match='output_gain'):
         guard.evaluate((GAINS[0], GAINS[1], -1.0), duration=DURATION)
     assert client.get_gains() == GAINS
-    # A KU this small hardly moves the valve: the error passes 5 mm during the extension.
+    # A KU this small hardly moves the valve: the error passes 5 mm during the extension,
+    # about 1.3 s into the episode (the actuator settled at the start under the good gains).
     bad = (GAINS[0], GAINS[1], 1e-4)
     started = time.monotonic()
     episode = guard.evaluate(bad, duration=DURATION, timeout=30.0,
                              limits=EpisodeLimits(error_limit=0.005))
-    assert episode.status == 'error_limit' and math.isinf(episode.itae)
+    assert episode.status == 'error_limit' and math.isinf(episode.itae), episode.reason
+    aborted_after = np.count_nonzero(np.isfinite(episode.position)) * episode.control_period
+    assert 1.0 < aborted_after < 3.0, (aborted_after, episode.reason)
     assert time.monotonic() - started < DURATION
     assert client.get_gains() == GAINS and guard.last_good == GAINS
 

@@ -89,7 +89,8 @@ def test_settings_change_applies_at_the_next_step():
     law.step(0.1, 0.05)
     law.settings = SETTINGS.replace(output_gain=4.0)
     expected = SafeFuzzyPI(SETTINGS.replace(output_gain=4.0))
-    expected._previous_error, expected._previous_command = law._previous_error, law._previous_command
+    expected._previous_error = law._previous_error
+    expected._previous_command = law._previous_command
     expected._first_step = False
     assert law.step(0.1, 0.052)[0] == expected.step(0.1, 0.052)[0]
 

@@ -208,6 +208,9 @@ def test_echo_errors(ros_env):
     code, _, err = tool(ros_env, 'ehas_pso_tuner.tools.topic_echo', '/no/such/topic',
                         '--timeout', '0.5')
     assert code == topic_echo.EXIT_NOT_FOUND and '/no/such/topic' in err
+    code, _, err = tool(ros_env, 'ehas_pso_tuner.tools.topic_echo', '/no/such/topic',
+                        '--type', 'std_msgs/msg/String', '--max-wait', '0.5')
+    assert code == topic_echo.EXIT_NOT_FOUND and 'no message on /no/such/topic' in err
     with pytest.raises(topic_echo.TopicEchoError, match='not installed'):
         topic_echo.import_message_type('no_such_pkg/msg/Thing')
     with pytest.raises(topic_echo.TopicEchoError, match='field path'):
