@@ -72,6 +72,50 @@ def _all_finite(state):
 
 
 @njit(**_JIT)
+def itae_term(step, error, control_period):
+    """One rectangle of eq 37 on the control grid, ``t_k |e_k| T`` with ``t_k = k T``.
+
+    Parameters
+    ----------
+    step : int
+        Control step k (t_k = k T from the start of the episode).
+    error : float
+        Tracking error ``e_k = r_k - y_k`` (m).
+    control_period : float
+        T (s).
+
+    Returns
+    -------
+    float
+        The step's contribution to the ITAE (m s^2).
+    """
+    return (step * control_period) * abs(error) * control_period
+
+
+@njit(**_JIT)
+def itae_on_grid(reference, position, control_period):
+    """ITAE of eq 37 from sampled reference and position, summed as the episode kernel sums it.
+
+    Parameters
+    ----------
+    reference, position : numpy.ndarray, shape (N,)
+        ``r_k`` and ``y_k`` at ``t_k = k T`` (m).
+    control_period : float
+        T (s).
+
+    Returns
+    -------
+    float
+        ``sum_k t_k |r_k - y_k| T`` (m s^2), left to right, so a graph episode's ITAE equals
+        :func:`run_episode`'s bit for bit when the samples do.
+    """
+    total = 0.0
+    for k in range(reference.shape[0]):
+        total += itae_term(k, reference[k] - position[k], control_period)
+    return total
+
+
+@njit(**_JIT)
 def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                     reference, load, control_period, n_substeps, rules, min_position,
                     max_position, error_limit, trace):
@@ -109,7 +153,7 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
             return math.inf, status, total_variation, k + 1
         if abs(error) > error_limit:
             return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
-        itae += (k * control_period) * abs(error) * control_period
+        itae += itae_term(k, error, control_period)
         total_variation += abs(command - previous_command)
         advance(state, pvec, command, load[k], control_period, n_substeps)
         if not _all_finite(state):

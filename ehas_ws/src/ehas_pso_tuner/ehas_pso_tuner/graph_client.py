@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT, run_episode
+from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT, itae_on_grid, run_episode
 from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 from ehas_pso_tuner.tools.param import ParamClient, ParamToolError, python_value
 
@@ -115,27 +115,6 @@ class EpisodeLimits:
             return (f'error_limit: tracking error {reference - position!r} m beyond '
                     f'{self.error_limit} m')
         return ''
-
-
-def itae_on_grid(reference, position, control_period):
-    """ITAE of eq 37 on the control grid, summed in the order ``episode.run_episode`` sums it.
-
-    Parameters
-    ----------
-    reference, position : array_like, shape (N,)
-        ``r_k`` and ``y_k`` at ``t_k = k T`` (m).
-    control_period : float
-        T (s).
-
-    Returns
-    -------
-    float
-        ``sum_k t_k |r_k - y_k| T`` (m s^2).
-    """
-    error = np.abs(np.asarray(reference, float) - np.asarray(position, float))
-    terms = (np.arange(error.size) * control_period) * error * control_period
-    # cumsum adds left to right like the kernel's loop, so the sums agree bit for bit.
-    return float(np.cumsum(terms)[-1]) if terms.size else 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -934,7 +913,8 @@ class _EpisodeRun:
                     f'{missing} of {n} control periods never reached this client (a reliable '
                     f'writer drops what its history depth cannot hold while a reader lags); '
                     f'the episode record would be wrong')
-            itae = itae_on_grid(columns['reference'], columns['position'], period)
+            itae = itae_on_grid(np.ascontiguousarray(columns['reference'], dtype=float),
+                                np.ascontiguousarray(columns['position'], dtype=float), period)
         return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
                             status=status, reason=reason, mode=self.mode,
                             control_period=period, time=time_grid, steps=steps, itae=itae,

@@ -35,7 +35,8 @@ from std_srvs.srv import SetBool
 
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.errors import GraphError
-from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient, itae_on_grid
+from ehas_pso_tuner.episode import itae_on_grid
+from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient
 
 GAINS = (30.0, 3.0, 0.2)
 TRACKING_BOUND = 5e-3

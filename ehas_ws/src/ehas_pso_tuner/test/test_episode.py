@@ -182,3 +182,9 @@ def test_run_episode_rejects_bad_arguments():
         episode.run_episode(plant, gains, SCENARIO, control_period=2e-3)
     with pytest.raises(ValueError, match='rules'):
         episode.run_episode(plant, gains, SCENARIO, 1.0, rules=np.zeros((6, 7), dtype=int))
+
+
+def test_itae_on_grid_sums_like_the_episode_kernel():
+    result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 2.0)
+    assert result.status == 'ok' and result.itae > 0.0
+    assert episode.itae_on_grid(result.reference, result.position, 1e-3) == result.itae

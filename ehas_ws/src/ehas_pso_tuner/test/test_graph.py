@@ -19,7 +19,7 @@ from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.episode import run_episode, run_episode_batch
-from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, itae_on_grid, run_episodes
+from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, run_episodes
 from ehas_pso_tuner.tools import param
 
 DURATION = 2.0
@@ -180,15 +180,6 @@ def test_clean_shutdown_of_the_graph(graphs):
     assert codes == [0, 0, 0], [p.read_log()[-2000:] for p in procs]
     assert 'shutdown: 0 V published' in controller.read_log()
     assert not any(proc.is_running() for proc in procs)
-
-
-def test_itae_on_grid_sums_like_the_episode_kernel():
-    settings = ControllerSettings()
-    result = run_episode(PlantParameters(), settings.gains, ExcavatorScenario(), DURATION,
-                         rules=settings.rules)
-    assert result.status == 'ok' and result.itae > 0.0
-    assert itae_on_grid(result.reference, result.position, settings.control_period) == \
-        result.itae
 
 
 def test_episode_limits_validate_and_name_the_violation():
