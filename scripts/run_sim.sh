@@ -77,7 +77,11 @@ for option in x0 ki kp ku duration; do
 done
 
 ros_common=(--ros-args)
-[ -n "$namespace" ] && ros_common+=(-r "__ns:=/${namespace#/}")
+if [ -n "$namespace" ]; then
+  # /clock is an absolute name: without the remap, copies sharing a ROS domain would each follow
+  # every plant's sim clock.
+  ros_common+=(-r "__ns:=/${namespace#/}" -r "/clock:=/${namespace#/}/clock")
+fi
 
 plant_args=(-p "time_mode:=$mode" -p use_sim_time:=false)
 [ -n "$x0" ] && plant_args+=(-p "leakage_opening:=$x0")

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@ehas.invalid">EHAS maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ehas_load_profile</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

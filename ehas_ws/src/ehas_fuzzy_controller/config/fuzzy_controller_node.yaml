@@ -7,19 +7,19 @@
     time_mode: sim
     # Sim mode needs sim time (the node switches it on itself if this says false).
     use_sim_time: true
-    # Hand-picked gains: track the default scenario within 0.05 mm (ITAE 3.5e-3 m s^2 over
-    # 20 s at X0 = 8e-5 m); the PSO tuner (ehas_pso_tuner) finds better ones.
+    # The project's default gains, ehas_fuzzy_controller.control_law.DEFAULT_GAINS (chosen on the
+    # plant, docs/results.md; a test keeps them equal); the PSO tuner (ehas_pso_tuner) tunes them.
     # KI [1/m]: E = KI * e
-    error_gain: 20.0
+    error_gain: 2000.0
     # KP [s/m]: dE = KP * de/dt
-    error_rate_gain: 0.5
+    error_rate_gain: 10.0
     # KU [V]: command increment per period for dU = 1
-    output_gain: 2.0
+    output_gain: 0.5
     # command saturation |u| <= output_limit [V]
     output_limit: 10.0
     # control rate [Hz], read-only; must match the plant's 1 / control_period in sim mode
     control_rate: 1000.0
-    # 'literal' (Table 1 as printed) or 'odd_symmetric'
+    # 'literal' (Table 1 as printed) or 'odd_symmetric' (ehas_fuzzy_controller.fis.RULE_TABLES)
     rule_table: literal
     # stroke limits [m]: the reference is clamped to them
     min_position: 0.0

@@ -7,30 +7,26 @@ docs/interfaces.md and docs/driver.md. Run with::
         --params-file ehas_ws/src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml
 """
 import math
-import signal
 import sys
 import time
 
-import rclpy
-from rclpy.exceptions import ParameterException
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.errors import FuzzyControllerError
-from ehas_fuzzy_controller.node_support import (DEFAULT_BUFFER_CAPACITY, PeriodMonitor,
-                                                StampBuffer, joint_value, set_stamp,
-                                                spin_lockstep, spin_periodic, stamp_to_ns)
-from ehas_fuzzy_controller.safety import (RULE_TABLES, ControllerSettings, FeedbackWatchdog,
-                                          SafeFuzzyPI)
+from ehas_fuzzy_controller.fis import RULE_TABLES
+from ehas_fuzzy_controller.node_support import PeriodMonitor
+from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
+from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, JointReader,
+                                             JointStateLayout, StampBuffer, declare_time_mode,
+                                             parameter_descriptor, run_node, spin_lockstep,
+                                             spin_periodic)
 
-TIME_MODES = ('sim', 'realtime')
 FEEDBACK_JOINT = 'piston'
 COMMAND_JOINT = 'servo_valve'
 #: Wall seconds after the last lockstep state during which the node polls instead of waiting.
@@ -62,31 +58,19 @@ _PARAMETERS = {
 _READ_ONLY = ('control_rate',)
 
 
-def _descriptor(name, description, unit, low, high, read_only=False):
-    text = f'{description} ({unit})' if unit else description
-    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
-    if low is not None:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
-                                                              step=0.0)]
-    return descriptor
-
-
 class FuzzyControllerNode(Node):
     """Fuzzy PI position controller node (see the module docstring)."""
 
     def __init__(self, **kwargs):
         super().__init__('fuzzy_controller', **kwargs)
-        self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
-            description="'sim': lockstep with the plant on sim time; 'realtime': own timer on "
-                        "the wall clock", read_only=True, additional_constraints=str(TIME_MODES)))
+        self.time_mode = declare_time_mode(
+            self, "'sim': lockstep with the plant on sim time; 'realtime': own timer on the wall "
+                  "clock", FuzzyControllerError)
         defaults = ControllerSettings()
         for name, (description, unit, low, high) in _PARAMETERS.items():
-            self.declare_parameter(name, getattr(defaults, name), _descriptor(
-                name, description, unit, low, high, read_only=name in _READ_ONLY))
-        self.time_mode = self.get_parameter('time_mode').value
-        if self.time_mode not in TIME_MODES:
-            raise FuzzyControllerError(f'time_mode = {self.time_mode!r} is not allowed; use one '
-                                       f'of {list(TIME_MODES)}')
+            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
+                name, description, unit, None if low is None else (low, high),
+                read_only=name in _READ_ONLY))
         self.settings = ControllerSettings(
             **{name: self.get_parameter(name).value for name in _PARAMETERS})
         self.law = SafeFuzzyPI(self.settings)
@@ -97,7 +81,11 @@ class FuzzyControllerNode(Node):
             SafeFuzzyPI(self.settings.replace(rule_table=rule_table)).step(position, position)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self._command = JointState(name=[COMMAND_JOINT], effort=[0.0])
+        # Taken raw and published as CDR bytes: rclpy's message conversion is the largest cost
+        # of a step.
+        self._command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
+        self._state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
+        self._reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
         # Deep history: a recorder that falls behind catches up instead of losing commands.
         self._command_publisher = self.create_publisher(
             JointState, 'actuator/valve_command',
@@ -144,9 +132,7 @@ class FuzzyControllerNode(Node):
     # --- publishing -------------------------------------------------------------------------
 
     def _publish_command(self, stamp_ns, command):
-        set_stamp(self._command.header.stamp, stamp_ns)
-        self._command.effort[0] = command
-        self._command_publisher.publish(self._command)
+        self._command_publisher.publish(self._command_layout.encode(stamp_ns, command))
 
     def publish_safe_command(self):
         """Publish 0 V stamped now and wait (bounded) until reliable readers have it."""
@@ -168,27 +154,25 @@ class FuzzyControllerNode(Node):
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         state_sub = self.create_subscription(JointState, 'actuator/state', self._on_state_sim,
-                                             reliable)
+                                             reliable, raw=True)
         reference_sub = self.create_subscription(JointState, 'scenario/reference',
-                                                 self._on_reference_sim, lookahead)
+                                                 self._on_reference_sim, lookahead, raw=True)
         self.polled = [(state_sub, self._on_state_sim), (reference_sub, self._on_reference_sim)]
 
     def is_hot(self):
         """True while lockstep states are flowing (sim mode)."""
         return time.monotonic() - self._last_state_wall < HOT_WINDOW
 
-    def _on_state_sim(self, msg):
+    def _on_state_sim(self, data):
         self._last_state_wall = time.monotonic()
-        problem = self._states.put(stamp_to_ns(msg.header.stamp),
-                                   joint_value(msg.name, msg.position, FEEDBACK_JOINT))
+        problem = self._states.put(*self._state_reader.read(data))
         if problem:
             self.get_logger().warning(f'actuator/state: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
         self._serve()
 
-    def _on_reference_sim(self, msg):
-        problem = self._references.put(stamp_to_ns(msg.header.stamp),
-                                       joint_value(msg.name, msg.position, FEEDBACK_JOINT))
+    def _on_reference_sim(self, data):
+        problem = self._references.put(*self._reference_reader.read(data))
         if problem:
             self.get_logger().warning(f'scenario/reference: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
@@ -221,20 +205,20 @@ class FuzzyControllerNode(Node):
         self._monitor = PeriodMonitor(self.settings.control_period)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
         state_sub = self.create_subscription(JointState, 'actuator/state',
-                                             self._on_state_realtime, best_effort)
+                                             self._on_state_realtime, best_effort, raw=True)
         reference_sub = self.create_subscription(JointState, 'scenario/reference',
-                                                 self._on_reference_realtime, best_effort)
+                                                 self._on_reference_realtime, best_effort,
+                                                 raw=True)
         # Drained right before each control tick by spin_periodic (the node's control timer).
         self.polled = [(state_sub, self._on_state_realtime),
                        (reference_sub, self._on_reference_realtime)]
 
-    def _on_state_realtime(self, msg):
+    def _on_state_realtime(self, data):
         self._watchdog.feed(time.monotonic())
-        self._feedback = (stamp_to_ns(msg.header.stamp),
-                          joint_value(msg.name, msg.position, FEEDBACK_JOINT))
+        self._feedback = self._state_reader.read(data)
 
-    def _on_reference_realtime(self, msg):
-        self._reference = joint_value(msg.name, msg.position, FEEDBACK_JOINT)
+    def _on_reference_realtime(self, data):
+        self._reference = self._reference_reader.read(data)[1]
 
     def control_tick(self):
         """One realtime control period: newest feedback and reference -> one command."""
@@ -275,42 +259,24 @@ class FuzzyControllerNode(Node):
         monitor.reset()
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _spin(node, executor):
+    if node.time_mode == 'sim':
+        spin_lockstep(executor, node.polled, node.is_hot)
+    else:
+        spin_periodic(executor, node.settings.control_period, node.polled, node.control_tick)
+
+
+def _shutdown(node):
+    node.publish_safe_command()
+    node.get_logger().info('shutdown: 0 V published')
+    if node.time_mode == 'realtime':
+        node.report_timing()
 
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; publish 0 V before exiting."""
-    # rclpy's own handlers would shut the context down before 0 V could be published.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    node = None
-    status = 0
-    try:
-        node = FuzzyControllerNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.time_mode == 'sim':
-            spin_lockstep(executor, node.polled, node.is_hot)
-        else:
-            spin_periodic(executor, node.settings.control_period, node.polled, node.control_tick)
-    except KeyboardInterrupt:
-        pass
-    except (FuzzyControllerError, ParameterException) as exc:
-        print(f'fuzzy_controller: {exc}', file=sys.stderr)
-        status = 1
-    finally:
-        if node is not None:
-            try:
-                node.publish_safe_command()
-                node.get_logger().info('shutdown: 0 V published')
-                if node.time_mode == 'realtime':
-                    node.report_timing()
-            finally:
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node('fuzzy_controller', FuzzyControllerNode, _spin, (FuzzyControllerError,),
+                    _shutdown, args)
 
 
 if __name__ == '__main__':

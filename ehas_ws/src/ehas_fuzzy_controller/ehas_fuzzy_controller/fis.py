@@ -74,7 +74,9 @@ ODD_SYMMETRIC_RULES = _rule_table((
 ))
 ODD_SYMMETRIC_RULES.setflags(write=False)
 
-RULE_TABLES = {'literal': LITERAL_RULES, 'odd-symmetric': ODD_SYMMETRIC_RULES}
+#: Rule tables by name: the controller node's ``rule_table`` parameter, the tuner's settings and
+#: ``draw_surface --rules`` all select from this one mapping.
+RULE_TABLES = {'literal': LITERAL_RULES, 'odd_symmetric': ODD_SYMMETRIC_RULES}
 
 
 def validate_rules(rules):

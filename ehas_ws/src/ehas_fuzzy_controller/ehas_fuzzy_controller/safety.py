@@ -17,12 +17,9 @@ import dataclasses
 import math
 import numbers
 
-from ehas_fuzzy_controller import fis
-from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
+from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.errors import FuzzyControllerError
-
-#: Rule tables selectable by name (the node parameter ``rule_table``).
-RULE_TABLES = {'literal': fis.LITERAL_RULES, 'odd_symmetric': fis.ODD_SYMMETRIC_RULES}
+from ehas_fuzzy_controller.fis import RULE_TABLES
 
 
 def _real(name, value, unit):
@@ -64,12 +61,11 @@ class ControllerSettings:
         If a value is not finite, out of range or of the wrong type; the message names it.
     """
 
-    # Hand-picked defaults that track the default excavator scenario within 0.05 mm (ITAE
-    # 3.5e-3 m s^2 over 20 s at X0 = 8e-5 m); the PSO tuner finds better ones.
-    error_gain: float = 20.0
-    error_rate_gain: float = 0.5
-    output_gain: float = 2.0
-    output_limit: float = 10.0
+    # The project's default gains (chosen on the plant, docs/results.md), not a second copy.
+    error_gain: float = DEFAULT_GAINS.error_gain
+    error_rate_gain: float = DEFAULT_GAINS.error_rate_gain
+    output_gain: float = DEFAULT_GAINS.output_gain
+    output_limit: float = DEFAULT_GAINS.output_limit
     control_rate: float = 1000.0
     rule_table: str = 'literal'
     min_position: float = 0.0

@@ -19,7 +19,7 @@ def draw_surface(path, rule_table='literal', points_per_axis=101):
     path : str or os.PathLike
         Output PNG file.
     rule_table : str
-        ``'literal'`` (Table 1 as printed) or ``'odd-symmetric'``.
+        ``'literal'`` (Table 1 as printed) or ``'odd_symmetric'``.
     points_per_axis : int
         Grid points per input axis on [-1, 1].
     """
@@ -51,7 +51,7 @@ def draw_surface(path, rule_table='literal', points_per_axis=101):
 
 
 def main(argv=None):
-    """Command line: ``draw_surface --out surface.png --rules literal|odd-symmetric``."""
+    """Command line: ``draw_surface --out surface.png --rules literal|odd_symmetric``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--out', default='control_surface.png', help='PNG file to write')
     parser.add_argument('--rules', choices=sorted(RULE_TABLES), default='literal',

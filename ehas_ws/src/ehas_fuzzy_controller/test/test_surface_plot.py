@@ -5,7 +5,7 @@ from ehas_fuzzy_controller import surface_plot
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 
 
-@pytest.mark.parametrize('table_name', ['literal', 'odd-symmetric'])
+@pytest.mark.parametrize('table_name', ['literal', 'odd_symmetric'])
 def test_main_writes_a_png(tmp_path, table_name):
     out = tmp_path / f'{table_name}.png'
     assert surface_plot.main(['--out', str(out), '--rules', table_name, '--points', '21']) == 0

@@ -11,30 +11,25 @@ The protocol is in docs/interfaces.md. Run with::
 """
 import dataclasses
 import json
-import math
-import signal
 import sys
-import time
 
-import rclpy
 from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
-from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_load_profile.errors import ScenarioError
+from ehas_load_profile.graph_support import (JointStateLayout, WrenchStampedLayout,
+                                             declare_time_mode, parameter_descriptor, run_node,
+                                             spin_periodic)
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 
-TIME_MODES = ('sim', 'realtime')
 JOINT = 'piston'
 MAX_LOOKAHEAD_STEPS = 250
 #: History of the reference and load publishers (samples), >= 2 * MAX_LOOKAHEAD_STEPS.
@@ -59,10 +54,6 @@ _SCENARIO_FIELDS = {
     'peak_load_time': ('time of the peak load', 's', 0.0, 1e5),
     'load_fall_end_time': ('end of the load fall', 's', 0.0, 1e5),
 }
-
-
-def _stamp_ns(nanoseconds, stamp):
-    stamp.sec, stamp.nanosec = divmod(nanoseconds, 1_000_000_000)
 
 
 def build_scenario(scenario, fields):
@@ -103,30 +94,22 @@ class LoadProfileNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('load_profile', **kwargs)
-        self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
-            description="'sim': samples ahead on the plant's episode grid; 'realtime': wall timer",
-            read_only=True, additional_constraints=str(TIME_MODES)))
-        self.declare_parameter('scenario', 'excavator', ParameterDescriptor(
-            description="'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle "
+        self.time_mode = declare_time_mode(
+            self, "'sim': samples ahead on the plant's episode grid; 'realtime': wall timer",
+            ScenarioError)
+        self.declare_parameter('scenario', 'excavator', parameter_descriptor(
+            'scenario', "'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle "
                         "(columns time s, load N, optional reference m)"))
         defaults = ExcavatorScenario()
         for name, (text, unit, low, high) in _SCENARIO_FIELDS.items():
-            self.declare_parameter(name, getattr(defaults, name), ParameterDescriptor(
-                description=f'excavator scenario: {text} ({unit})',
-                floating_point_range=[FloatingPointRange(from_value=low, to_value=high,
-                                                         step=0.0)]))
-        self.declare_parameter('control_rate', 1000.0, ParameterDescriptor(
-            description='realtime mode: publishing rate of reference and load (Hz)',
-            read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1e5, step=0.0)]))
-        self.declare_parameter('lookahead_steps', 100, ParameterDescriptor(
-            description='sim mode: samples published ahead of the latest /clock (control periods)',
-            read_only=True,
-            integer_range=[IntegerRange(from_value=2, to_value=MAX_LOOKAHEAD_STEPS, step=1)]))
-        self.time_mode = self.get_parameter('time_mode').value
-        if self.time_mode not in TIME_MODES:
-            raise ScenarioError(f'time_mode = {self.time_mode!r} is not allowed; use one of '
-                                f'{list(TIME_MODES)}')
+            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
+                name, f'excavator scenario: {text}', unit, (low, high)))
+        self.declare_parameter('control_rate', 1000.0, parameter_descriptor(
+            'control_rate', 'realtime mode: publishing rate of reference and load', 'Hz',
+            (1.0, 1e5), read_only=True))
+        self.declare_parameter('lookahead_steps', 100, parameter_descriptor(
+            'lookahead_steps', 'sim mode: samples published ahead of the latest /clock',
+            'control periods', (2, MAX_LOOKAHEAD_STEPS), read_only=True))
         self._scenario_name = self.get_parameter('scenario').value
         self._fields = {name: self.get_parameter(name).value for name in _SCENARIO_FIELDS}
         self.scenario = build_scenario(self._scenario_name, self._fields)
@@ -141,9 +124,10 @@ class LoadProfileNode(Node):
         self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
                                                           reliable)
         self._load_publisher = self.create_publisher(WrenchStamped, 'scenario/load', reliable)
-        self._reference_msg = JointState(name=[JOINT], position=[0.0], velocity=[0.0])
-        self._load_msg = WrenchStamped()
-        self._load_msg.header.frame_id = JOINT
+        # Published as CDR bytes: a sim-mode window is 2 x lookahead_steps / 2 messages in one
+        # burst, and rclpy's message conversion would be most of its cost.
+        self._reference_layout = JointStateLayout([JOINT], (1, 1, 0))
+        self._load_layout = WrenchStampedLayout(JOINT)
         self.episode = None
         self.create_subscription(String, 'episode/status', self._on_status, QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -252,13 +236,9 @@ class LoadProfileNode(Node):
     # --- publishing -------------------------------------------------------------------------
 
     def _publish(self, stamp_ns, reference, reference_rate, load):
-        _stamp_ns(stamp_ns, self._reference_msg.header.stamp)
-        self._reference_msg.position[0] = reference
-        self._reference_msg.velocity[0] = reference_rate
-        self._reference_publisher.publish(self._reference_msg)
-        self._load_msg.header.stamp = self._reference_msg.header.stamp
-        self._load_msg.wrench.force.x = load
-        self._load_publisher.publish(self._load_msg)
+        self._reference_publisher.publish(self._reference_layout.encode(stamp_ns, reference,
+                                                                        reference_rate))
+        self._load_publisher.publish(self._load_layout.encode(stamp_ns, (load, 0.0, 0.0)))
 
     def _publish_ahead(self, current_step):
         episode = self.episode
@@ -291,57 +271,19 @@ class LoadProfileNode(Node):
                       scenario.reference_rate(scenario_time), scenario.load(scenario_time))
 
 
-def _spin_periodic(executor, period, on_tick, service_interval=0.005):
-    # A deadline loop instead of an executor timer: rclpy's executor costs a few hundred
-    # microseconds per timer callback, most of a core at 1 kHz. Ticks at t_0 + n period; missed
-    # ticks after an overrun are skipped, not made up in a burst.
-    next_tick = next_service = time.monotonic()
-    while executor.context.ok():
-        now = time.monotonic()
-        if now >= next_service:
-            executor.spin_once(timeout_sec=0.0)
-            next_service = now + service_interval
-            now = time.monotonic()
-        if now < next_tick:
-            time.sleep(min(next_tick, next_service) - now)
-            continue
-        on_tick()
-        next_tick += period
-        if next_tick < now:
-            next_tick += period * math.ceil((now - next_tick) / period)
-
-
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _spin(node, executor):
+    if node.time_mode == 'sim':
+        # Sim mode publishes from the /clock callback; nothing here runs at the control rate.
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    else:
+        spin_periodic(executor, 1.0 / node.get_parameter('control_rate').value, [],
+                      node.realtime_tick)
 
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    node = None
-    status = 0
-    try:
-        node = LoadProfileNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.time_mode == 'sim':
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            _spin_periodic(executor, 1.0 / node.get_parameter('control_rate').value,
-                           node.realtime_tick)
-    except KeyboardInterrupt:
-        pass
-    except (ScenarioError, ParameterException) as exc:
-        print(f'load_profile: {exc}', file=sys.stderr)
-        status = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node('load_profile', LoadProfileNode, _spin, (ScenarioError,), args=args)
 
 
 if __name__ == '__main__':

@@ -32,13 +32,13 @@
     # orifice flow gain K of eqs 21-27; 0 uses C_d*W*sqrt(2/rho) (Table 2 K_f = 1.42e-5 taken literally caps the piston at about 1.4 mm/s) [m^2/(s*sqrt(Pa))]
     flow_gain: 0.0
     # cross-piston leakage coefficient C_t [m^3/(s*Pa)]
-    total_leakage_coefficient: 2e-14
+    total_leakage_coefficient: 2.0e-14
     # servo valve spool position gain k_v [m/V]
     valve_gain: 1.27e-05
     # valve command saturation |u| <= u_max [V]
     max_command_voltage: 10.0
     # equivalent null leakage opening X_0 [m]
-    leakage_opening: 8e-05
+    leakage_opening: 8.0e-05
     # leakage coefficient k_f (all four k of eqs 22-26)
     leakage_coefficient: 0.3
     # static (breakaway) friction F_s [N]

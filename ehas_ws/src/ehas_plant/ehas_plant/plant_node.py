@@ -10,36 +10,32 @@ QoS, services, episodes and the lockstep protocol are in docs/interfaces.md. Run
 """
 import json
 import math
-import signal
 import sys
 import time
 
 import numpy as np
-import rclpy
 from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, JointReader,
+                                             JointStateLayout, WrenchStampedLayout,
+                                             declare_time_mode, encode_clock,
+                                             parameter_descriptor, read_force_x, run_node,
+                                             spin_lockstep, spin_periodic)
 from ehas_plant import model
 from ehas_plant.errors import PlantError
-from ehas_plant.node_support import (DEFAULT_BUFFER_CAPACITY, LockstepEpisode,
-                                     SimulationSettings, check_initial_position, joint_value,
-                                     set_stamp, spin_lockstep, spin_periodic,
-                                     stamp_to_ns)
+from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
 from ehas_plant.parameters import PlantParameters
 
-TIME_MODES = ('sim', 'realtime')
 STATE_JOINT = 'piston'
 COMMAND_JOINT = 'servo_valve'
 #: Diagnostics names (docs/architecture.md topic contract) and where each value comes from.
@@ -74,28 +70,13 @@ _SIMULATION_PARAMETERS = {
 
 
 def _spec_descriptor(spec):
-    text = f'{spec.description} ({spec.unit})' if spec.unit else spec.description
-    descriptor = ParameterDescriptor(name=spec.name, description=text, read_only=spec.read_only)
     if spec.choices:
-        descriptor.additional_constraints = f'one of {list(spec.choices)}'
-    else:
-        if spec.exclusive_minimum:
-            descriptor.additional_constraints = f'> {spec.minimum:g}'
-        descriptor.floating_point_range = [FloatingPointRange(
-            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
-    return descriptor
-
-
-def _simulation_descriptor(name, description, unit, bounds, read_only):
-    text = f'{description} ({unit})' if unit else description
-    descriptor = ParameterDescriptor(name=name, description=text, read_only=read_only)
-    low, high = bounds
-    if isinstance(low, int):
-        descriptor.integer_range = [IntegerRange(from_value=low, to_value=high, step=1)]
-    else:
-        descriptor.floating_point_range = [FloatingPointRange(from_value=low, to_value=high,
-                                                              step=0.0)]
-    return descriptor
+        return parameter_descriptor(spec.name, spec.description, spec.unit,
+                                    read_only=spec.read_only,
+                                    additional_constraints=f'one of {list(spec.choices)}')
+    return parameter_descriptor(
+        spec.name, spec.description, spec.unit, (float(spec.minimum), float(spec.maximum)),
+        spec.read_only, f'> {spec.minimum:g}' if spec.exclusive_minimum else '')
 
 
 class PlantNode(Node):
@@ -103,22 +84,17 @@ class PlantNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
-        self.declare_parameter('time_mode', 'sim', ParameterDescriptor(
-            description="'sim': owns time, lockstep with the controller; 'realtime': integrates "
-                        "on the wall clock", read_only=True,
-            additional_constraints=str(TIME_MODES)))
+        self.time_mode = declare_time_mode(
+            self, "'sim': owns time, lockstep with the controller; 'realtime': integrates on the "
+                  "wall clock", PlantError)
         self._specs = PlantParameters.specs()
         for spec in self._specs.values():
             default = spec.default if spec.choices else float(spec.default)
             self.declare_parameter(spec.name, default, _spec_descriptor(spec))
         defaults = SimulationSettings()
         for name, (description, unit, bounds, read_only) in _SIMULATION_PARAMETERS.items():
-            self.declare_parameter(name, getattr(defaults, name), _simulation_descriptor(
+            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
                 name, description, unit, bounds, read_only))
-        self.time_mode = self.get_parameter('time_mode').value
-        if self.time_mode not in TIME_MODES:
-            raise PlantError(f'time_mode = {self.time_mode!r} is not allowed; use one of '
-                             f'{list(TIME_MODES)}')
         self.parameters = PlantParameters(
             **{name: self.get_parameter(name).value for name in self._specs})
         self.settings = SimulationSettings(
@@ -139,10 +115,12 @@ class PlantNode(Node):
         self._status_publisher = self.create_publisher(String, 'episode/status', QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self._state_msg = JointState(name=[STATE_JOINT], position=[0.0], velocity=[0.0],
-                                     effort=[0.0])
-        self._diagnostics_msg = JointState(name=[name for name, _, _ in DIAGNOSTICS],
-                                           position=[0.0] * len(DIAGNOSTICS))
+        # Published as CDR bytes: rclpy's message conversion is the largest cost of a step.
+        self._state_layout = JointStateLayout([STATE_JOINT], (1, 1, 1))
+        self._diagnostics_layout = JointStateLayout([name for name, _, _ in DIAGNOSTICS],
+                                                    (len(DIAGNOSTICS), 0, 0))
+        self._command_reader = JointReader(COMMAND_JOINT, 'effort', (0, 0, 1))
+        self._load_layout = WrenchStampedLayout(STATE_JOINT)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(Trigger, '~/start_episode', self._on_start_episode)
         self.episode_number = 0
@@ -215,20 +193,16 @@ class PlantNode(Node):
 
     def _publish_state(self, stamp_ns, step, command, load):
         state = self.state
-        model.outputs(state, self.pvec, command, load, self._outputs)
-        msg = self._state_msg
-        set_stamp(msg.header.stamp, stamp_ns)
-        msg.position[0] = state[model.POSITION]
-        msg.velocity[0] = state[model.VELOCITY]
-        msg.effort[0] = self._outputs[model.HYDRAULIC_FORCE]
-        self._state_publisher.publish(msg)
+        outputs = self._outputs
+        model.outputs(state, self.pvec, command, load, outputs)
+        self._state_publisher.publish(self._state_layout.encode(
+            stamp_ns, state[model.POSITION], state[model.VELOCITY],
+            outputs[model.HYDRAULIC_FORCE]))
         decimation = self.settings.diagnostics_decimation
         if decimation and step % decimation == 0:
-            diagnostics = self._diagnostics_msg
-            diagnostics.header.stamp = msg.header.stamp
-            for i, (_, source, index) in enumerate(DIAGNOSTICS):
-                diagnostics.position[i] = (state if source == 'state' else self._outputs)[index]
-            self._diagnostics_publisher.publish(diagnostics)
+            self._diagnostics_publisher.publish(self._diagnostics_layout.encode(
+                stamp_ns, *[(state if source == 'state' else outputs)[index]
+                            for _, source, index in DIAGNOSTICS]))
 
     # --- sim mode ---------------------------------------------------------------------------
 
@@ -240,16 +214,15 @@ class PlantNode(Node):
         self._progress_wall = 0.0
         self._clock_publisher = self.create_publisher(ClockMsg, '/clock', QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        self._clock_msg = ClockMsg()
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         # Transient local: samples the load profile sent before this reader matched still arrive.
         lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         command_sub = self.create_subscription(JointState, 'actuator/valve_command',
-                                               self._on_command_sim, reliable)
+                                               self._on_command_sim, reliable, raw=True)
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
-                                            lookahead)
+                                            lookahead, raw=True)
         self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
         self._peers = (
             (self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
@@ -264,8 +237,7 @@ class PlantNode(Node):
         return self.running
 
     def _publish_clock(self, stamp_ns):
-        set_stamp(self._clock_msg.clock, stamp_ns)
-        self._clock_publisher.publish(self._clock_msg)
+        self._clock_publisher.publish(encode_clock(stamp_ns))
 
     def _on_reset(self, request, response):
         if self.running:
@@ -314,32 +286,32 @@ class PlantNode(Node):
         response.message = f'episode {self.episode_number} started'
         return response
 
-    def _on_command_sim(self, msg):
+    def _on_command_sim(self, data):
         if self.episode is None or not self.running:
             # E.g. the controller's 0 V on shutdown: nothing to integrate between episodes.
             self.get_logger().info('actuator/valve_command outside an episode; ignored',
                                    throttle_duration_sec=THROTTLE)
             return
-        command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
+        stamp_ns, command = self._command_reader.read(data)
         if not math.isfinite(command):
             self.abort(f'valve command {command!r} V (joint {COMMAND_JOINT!r} effort) is not '
                         f'finite')
             return
-        problem = self.episode.commands.put(stamp_to_ns(msg.header.stamp), command)
+        problem = self.episode.commands.put(stamp_ns, command)
         if problem:
             self.get_logger().warning(f'actuator/valve_command: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
         self._advance()
 
-    def _on_load_sim(self, msg):
+    def _on_load_sim(self, data):
         if self.episode is None or self.episode.done:
             return
-        load = msg.wrench.force.x
+        stamp_ns, load = read_force_x(data, self._load_layout)
         if not math.isfinite(load):
             self.get_logger().error(f'scenario/load: force.x = {load!r} N is not finite; dropped',
                                     throttle_duration_sec=THROTTLE)
             return
-        problem = self.episode.loads.put(stamp_to_ns(msg.header.stamp), load)
+        problem = self.episode.loads.put(stamp_ns, load)
         if problem:
             self.get_logger().warning(f'scenario/load: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
@@ -412,24 +384,25 @@ class PlantNode(Node):
         self._realtime_steps = 0
         self._last_tick = None
         command_sub = self.create_subscription(JointState, 'actuator/valve_command',
-                                               self._on_command_realtime, best_effort)
+                                               self._on_command_realtime, best_effort, raw=True)
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load',
-                                            self._on_load_realtime, best_effort)
+                                            self._on_load_realtime, best_effort, raw=True)
         # Drained right before each integration tick by spin_periodic.
         self.polled = [(command_sub, self._on_command_realtime),
                        (load_sub, self._on_load_realtime)]
 
-    def _on_command_realtime(self, msg):
-        command = joint_value(msg.name, msg.effort, COMMAND_JOINT)
+    def _on_command_realtime(self, data):
+        _, command = self._command_reader.read(data)
         if math.isfinite(command):
             self._command = command
         else:
             self.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
                                     f'holding {self._command} V', throttle_duration_sec=THROTTLE)
 
-    def _on_load_realtime(self, msg):
-        if math.isfinite(msg.wrench.force.x):
-            self._load = msg.wrench.force.x
+    def _on_load_realtime(self, data):
+        _, load = read_force_x(data, self._load_layout)
+        if math.isfinite(load):
+            self._load = load
 
     def realtime_tick(self):
         """Integrate the elapsed wall time with the newest command and load; publish the state."""
@@ -457,39 +430,21 @@ class PlantNode(Node):
                 self._publish_status('completed')
 
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
+def _spin(node, executor):
+    if node.time_mode == 'sim':
+        spin_lockstep(executor, node.polled, node.is_hot)
+    else:
+        spin_periodic(executor, node.settings.control_period, node.polled, node.realtime_tick)
+
+
+def _shutdown(node):
+    if node.running:
+        node.abort('shutdown')
 
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; a running episode is reported aborted."""
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    node = None
-    status = 0
-    try:
-        node = PlantNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.time_mode == 'sim':
-            spin_lockstep(executor, node.polled, node.is_hot)
-        else:
-            spin_periodic(executor, node.settings.control_period, node.polled, node.realtime_tick)
-    except KeyboardInterrupt:
-        pass
-    except (PlantError, ParameterException) as exc:
-        print(f'plant: {exc}', file=sys.stderr)
-        status = 1
-    finally:
-        if node is not None:
-            try:
-                if node.running:
-                    node.abort('shutdown')
-            finally:
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    return run_node('plant', PlantNode, _spin, (PlantError,), _shutdown, args)
 
 
 if __name__ == '__main__':

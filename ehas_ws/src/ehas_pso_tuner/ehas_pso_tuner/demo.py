@@ -47,46 +47,10 @@ PAPER_PARTICLES = 25
 PAPER_ITERATIONS = 500
 #: Repository root (this file is ehas_ws/src/ehas_pso_tuner/ehas_pso_tuner/demo.py).
 REPO = Path(__file__).resolve().parents[4]
-GRAPH_MODULES = (('plant', 'ehas_plant.plant_node'),
-                 ('fuzzy_controller', 'ehas_fuzzy_controller.controller_node'),
-                 ('load_profile', 'ehas_load_profile.load_profile_node'))
 DEFAULT_LOG = 'flc_default.mcap'
 BEST_LOG = 'pso_flc_best.mcap'
 SUMMARY = 'summary.yaml'
 CHECKPOINT = 'checkpoint.json'
-
-
-def start_graph(env, log_dir, namespace='', plant=None, controller=None, load_profile=None):
-    """Start the three graph nodes as child processes (sim mode), stopped later by PID.
-
-    Parameters
-    ----------
-    env : mapping
-        Environment of the graph (:func:`ehas_pso_tuner.testing.isolated_ros_env`).
-    log_dir : str or pathlib.Path
-        Directory for each node's log file ``<namespace>_<node>.log``.
-    namespace : str
-        Namespace of this graph copy (``''`` for the root).
-    plant, controller, load_profile : mapping, optional
-        Parameter overrides per node.
-
-    Returns
-    -------
-    list of ehas_pso_tuner.testing.NodeProcess
-        Plant, controller, load profile.
-    """
-    overrides = {'plant': plant, 'fuzzy_controller': controller, 'load_profile': load_profile}
-    prefix = f'{namespace.strip("/")}_' if namespace.strip('/') else ''
-    processes = []
-    try:
-        for name, module in GRAPH_MODULES:
-            processes.append(testing.start_node(
-                module, overrides[name] or None, namespace=namespace, env=env,
-                log_path=Path(log_dir) / f'{prefix}{name}.log'))
-    except BaseException:
-        testing.stop_all(reversed(processes))
-        raise
-    return processes
 
 
 #: Signals received; see main() for why a signal can surface as another exception.
@@ -249,9 +213,10 @@ def run(args):
     started = time.perf_counter()
     try:
         for namespace in namespaces:
-            processes += start_graph(env, out / 'logs', namespace,
-                                     plant={'leakage_opening': args.leakage_opening,
-                                            'episode_duration': settings.duration})
+            processes += testing.start_graph(
+                out / 'logs' / (namespace or 'graph'), namespace, env,
+                plant={'leakage_opening': args.leakage_opening,
+                       'episode_duration': settings.duration})
         for proc in processes:
             print(f'demo: started {proc.description} pid {proc.pid} (log {proc.log_path})',
                   flush=True)

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import yaml
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from ehas_pso_tuner.errors import GraphError
 
@@ -275,19 +276,30 @@ GRAPH_NODES = (
 
 
 def config_file(package, stem):
-    """Return the path of ``<package>/config/<stem>.yaml`` in the source tree.
+    """Return the path of ``<package>/config/<stem>.yaml``.
+
+    The source tree's copy is preferred (an editable install, scripts/setup.sh, so an edited
+    config applies without reinstalling); otherwise the installed ``share/<package>/config``
+    (a colcon or pip install).
 
     Raises
     ------
     GraphError
-        If the file does not exist (the packages must be installed editable, scripts/setup.sh).
+        If neither exists.
     """
     module = importlib.import_module(package)
-    path = Path(module.__file__).resolve().parent.parent / 'config' / f'{stem}.yaml'
-    if not path.is_file():
-        raise GraphError(f'config file {path} of {package} not found: install the packages '
-                         f'editable from the repository (scripts/setup.sh)')
-    return path
+    source = Path(module.__file__).resolve().parent.parent / 'config' / f'{stem}.yaml'
+    if source.is_file():
+        return source
+    try:
+        installed = Path(get_package_share_directory(package)) / 'config' / f'{stem}.yaml'
+    except PackageNotFoundError:
+        installed = None
+    if installed is not None and installed.is_file():
+        return installed
+    raise GraphError(f'config file {stem}.yaml of {package} not found in the source tree '
+                     f'({source.parent}) nor in its installed share directory: install the '
+                     f'packages (scripts/setup.sh or colcon build)')
 
 
 def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,

@@ -13,12 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from ehas_fuzzy_controller.safety import ControllerSettings
-from ehas_load_profile.scenario import ExcavatorScenario, sample
-from ehas_plant.parameters import PlantParameters
+from ehas_load_profile.scenario import sample
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.errors import GraphError, TunerError
-from ehas_pso_tuner.episode import run_episode, run_episode_batch
+from ehas_pso_tuner.episode import run_episode_batch
 from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, run_episodes
 from ehas_pso_tuner.tools import param
 

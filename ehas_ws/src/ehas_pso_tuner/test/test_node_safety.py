@@ -1,19 +1,25 @@
-"""ROS-free logic of the node graph: controller safety, lockstep buffers, plant node settings."""
+"""ROS-free logic of the node graph: controller safety, lockstep buffers, plant node settings,
+node configurations."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from ehas_fuzzy_controller import fis
-from ehas_fuzzy_controller.control_law import fuzzy_pi_step
+from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
 from ehas_fuzzy_controller.errors import FuzzyControllerError
-from ehas_fuzzy_controller.node_support import PeriodMonitor, StampBuffer, joint_value
+from ehas_fuzzy_controller.node_support import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
+from ehas_load_profile.graph_support import StampBuffer, joint_value
 from ehas_plant import model
 from ehas_plant.errors import PlantError
 from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
 from ehas_plant.parameters import PlantParameters
 
+SOURCE = Path(__file__).resolve().parents[2]
+CONFIGS = sorted(SOURCE.glob('*/config/*.yaml'))
 SETTINGS = ControllerSettings(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 
 
@@ -115,6 +121,29 @@ def test_invalid_controller_settings_are_refused_with_their_name(change, words):
 def test_rule_tables_by_name():
     assert ControllerSettings(rule_table='odd_symmetric').rules is fis.ODD_SYMMETRIC_RULES
     assert ControllerSettings().rules is fis.LITERAL_RULES
+    assert sorted(fis.RULE_TABLES) == ['literal', 'odd_symmetric']
+
+
+def _config(path):
+    return yaml.safe_load(path.read_text())['/**']['ros__parameters']
+
+
+def test_controller_defaults_and_config_are_the_project_default_gains():
+    config = _config(SOURCE / 'ehas_fuzzy_controller' / 'config' / 'fuzzy_controller_node.yaml')
+    defaults = ControllerSettings()
+    for name in ('error_gain', 'error_rate_gain', 'output_gain', 'output_limit'):
+        assert config[name] == getattr(DEFAULT_GAINS, name) == getattr(defaults, name), name
+    assert config['control_rate'] == defaults.control_rate == 1.0 / DEFAULT_GAINS.control_period
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=lambda path: path.name)
+def test_config_numbers_are_numbers_for_yaml_1_1(path):
+    # PyYAML (YAML 1.1) reads 2e-14 as a string; rcl's parser reads it as a double.
+    for name, value in _config(path).items():
+        for item in value if isinstance(value, list) else [value]:
+            if isinstance(item, str):
+                with pytest.raises(ValueError):
+                    float(item)
 
 
 def test_watchdog():

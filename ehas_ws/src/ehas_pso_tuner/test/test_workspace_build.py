@@ -50,10 +50,12 @@ THIRD_PARTY_KEYS = {
 BUILD_TYPE_MODULES = {'ament_python': frozenset(('setuptools',))}
 RUNTIME_TAGS = ('exec_depend', 'depend')
 TEST_TAGS = ('test_depend', 'exec_depend', 'depend')
-# docs/architecture.md: ehas_pso_tuner -> the other three, and nothing else between them.
+# docs/architecture.md: ehas_pso_tuner -> the other three; the plant and the controller -> the
+# load profile (its graph_support); nothing else between them.
 ALLOWED_WORKSPACE_IMPORTS = {
-    'ehas_plant': frozenset(),
-    'ehas_fuzzy_controller': frozenset(),
+    # The load profile owns the episode time base and the shared node helpers (graph_support).
+    'ehas_plant': frozenset(('ehas_load_profile',)),
+    'ehas_fuzzy_controller': frozenset(('ehas_load_profile',)),
     'ehas_load_profile': frozenset(),
     'ehas_pso_tuner': frozenset(('ehas_plant', 'ehas_fuzzy_controller', 'ehas_load_profile')),
 }
