@@ -12,6 +12,7 @@ FIGURES = {
     'graph_lockstep': 'ehas_pso_tuner.graph_bench:lockstep_figures',
     'graph_realtime': 'ehas_pso_tuner.graph_bench:realtime_figures',
     'graph_startup': 'ehas_pso_tuner.graph_bench:startup_figures',
+    'graph_codec': 'ehas_pso_tuner.graph_bench:codec_figures',
     'plant_batch_speedup_vs_lsoda': 'ehas_plant.bench:plant_batch_speedup_vs_lsoda',
     'plant_advance_ns_per_period': 'ehas_plant.bench:plant_advance_ns_per_period',
     'bag': 'ehas_pso_tuner.bag.bench:bag_figures',

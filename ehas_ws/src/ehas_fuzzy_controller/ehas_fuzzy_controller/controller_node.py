@@ -81,8 +81,8 @@ class FuzzyControllerNode(Node):
             SafeFuzzyPI(self.settings.replace(rule_table=rule_table)).step(position, position)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        # Taken raw and published as CDR bytes: rclpy's message conversion is the largest cost
-        # of a step.
+        # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
+        # the fuzzy law (graph_support, docs/interfaces.md).
         self._command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
         self._state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
         self._reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))

@@ -172,8 +172,8 @@ class JointStateLayout(_FixedLayout):
     """sensor_msgs/JointState of one layout (frame_id, names, field lengths) as CDR bytes.
 
     Everything but the stamp and the values is laid out once, so :meth:`encode` and
-    :meth:`decode` are one ``struct`` call each (a few us, against 20-40 us for rclpy's message
-    conversion). :meth:`encode` gives bytes that ``rclpy.serialization`` deserializes to the
+    :meth:`decode` are one ``struct`` call each (under 1 us, against 4-11 us for rclpy's
+    message conversion; benchmark ``graph_codec``). :meth:`encode` gives bytes that ``rclpy.serialization`` deserializes to the
     same message (tested) and that ``Publisher.publish`` sends as they are.
 
     Parameters
@@ -312,13 +312,23 @@ def encode_clock(stamp_ns):
     return _CLOCK.pack(_CDR_LITTLE_ENDIAN, sec, nanosec)
 
 
+def decode_clock(data):
+    """Time (ns) of a serialized rosgraph_msgs/Clock."""
+    if len(data) >= _CLOCK.size and data[:_HEADER] == _CDR_LITTLE_ENDIAN:
+        _, sec, nanosec = _CLOCK.unpack_from(data)
+        return sec * NANOSECONDS + nanosec
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+    return stamp_to_ns(deserialize_message(data, Clock).clock)
+
+
 # --- loops --------------------------------------------------------------------------------------
 
 def _subscription_handles(polled):
     return [(sub.handle, sub.msg_type, sub.raw, callback) for sub, callback in polled]
 
 
-def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=1e-3,
+def spin_lockstep(executor, polled, is_hot, service_interval=0.02, spin_budget=3e-3,
                   idle_timeout=0.1):
     """Spin until interrupted; while lockstep traffic flows, take its messages directly.
 
@@ -341,9 +351,12 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.005, spin_budget=
         Returns True while the node expects lockstep messages.
     service_interval : float
         Wall seconds between executor passes while hot (bounds the delay of a parameter change
-        or a service call during an episode).
+        or a service call during an episode). One pass costs up to about 1 ms on a loaded
+        2-core machine, during which no lockstep message is taken; 20 ms keeps that near 5 %.
     spin_budget : float
-        Seconds of busy polling before blocking.
+        Seconds of polling before blocking. The wait set wakes about 100 us later than a poll,
+        so 3 ms covers nearly every step of a loaded machine; 0 blocks at once (a node off the
+        critical path).
     idle_timeout : float
         Executor wait (s) while not hot; bounds the reaction to a signal.
     """

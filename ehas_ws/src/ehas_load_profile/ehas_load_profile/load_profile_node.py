@@ -26,7 +26,8 @@ from std_srvs.srv import Trigger
 
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.graph_support import (JointStateLayout, WrenchStampedLayout,
-                                             declare_time_mode, parameter_descriptor, run_node,
+                                             decode_clock, declare_time_mode,
+                                             parameter_descriptor, run_node, spin_lockstep,
                                              spin_periodic)
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 
@@ -124,8 +125,8 @@ class LoadProfileNode(Node):
         self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
                                                           reliable)
         self._load_publisher = self.create_publisher(WrenchStamped, 'scenario/load', reliable)
-        # Published as CDR bytes: a sim-mode window is 2 x lookahead_steps / 2 messages in one
-        # burst, and rclpy's message conversion would be most of its cost.
+        # Published as CDR bytes: a sim-mode refill is lookahead_steps messages in one burst,
+        # and rclpy's message conversion would be a large part of it.
         self._reference_layout = JointStateLayout([JOINT], (1, 1, 0))
         self._load_layout = WrenchStampedLayout(JOINT)
         self.episode = None
@@ -138,8 +139,11 @@ class LoadProfileNode(Node):
             if not self.get_parameter('use_sim_time').value:
                 self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
                 self.set_parameters([Parameter('use_sim_time', value=True)])
-            self.create_subscription(ClockMsg, '/clock', self._on_clock, QoSProfile(
-                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+            clock_sub = self.create_subscription(ClockMsg, '/clock', self._on_clock, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+            # Taken directly while an episode still has samples to publish (spin_lockstep):
+            # an executor callback per /clock would cost more than the refill it triggers.
+            self.polled = [(clock_sub, self._on_clock)]
         self.get_logger().info(f'load profile ready ({self.time_mode} mode, scenario '
                                f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
 
@@ -252,11 +256,16 @@ class LoadProfileNode(Node):
                           float(episode.load[k]))
         episode.published = max(episode.published, end)
 
-    def _on_clock(self, msg):
+    def is_hot(self):
+        """True while a sim episode has samples left to publish (``/clock`` is polled)."""
         episode = self.episode
-        if episode is None or episode.published >= episode.reference.size:
+        return episode is not None and episode.published < episode.reference.size
+
+    def _on_clock(self, data):
+        if not self.is_hot():
             return
-        now = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        episode = self.episode
+        now = decode_clock(data)
         self._publish_ahead(max(0, (now - episode.start_time_ns) // episode.control_period_ns))
 
     def realtime_tick(self):
@@ -273,9 +282,9 @@ class LoadProfileNode(Node):
 
 def _spin(node, executor):
     if node.time_mode == 'sim':
-        # Sim mode publishes from the /clock callback; nothing here runs at the control rate.
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=0.1)
+        # No busy polling: the load profile is off the critical path (it publishes ahead), so
+        # it blocks until the next /clock.
+        spin_lockstep(executor, node.polled, node.is_hot, spin_budget=0.0)
     else:
         spin_periodic(executor, 1.0 / node.get_parameter('control_rate').value, [],
                       node.realtime_tick)

@@ -13,7 +13,7 @@ import math
 import time
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy.integrate import solve_ivp
 
 from ehas_plant import model
@@ -214,11 +214,15 @@ def _episode_commands(n_plants, steps, seed=1):
     return np.clip(commands, -10.0, 10.0)
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', parallel=True)
 def _run_batch_episode(states, pvecs, commands, loads, control_period, n_substeps):
-    for k in range(commands.shape[1]):
-        model.advance_batch(states, pvecs, commands[:, k], loads[:, k], control_period,
-                            n_substeps)
+    # Rows are independent plants, so the batch is split across cores by plant (each thread runs
+    # whole episodes, as the tuner's batch evaluator does) rather than by control period, which
+    # would pay a thread-pool launch every 1 ms.
+    for i in prange(states.shape[0]):
+        for k in range(commands.shape[1]):
+            model.advance(states[i], pvecs[i], commands[i, k], loads[i, k], control_period,
+                          n_substeps)
 
 
 def plant_batch_speedup_vs_lsoda(window=0.2, sampled_plants=(0, 8, 16, 24),

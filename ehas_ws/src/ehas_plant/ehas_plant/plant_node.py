@@ -115,7 +115,8 @@ class PlantNode(Node):
         self._status_publisher = self.create_publisher(String, 'episode/status', QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        # Published as CDR bytes: rclpy's message conversion is the largest cost of a step.
+        # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
+        # the model's whole control period (graph_support, docs/interfaces.md).
         self._state_layout = JointStateLayout([STATE_JOINT], (1, 1, 1))
         self._diagnostics_layout = JointStateLayout([name for name, _, _ in DIAGNOSTICS],
                                                     (len(DIAGNOSTICS), 0, 0))

@@ -1,4 +1,4 @@
-"""Closed-loop episode without ROS: scenario -> fuzzy PI controller -> plant (issue 3 section 4).
+"""Closed-loop episode without ROS: scenario -> fuzzy PI controller -> plant.
 
 This module is the single definition of an episode; the tuner's batch evaluation, the tests, the
 results and the ROS node graph (which must reproduce it) all follow it. Per control period k,

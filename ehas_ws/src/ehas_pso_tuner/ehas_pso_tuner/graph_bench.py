@@ -13,6 +13,8 @@ process, and every process is stopped by its PID.
   ``realtime_missed_periods`` of the controller's 1 kHz timer over 10 s in realtime mode.
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
   to the first valve command (the first control step).
+* :func:`codec_figures`: per-sample cost of the lockstep CDR codecs of
+  :mod:`ehas_load_profile.graph_support` against rclpy's serializer (in-process, no graph).
 """
 import json
 import os
@@ -21,6 +23,7 @@ import signal
 import subprocess
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import rclpy
@@ -32,6 +35,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_load_profile.graph_support import JointReader, JointStateLayout
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import testing
@@ -257,3 +261,25 @@ def startup_figures():
             script.wait(timeout=30.0)
         client.close()
     return [('graph_startup_s', startup, 's')]
+
+
+def codec_figures(repeats=20000):
+    """Cost of one actuator/state sample through the CDR codecs and through rclpy.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``cdr_encode_us`` / ``rclpy_serialize_us`` (us per one-joint JointState) and
+        ``cdr_read_us`` / ``rclpy_deserialize_us`` (us per decoded sample); best of 5.
+    """
+    from rclpy.serialization import deserialize_message, serialize_message
+    layout = JointStateLayout(['piston'], (1, 1, 1))
+    reader = JointReader('piston', 'position', (1, 1, 1))
+    message = JointState(name=['piston'], position=[0.1], velocity=[0.2], effort=[300.0])
+    data = serialize_message(message)
+    cases = (('cdr_encode_us', lambda: layout.encode(123_456_789_012, 0.1, 0.2, 300.0)),
+             ('rclpy_serialize_us', lambda: serialize_message(message)),
+             ('cdr_read_us', lambda: reader.read(data)),
+             ('rclpy_deserialize_us', lambda: deserialize_message(data, JointState)))
+    return [(name, min(timeit.repeat(call, number=repeats, repeat=5)) / repeats * 1e6, 'us')
+            for name, call in cases]

@@ -1,4 +1,4 @@
-"""Evaluate gain sets on the live node graph: the tuner's graph evaluator (issue 5 section 2).
+"""Evaluate gain sets on the live node graph: the tuner's graph evaluator.
 
 :class:`GraphEvaluator` has the evaluator interface of :func:`ehas_pso_tuner.tuning.run_tuning`,
 ``evaluate(particles (n, 3)) -> fitness (n,)``. For each particle and each leakage opening X0 of

@@ -205,9 +205,11 @@ def test_missing_controller_aborts_with_a_reason_and_reset_rearms(context):
 
 
 def _state(position, stamp_ns=0):
+    # The controller's subscriptions are raw: its callbacks take CDR bytes.
+    from rclpy.serialization import serialize_message
     msg = JointState(name=['piston'], position=[position], velocity=[0.0], effort=[0.0])
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    return msg
+    return serialize_message(msg)
 
 
 def test_realtime_controller_watchdog_bad_feedback_and_resume(context):
