@@ -2,9 +2,10 @@
 
 The load profile package owns the episode time base and imports neither the plant nor the
 controller, so both depend on this module (docs/architecture.md) and the node layer has one
-implementation of each helper. Importing it needs no rclpy: the stamp, buffer and CDR parts are
-plain Python and unit-tested without ROS; the loops, descriptors and :func:`run_node` import rclpy
-when they are called.
+implementation of each helper. Importing it needs no rclpy: the stamps and the buffer are plain
+Python (tested without ROS), the CDR codecs plain ``struct`` (tested against rclpy's serializer,
+which they fall back to for messages of another layout); the loops, descriptors and
+:func:`run_node` import rclpy when they are called.
 """
 import math
 import os
@@ -173,8 +174,9 @@ class JointStateLayout(_FixedLayout):
 
     Everything but the stamp and the values is laid out once, so :meth:`encode` and
     :meth:`decode` are one ``struct`` call each (under 1 us, against 4-11 us for rclpy's
-    message conversion; benchmark ``graph_codec``). :meth:`encode` gives bytes that ``rclpy.serialization`` deserializes to the
-    same message (tested) and that ``Publisher.publish`` sends as they are.
+    message conversion; benchmark ``graph_codec``). :meth:`encode` gives bytes that
+    ``rclpy.serialization`` deserializes to the same message (tested) and that
+    ``Publisher.publish`` sends as they are.
 
     Parameters
     ----------
