@@ -22,13 +22,14 @@ from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_fuzzy_controller.node_support import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
-from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, JointReader,
+from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, PISTON_JOINT, VALVE_JOINT,
+                                             JointReader,
                                              JointStateLayout, StampBuffer, declare_time_mode,
                                              parameter_descriptor, run_node, spin_lockstep,
                                              spin_periodic)
 
-FEEDBACK_JOINT = 'piston'
-COMMAND_JOINT = 'servo_valve'
+FEEDBACK_JOINT = PISTON_JOINT
+COMMAND_JOINT = VALVE_JOINT
 #: Wall seconds after the last lockstep state during which the node polls instead of waiting.
 HOT_WINDOW = 0.05
 #: Seconds between repeated (throttled) error messages of the same kind.

@@ -13,9 +13,9 @@
     stroke_length: 0.3
     end_stop_margin: 0.02
     retracted_position: 0.05
-    extended_position: 0.2
+    extended_position: 0.15
     extend_start_time: 1.0
-    extend_end_time: 6.0
+    extend_end_time: 8.0
     retract_start_time: 12.0
     retract_end_time: 18.0
     base_load: 0.0

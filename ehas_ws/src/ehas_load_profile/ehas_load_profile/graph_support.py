@@ -115,6 +115,10 @@ class StampBuffer:
 
 _CDR_LITTLE_ENDIAN = b'\x00\x01\x00\x00'
 _HEADER = 4
+#: Joint names of the topic contract (docs/architecture.md): the rod on actuator/state,
+#: scenario/reference and scenario/load (frame_id), the valve on actuator/valve_command.
+PISTON_JOINT = 'piston'
+VALVE_JOINT = 'servo_valve'
 #: Fields of sensor_msgs/JointState after the header, in wire order.
 JOINT_STATE_FIELDS = ('position', 'velocity', 'effort')
 

@@ -25,13 +25,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_load_profile.errors import ScenarioError
-from ehas_load_profile.graph_support import (JointStateLayout, WrenchStampedLayout,
+from ehas_load_profile.graph_support import (PISTON_JOINT, JointStateLayout, WrenchStampedLayout,
                                              decode_clock, declare_time_mode,
                                              parameter_descriptor, run_node, spin_lockstep,
                                              spin_periodic)
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 
-JOINT = 'piston'
+JOINT = PISTON_JOINT
 MAX_LOOKAHEAD_STEPS = 250
 #: History of the reference and load publishers (samples), >= 2 * MAX_LOOKAHEAD_STEPS.
 PUBLISHER_HISTORY = 1000

@@ -26,7 +26,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, JointReader,
+from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, PISTON_JOINT, VALVE_JOINT,
+                                             JointReader,
                                              JointStateLayout, WrenchStampedLayout,
                                              declare_time_mode, encode_clock,
                                              parameter_descriptor, read_force_x, run_node,
@@ -36,8 +37,8 @@ from ehas_plant.errors import PlantError
 from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
 from ehas_plant.parameters import PlantParameters
 
-STATE_JOINT = 'piston'
-COMMAND_JOINT = 'servo_valve'
+STATE_JOINT = PISTON_JOINT
+COMMAND_JOINT = VALVE_JOINT
 #: Diagnostics names (docs/architecture.md topic contract) and where each value comes from.
 DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
                ('chamber2_pressure', 'state', model.CHAMBER2_PRESSURE),

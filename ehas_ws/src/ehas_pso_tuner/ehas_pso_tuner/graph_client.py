@@ -33,9 +33,13 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_load_profile.graph_support import (JOINT_STATE_FIELDS, PISTON_JOINT, VALVE_JOINT,
+                                             JointStateLayout, WrenchStampedLayout, joint_value,
+                                             read_force_x)
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT, itae_on_grid, run_episode
@@ -284,9 +288,12 @@ class GraphClient:
         if self.record_command_and_load:
             topics += [('actuator/valve_command', JointState, self._on_command),
                        ('scenario/load', WrenchStamped, self._on_load)]
+        # Taken raw and decoded with the nodes' own CDR layouts (about 1 us per sample against
+        # about 10 us through rclpy's message conversion), so that this recorder keeps up with
+        # a lockstep graph several times faster than real time.
         self._record_subs = [
             (self._recorder_node.create_subscription(msg_type, self._full(topic), _noop,
-                                                     RECORD_QOS), handler)
+                                                     RECORD_QOS, raw=True), handler)
             for topic, msg_type, handler in topics]
         self._mode = None
 
@@ -731,35 +738,58 @@ class GraphClient:
     def _drain(self):
         for sub, handler in self._record_subs:
             while True:
-                taken = sub.handle.take_message(sub.msg_type, False)
+                taken = sub.handle.take_message(sub.msg_type, True)
                 if taken is None:
                     break
                 if self._recorder is not None:
                     handler(taken[0])
 
-    def _on_state(self, msg):
-        if msg.position:
-            stamp = _stamp_ns(msg.header)
-            self._recorder.put(self._recorder.state, stamp,
-                               (msg.position[0], msg.velocity[0] if msg.velocity else math.nan,
-                                msg.effort[0] if msg.effort else math.nan))
-            self._recorder.unchecked.append(stamp)
+    def _on_state(self, data):
+        stamp, (position, velocity, force) = _read_joint(data, _STATE_LAYOUT)
+        if math.isnan(position):
+            return
+        self._recorder.put(self._recorder.state, stamp, (position, velocity, force))
+        self._recorder.unchecked.append(stamp)
 
-    def _on_reference(self, msg):
-        if msg.position:
-            stamp = _stamp_ns(msg.header)
-            self._recorder.put(self._recorder.reference, stamp,
-                               (msg.position[0], msg.velocity[0] if msg.velocity else math.nan))
-            latest = self._recorder.latest_reference
-            if latest is None or stamp >= latest[0]:
-                self._recorder.latest_reference = (stamp, msg.position[0])
+    def _on_reference(self, data):
+        stamp, (position, rate) = _read_joint(data, _REFERENCE_LAYOUT)
+        if math.isnan(position):
+            return
+        self._recorder.put(self._recorder.reference, stamp, (position, rate))
+        latest = self._recorder.latest_reference
+        if latest is None or stamp >= latest[0]:
+            self._recorder.latest_reference = (stamp, position)
 
-    def _on_command(self, msg):
-        if msg.effort:
-            self._recorder.put(self._recorder.command, _stamp_ns(msg.header), msg.effort[0])
+    def _on_command(self, data):
+        stamp, (command,) = _read_joint(data, _COMMAND_LAYOUT, VALVE_JOINT)
+        if not math.isnan(command):
+            self._recorder.put(self._recorder.command, stamp, command)
 
-    def _on_load(self, msg):
-        self._recorder.put(self._recorder.load, _stamp_ns(msg.header), msg.wrench.force.x)
+    def _on_load(self, data):
+        self._recorder.put(self._recorder.load, *read_force_x(data, _LOAD_LAYOUT))
+
+
+#: Layouts the graph's publishers use (docs/architecture.md topic contract): the fast path.
+_STATE_LAYOUT = JointStateLayout([PISTON_JOINT], (1, 1, 1))
+_REFERENCE_LAYOUT = JointStateLayout([PISTON_JOINT], (1, 1, 0))
+_COMMAND_LAYOUT = JointStateLayout([VALVE_JOINT], (0, 0, 1))
+_LOAD_LAYOUT = WrenchStampedLayout(PISTON_JOINT)
+
+
+def _read_joint(data, layout, joint=PISTON_JOINT):
+    """``(stamp_ns, values)`` of ``joint`` from serialized JointState ``data``.
+
+    ``values`` holds the entries of the fields ``layout`` carries (position, velocity, effort
+    order). Any other valid message, e.g. from a driver with more joints, is deserialized and
+    searched by joint name (NaN for what it lacks).
+    """
+    decoded = layout.decode(data)
+    if decoded is not None:
+        return decoded
+    msg = deserialize_message(data, JointState)
+    values = tuple(joint_value(msg.name, getattr(msg, field), joint)
+                   for field, count in zip(JOINT_STATE_FIELDS, layout.counts) if count)
+    return _stamp_ns(msg.header), values
 
 
 def _spin_until(clients, predicate, timeout, what):

@@ -103,7 +103,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
         assert BagReader(log).finalised
     assert yaml.safe_load((out / 'settings.yaml').read_text())['n_particles'] == 3
     # Stopped by PID only: the controller got SIGINT and published 0 V on its way out.
-    controller_log = (out / 'logs' / 'fuzzy_controller.log').read_text()
+    controller_log = (out / 'logs' / 'graph' / 'fuzzy_controller_node.log').read_text()
     assert '0 V' in controller_log, controller_log
 
 

@@ -4,8 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from ehas_pso_tuner import analysis
-from ehas_pso_tuner.demo import start_graph
+from ehas_pso_tuner import analysis, testing
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.graph_client import GraphClient
 from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
@@ -30,9 +29,9 @@ def clients(ros_env, ros_node, tmp_path_factory):
     processes = []
     try:
         for namespace in NAMESPACES:
-            processes += start_graph(ros_env, logs, namespace,
-                                     plant={'leakage_opening': 235e-5,
-                                            'episode_duration': DURATION})
+            processes += testing.start_graph(logs / namespace, namespace, ros_env,
+                                             plant={'leakage_opening': 235e-5,
+                                                    'episode_duration': DURATION})
         graph_clients = [GraphClient(ros_node, namespace) for namespace in NAMESPACES]
         for client in graph_clients:
             client.wait_for_graph(120.0)
@@ -105,10 +104,8 @@ REALTIME_SETTINGS = TuningSettings(duration=3.0, error_limit=1e-2)
 
 
 def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path):
-    realtime = {'time_mode': 'realtime', 'use_sim_time': False}
-    processes = start_graph(ros_env, tmp_path, 'rig',
-                            plant=dict(realtime, leakage_opening=235e-5),
-                            controller=realtime, load_profile=realtime)
+    processes = testing.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',
+                                    plant={'leakage_opening': 235e-5})
     try:
         client = GraphClient(ros_node, 'rig')
         client.wait_for_graph(120.0)

@@ -12,7 +12,6 @@ from std_msgs.msg import String
 
 from ehas_pso_tuner import testing
 from ehas_pso_tuner.bag import BagReader
-from ehas_pso_tuner.demo import start_graph
 from ehas_pso_tuner.graph_client import GraphClient
 from ehas_pso_tuner.tuner_node import PROGRESS_QOS
 
@@ -100,8 +99,8 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
 
 def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_node,
                                                          processes):
-    processes += start_graph(ros_env, tmp_path / 'logs', 'tuned',
-                             plant={'leakage_opening': 235e-5})
+    processes += testing.start_graph(tmp_path / 'logs', 'tuned', ros_env,
+                                     plant={'leakage_opening': 235e-5})
     output = tmp_path / 'out'
     proc = _tuner(tmp_path, ros_env, 'tuner', 'evaluator:=graph', 'n_particles:=2',
                   'n_iterations:=2', 'duration:=2.0', 'apply_best:=true',
