@@ -20,6 +20,7 @@ import math
 import os
 import re
 import sys
+import time
 
 import rclpy
 import yaml
@@ -216,12 +217,22 @@ class ParamClient:
         client = self._clients[service]
         if not client.wait_for_service(timeout_sec=self.timeout):
             raise self._unreachable(f'on its {service} service')
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=self.timeout)
-        if not future.done():
+        # A request sent right after discovery can be lost: the server may not have matched the
+        # client's response reader yet and drops the answer ('failed to send response'). The
+        # parameter services are idempotent, so the request is re-sent with a growing wait
+        # until the timeout is used up.
+        deadline = time.monotonic() + self.timeout
+        wait = 1.0
+        while True:
+            future = client.call_async(request)
+            remaining = deadline - time.monotonic()
+            self.executor.spin_until_future_complete(future, timeout_sec=min(wait, remaining))
+            if future.done():
+                return future.result()
             client.remove_pending_request(future)
-            raise self._unreachable(f'a {service} request')
-        return future.result()
+            if time.monotonic() >= deadline:
+                raise self._unreachable(f'a {service} request')
+            wait *= 2.0
 
     def close(self):
         """Destroy the service clients this object created on ``node``."""
