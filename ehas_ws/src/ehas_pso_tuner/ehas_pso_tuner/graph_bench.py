@@ -10,7 +10,7 @@ process, and every process is stopped by its PID.
   third, recorded episode of the same graph against ``episode.run_episode`` with the same
   settings; sim mode is deterministic, so all graph episodes are the same episode).
 * :func:`realtime_figures`: ``realtime_period_jitter_p99_us`` and
-  ``realtime_missed_periods`` of the controller's 1 kHz timer over 10 s in realtime mode.
+  ``realtime_missed_periods`` of the controller's 1 kHz timer over 30 s in realtime mode.
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
   to the first valve command (the first control step).
 * :func:`codec_figures`: per-sample cost of the lockstep CDR codecs of
@@ -46,7 +46,8 @@ from ehas_pso_tuner.errors import GraphError
 #: scenario, so the episode exercises the whole stroke.
 GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 EPISODE_DURATION = 20.0
-REALTIME_WINDOW = 10.0
+#: Realtime measurement window (s): three of the controller's 10 s timing reports.
+REALTIME_WINDOW = 30.0
 REPO = Path(__file__).resolve().parents[4]
 _TIMING = re.compile(r'timing: (\d+) periods, interval jitter p99 ([0-9.]+) us, max ([0-9.]+) '
                      r'us, missed periods (\d+)')
@@ -199,7 +200,11 @@ def lockstep_figures():
 
 
 def realtime_figures():
-    """Jitter and missed periods of the controller's timer in realtime mode (10 s window).
+    """Jitter and missed periods of the controller's timer in realtime mode over 30 s.
+
+    The controller logs a timing report every 10 s; the first three are combined: periods and
+    missed periods are summed, the jitter maximum is the largest, and the p99 is the largest of
+    the three 10 s p99 values (an upper bound of the 30 s p99).
 
     Returns
     -------
@@ -213,16 +218,21 @@ def realtime_figures():
     client = _Client(env)
     try:
         client.episode(processes)
-        time.sleep(1.0)   # the controller's first 10 s report has been written
+        time.sleep(1.0)   # the controller's third 10 s report has been written
     finally:
         client.close()
         testing.stop_all(processes)
-    reports = _TIMING.findall(processes[0].read_log())
-    if not reports:
-        raise GraphError(f'no timing report in {processes[0].log_path}')
-    periods, p99, worst, missed = reports[0]
-    return [('realtime_period_jitter_p99_us', float(p99), 'us'),
-            ('realtime_period_jitter_max_us', float(worst), 'us'),
+    windows = round(REALTIME_WINDOW / 10.0)
+    reports = _TIMING.findall(processes[0].read_log())[:windows]
+    if len(reports) < windows:
+        raise GraphError(f'{len(reports)} timing reports in {processes[0].log_path}, '
+                         f'{windows} needed')
+    periods = sum(int(r[0]) for r in reports)
+    p99 = max(float(r[1]) for r in reports)
+    worst = max(float(r[2]) for r in reports)
+    missed = sum(int(r[3]) for r in reports)
+    return [('realtime_period_jitter_p99_us', p99, 'us'),
+            ('realtime_period_jitter_max_us', worst, 'us'),
             ('realtime_missed_periods', float(missed), f'periods of {periods}')]
 
 
