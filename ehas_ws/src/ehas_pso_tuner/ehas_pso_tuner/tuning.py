@@ -123,17 +123,18 @@ class TuningSettings:
         Graph episodes recorded to MCAP: ``'initial_and_best'`` or ``'all'``.
     """
 
-    algorithm: str = 'apso'
-    n_particles: int = 25
-    n_iterations: int = 500
-    beta: float = 0.5
-    alpha0: float = 0.2
-    gamma: float = 0.95
-    inertia: float = 0.7298
-    cognitive: float = 1.49618
-    social: float = 1.49618
-    space: str = 'log'
-    boundary: str = 'clip'
+    # The swarm fields and their defaults are SwarmSettings' (one source for both).
+    algorithm: str = SwarmSettings.algorithm
+    n_particles: int = SwarmSettings.n_particles
+    n_iterations: int = SwarmSettings.n_iterations
+    beta: float = SwarmSettings.beta
+    alpha0: float = SwarmSettings.alpha0
+    gamma: float = SwarmSettings.gamma
+    inertia: float = SwarmSettings.inertia
+    cognitive: float = SwarmSettings.cognitive
+    social: float = SwarmSettings.social
+    space: str = SwarmSettings.space
+    boundary: str = SwarmSettings.boundary
     error_gain_bounds: tuple = dataclasses.field(default_factory=lambda: _default_box(0))
     error_rate_gain_bounds: tuple = dataclasses.field(default_factory=lambda: _default_box(1))
     output_gain_bounds: tuple = dataclasses.field(default_factory=lambda: _default_box(2))
