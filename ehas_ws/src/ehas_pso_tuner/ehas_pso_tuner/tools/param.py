@@ -32,6 +32,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.signals import SignalHandlerOptions
 
+from ehas_pso_tuner.tools import ToolError
+
 #: Exit codes of the tool.
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -52,12 +54,11 @@ TYPE_NAMES = {
 }
 
 
-class ParamToolError(RuntimeError):
+class ParamToolError(ToolError):
     """A request the tool could not complete; ``exit_code`` says why (see module doc)."""
 
     def __init__(self, message, exit_code=EXIT_FAILED):
-        super().__init__(message)
-        self.exit_code = exit_code
+        super().__init__(message, exit_code)
 
 
 def resolve_node_name(name):

@@ -25,17 +25,18 @@ import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from ehas_pso_tuner.tools import ToolError
+
 EXIT_OK = 0
 EXIT_USAGE = 2
 EXIT_NOT_FOUND = 3
 
 
-class TopicEchoError(RuntimeError):
+class TopicEchoError(ToolError):
     """A request the tool could not complete; ``exit_code`` says why (see module doc)."""
 
     def __init__(self, message, exit_code=EXIT_USAGE):
-        super().__init__(message)
-        self.exit_code = exit_code
+        super().__init__(message, exit_code)
 
 
 def import_message_type(type_name):
