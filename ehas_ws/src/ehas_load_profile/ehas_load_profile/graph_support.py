@@ -7,6 +7,7 @@ Python (tested without ROS), the CDR codecs plain ``struct`` (tested against rcl
 which they fall back to for messages of another layout); the loops, descriptors and
 :func:`run_node` import rclpy when they are called.
 """
+import gc
 import math
 import os
 import signal
@@ -546,6 +547,10 @@ def run_node(name, make_node, spin, errors, on_shutdown=None, args=None):
         node = make_node()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        # Full collections scan every object numba, numpy and rclpy created at start-up (tens of
+        # milliseconds each, a stalled control period); frozen objects are never scanned again.
+        gc.collect()
+        gc.freeze()
         spin(node, executor)
     except KeyboardInterrupt:
         pass

@@ -33,8 +33,11 @@ from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 
 JOINT = PISTON_JOINT
 MAX_LOOKAHEAD_STEPS = 250
-#: History of the reference and load publishers (samples), >= 2 * MAX_LOOKAHEAD_STEPS.
-PUBLISHER_HISTORY = 1000
+#: History of the reference and load publishers (samples): as deep as the GraphClient's readers
+#: (5 s at 1 kHz), like the plant's and the controller's. With 1000, a recorder starved of CPU
+#: for a moment lost reference and load samples: the writer had already dropped them when the
+#: reader asked for their repair.
+PUBLISHER_HISTORY = 5000
 
 # Descriptions of the ExcavatorScenario fields: (text, unit, from, to).
 _SCENARIO_FIELDS = {
@@ -118,8 +121,7 @@ class LoadProfileNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # Transient local: a reader matched after a burst was sent still receives the window.
-        # The history holds 1 s at 1 kHz (at least two windows), so a recorder that falls behind
-        # catches up instead of losing samples.
+        # The deep history lets a recorder that falls behind catch up instead of losing samples.
         reliable = QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',

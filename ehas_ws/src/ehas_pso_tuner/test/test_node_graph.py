@@ -343,3 +343,41 @@ def test_joint_reader_reads_any_joint_state_and_wrench_and_clock_codecs():
 
     clock = deserialize_message(encode_clock(5_000_000_009), Clock)
     assert (clock.clock.sec, clock.clock.nanosec) == (5, 9)
+
+
+_RUN_NODE_PROBE = '''
+import gc, sys
+from ehas_load_profile.graph_support import run_node
+import rclpy.node
+
+def spin(node, executor):
+    # What the node's loop starts with: the start-up objects frozen, out of every collection.
+    print('frozen', gc.get_freeze_count(), flush=True)
+
+sys.exit(run_node('probe', lambda: rclpy.node.Node('probe'), spin, ()))
+'''
+
+
+def test_run_node_freezes_the_start_up_objects_before_spinning():
+    # A full collection of a node process's start-up objects takes 60-80 ms here: a stalled
+    # control period unless they are frozen before the loop starts.
+    import subprocess
+    import sys
+    from ehas_pso_tuner import testing
+    result = subprocess.run([sys.executable, '-c', _RUN_NODE_PROBE], env=testing.isolated_ros_env(),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    frozen = int(result.stdout.split('frozen', 1)[1].split()[0])
+    assert frozen > 10000
+
+
+def test_every_recorded_publisher_holds_what_the_graph_client_reader_holds():
+    # A reliable keep-last writer drops samples its history cannot hold before a lagging
+    # reader asked for their repair; with 1000 on the load profile the graph client lost
+    # reference and load samples on a loaded machine.
+    from ehas_fuzzy_controller import controller_node
+    from ehas_load_profile import load_profile_node
+    from ehas_plant import plant_node
+    from ehas_pso_tuner.graph_client import RECORD_QOS
+    for module in (plant_node, controller_node, load_profile_node):
+        assert module.PUBLISHER_HISTORY >= RECORD_QOS.depth, module.__name__
