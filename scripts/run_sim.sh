@@ -3,7 +3,7 @@
 #
 #   scripts/run_sim.sh [--mode sim|realtime] [--x0 M] [--ki K] [--kp K] [--ku V]
 #                      [--scenario excavator|FILE] [--duration S] [--log-dir DIR]
-#                      [--namespace NS] [--episode] [--no-plant] [--pin-cpu CPU]
+#                      [--namespace NS] [--episode] [--no-plant] [--pin-cpu CPU|auto|none]
 #                      [-p NODE:NAME:=VALUE ...]
 #
 # Each node's log goes to DIR/<node>.log and to the terminal, prefixed with the node name.
@@ -12,15 +12,16 @@
 # runs one episode of --duration seconds, prints its result and exits (status 0 if completed).
 # --no-plant starts only the controller and the load profile (in realtime mode), for a real
 # actuator driver that takes the plant's place (docs/driver.md). --pin-cpu runs the plant and the
-# controller on one CPU (taskset): in sim mode the two alternate, and on one core each hands the
-# CPU straight to the other (1.3-1.5x faster lockstep on the loaded 2-core development machine).
+# controller on one CPU (taskset). The default, auto, does so in sim mode on the highest CPU
+# allowed (if more than one is): the two alternate, and on one CPU each hands over to the other
+# without a cross-CPU wake-up (docs/interfaces.md, "Performance"); none never pins.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
-usage() { sed -n '2,16p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,17p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; }
 
 mode=sim x0='' ki='' kp='' ku='' scenario='' duration='' namespace='' episode=0 with_plant=1
-pin_cpu=''
+pin_cpu=auto
 log_dir="$repo/out/run_sim/$(date +%Y%m%d-%H%M%S)"
 extra_plant=() extra_controller=() extra_load_profile=()
 while [ $# -gt 0 ]; do
@@ -94,12 +95,20 @@ load_profile_args=(-p "time_mode:=$mode" -p "use_sim_time:=$sim_time")
 [ -n "$scenario" ] && load_profile_args+=(-p "scenario:=$scenario")
 if [ -n "$duration" ] && [ "$with_plant" = 0 ]; then load_profile_args+=(-p "duration:=$duration"); fi
 
+if [ "$pin_cpu" = auto ]; then
+  pin_cpu=''
+  if [ "$mode" = sim ]; then
+    pin_cpu="$("$py" -c 'from ehas_pso_tuner.testing import lockstep_cpu; c = lockstep_cpu(); print("" if c is None else c)')"
+  fi
+elif [ "$pin_cpu" = none ]; then
+  pin_cpu=''
+elif ! [[ "$pin_cpu" =~ ^[0-9]+$ ]] || ! taskset -c "$pin_cpu" true 2>/dev/null; then
+  echo "run_sim.sh: --pin-cpu $pin_cpu: use auto, none or a CPU number this machine allows (see nproc)" >&2; exit 2
+fi
 pin=()
 if [ -n "$pin_cpu" ]; then
-  if ! [[ "$pin_cpu" =~ ^[0-9]+$ ]] || ! taskset -c "$pin_cpu" true 2>/dev/null; then
-    echo "run_sim.sh: --pin-cpu $pin_cpu: not a CPU number this machine allows (see nproc)" >&2; exit 2
-  fi
   pin=(taskset -c "$pin_cpu")
+  echo "run_sim.sh: plant and fuzzy_controller on CPU $pin_cpu (--pin-cpu none: any CPU)"
 fi
 
 names=() pids=()

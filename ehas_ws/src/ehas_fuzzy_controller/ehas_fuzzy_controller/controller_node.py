@@ -159,11 +159,16 @@ class FuzzyControllerNode(Node):
                                              reliable, raw=True)
         reference_sub = self.create_subscription(JointState, 'scenario/reference',
                                                  self._on_reference_sim, lookahead, raw=True)
-        self.polled = [(state_sub, self._on_state_sim), (reference_sub, self._on_reference_sim)]
+        self.polled = [(state_sub, self._on_state_sim)]
+        self.lookahead = [(reference_sub, self._on_reference_sim, self._needs_reference)]
 
     def is_hot(self):
         """True while lockstep states are flowing (sim mode)."""
         return time.monotonic() - self._last_state_wall < HOT_WINDOW
+
+    def _needs_reference(self):
+        stamp = self._states.oldest()
+        return stamp is not None and stamp not in self._references
 
     def _on_state_sim(self, data):
         self._last_state_wall = time.monotonic()
@@ -263,7 +268,7 @@ class FuzzyControllerNode(Node):
 
 def _spin(node, executor):
     if node.time_mode == 'sim':
-        spin_lockstep(executor, node.polled, node.is_hot)
+        spin_lockstep(executor, node.polled, node.is_hot, node.lookahead)
     else:
         spin_periodic(executor, node.settings.control_period, node.polled, node.control_tick)
 

@@ -25,5 +25,6 @@
     load_fall_end_time: 14.0
     # realtime mode: publishing rate [Hz], read-only
     control_rate: 1000.0
-    # sim mode: samples published ahead of the latest /clock [control periods], 2..250, read-only
-    lookahead_steps: 100
+    # sim mode: samples published ahead of the latest /clock [control periods], 2..250, read-only;
+    # keep it well above the plant's clock_decimation
+    lookahead_steps: 200

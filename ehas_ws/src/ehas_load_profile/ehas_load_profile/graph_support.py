@@ -335,17 +335,18 @@ def _subscription_handles(polled):
     return [(sub.handle, sub.msg_type, sub.raw, callback) for sub, callback in polled]
 
 
-def spin_lockstep(executor, polled, is_hot, service_interval=0.02, spin_budget=3e-3,
-                  idle_timeout=0.1):
+def spin_lockstep(executor, polled, is_hot, lookahead=(), service_interval=0.02,
+                  spin_budget=3e-3, idle_timeout=0.1):
     """Spin until interrupted; while lockstep traffic flows, take its messages directly.
 
     rclpy's executor costs a few hundred microseconds per message (docs/interfaces.md,
     measurements), more than the whole lockstep budget of a control period. While ``is_hot()``
-    this loop instead polls ``take_message`` on the lockstep subscriptions for ``spin_budget``
-    seconds, yielding the CPU between polls (the peer usually answers within that), and then
-    blocks in a wait set on just those subscriptions, so a slow peer costs no CPU. Services,
-    parameters and timers are still served through the executor, every ``service_interval``
-    seconds while hot and continuously while idle.
+    this loop instead takes every available message of the lockstep subscriptions with
+    ``take_message``, polls for up to ``spin_budget`` seconds (yielding the CPU between polls),
+    and then blocks in a wait set on just those subscriptions, so a slow peer costs no CPU. A
+    process confined to one CPU never polls: it would only take that CPU from the peer it waits
+    for. Services, parameters and timers are still served through the executor, every
+    ``service_interval`` seconds while hot and continuously while idle.
 
     Parameters
     ----------
@@ -356,43 +357,57 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.02, spin_budget=3
         deliver to the same callbacks).
     is_hot : callable
         Returns True while the node expects lockstep messages.
+    lookahead : list of (subscription, callback, is_needed)
+        Subscriptions whose samples usually arrive ahead of their step (the load profile's
+        reference and load): drained on every pass like ``polled``, but waited for only while
+        ``is_needed()`` returns True (a step waits for a sample not yet here). Waking up for
+        each early sample would cost a context switch and a pass of this loop per sample.
     service_interval : float
         Wall seconds between executor passes while hot (bounds the delay of a parameter change
         or a service call during an episode). One pass costs up to about 1 ms on a loaded
         2-core machine, during which no lockstep message is taken; 20 ms keeps that near 5 %.
     spin_budget : float
-        Seconds of polling before blocking. The wait set wakes about 100 us later than a poll,
-        so 3 ms covers nearly every step of a loaded machine; 0 blocks at once (a node off the
-        critical path).
+        Seconds of polling before blocking. The wait set wakes about 100 us later than a poll
+        when the peer runs on another CPU, so 3 ms covers nearly every step of a loaded
+        machine; 0 blocks at once (a node off the critical path).
     idle_timeout : float
         Executor wait (s) while not hot; bounds the reaction to a signal.
     """
     # The low-level wait set is what rclpy.wait_for_message uses; the executor's would add the
     # node's services and timers to every wait.
     from rclpy.impl.implementation_singleton import rclpy_implementation
-    wait_set = rclpy_implementation.WaitSet(len(polled), 0, 0, 0, 0, 0, executor.context.handle)
+    wait_set = rclpy_implementation.WaitSet(len(polled) + len(lookahead), 0, 0, 0, 0, 0,
+                                            executor.context.handle)
     handles = _subscription_handles(polled)
+    ahead = [(sub.handle, sub.msg_type, sub.raw, callback, is_needed)
+             for sub, callback, is_needed in lookahead]
+    everything = handles + [entry[:4] for entry in ahead]
     monotonic = time.monotonic
     sched_yield = os.sched_yield
     next_service = 0.0
+    budget = spin_budget
     while executor.context.ok():
         if not is_hot():
             executor.spin_once(timeout_sec=idle_timeout)
+            # Checked per episode: a launcher may pin the process after it started.
+            budget = 0.0 if len(os.sched_getaffinity(0)) == 1 else spin_budget
             continue
         now = monotonic()
         if now >= next_service:
             executor.spin_once(timeout_sec=0.0)
             next_service = monotonic() + service_interval
-        spin_until = now + spin_budget
+        spin_until = now + budget
         while True:
             took = False
-            for handle, msg_type, raw, callback in handles:
-                taken = handle.take_message(msg_type, raw)
-                if taken is not None:
+            for handle, msg_type, raw, callback in everything:
+                while True:
+                    taken = handle.take_message(msg_type, raw)
+                    if taken is None:
+                        break
                     callback(taken[0])
                     took = True
             if took:
-                spin_until = monotonic() + spin_budget
+                spin_until = monotonic() + budget
                 continue
             now = monotonic()
             if now >= spin_until or now >= next_service or not is_hot():
@@ -404,6 +419,9 @@ def spin_lockstep(executor, polled, is_hot, service_interval=0.02, spin_budget=3
             wait_set.clear_entities()
             for handle, _, _, _ in handles:
                 wait_set.add_subscription(handle)
+            for handle, _, _, _, is_needed in ahead:
+                if is_needed():
+                    wait_set.add_subscription(handle)
             wait_set.wait(int((next_service - now) * 1e9))
 
 

@@ -111,7 +111,7 @@ class LoadProfileNode(Node):
         self.declare_parameter('control_rate', 1000.0, parameter_descriptor(
             'control_rate', 'realtime mode: publishing rate of reference and load', 'Hz',
             (1.0, 1e5), read_only=True))
-        self.declare_parameter('lookahead_steps', 100, parameter_descriptor(
+        self.declare_parameter('lookahead_steps', 200, parameter_descriptor(
             'lookahead_steps', 'sim mode: samples published ahead of the latest /clock',
             'control periods', (2, MAX_LOOKAHEAD_STEPS), read_only=True))
         self._scenario_name = self.get_parameter('scenario').value

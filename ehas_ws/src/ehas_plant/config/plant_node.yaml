@@ -78,7 +78,8 @@
     episode_duration: 20.0
     # actuator/diagnostics every N steps (0: never)
     diagnostics_decimation: 10
-    # sim mode: /clock every N steps (and at episode start/end)
-    clock_decimation: 10
+    # sim mode: /clock every N steps (and at episode start/end); the load profile refills its
+    # window on /clock, so keep N below its lookahead_steps
+    clock_decimation: 50
     # sim mode: wall seconds to wait for a matching command/load
     lockstep_timeout: 5.0

@@ -39,7 +39,8 @@ class SimulationSettings:
         Publish ``actuator/diagnostics`` every this many steps; 0 never.
     clock_decimation : int
         Sim mode: publish ``/clock`` every this many steps (and at every episode start and end),
-        >= 1.
+        >= 1. The load profile refills its lookahead window on ``/clock``: a decimation of
+        ``lookahead_steps`` or more stalls the lockstep until ``lockstep_timeout``.
     lockstep_timeout : float
         Sim mode: wall seconds to wait for a matching command or load before aborting, > 0.
 
@@ -54,7 +55,7 @@ class SimulationSettings:
     initial_position: float = 0.05
     episode_duration: float = 20.0
     diagnostics_decimation: int = 10
-    clock_decimation: int = 10
+    clock_decimation: int = 50
     lockstep_timeout: float = 5.0
 
     def __post_init__(self):

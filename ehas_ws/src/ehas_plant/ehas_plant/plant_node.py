@@ -227,7 +227,8 @@ class PlantNode(Node):
                                                self._on_command_sim, reliable, raw=True)
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
                                             lookahead, raw=True)
-        self.polled = [(command_sub, self._on_command_sim), (load_sub, self._on_load_sim)]
+        self.polled = [(command_sub, self._on_command_sim)]
+        self.lookahead = [(load_sub, self._on_load_sim, self._needs_load)]
         self._peers = (
             (self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
             (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
@@ -239,6 +240,10 @@ class PlantNode(Node):
     def is_hot(self):
         """True while a sim episode runs (the lockstep subscriptions are polled)."""
         return self.running
+
+    def _needs_load(self):
+        episode = self.episode
+        return self.running and episode.stamp not in episode.loads
 
     def _publish_clock(self, stamp_ns):
         self._clock_publisher.publish(encode_clock(stamp_ns))
@@ -436,7 +441,7 @@ class PlantNode(Node):
 
 def _spin(node, executor):
     if node.time_mode == 'sim':
-        spin_lockstep(executor, node.polled, node.is_hot)
+        spin_lockstep(executor, node.polled, node.is_hot, node.lookahead)
     else:
         spin_periodic(executor, node.settings.control_period, node.polled, node.realtime_tick)
 

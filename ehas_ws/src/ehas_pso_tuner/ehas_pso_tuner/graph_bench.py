@@ -5,10 +5,12 @@ process, and every process is stopped by its PID.
 
 * :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
   20 s sim-mode episode at 1 kHz, from ``plant/start_episode`` to the ``completed`` status, with
-  no recorder attached), ``lockstep_realtime_factor_pinned`` (the same with the plant and the
-  controller on one CPU, as ``run_sim.sh --pin-cpu``) and ``graph_vs_batch_itae_rel_diff`` (a
-  third, recorded episode of the same graph against ``episode.run_episode`` with the same
-  settings; sim mode is deterministic, so all graph episodes are the same episode).
+  no recorder attached, the plant and the controller on one CPU as ``run_sim.sh`` and
+  ``testing.start_graph`` start them by default), ``lockstep_realtime_factor_unpinned`` (the
+  same graph free to use every CPU, as ``run_sim.sh --pin-cpu none``) and
+  ``graph_vs_batch_itae_rel_diff`` (a recorded episode of the same graph against
+  ``episode.run_episode`` with the same settings; sim mode is deterministic, so all graph
+  episodes are the same episode).
 * :func:`realtime_figures`: ``realtime_period_jitter_p99_us`` and
   ``realtime_missed_periods`` of the controller's 1 kHz timer over 30 s in realtime mode.
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
@@ -137,22 +139,22 @@ class _Client:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(env, log_dir, mode, duration):
+def _start_graph(env, log_dir, mode, duration, cpu=None):
     common = {'time_mode': mode}
     return [
         testing.start_node('ehas_fuzzy_controller.controller_node', {**common, **GAINS},
-                           log_path=log_dir / 'fuzzy_controller.log', env=env),
+                           log_path=log_dir / 'fuzzy_controller.log', env=env, cpu=cpu),
         testing.start_node('ehas_load_profile.load_profile_node', common,
                            log_path=log_dir / 'load_profile.log', env=env),
         testing.start_node('ehas_plant.plant_node', {**common, 'episode_duration': duration},
-                           log_path=log_dir / 'plant.log', env=env),
+                           log_path=log_dir / 'plant.log', env=env, cpu=cpu),
     ]
 
 
-def _pin(process, cpu):
+def _set_affinity(process, cpus):
     # Every thread: the DDS threads exist already, and a new affinity applies per thread.
     for task in Path(f'/proc/{process.pid}/task').iterdir():
-        os.sched_setaffinity(int(task.name), {cpu})
+        os.sched_setaffinity(int(task.name), cpus)
 
 
 def lockstep_figures():
@@ -162,19 +164,18 @@ def lockstep_figures():
     -------
     list of (str, float, str)
         ``lockstep_realtime_factor`` (x), ``lockstep_period_us`` (wall us per control period),
-        ``lockstep_realtime_factor_pinned`` (x, plant and controller on one CPU),
+        ``lockstep_realtime_factor_unpinned`` (x, every CPU allowed),
         ``graph_vs_batch_itae_rel_diff`` (1).
     """
     env = testing.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_lockstep_'))
-    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION)
+    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION, cpu=testing.lockstep_cpu())
     client = _Client(env)
     try:
         status, wall = client.episode(processes)
-        cpu = max(os.sched_getaffinity(0))
-        _pin(processes[0], cpu)
-        _pin(processes[2], cpu)
-        pinned, pinned_wall = client.episode(processes)
+        for process in (processes[0], processes[2]):
+            _set_affinity(process, os.sched_getaffinity(0))
+        unpinned, unpinned_wall = client.episode(processes)
         client.record()
         recorded, _ = client.episode(processes)
         steps = recorded['steps_total']
@@ -195,7 +196,7 @@ def lockstep_figures():
                            ExcavatorScenario(), duration=EPISODE_DURATION).itae
     return [('lockstep_realtime_factor', status['sim_time'] / wall, 'x'),
             ('lockstep_period_us', wall / status['steps'] * 1e6, 'us'),
-            ('lockstep_realtime_factor_pinned', pinned['sim_time'] / pinned_wall, 'x'),
+            ('lockstep_realtime_factor_unpinned', unpinned['sim_time'] / unpinned_wall, 'x'),
             ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
 
 

@@ -856,6 +856,12 @@ class _EpisodeRun:
         # what is still missing after the grace period.
         if self.abort_status or self.end_status.get('status') != 'completed':
             return True
+        if self.mode == 'sim':
+            # A lockstep faster than this client completes before every sample was checked;
+            # the record must still end where the batch episode would have stopped.
+            self._check_limits()
+            if self.abort_status:
+                return True
         if self.ended_at is None:
             self.ended_at = time.monotonic()
         if time.monotonic() - self.ended_at > RECORDING_GRACE_S:

@@ -217,8 +217,25 @@ def start_process(argv, log_path, env=None, description=None):
     return proc
 
 
+def lockstep_cpu():
+    """CPU for a sim-mode graph's plant and controller, or None to leave them unpinned.
+
+    The lockstep is a strict alternation of the two processes, so they never need two CPUs;
+    on one CPU each hands over to the other without a cross-CPU wake-up, which costs about
+    100 us on this virtual machine (docs/interfaces.md, "Performance"). The highest CPU this
+    process may use is taken (the load profile and any recorder keep the others); with a
+    single allowed CPU there is nothing to choose.
+
+    Returns
+    -------
+    int or None
+    """
+    allowed = os.sched_getaffinity(0)
+    return max(allowed) if len(allowed) > 1 else None
+
+
 def start_node(module, params=None, namespace='', log_path=None, env=None, node_name=None,
-               params_files=(), ros_args=()):
+               params_files=(), ros_args=(), cpu=None):
     """Start ``python -m module --ros-args ...`` in a child process.
 
     Parameters
@@ -241,6 +258,8 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         Parameter files loaded first (e.g. :func:`config_file`).
     ros_args : sequence of str
         Further arguments after ``--ros-args``.
+    cpu : int, optional
+        Run the process (every thread it starts) on this CPU only (``taskset -c``).
 
     Returns
     -------
@@ -250,7 +269,9 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         fd, log_path = tempfile.mkstemp(prefix=module.rsplit('.', 1)[-1] + '-', suffix='.log')
         os.close(fd)
     log_path = Path(log_path)
-    argv = [sys.executable, '-m', module, '--ros-args']
+    # taskset execs the interpreter, so the PID stays the node's.
+    argv = [] if cpu is None else ['taskset', '-c', str(int(cpu))]
+    argv += [sys.executable, '-m', module, '--ros-args']
     if namespace:
         argv += ['-r', '__ns:=' + ('' if namespace.startswith('/') else '/') + namespace]
     if node_name:
@@ -303,7 +324,7 @@ def config_file(package, stem):
 
 
 def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,
-                load_profile=None, plant=None):
+                load_profile=None, plant=None, pin_cpu='auto'):
     """Start controller, load profile and plant with their config files (plus overrides).
 
     Parameters
@@ -319,6 +340,10 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         ``'sim'`` or ``'realtime'``, given to all three nodes.
     controller, load_profile, plant : mapping, optional
         Parameter overrides per node.
+    pin_cpu : 'auto', int or None
+        CPU for the plant and the controller: ``'auto'`` is :func:`lockstep_cpu` in sim mode
+        and no pinning in realtime mode (there both loops run on their own timers); None
+        never pins.
 
     Returns
     -------
@@ -327,6 +352,12 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
     """
     if time_mode not in ('sim', 'realtime'):
         raise GraphError(f'time_mode={time_mode!r} is not allowed: use sim or realtime')
+    if pin_cpu == 'auto':
+        pin_cpu = lockstep_cpu() if time_mode == 'sim' else None
+    elif pin_cpu is not None and (isinstance(pin_cpu, bool) or not isinstance(pin_cpu, int)
+                                  or pin_cpu not in os.sched_getaffinity(0)):
+        raise GraphError(f'pin_cpu={pin_cpu!r} is not allowed: use \'auto\', None or one of '
+                         f'the CPUs this process may use {sorted(os.sched_getaffinity(0))}')
     env = isolated_ros_env() if env is None else env
     log_dir = Path(log_dir)
     overrides = (controller, load_profile, plant)
@@ -344,7 +375,8 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
             procs.append(start_node(module, dict(mode, **(params or {})), namespace,
                                     log_dir / f'{stem}.log', env,
                                     params_files=[config_file(package, stem)],
-                                    ros_args=remap))
+                                    ros_args=remap,
+                                    cpu=None if package == 'ehas_load_profile' else pin_cpu))
     except BaseException:
         stop_all(reversed(procs))
         raise

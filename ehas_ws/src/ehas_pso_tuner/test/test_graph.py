@@ -190,3 +190,62 @@ def test_episode_limits_validate_and_name_the_violation():
                 dict(min_position=0.2, max_position=0.1), dict(max_position='far')):
         with pytest.raises(TunerError, match=next(iter(bad))):
             EpisodeLimits(**bad)
+
+
+class _FinishedSimClient:
+    """What _EpisodeRun needs of a GraphClient whose plant already announced 'completed'."""
+
+    namespace = 'late'
+    with_plant = True
+    record_command_and_load = True
+    mode = 'sim'
+
+    def __init__(self):
+        self.triggered = []
+        self.gains = None
+        self._recorder = None
+        import rclpy.logging
+        self.node = type('Node', (), {'get_logger': staticmethod(
+            lambda: rclpy.logging.get_logger('late_client'))})()
+
+    def _latest_status(self, episode, states):
+        return {'status': 'completed', 'episode': episode, 'steps': 4, 'reason': ''} \
+            if 'completed' in states else None
+
+    def set_gains(self, *gains):
+        self.gains = gains
+
+    def _trigger(self, service):
+        self.triggered.append(service)
+
+
+def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_aborts():
+    # The lockstep may finish before this client looked at its samples; the record must end
+    # with the limit the batch episode stops at, not as a completed episode.
+    from ehas_pso_tuner.graph_client import _EpisodeRun, _Recorder
+    period_ns = 1_000_000
+    for bad_step, expected in ((None, 'completed'), (2, 'error_limit')):
+        client = _FinishedSimClient()
+        recorder = _Recorder()
+        run = _EpisodeRun(client, {'episode': 3, 'control_period': 1e-3, 'start_time_ns': 0,
+                                   'mode': 'sim'}, 4e-3, EpisodeLimits(error_limit=0.005),
+                          (1.0, 2.0, 3.0), recorder)
+        for k in range(4):
+            if k == 2:
+                # The 'completed' status is here, the last two steps are still on the way.
+                assert run.poll() is False
+            stamp = k * period_ns
+            position = 0.05 + (0.01 if k == bad_step else 0.0)
+            recorder.put(recorder.state, stamp, (position, 0.0, 0.0))
+            recorder.unchecked.append(stamp)
+            recorder.put(recorder.reference, stamp, (0.05, 0.0))
+            recorder.put(recorder.command, stamp, 0.0)
+            recorder.put(recorder.load, stamp, 0.0)
+        assert run.poll() is True
+        episode = run.result()
+        assert episode.status == expected
+        if bad_step is None:
+            assert math.isfinite(episode.itae) and client.gains is None
+        else:
+            assert math.isinf(episode.itae) and client.gains == (1.0, 2.0, 3.0)
+            assert client.triggered == ['load_profile/reset', 'plant/reset']
