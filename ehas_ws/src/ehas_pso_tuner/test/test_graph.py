@@ -70,6 +70,17 @@ def test_lockstep_equals_ros_free_episode_and_repeats(graphs):
     np.testing.assert_array_equal(second.command, first.command)
 
 
+def test_start_graph_puts_the_lockstep_pair_on_one_cpu(graphs):
+    import os
+    cpu = testing.lockstep_cpu()
+    if cpu is None:
+        pytest.skip('this process may use one CPU only: nothing to choose')
+    controller, load_profile, plant = graphs['g1'][1]
+    assert os.sched_getaffinity(controller.pid) == {cpu}
+    assert os.sched_getaffinity(plant.pid) == {cpu}
+    assert os.sched_getaffinity(load_profile.pid) == os.sched_getaffinity(0)
+
+
 def test_gain_changes_applied_or_refused_unchanged(graphs):
     client, _ = graphs['g1']
     before = client.get_gains()
@@ -249,3 +260,10 @@ def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_abor
         else:
             assert math.isinf(episode.itae) and client.gains == (1.0, 2.0, 3.0)
             assert client.triggered == ['load_profile/reset', 'plant/reset']
+
+
+@pytest.mark.parametrize('pin_cpu', [True, 1.0, 'last', 4096, -1])
+def test_start_graph_refuses_a_bad_pin_cpu_before_starting_anything(tmp_path, pin_cpu):
+    with pytest.raises(GraphError, match="pin_cpu=.* is not allowed: use 'auto', None or one of"):
+        testing.start_graph(tmp_path, pin_cpu=pin_cpu)
+    assert not list(tmp_path.iterdir())
