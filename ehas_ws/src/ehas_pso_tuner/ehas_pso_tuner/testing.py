@@ -217,6 +217,23 @@ def start_process(argv, log_path, env=None, description=None):
     return proc
 
 
+def pid_running(pid):
+    """True if process ``pid`` exists and is not a zombie (a zombie runs nothing any more).
+
+    For processes this one did not start itself (a script's nodes): :class:`NodeProcess`
+    answers for its own.
+    """
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            return stat.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
 def lockstep_cpu():
     """CPU for a sim-mode graph's plant and controller, or None to leave them unpinned.
 

@@ -1,5 +1,4 @@
 """The main job end to end with a tiny budget, and Ctrl-C of it leaving nothing behind."""
-import os
 import re
 import signal
 import subprocess
@@ -8,7 +7,7 @@ import time
 
 import yaml
 
-from ehas_pso_tuner import analysis
+from ehas_pso_tuner import analysis, testing
 from ehas_pso_tuner.bag import BagReader
 
 # Two iterations of three particles on 2 s episodes: every step of the job, in well under a
@@ -27,23 +26,13 @@ def _pids(text):
     return [int(pid) for pid in re.findall(r'^demo: started .* pid (\d+) ', text, re.M)]
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie is gone for our purposes only once reaped; the demo reaps its children.
-    with open(f'/proc/{pid}/stat') as stat:
-        return stat.read().split(')')[-1].split()[0] != 'Z'
-
-
 def test_demo_writes_every_output(ros_env, tmp_path):
     out = tmp_path / 'demo'
     proc = _demo(ros_env, out)
     text, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, text
     pids = _pids(text)
-    assert len(pids) == 3 and not any(_alive(pid) for pid in pids)
+    assert len(pids) == 3 and not any(testing.pid_running(pid) for pid in pids)
     summary = yaml.safe_load((out / 'summary.yaml').read_text())
     for label in ('FLC', 'PSO-FLC'):
         row = summary['runs'][label]
@@ -85,7 +74,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
                 break
         assert 'through the graph' in lines[-1], ''.join(lines)
         pids = _pids(''.join(lines))
-        assert len(pids) == 3 and all(_alive(pid) for pid in pids)
+        assert len(pids) == 3 and all(testing.pid_running(pid) for pid in pids)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
@@ -96,7 +85,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
     text = ''.join(lines) + text
     assert proc.returncode == 130, text
     assert 'interrupted; every node stopped; the search had not started' in text
-    assert not any(_alive(pid) for pid in pids)
+    assert not any(testing.pid_running(pid) for pid in pids)
     # Nothing half-written: no partial log, no temporary file; whatever exists is complete.
     assert not list(out.rglob('*.part')) and not list(out.rglob('.*.tmp'))
     for log in out.rglob('*.mcap'):

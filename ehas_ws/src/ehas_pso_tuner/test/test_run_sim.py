@@ -18,16 +18,6 @@ SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'run_sim.sh'
 STARTED = re.compile(r'run_sim\.sh: started (\w+) \(pid (\d+),')
 
 
-def _alive(pid):
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie is gone for our purposes: nothing runs any more.
-    with open(f'/proc/{pid}/stat') as stat:
-        return stat.read().rsplit(')', 1)[1].split()[0] != 'Z'
-
-
 def _run(ros_env, tmp_path, *args, timeout=180):
     return subprocess.run(['bash', str(SCRIPT), '--log-dir', str(tmp_path), *args],
                           env=ros_env, capture_output=True, text=True, timeout=timeout)
@@ -40,7 +30,7 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     assert re.search(r'episode \d+ completed: 500 steps, ITAE [0-9.e+-]+ m s\^2', result.stdout)
     started = dict(STARTED.findall(result.stdout))
     assert set(started) == {'fuzzy_controller', 'load_profile', 'plant'}
-    assert not any(_alive(int(pid)) for pid in started.values())
+    assert not any(testing.pid_running(int(pid)) for pid in started.values())
     for name in started:
         assert (tmp_path / f'{name}.log').stat().st_size > 0
     if testing.lockstep_cpu() is not None:
@@ -60,7 +50,9 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
             started.update(STARTED.findall(line))
         pids = {name: int(pid) for name, pid in started.items()}
         controller_log = tmp_path / 'fuzzy_controller.log'
-        while 'fuzzy controller ready' not in controller_log.read_text() and \
+        # The log appears when tee opens it, a moment after the node started.
+        while not (controller_log.is_file() and
+                   'fuzzy controller ready' in controller_log.read_text()) and \
                 time.monotonic() < deadline:
             time.sleep(0.2)
         cpu = testing.lockstep_cpu()
@@ -77,7 +69,7 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
             script.wait()
     assert script.returncode == 130
     assert 'all nodes stopped' in output
-    assert not any(_alive(pid) for pid in pids.values())
+    assert not any(testing.pid_running(pid) for pid in pids.values())
     assert 'shutdown: 0 V published' in controller_log.read_text()
 
 
