@@ -407,6 +407,10 @@ def spin_lockstep(executor, polled, is_hot, lookahead=(), service_interval=0.02,
                     callback(taken[0])
                     took = True
             if took:
+                if not budget:
+                    # Blocking: the wait set returns at once if more arrived meanwhile, which
+                    # costs less than another pass of takes that usually find nothing.
+                    break
                 spin_until = monotonic() + budget
                 continue
             now = monotonic()
