@@ -331,7 +331,8 @@ class PlantNode(Node):
         episode = self.episode
         while episode.try_advance(self.pvec):
             self._progress_wall = time.monotonic()
-            if not np.all(np.isfinite(self.state)):
+            # NaN and inf propagate through the sum: a third of np.all(np.isfinite()).
+            if not math.isfinite(self.state.sum()):
                 self.abort(f'the plant state became non-finite at step {episode.step}')
                 return
             if episode.done:
