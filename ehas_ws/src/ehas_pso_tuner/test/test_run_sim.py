@@ -19,8 +19,16 @@ STARTED = re.compile(r'run_sim\.sh: started (\w+) \(pid (\d+),')
 
 
 def _run(ros_env, tmp_path, *args, timeout=180):
-    return subprocess.run(['bash', str(SCRIPT), '--log-dir', str(tmp_path), *args],
-                          env=ros_env, capture_output=True, text=True, timeout=timeout)
+    try:
+        return subprocess.run(['bash', str(SCRIPT), '--log-dir', str(tmp_path), *args],
+                              env=ros_env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        # The script was killed before its trap could stop the nodes (own sessions): do it.
+        output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
+        for _, pid in STARTED.findall(output):
+            if testing.pid_running(int(pid)):
+                os.kill(int(pid), signal.SIGKILL)
+        raise
 
 
 def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
@@ -67,6 +75,10 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
         if script.poll() is None:
             os.killpg(script.pid, signal.SIGKILL)
             script.wait()
+        # The nodes run in sessions of their own: a failed test must not leave them behind.
+        for pid in (int(pid) for pid in started.values()):
+            if testing.pid_running(pid):
+                os.kill(pid, signal.SIGKILL)
     assert script.returncode == 130
     assert 'all nodes stopped' in output
     assert not any(testing.pid_running(pid) for pid in pids.values())
