@@ -335,6 +335,19 @@ def _subscription_handles(polled):
     return [(sub.handle, sub.msg_type, sub.raw, callback) for sub, callback in polled]
 
 
+def _drain(entries):
+    """Take every available message of ``entries`` and pass it to its callback; True if any."""
+    took = False
+    for handle, msg_type, raw, callback in entries:
+        while True:
+            taken = handle.take_message(msg_type, raw)
+            if taken is None:
+                break
+            callback(taken[0])
+            took = True
+    return took
+
+
 def spin_lockstep(executor, polled, is_hot, lookahead=(), service_interval=0.02,
                   spin_budget=3e-3, idle_timeout=0.1):
     """Spin until interrupted; while lockstep traffic flows, take its messages directly.
@@ -398,15 +411,7 @@ def spin_lockstep(executor, polled, is_hot, lookahead=(), service_interval=0.02,
             next_service = monotonic() + service_interval
         spin_until = now + budget
         while True:
-            took = False
-            for handle, msg_type, raw, callback in everything:
-                while True:
-                    taken = handle.take_message(msg_type, raw)
-                    if taken is None:
-                        break
-                    callback(taken[0])
-                    took = True
-            if took:
+            if _drain(everything):
                 if not budget:
                     # Blocking: the wait set returns at once if more arrived meanwhile, which
                     # costs less than another pass of takes that usually find nothing.
@@ -464,12 +469,7 @@ def spin_periodic(executor, period, polled, on_tick, service_interval=0.005):
         if now < next_tick:
             time.sleep(min(next_tick, next_service) - now)
             continue
-        for handle, msg_type, raw, callback in handles:
-            while True:
-                taken = handle.take_message(msg_type, raw)
-                if taken is None:
-                    break
-                callback(taken[0])
+        _drain(handles)
         on_tick()
         next_tick += period
         if next_tick < now:
