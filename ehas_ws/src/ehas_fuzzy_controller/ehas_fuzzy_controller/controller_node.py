@@ -126,6 +126,7 @@ class FuzzyControllerNode(Node):
         if self.time_mode == 'sim':
             self._states.clear()
             self._references.clear()
+            self._answer = b''
         response.success = True
         response.message = 'controller state reset (previous error and command forgotten)'
         self.get_logger().info(response.message)
@@ -150,13 +151,18 @@ class FuzzyControllerNode(Node):
         self._states = StampBuffer()
         self._references = StampBuffer()
         self._last_state_wall = -HOT_WINDOW
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        #: CDR bytes of the last command computed; sent again for a re-sent state.
+        self._answer = b''
+        # Best effort (see the plant): a lost state or command makes the plant send the state
+        # again, and a state answered before gets the same bytes again, never a second step of
+        # the law (its integrator would count the error twice).
+        lockstep = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         # Transient local: samples the load profile sent before this reader matched still arrive.
         lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         state_sub = self.create_subscription(JointState, 'actuator/state', self._on_state_sim,
-                                             reliable, raw=True)
+                                             lockstep, raw=True)
         reference_sub = self.create_subscription(JointState, 'scenario/reference',
                                                  self._on_reference_sim, lookahead, raw=True)
         self.polled = [(state_sub, self._on_state_sim)]
@@ -172,7 +178,13 @@ class FuzzyControllerNode(Node):
 
     def _on_state_sim(self, data):
         self._last_state_wall = time.monotonic()
-        problem = self._states.put(*self._state_reader.read(data))
+        stamp, position = self._state_reader.read(data)
+        if stamp == self._states.last_served:
+            self._command_publisher.publish(self._answer)
+            return
+        if stamp in self._states:
+            return   # re-sent while this state waits for its reference
+        problem = self._states.put(stamp, position)
         if problem:
             self.get_logger().warning(f'actuator/state: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
@@ -199,7 +211,8 @@ class FuzzyControllerNode(Node):
             command, _, fault = self.law.step(reference, position)
             if fault is not None:
                 self.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
-            self._publish_command(stamp, command)
+            self._answer = self._command_layout.encode(stamp, command)
+            self._command_publisher.publish(self._answer)
 
     # --- realtime mode: own timer -----------------------------------------------------------
 

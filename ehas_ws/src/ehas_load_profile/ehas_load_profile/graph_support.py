@@ -83,6 +83,10 @@ class StampBuffer:
         self._samples[stamp] = value
         return None
 
+    def get(self, stamp):
+        """The sample buffered for ``stamp`` (ns) without serving it, or None."""
+        return self._samples.get(stamp)
+
     def take(self, stamp):
         """Remove and return the sample stamped ``stamp`` (ns), or None if it has not arrived."""
         value = self._samples.pop(stamp, None)

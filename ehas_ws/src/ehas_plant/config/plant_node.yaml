@@ -83,3 +83,6 @@
     clock_decimation: 50
     # sim mode: wall seconds to wait for a matching command/load
     lockstep_timeout: 5.0
+    # sim mode: wall seconds without the current step's command after which the plant sends
+    # that step's state again (lost or late; the lockstep readers are best effort)
+    state_retransmit_interval: 0.1

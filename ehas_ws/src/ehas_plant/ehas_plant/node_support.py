@@ -43,6 +43,11 @@ class SimulationSettings:
         ``lookahead_steps`` or more stalls the lockstep until ``lockstep_timeout``.
     lockstep_timeout : float
         Sim mode: wall seconds to wait for a matching command or load before aborting, > 0.
+    state_retransmit_interval : float
+        Sim mode: wall seconds without the current step's command after which the plant sends
+        that step's state again, > 0. The lockstep readers are best effort (a reliable reader
+        costs every publish a wake-up of the writer's event thread); re-sending the state by
+        its stamp is what makes the exchange lossless.
 
     Raises
     ------
@@ -57,10 +62,12 @@ class SimulationSettings:
     diagnostics_decimation: int = 10
     clock_decimation: int = 50
     lockstep_timeout: float = 5.0
+    state_retransmit_interval: float = 0.1
 
     def __post_init__(self):
         for name, unit in (('control_period', 's'), ('initial_position', 'm'),
-                           ('episode_duration', 's'), ('lockstep_timeout', 's')):
+                           ('episode_duration', 's'), ('lockstep_timeout', 's'),
+                           ('state_retransmit_interval', 's')):
             object.__setattr__(self, name, _number(name, getattr(self, name), unit))
         for name in ('n_substeps', 'diagnostics_decimation', 'clock_decimation'):
             object.__setattr__(self, name, _number(name, getattr(self, name), 'steps', True))
@@ -79,6 +86,9 @@ class SimulationSettings:
         if self.lockstep_timeout <= 0.0:
             raise PlantError(f'lockstep_timeout = {self.lockstep_timeout!r} s is not allowed; '
                              f'use > 0')
+        if self.state_retransmit_interval <= 0.0:
+            raise PlantError(f'state_retransmit_interval = {self.state_retransmit_interval!r} s '
+                             f'is not allowed; use > 0')
         if self.steps < 1:
             raise PlantError(f'episode_duration = {self.episode_duration!r} s is not allowed; '
                              f'use at least half a control_period ({self.control_period!r} s)')
@@ -116,6 +126,11 @@ class LockstepEpisode:
     period with exactly the command and load of the current stamp, in the order of
     ``ehas_pso_tuner.episode.run_episode`` (measure, command, advance).
 
+    When the plant re-sends a state (its command did not arrive in time), the controller answers
+    again with the very command it sent for that stamp, and it may then arrive twice:
+    :meth:`put_command` drops such a repeat, and refuses a different value for a stamp it
+    already has.
+
     Parameters
     ----------
     number : int
@@ -142,6 +157,9 @@ class LockstepEpisode:
         self.loads = StampBuffer()
         self.last_command = 0.0
         self.last_load = 0.0
+        #: States re-sent (``state_retransmit_interval``) and repeated commands dropped.
+        self.retransmissions = 0
+        self.repeated_commands = 0
 
     @property
     def stamp(self):
@@ -164,6 +182,25 @@ class LockstepEpisode:
         names = [name for name, buffer in (('actuator/valve_command', self.commands),
                                            ('scenario/load', self.loads)) if stamp not in buffer]
         return f'{" and ".join(names) or "nothing"} stamped {stamp} ns (step {self.step})'
+
+    def repeats_applied_command(self, stamp, command):
+        """True if ``command`` (V) stamped ``stamp`` (ns) is the command last applied."""
+        return stamp == self.commands.last_served and command == self.last_command
+
+    def put_command(self, stamp, command):
+        """File the command ``command`` (V) stamped ``stamp`` (ns); return None, or why it was
+        refused (see the class docstring for repeats)."""
+        if stamp == self.commands.last_served:
+            known = self.last_command
+        elif stamp in self.commands:
+            known = self.commands.get(stamp)
+        else:
+            return self.commands.put(stamp, command)
+        if command == known:
+            self.repeated_commands += 1
+            return None
+        return (f'command {command!r} V stamped {stamp} ns conflicts with the {known!r} V '
+                f'already received for that stamp')
 
     def try_advance(self, pvec):
         """Advance one control period if its command and load have arrived; return True if so."""

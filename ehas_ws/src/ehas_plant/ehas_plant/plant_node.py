@@ -69,6 +69,9 @@ _SIMULATION_PARAMETERS = {
                          'start and end)', '', (1, 1000000), False),
     'lockstep_timeout': ('sim mode: wall time to wait for a matching command or load before '
                          'the episode is aborted', 's', (1e-3, 3600.0), False),
+    'state_retransmit_interval': ('sim mode: wall time without the current step\'s command '
+                                  'after which its state is sent again (the lockstep readers '
+                                  'are best effort)', 's', (1e-3, 3600.0), False),
 }
 
 
@@ -178,16 +181,19 @@ class PlantNode(Node):
             steps = episode.step
             episode_time = steps * episode.control_period
             start = episode.start_time_ns
+            retransmissions, repeated = episode.retransmissions, episode.repeated_commands
         else:
             steps = self._realtime_steps
             start = self._realtime_start_ns
             episode_time = 0.0 if start is None else (self._realtime_now_ns - start) * 1e-9
+            retransmissions = repeated = 0
         self._status_publisher.publish(String(data=json.dumps({
             'episode': self.episode_number, 'status': status, 'mode': self.time_mode,
             'steps': steps, 'steps_total': self.settings.steps if episode is None
             else episode.steps_total, 'sim_time': episode_time, 'start_time_ns': start,
             'control_period': self.settings.control_period,
             'duration': self.settings.episode_duration if episode is None else episode.duration,
+            'retransmissions': retransmissions, 'repeated_commands': repeated,
             'reason': reason})))
         text = f'episode {self.episode_number} {status}: {steps} steps'
         if status == 'aborted':
@@ -199,9 +205,11 @@ class PlantNode(Node):
         state = self.state
         outputs = self._outputs
         model.outputs(state, self.pvec, command, load, outputs)
-        self._state_publisher.publish(self._state_layout.encode(
+        # Kept for a re-send: the repeat must be the same message, not a new measurement.
+        self._state_bytes = self._state_layout.encode(
             stamp_ns, state[model.POSITION], state[model.VELOCITY],
-            outputs[model.HYDRAULIC_FORCE]))
+            outputs[model.HYDRAULIC_FORCE])
+        self._state_publisher.publish(self._state_bytes)
         decimation = self.settings.diagnostics_decimation
         if decimation and step % decimation == 0:
             self._diagnostics_publisher.publish(self._diagnostics_layout.encode(
@@ -218,13 +226,16 @@ class PlantNode(Node):
         self._progress_wall = 0.0
         self._clock_publisher = self.create_publisher(ClockMsg, '/clock', QoSProfile(
             depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # Best effort: a reliable reader makes every command publish also wake the controller's
+        # DDS event thread (a timer restarted per sample), about 10 us of each lockstep hop.
+        # A lost state or command is recovered by re-sending the state (_check_lockstep).
+        lockstep = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
         # Transient local: samples the load profile sent before this reader matched still arrive.
         lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
                                reliability=ReliabilityPolicy.RELIABLE,
                                durability=DurabilityPolicy.TRANSIENT_LOCAL)
         command_sub = self.create_subscription(JointState, 'actuator/valve_command',
-                                               self._on_command_sim, reliable, raw=True)
+                                               self._on_command_sim, lockstep, raw=True)
         load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
                                             lookahead, raw=True)
         self.polled = [(command_sub, self._on_command_sim)]
@@ -234,6 +245,8 @@ class PlantNode(Node):
             (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
             (load_sub.get_publisher_count, 'publisher of scenario/load'))
         self._first_state_pending = False
+        self._state_bytes = b''
+        self._state_sent_wall = 0.0
         self.create_timer(0.01, self._check_lockstep, clock=self._steady)
         self._publish_clock(0)
 
@@ -296,17 +309,20 @@ class PlantNode(Node):
         return response
 
     def _on_command_sim(self, data):
+        stamp_ns, command = self._command_reader.read(data)
         if self.episode is None or not self.running:
+            if self.episode is not None and self.episode.repeats_applied_command(stamp_ns,
+                                                                                 command):
+                return   # the answer to a state re-sent just before the last step
             # E.g. the controller's 0 V on shutdown: nothing to integrate between episodes.
             self.get_logger().info('actuator/valve_command outside an episode; ignored',
                                    throttle_duration_sec=THROTTLE)
             return
-        stamp_ns, command = self._command_reader.read(data)
         if not math.isfinite(command):
             self.abort(f'valve command {command!r} V (joint {COMMAND_JOINT!r} effort) is not '
                         f'finite')
             return
-        problem = self.episode.commands.put(stamp_ns, command)
+        problem = self.episode.put_command(stamp_ns, command)
         if problem:
             self.get_logger().warning(f'actuator/valve_command: {problem}; dropped',
                                       throttle_duration_sec=THROTTLE)
@@ -367,6 +383,7 @@ class PlantNode(Node):
         if self._absent_peers():
             return
         self._first_state_pending = False
+        self._state_sent_wall = time.monotonic()
         self._publish_state(self.episode.stamp, 0, 0.0, 0.0)
 
     def _check_lockstep(self):
@@ -374,7 +391,8 @@ class PlantNode(Node):
             return
         if self._first_state_pending:
             self._publish_first_state()
-        silence = time.monotonic() - self._progress_wall
+        now = time.monotonic()
+        silence = now - self._progress_wall
         if silence > self.settings.lockstep_timeout:
             if self._first_state_pending:
                 missing = 'connection: no ' + ', no '.join(self._absent_peers())
@@ -382,6 +400,20 @@ class PlantNode(Node):
                 missing = self.episode.missing()
             self.abort(f'no {missing} within lockstep_timeout = '
                        f'{self.settings.lockstep_timeout} s')
+            return
+        episode = self.episode
+        interval = self.settings.state_retransmit_interval
+        if (not self._first_state_pending and episode.stamp not in episode.commands
+                and now - max(self._progress_wall, self._state_sent_wall) >= interval):
+            # Lost on the way (either direction) or just late: the controller answers a state it
+            # has answered before with the same command, so a re-send is always safe.
+            self._state_publisher.publish(self._state_bytes)
+            self._state_sent_wall = now
+            episode.retransmissions += 1
+            self.get_logger().info(
+                f'no actuator/valve_command stamped {episode.stamp} ns (step {episode.step}) '
+                f'within state_retransmit_interval = {interval} s; state sent again '
+                f'({episode.retransmissions} this episode)', throttle_duration_sec=THROTTLE)
 
     # --- realtime mode ----------------------------------------------------------------------
 

@@ -646,9 +646,10 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
             keep &= state_stamps < end_ns
     states = [m for m, k in zip(states, keep) if k]
     state_stamps = state_stamps[keep]
-    order = np.argsort(state_stamps, kind='stable')
-    state_stamps = state_stamps[order]
-    states = [states[i] for i in order]
+    # One row per stamp: a sim-mode plant re-sends a state (same stamp, same values) when its
+    # command is late, and a recorder logs both copies.
+    state_stamps, first = np.unique(state_stamps, return_index=True)
+    states = [states[i] for i in first]
     if not states:
         raise AnalysisError(f'{reader.path}: no {STATE_TOPIC} message in the selected episode')
     origin = window[0] if window is not None else int(state_stamps[0])

@@ -211,21 +211,26 @@ class GraphEpisode:
 
 
 class _Recorder:
-    """Stamped samples of one episode, kept by stamp (ns)."""
+    """Stamped samples of one episode, kept by stamp (ns).
+
+    A sim-mode state or command can arrive twice with the same stamp: the plant re-sends a state
+    whose command is late or lost, and the controller answers it again with the same command.
+    Such repeats are equal to the first copy; a second value for a stamp is a conflict.
+    """
 
     def __init__(self):
         self.state = {}
         self.reference = {}
         self.command = {}
         self.load = {}
-        self.duplicates = 0
+        self.conflicts = 0
         # Feedback stamps in arrival order not yet checked against the limits.
         self.unchecked = []
         self.latest_reference = None
 
     def put(self, table, stamp, value):
-        if stamp in table:
-            self.duplicates += 1
+        if table.get(stamp, value) != value:
+            self.conflicts += 1
         table[stamp] = value
 
 
@@ -932,9 +937,10 @@ class _EpisodeRun:
         reason = self.abort_reason or self.end_status.get('reason', '')
         columns = self._sim_columns(n) if self.mode == 'sim' else self._realtime_columns(n)
         steps = int(np.count_nonzero(np.isfinite(columns['position'])))
-        if status == 'completed' and self.mode == 'sim' and self.recorder.duplicates:
-            raise GraphError(f'episode {self.episode}: {self.recorder.duplicates} samples arrived '
-                             f'twice with the same stamp; the lockstep is broken')
+        if status == 'completed' and self.mode == 'sim' and self.recorder.conflicts:
+            raise GraphError(f'episode {self.episode}: {self.recorder.conflicts} samples arrived '
+                             f'twice with the same stamp and different values; the lockstep is '
+                             f'broken')
         itae = math.inf
         if status == 'completed':
             # Sim mode: every signal of every step exists; real time: the ITAE's two.

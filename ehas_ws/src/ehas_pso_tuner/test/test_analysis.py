@@ -190,6 +190,29 @@ def test_load_log_reports_recording_gaps(tmp_path):
     assert analysis.load_log(tmp_path / 'whole.mcap').gaps == ()
 
 
+def test_load_log_keeps_one_row_per_stamp_of_a_re_sent_state(tmp_path):
+    # A sim-mode plant sends a state again, same stamp and values, when its command is late.
+    time, reference, position, command, load, _ = _run_arrays(0.2)
+    path = tmp_path / 'once.mcap'
+    write_run(path, time, reference, position, command, load=load)
+    from ehas_pso_tuner.bag import BagReader
+    reader = BagReader(path)
+    repeated = tmp_path / 'repeated.mcap'
+    with BagWriter(repeated) as bag:
+        for name, topic in reader.topics.items():
+            bag.add_topic(name, topic.type, topic.offered_qos_profiles or None)
+        for message in reader.messages(decoder=None):
+            copies = 2 if message.topic.endswith(('/state', '/valve_command')) and \
+                message.log_time_ns in (50_000_000, 51_000_000) else 1
+            for _ in range(copies):
+                bag.write(message.topic, message.data, message.log_time_ns)
+    series = analysis.load_log(repeated)
+    np.testing.assert_allclose(series.time, time, atol=1e-12)
+    np.testing.assert_array_equal(series.position, position)
+    np.testing.assert_array_equal(series.command, command)
+    assert series.metrics()['itae'] == analysis.load_log(path).metrics()['itae']
+
+
 def test_episode_result_logs_like_a_recording(tmp_path):
     from types import SimpleNamespace
 

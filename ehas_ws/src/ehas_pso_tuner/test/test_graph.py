@@ -9,6 +9,7 @@ import math
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -68,6 +69,24 @@ def test_lockstep_equals_ros_free_episode_and_repeats(graphs):
     assert second.itae == first.itae
     np.testing.assert_array_equal(second.position, first.position)
     np.testing.assert_array_equal(second.command, first.command)
+
+
+def test_a_stalled_controller_gets_the_state_again_and_the_episode_stays_exact(graphs):
+    # SIGSTOP stands for a lost command or state: the plant sends the state again every
+    # state_retransmit_interval (0.1 s), and the controller, once resumed, answers the copies it
+    # queued with the command it already computed, which the plant then drops.
+    client, (controller, _, _) = graphs['g1']
+    run = client.start_episode(DURATION)
+    controller.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(0.5)
+    finally:
+        controller.send_signal(signal.SIGCONT)
+    episode = client.finish_episode(run)
+    assert_equal_to_ros_free(episode, client.settings().run_ros_free(DURATION))
+    # The plant's final status: re-sent states, and the repeated answers it dropped.
+    assert run.end_status['retransmissions'] >= 3, run.end_status
+    assert run.end_status['repeated_commands'] >= 1, run.end_status
 
 
 def test_start_graph_puts_the_lockstep_pair_on_one_cpu(graphs):
@@ -260,6 +279,35 @@ def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_abor
         else:
             assert math.isinf(episode.itae) and client.gains == (1.0, 2.0, 3.0)
             assert client.triggered == ['load_profile/reset', 'plant/reset']
+
+
+def test_repeated_samples_are_recorded_once_and_conflicting_ones_abort_the_record():
+    # A re-sent state and the controller's repeated answer carry the same values.
+    from ehas_pso_tuner.graph_client import _EpisodeRun, _Recorder
+    for conflict in (False, True):
+        recorder = _Recorder()
+        run = _EpisodeRun(_FinishedSimClient(), {'episode': 3, 'control_period': 1e-3,
+                                                 'start_time_ns': 0, 'mode': 'sim'},
+                          4e-3, EpisodeLimits(), (1.0, 2.0, 3.0), recorder)
+        for k in range(4):
+            stamp = k * 1_000_000
+            for copy in range(1 if k != 1 else 2):
+                recorder.put(recorder.state, stamp, (0.05 + 0.001 * k, 0.0, 0.0))
+                recorder.unchecked.append(stamp)
+                recorder.put(recorder.command, stamp, 1.0 + (copy if conflict else 0.0))
+            recorder.put(recorder.reference, stamp, (0.05, 0.0))
+            recorder.put(recorder.load, stamp, 0.0)
+        assert run.poll() is True
+        if conflict:
+            with pytest.raises(GraphError, match='1 samples arrived twice with the same stamp '
+                                                 'and different values'):
+                run.result()
+        else:
+            episode = run.result()
+            assert episode.status == 'completed' and episode.steps == 4
+            np.testing.assert_array_equal(episode.command, [1.0] * 4)
+            assert episode.itae == pytest.approx(sum(
+                k * 1e-3 * 0.001 * k * 1e-3 for k in range(4)))
 
 
 @pytest.mark.parametrize('pin_cpu', [True, 1.0, 'last', 4096, -1])

@@ -5,6 +5,7 @@ integration tests; these run the real node classes without process start-up so t
 """
 import json
 import math
+import struct
 import time
 
 import numpy as np
@@ -141,6 +142,43 @@ def test_graph_episode_equals_the_ros_free_episode_and_repeats(graph):
     assert second['episode'] == first['episode'] + 1
     assert second['start_time_ns'] == first['start_time_ns'] + 300 * PERIOD_NS
     assert graph_itae(graph, second) == expected.itae
+
+
+def _lose_once(method, step):
+    """``method`` (a lockstep callback taking CDR bytes) that loses the first message of
+    ``step`` (counted from the first stamp it sees), as a best-effort reader may."""
+    seen = {}
+
+    def lossy(self, data):
+        sec, nanosec = struct.unpack_from('<iI', data, 4)   # header.stamp after the CDR header
+        stamp = sec * 1_000_000_000 + nanosec
+        first = seen.setdefault('first', stamp)
+        if (stamp - first) // PERIOD_NS == step and not seen.get('lost'):
+            seen['lost'] = True
+            return
+        method(self, data)
+    return lossy
+
+
+def test_lost_state_and_lost_command_are_recovered_exactly(context, monkeypatch):
+    monkeypatch.setattr(FuzzyControllerNode, '_on_state_sim',
+                        _lose_once(FuzzyControllerNode._on_state_sim, 5))
+    monkeypatch.setattr(PlantNode, '_on_command_sim', _lose_once(PlantNode._on_command_sim, 9))
+    graph = Graph(context, plant_overrides=[Parameter('state_retransmit_interval', value=0.05)])
+    try:
+        status = graph.run_episode()
+    finally:
+        graph.close()
+    expected = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), ExcavatorScenario(),
+                           duration=DURATION)
+    assert status['status'] == 'completed', status
+    # Step 5: the state is sent again and answered; step 9: the answer to the state sent again
+    # is the command already computed, not a second step of the law.
+    assert status['retransmissions'] >= 2
+    stamps = [status['start_time_ns'] + k * PERIOD_NS for k in range(300)]
+    np.testing.assert_array_equal([graph.states[s] for s in stamps], expected.position)
+    np.testing.assert_array_equal([graph.commands[s] for s in stamps], expected.command)
+    assert graph_itae(graph, status) == expected.itae
 
 
 def test_parameter_change_takes_effect_and_refusals_change_nothing(graph):

@@ -203,6 +203,8 @@ def test_period_monitor_counts_missed_periods_and_jitter():
     ({'clock_decimation': 0}, 'clock_decimation'),
     ({'diagnostics_decimation': -1}, 'diagnostics_decimation'),
     ({'lockstep_timeout': math.inf}, 'lockstep_timeout = inf'),
+    ({'state_retransmit_interval': 0.0}, 'state_retransmit_interval = 0.0 s'),
+    ({'state_retransmit_interval': 'fast'}, "state_retransmit_interval = 'fast'"),
 ])
 def test_invalid_simulation_settings_are_refused(change, words):
     with pytest.raises(PlantError) as info:
@@ -238,3 +240,26 @@ def test_lockstep_episode_uses_exactly_the_matching_command_and_load():
             episode.loads.put(stamp, 0.0)
         assert episode.try_advance(pvec)
     assert episode.done and not episode.try_advance(pvec)
+
+
+def test_lockstep_episode_drops_repeated_commands_and_refuses_conflicting_ones():
+    settings = SimulationSettings(episode_duration=0.003)
+    pvec = PlantParameters().to_vector()
+    episode = LockstepEpisode(1, model.initial_state(pvec, 0.1), 0, settings)
+    for stamp in (0, 1_000_000):
+        episode.loads.put(stamp, 0.0)
+    assert episode.put_command(0, 2.0) is None
+    # The answer to a re-sent state while the step waits, then after it was applied.
+    assert episode.put_command(0, 2.0) is None
+    assert episode.try_advance(pvec) and episode.step == 1
+    assert episode.put_command(0, 2.0) is None
+    assert episode.repeated_commands == 2
+    assert 'conflicts with the 2.0 V' in episode.put_command(0, 3.0)
+    assert episode.put_command(1_000_000, -1.0) is None
+    assert 'conflicts with the -1.0 V' in episode.put_command(1_000_000, 1.0)
+    assert episode.try_advance(pvec) and episode.last_command == -1.0
+    assert episode.repeats_applied_command(1_000_000, -1.0)
+    assert not episode.repeats_applied_command(1_000_000, 0.0)
+    assert not episode.repeats_applied_command(0, 2.0)
+    assert 'stale' in episode.put_command(0, 7.0)   # older than the last applied stamp
+    assert episode.repeated_commands == 2
