@@ -74,28 +74,32 @@ class _Client:
     def record(self):
         """Record states and references (stamp ns -> position m) from now on.
 
-        The recorder drains its subscriptions with ``take_message`` (about 15 us a sample)
-        instead of executor callbacks (a few hundred us), so it keeps up with the lockstep.
+        The recorder drains its subscriptions with raw ``take_message`` and the lockstep's CDR
+        reader (a few us a sample) instead of executor callbacks (a few hundred us), so it
+        keeps up with the lockstep. A state the plant re-sent is kept once (same stamp).
         """
         self.recording = {'actuator/state': {}, 'scenario/reference': {}}
         qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         self._recorded = []
         for topic, table in self.recording.items():
-            def put(msg, table=table):
-                table[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = \
-                    msg.position[0]
-            subscription = self.node.create_subscription(JointState, topic, put, qos)
+            reader = JointReader('piston', 'position',
+                                 (1, 1, 1) if topic == 'actuator/state' else (1, 1, 0))
+
+            def put(data, table=table, reader=reader):
+                stamp, position = reader.read(data)
+                table[stamp] = position
+            subscription = self.node.create_subscription(JointState, topic, put, qos, raw=True)
             self._recorded.append((subscription, put))
 
     def _drain(self):
         for subscription, put in self._recorded if self.recording else ():
             while True:
-                taken = subscription.handle.take_message(subscription.msg_type, False)
+                taken = subscription.handle.take_message(subscription.msg_type, True)
                 if taken is None:
                     break
                 put(taken[0])
 
-    def spin_until(self, predicate, timeout, what, processes=()):
+    def spin_until(self, predicate, timeout, what, processes=(), progress=None):
         deadline = time.monotonic() + timeout
         while not predicate():
             self._drain()
@@ -104,7 +108,8 @@ class _Client:
                     raise GraphError(f'{proc.description} exited while waiting for {what}:\n'
                                      f'{proc.read_log()[-2000:]}')
             if time.monotonic() > deadline:
-                raise GraphError(f'timed out after {timeout} s waiting for {what}')
+                got = f' (got {progress()})' if progress else ''
+                raise GraphError(f'timed out after {timeout} s waiting for {what}{got}')
             self.executor.spin_once(timeout_sec=0.001 if self.recording else 0.05)
 
     def trigger(self, service, processes=()):
@@ -180,7 +185,9 @@ def lockstep_figures():
         recorded, _ = client.episode(processes)
         steps = recorded['steps_total']
         client.spin_until(lambda: all(len(t) >= steps for t in client.recording.values()),
-                          60.0, 'the recorder to receive every sample', processes)
+                          60.0, 'the recorder to receive every sample', processes,
+                          progress=lambda: {topic: len(table) for topic, table
+                                            in client.recording.items()})
     finally:
         client.close()
         testing.stop_all(processes)
