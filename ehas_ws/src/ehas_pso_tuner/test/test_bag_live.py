@@ -112,6 +112,36 @@ def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, proc
     assert np.all(np.diff([m.log_time_ns for m in messages]) >= 0)
 
 
+def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env, ros_node,
+                                                               processes):
+    # The lockstep publishes four lockstep topics at several thousand messages a second each;
+    # a recorder that dispatched them through the executor lost a third of them.
+    from ehas_pso_tuner import analysis
+    from ehas_pso_tuner.graph_client import GraphClient
+    output = tmp_path / 'episode.mcap'
+    recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a')
+    processes.extend(testing.start_graph(tmp_path / 'graph', 'rec', ros_env))
+    client = GraphClient(ros_node, 'rec', timeout=20.0)
+    try:
+        client.wait_for_graph(timeout=60.0)
+        for topic in ('state', 'valve_command', 'reference', 'load'):
+            testing.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
+                               f'the recorder to subscribe to {topic}', processes=[recorder])
+        duration = 10.0
+        episode = client.run_episode(duration)
+    finally:
+        client.close()
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.popen.wait(30) == 0, recorder.read_log()
+    series = analysis.load_log(output, namespace='rec')
+    steps = round(duration / 1e-3)
+    assert series.time.size == steps and not series.gaps
+    np.testing.assert_array_equal(series.position, episode.position)
+    np.testing.assert_array_equal(series.command, episode.command)
+    np.testing.assert_array_equal(series.reference, episode.reference)
+    assert series.metrics()['itae'] == pytest.approx(episode.itae, rel=1e-9)
+
+
 def test_sigkill_keeps_every_completed_chunk(tmp_path, ros_env, processes):
     output = tmp_path / 'killed.mcap'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, 'actuator/state', 'text',

@@ -20,6 +20,7 @@ import re
 import signal
 import sys
 import threading
+import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -34,10 +35,13 @@ from .cli import split_ros_args
 from .errors import BagError
 from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, MAX_CHUNK_SIZE, MIN_CHUNK_SIZE, BagWriter
 
-#: Subscription queue depth. rosbag2 requests 10; a Python executor can lag behind a 1 kHz loop
-#: for a moment, and the DDS layer then drops what does not fit, so the queue is deeper (it only
-#: costs memory while the recorder catches up).
-QUEUE_DEPTH = 1000
+#: Subscription queue depth. rosbag2 requests 10; a Python process can lag behind a sim-mode
+#: lockstep at several times real time for a moment, and the DDS layer then drops what does not
+#: fit, so the queue is as deep as the graph's publisher histories (it only costs memory while
+#: the recorder catches up).
+QUEUE_DEPTH = 5000
+#: Seconds between executor passes (discovery and flush timers) while messages keep arriving.
+SERVICE_INTERVAL = 0.02
 
 
 class Recorder(Node):
@@ -73,6 +77,7 @@ class Recorder(Node):
         self._all = all_topics
         self._exclude = re.compile(exclude) if exclude else None
         self._recorded = {}
+        self._takers = []
         self._warned = set()
         # Steady clock: with sim time a ROS-clock timer would not fire before the first /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -104,10 +109,30 @@ class Recorder(Node):
             if not offered:
                 continue
             self.writer.add_topic(topic, type_name, offered)
-            self._recorded[topic] = self.create_subscription(
-                message_class, topic, self._callback_for(topic),
-                qos.request_for_offers(offered, QUEUE_DEPTH), raw=True)
+            callback = self._callback_for(topic)
+            subscription = self.create_subscription(
+                message_class, topic, callback, qos.request_for_offers(offered, QUEUE_DEPTH),
+                raw=True)
+            self._recorded[topic] = subscription
+            self._takers.append((subscription.handle, message_class, callback))
             self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def drain(self):
+        """Write every message waiting in the subscriptions; return how many.
+
+        The executor dispatches one message per pass at a cost of a few hundred us, far too
+        slow for a sim-mode graph publishing tens of thousands of messages a second; a direct
+        take costs a few us.
+        """
+        count = 0
+        for handle, message_class, callback in self._takers:
+            while True:
+                taken = handle.take_message(message_class, True)
+                if taken is None:
+                    break
+                callback(*taken)
+                count += 1
+        return count
 
     def _warn_once(self, topic, text):
         if topic not in self._warned:
@@ -230,8 +255,14 @@ def main(argv=None):
               f'{args.compression})', file=sys.stderr, flush=True)
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
+        next_service = 0.0
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            took = recorder.drain()
+            now = time.monotonic()
+            if not took or now >= next_service:
+                # Idle: block until something arrives (the wait also serves the timers).
+                executor.spin_once(timeout_sec=0.0 if took else 0.1)
+                next_service = now + SERVICE_INTERVAL
     finally:
         if writer is not None:
             writer.close()
