@@ -35,7 +35,7 @@ HOT_WINDOW = 0.05
 #: Seconds between repeated (throttled) error messages of the same kind.
 THROTTLE = 1.0
 #: History of the command publisher (samples): as deep as the GraphClient's readers (5 s at
-#: 1 kHz), because the lockstep runs at about 4x real time and a starved recorder lags by seconds.
+#: 1 kHz), because the lockstep runs at about 7x real time and a starved recorder lags by seconds.
 PUBLISHER_HISTORY = 5000
 #: Seconds between timing reports in realtime mode.
 TIMING_REPORT_PERIOD = 10.0

@@ -50,7 +50,7 @@ DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
 #: many periods, so one late timer cannot make the explicit integration unstable.
 MAX_REALTIME_GAP_PERIODS = 10
 THROTTLE = 1.0
-#: History of the state and diagnostics publishers (samples): the lockstep runs at about 4x real
+#: History of the state and diagnostics publishers (samples): the lockstep runs at about 7x real
 #: time, so a recorder starved of CPU for a moment lags by seconds; 5000 is the depth of the
 #: GraphClient's readers (5 s at 1 kHz).
 PUBLISHER_HISTORY = 5000
