@@ -15,12 +15,9 @@ import dataclasses
 import datetime
 import functools
 import importlib.metadata
-import json
 import math
-import os
 import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +31,7 @@ from ehas_plant.model import DEFAULT_SUBSTEPS
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.apso import SwarmOptimizer, SwarmSettings, make_optimizer
+from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint, write_checkpoint
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check_real
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
 
@@ -50,8 +48,6 @@ GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
 #: an ideal sensor would tolerate.
 DEFAULT_BOX_DECADES = 1.0
 
-CHECKPOINT_FORMAT = 'ehas_pso_tuner.checkpoint'
-CHECKPOINT_VERSION = 1
 RESULTS_FORMAT = 'ehas_pso_tuner.results'
 
 #: Settings that do not change what a run computes, so a checkpoint stays valid when they change.
@@ -428,53 +424,6 @@ class TuningResult:
         return [record['best_fitness'] for record in self.history]
 
 
-def atomic_write_text(path, text):
-    """Write ``text`` to ``path`` so that readers see the old file or the new one, never a part.
-
-    The text goes to a temporary file in the same directory, is flushed to disk and then
-    renamed over ``path`` (``os.replace`` is atomic on POSIX and Windows).
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-    text : str
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.',
-                                             suffix='.tmp')
-    try:
-        with os.fdopen(descriptor, 'w', encoding='utf-8') as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
-def _read_checkpoint(path, settings):
-    try:
-        with open(path, encoding='utf-8') as stream:
-            checkpoint = json.load(stream)
-    except (OSError, json.JSONDecodeError) as error:
-        raise TunerError(f'checkpoint {str(path)!r} cannot be read: {error}; delete it to '
-                         'start afresh') from None
-    if (not isinstance(checkpoint, dict) or checkpoint.get('format') != CHECKPOINT_FORMAT
-            or checkpoint.get('version') != CHECKPOINT_VERSION):
-        raise TunerError(f'checkpoint {str(path)!r} is not allowed: it is not a '
-                         f'{CHECKPOINT_FORMAT} version {CHECKPOINT_VERSION} file')
-    saved = checkpoint.get('settings', {})
-    for key, value in settings.checkpoint_key().items():
-        if saved.get(key) != value:
-            raise TunerError(f'checkpoint {str(path)!r} was written with {key}='
-                             f'{saved.get(key)!r}, which is not allowed to change on resume '
-                             f'(now {value!r}): use the same settings or another checkpoint '
-                             'path')
-    return checkpoint
-
-
 def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     """Run (or resume) a tuning run.
 
@@ -509,7 +458,7 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     elapsed_before = 0.0
     resumed_at = None
     if checkpoint_path is not None and Path(checkpoint_path).exists():
-        checkpoint = _read_checkpoint(checkpoint_path, settings)
+        checkpoint = read_checkpoint(checkpoint_path, settings)
         optimizer = SwarmOptimizer.from_state(checkpoint['optimizer'])
         elapsed_before = float(checkpoint['elapsed_s'])
         resumed_at = optimizer.iteration
@@ -526,10 +475,7 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
         session_elapsed = time.perf_counter() - session_start
         elapsed = elapsed_before + session_elapsed
         if checkpoint_path is not None:
-            atomic_write_text(checkpoint_path, json.dumps({
-                'format': CHECKPOINT_FORMAT, 'version': CHECKPOINT_VERSION,
-                'settings': settings.to_dict(), 'elapsed_s': elapsed,
-                'optimizer': optimizer.state_dict()}))
+            write_checkpoint(checkpoint_path, settings, elapsed, optimizer)
         if progress is not None:
             record = optimizer.history[-1]
             best = optimizer.best_position

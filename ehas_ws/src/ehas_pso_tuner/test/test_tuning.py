@@ -10,7 +10,8 @@ import yaml
 
 from ehas_pso_tuner import tuning
 from ehas_pso_tuner.errors import TunerError
-from ehas_pso_tuner.tuning import (ProgressBar, ProgressInfo, TuningSettings, atomic_write_text,
+from ehas_pso_tuner.checkpoint import atomic_write_text
+from ehas_pso_tuner.tuning import (ProgressBar, ProgressInfo, TuningSettings,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
 OPTIMUM = np.array([1500.0, 40.0, 0.02])
