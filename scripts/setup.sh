@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Creates .venv at the repository root and installs the pinned requirements and the four
+# Creates .venv at the repository root and installs the pinned requirements and the five
 # ament_python packages (editable). Idempotent: when nothing changed it returns in about a second.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -43,7 +43,7 @@ fi
 
 want="$(inputs_hash)"
 if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] \
-   && "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' 2>/dev/null; then
+   && "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' 2>/dev/null; then
   exit 0
 fi
 
@@ -65,10 +65,10 @@ if ! "${pip[@]}" install -q -r "$repo/requirements.txt"; then
   echo "          the index in PIP_INDEX_URL) is reachable from this machine, then run this again." >&2
   exit 1
 fi
-echo "setup.sh: installing the four packages in editable mode"
-for pkg in ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner; do
+echo "setup.sh: installing the five packages in editable mode"
+for pkg in ehas_graph ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner; do
   "${pip[@]}" install -q --no-deps --no-build-isolation -e "$repo/ehas_ws/src/$pkg"
 done
-"$venv/bin/python" -c 'import rclpy, numba, mcap_ros2' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
+"$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
 echo "$want" > "$stamp"
 echo "setup.sh: done ($venv)"

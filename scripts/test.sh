@@ -6,7 +6,7 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$repo/scripts/setup.sh"
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 cd "$repo"
-# importlib mode: the four packages have test files of the same basename.
+# importlib mode: the packages have test files of the same basename.
 exec "$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider \
-  ehas_ws/src/ehas_plant/test ehas_ws/src/ehas_fuzzy_controller/test \
+  ehas_ws/src/ehas_graph/test ehas_ws/src/ehas_plant/test ehas_ws/src/ehas_fuzzy_controller/test \
   ehas_ws/src/ehas_load_profile/test ehas_ws/src/ehas_pso_tuner/test "$@"

@@ -7,11 +7,10 @@
   <maintainer email="maintainers@ehas.invalid">EHAS maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>ehas_load_profile</exec_depend>
+  <exec_depend>ehas_graph</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@ehas.invalid">EHAS maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ehas_graph</exec_depend>
   <exec_depend>ehas_plant</exec_depend>
   <exec_depend>ehas_fuzzy_controller</exec_depend>
   <exec_depend>ehas_load_profile</exec_depend>

@@ -10,11 +10,9 @@ import math
 import sys
 import time
 
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -22,11 +20,13 @@ from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_fuzzy_controller.node_support import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
-from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, PISTON_JOINT, VALVE_JOINT,
-                                             JointReader,
-                                             JointStateLayout, StampBuffer, declare_time_mode,
-                                             parameter_descriptor, run_node, spin_lockstep,
-                                             spin_periodic)
+from ehas_graph import contract
+from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
+from ehas_graph.loops import spin_lockstep, spin_periodic
+from ehas_graph.messages import JointReader, JointStateLayout
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.runtime import run_node
+from ehas_graph.stamps import StampBuffer
 
 FEEDBACK_JOINT = PISTON_JOINT
 COMMAND_JOINT = VALVE_JOINT
@@ -34,30 +34,31 @@ COMMAND_JOINT = VALVE_JOINT
 HOT_WINDOW = 0.05
 #: Seconds between repeated (throttled) error messages of the same kind.
 THROTTLE = 1.0
-#: History of the command publisher (samples): as deep as the GraphClient's readers (5 s at
-#: 1 kHz), because the lockstep runs at about 7x real time and a starved recorder lags by seconds.
-PUBLISHER_HISTORY = 5000
 #: Seconds between timing reports in realtime mode.
 TIMING_REPORT_PERIOD = 10.0
 
-# name: (description, unit, from, to); every ControllerSettings field is a parameter.
-_PARAMETERS = {
-    'error_gain': ('KI: scales the position error into the FIS input E', '1/m', 0.0, 1e6),
-    'error_rate_gain': ('KP: scales the error rate into the FIS input dE', 's/m', 0.0, 1e6),
-    'output_gain': ('KU: scales the FIS output dU into the command increment', 'V', 0.0, 1e4),
-    'output_limit': ('valve command saturation |u| <= output_limit', 'V', 0.0, 1e3),
-    'control_rate': ('control rate; the law uses the period 1/control_rate', 'Hz', 1.0, 1e5),
-    'rule_table': ("rule base: 'literal' (Table 1 as printed) or 'odd_symmetric'", '', None, None),
-    'min_position': ('stroke limit: lowest position; the reference is clamped to it', 'm',
-                     -10.0, 10.0),
-    'max_position': ('stroke limit: highest position; the reference is clamped to it', 'm',
-                     -10.0, 10.0),
-    'position_tolerance': ('feedback outside the stroke limits by more than this gives 0 V',
-                           'm', 0.0, 1.0),
-    'feedback_timeout': ('watchdog (realtime mode): no feedback for this long gives 0 V', 's',
-                         1e-4, 60.0),
-}
-_READ_ONLY = ('control_rate',)
+#: Every ControllerSettings field is a parameter.
+PARAMETERS = (
+    FieldSpec('error_gain', 'KI: scales the position error into the FIS input E', '1/m',
+              0.0, 1e6),
+    FieldSpec('error_rate_gain', 'KP: scales the error rate into the FIS input dE', 's/m',
+              0.0, 1e6),
+    FieldSpec('output_gain', 'KU: scales the FIS output dU into the command increment', 'V',
+              0.0, 1e4),
+    FieldSpec('output_limit', 'valve command saturation |u| <= output_limit', 'V', 0.0, 1e3),
+    FieldSpec('control_rate', 'control rate; the law uses the period 1/control_rate', 'Hz',
+              1.0, 1e5, read_only=True),
+    FieldSpec('rule_table', "rule base: 'literal' (Table 1 as printed) or 'odd_symmetric'",
+              choices=tuple(RULE_TABLES)),
+    FieldSpec('min_position', 'stroke limit: lowest position; the reference is clamped to it',
+              'm', -10.0, 10.0),
+    FieldSpec('max_position', 'stroke limit: highest position; the reference is clamped to it',
+              'm', -10.0, 10.0),
+    FieldSpec('position_tolerance', 'feedback outside the stroke limits by more than this gives '
+              '0 V', 'm', 0.0, 1.0),
+    FieldSpec('feedback_timeout', 'watchdog (realtime mode): no feedback for this long gives 0 V',
+              's', 1e-4, 60.0),
+)
 
 
 class FuzzyControllerNode(Node):
@@ -69,30 +70,28 @@ class FuzzyControllerNode(Node):
             self, "'sim': lockstep with the plant on sim time; 'realtime': own timer on the wall "
                   "clock", FuzzyControllerError)
         defaults = ControllerSettings()
-        for name, (description, unit, low, high) in _PARAMETERS.items():
-            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
-                name, description, unit, None if low is None else (low, high),
-                read_only=name in _READ_ONLY))
-        self.settings = ControllerSettings(
-            **{name: self.get_parameter(name).value for name in _PARAMETERS})
+        self.settings = ControllerSettings(**declare(self, PARAMETERS, {
+            spec.name: getattr(defaults, spec.name) for spec in PARAMETERS}))
         self.law = SafeFuzzyPI(self.settings)
         # The first call of the numba kernel with each rule table compiles or loads it (up to a
         # second); do it now, not in the first control period.
         for rule_table in RULE_TABLES:
             position = self.settings.min_position
             SafeFuzzyPI(self.settings.replace(rule_table=rule_table)).step(position, position)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._binding = SettingsBinding(self, [spec.name for spec in PARAMETERS],
+                                        lambda changes: self.settings.replace(**changes),
+                                        self._apply_settings,
+                                        (FuzzyControllerError, TypeError))
 
         # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
-        # the fuzzy law (graph_support, docs/interfaces.md).
+        # the fuzzy law (ehas_graph.messages).
         self._command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
         self._state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
         self._reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
         # Deep history: a recorder that falls behind catches up instead of losing commands.
         self._command_publisher = self.create_publisher(
-            JointState, 'actuator/valve_command',
-            QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_service(Trigger, '~/reset', self._on_reset)
+            JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
+        self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
         if self.time_mode == 'sim':
             self._setup_sim()
         else:
@@ -104,20 +103,12 @@ class FuzzyControllerNode(Node):
 
     # --- parameters -------------------------------------------------------------------------
 
-    def _on_set_parameters(self, parameters):
-        changes = {p.name: p.value for p in parameters if p.name in _PARAMETERS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            settings = self.settings.replace(**changes)
-        except (FuzzyControllerError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+    def _apply_settings(self, settings, changes):
         for name, value in changes.items():
             self.get_logger().info(f'parameter {name}: {getattr(self.settings, name)!r} -> '
                                    f'{value!r} (applies from the next control step)')
         self.settings = settings
         self.law.settings = settings
-        return SetParametersResult(successful=True)
 
     # --- services ---------------------------------------------------------------------------
 
@@ -153,18 +144,14 @@ class FuzzyControllerNode(Node):
         self._last_state_wall = -HOT_WINDOW
         #: CDR bytes of the last command computed; sent again for a re-sent state.
         self._answer = b''
-        # Best effort (see the plant): a lost state or command makes the plant send the state
+        # Best effort (contract.QOS): a lost state or command makes the plant send the state
         # again, and a state answered before gets the same bytes again, never a second step of
         # the law (its integrator would count the error twice).
-        lockstep = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # Transient local: samples the load profile sent before this reader matched still arrive.
-        lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        state_sub = self.create_subscription(JointState, 'actuator/state', self._on_state_sim,
-                                             lockstep, raw=True)
-        reference_sub = self.create_subscription(JointState, 'scenario/reference',
-                                                 self._on_reference_sim, lookahead, raw=True)
+        state_sub = self.create_subscription(JointState, contract.STATE_TOPIC,
+                                             self._on_state_sim, qos('lockstep'), raw=True)
+        reference_sub = self.create_subscription(JointState, contract.REFERENCE_TOPIC,
+                                                 self._on_reference_sim, qos('lookahead'),
+                                                 raw=True)
         self.polled = [(state_sub, self._on_state_sim)]
         self.lookahead = [(reference_sub, self._on_reference_sim, self._needs_reference)]
 
@@ -217,17 +204,16 @@ class FuzzyControllerNode(Node):
     # --- realtime mode: own timer -----------------------------------------------------------
 
     def _setup_realtime(self):
-        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._feedback = None
         self._reference = None
         self._watchdog = FeedbackWatchdog()
         self._fault = None
         self._monitor = PeriodMonitor(self.settings.control_period)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
-        state_sub = self.create_subscription(JointState, 'actuator/state',
-                                             self._on_state_realtime, best_effort, raw=True)
-        reference_sub = self.create_subscription(JointState, 'scenario/reference',
-                                                 self._on_reference_realtime, best_effort,
+        state_sub = self.create_subscription(JointState, contract.STATE_TOPIC,
+                                             self._on_state_realtime, qos('realtime'), raw=True)
+        reference_sub = self.create_subscription(JointState, contract.REFERENCE_TOPIC,
+                                                 self._on_reference_realtime, qos('realtime'),
                                                  raw=True)
         # Drained right before each control tick by spin_periodic (the node's control timer).
         self.polled = [(state_sub, self._on_state_realtime),

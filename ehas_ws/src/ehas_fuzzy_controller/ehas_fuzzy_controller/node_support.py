@@ -1,11 +1,13 @@
 """Timing statistics of the controller node (ROS-free, testable without rclpy).
 
-The stamp helpers, the lockstep buffer and the spin loops are shared by the three nodes in
-:mod:`ehas_load_profile.graph_support`.
+The stamps, the lockstep buffer and the spin loops the three nodes share are in the
+``ehas_graph`` package.
 """
 import math
 
 import numpy as np
+
+from ehas_graph.stamps import seconds_to_ns
 
 
 class PeriodMonitor:
@@ -18,7 +20,7 @@ class PeriodMonitor:
     """
 
     def __init__(self, period):
-        self.period_ns = int(round(period * 1e9))
+        self.period_ns = seconds_to_ns(period)
         self.reset()
 
     def reset(self):

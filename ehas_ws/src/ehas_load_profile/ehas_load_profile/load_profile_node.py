@@ -10,54 +10,58 @@ The protocol is in docs/interfaces.md. Run with::
         --params-file ehas_ws/src/ehas_load_profile/config/load_profile_node.yaml
 """
 import dataclasses
-import json
 import sys
 
-from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from ehas_graph import contract
+from ehas_graph.contract import PISTON_JOINT, qos
+from ehas_graph.loops import spin_lockstep, spin_periodic
+from ehas_graph.messages import JointStateLayout, WrenchStampedLayout, decode_clock
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.runtime import run_node
+from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_load_profile.errors import ScenarioError
-from ehas_load_profile.graph_support import (PISTON_JOINT, JointStateLayout, WrenchStampedLayout,
-                                             decode_clock, declare_time_mode,
-                                             parameter_descriptor, run_node, spin_lockstep,
-                                             spin_periodic)
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
 
 JOINT = PISTON_JOINT
 MAX_LOOKAHEAD_STEPS = 250
-#: History of the reference and load publishers (samples): as deep as the GraphClient's readers
-#: (5 s at 1 kHz), like the plant's and the controller's. With 1000, a recorder starved of CPU
-#: for a moment lost reference and load samples: the writer had already dropped them when the
-#: reader asked for their repair.
-PUBLISHER_HISTORY = 5000
 
-# Descriptions of the ExcavatorScenario fields: (text, unit, from, to).
-_SCENARIO_FIELDS = {
-    'duration': ('scenario length', 's', 1e-3, 1e5),
-    'stroke_length': ('total piston stroke L', 'm', 1e-3, 10.0),
-    'end_stop_margin': ('clearance kept between the reference and either end stop', 'm',
-                        0.0, 5.0),
-    'retracted_position': ('start, hold and end position of the dig cycle', 'm', 0.0, 10.0),
-    'extended_position': ('digging position', 'm', 0.0, 10.0),
-    'extend_start_time': ('start of the extension', 's', 0.0, 1e5),
-    'extend_end_time': ('end of the extension', 's', 0.0, 1e5),
-    'retract_start_time': ('start of the retraction', 's', 0.0, 1e5),
-    'retract_end_time': ('end of the retraction', 's', 0.0, 1e5),
-    'base_load': ('load force outside the digging bump (positive opposes extension)', 'N',
-                  -1e7, 1e7),
-    'peak_load': ('load force at peak_load_time', 'N', -1e7, 1e7),
-    'load_rise_start_time': ('start of the load rise', 's', 0.0, 1e5),
-    'peak_load_time': ('time of the peak load', 's', 0.0, 1e5),
-    'load_fall_end_time': ('end of the load fall', 's', 0.0, 1e5),
-}
+
+def _field(name, description, unit, low, high):
+    return FieldSpec(name, f'excavator scenario: {description}', unit, low, high)
+
+
+#: The ExcavatorScenario fields as parameters (their defaults are the dataclass defaults).
+SCENARIO_FIELDS = (
+    _field('duration', 'scenario length', 's', 1e-3, 1e5),
+    _field('stroke_length', 'total piston stroke L', 'm', 1e-3, 10.0),
+    _field('end_stop_margin', 'clearance kept between the reference and either end stop', 'm',
+           0.0, 5.0),
+    _field('retracted_position', 'start, hold and end position of the dig cycle', 'm', 0.0, 10.0),
+    _field('extended_position', 'digging position', 'm', 0.0, 10.0),
+    _field('extend_start_time', 'start of the extension', 's', 0.0, 1e5),
+    _field('extend_end_time', 'end of the extension', 's', 0.0, 1e5),
+    _field('retract_start_time', 'start of the retraction', 's', 0.0, 1e5),
+    _field('retract_end_time', 'end of the retraction', 's', 0.0, 1e5),
+    _field('base_load', 'load force outside the digging bump (positive opposes extension)', 'N',
+           -1e7, 1e7),
+    _field('peak_load', 'load force at peak_load_time', 'N', -1e7, 1e7),
+    _field('load_rise_start_time', 'start of the load rise', 's', 0.0, 1e5),
+    _field('peak_load_time', 'time of the peak load', 's', 0.0, 1e5),
+    _field('load_fall_end_time', 'end of the load fall', 's', 0.0, 1e5),
+)
+#: Every scenario parameter: the scenario's name and the excavator fields.
+SCENARIO_PARAMETERS = (FieldSpec(
+    'scenario', "'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle (columns "
+    "time s, load N, optional reference m)"), *SCENARIO_FIELDS)
 
 
 def build_scenario(scenario, fields):
@@ -101,48 +105,42 @@ class LoadProfileNode(Node):
         self.time_mode = declare_time_mode(
             self, "'sim': samples ahead on the plant's episode grid; 'realtime': wall timer",
             ScenarioError)
-        self.declare_parameter('scenario', 'excavator', parameter_descriptor(
-            'scenario', "'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle "
-                        "(columns time s, load N, optional reference m)"))
-        defaults = ExcavatorScenario()
-        for name, (text, unit, low, high) in _SCENARIO_FIELDS.items():
-            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
-                name, f'excavator scenario: {text}', unit, (low, high)))
-        self.declare_parameter('control_rate', 1000.0, parameter_descriptor(
-            'control_rate', 'realtime mode: publishing rate of reference and load', 'Hz',
-            (1.0, 1e5), read_only=True))
-        self.declare_parameter('lookahead_steps', 200, parameter_descriptor(
-            'lookahead_steps', 'sim mode: samples published ahead of the latest /clock',
-            'control periods', (2, MAX_LOOKAHEAD_STEPS), read_only=True))
-        self._scenario_name = self.get_parameter('scenario').value
-        self._fields = {name: self.get_parameter(name).value for name in _SCENARIO_FIELDS}
+        defaults = dataclasses.asdict(ExcavatorScenario())
+        values = declare(self, SCENARIO_PARAMETERS, {'scenario': 'excavator', **defaults})
+        declare(self, [
+            FieldSpec('control_rate', 'realtime mode: publishing rate of reference and load', 'Hz',
+                      1.0, 1e5, read_only=True),
+            FieldSpec('lookahead_steps', 'sim mode: samples published ahead of the latest /clock',
+                      'control periods', 2, MAX_LOOKAHEAD_STEPS, read_only=True)],
+            {'control_rate': 1000.0, 'lookahead_steps': 200})
+        self._scenario_name = values.pop('scenario')
+        self._fields = values
         self.scenario = build_scenario(self._scenario_name, self._fields)
         self.lookahead_steps = self.get_parameter('lookahead_steps').value
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._binding = SettingsBinding(self, [spec.name for spec in SCENARIO_PARAMETERS],
+                                        self._validate_scenario, self._apply_scenario,
+                                        (ScenarioError, ParameterException))
 
-        # Transient local: a reader matched after a burst was sent still receives the window.
-        # The deep history lets a recorder that falls behind catch up instead of losing samples.
-        reliable = QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self._reference_publisher = self.create_publisher(JointState, 'scenario/reference',
-                                                          reliable)
-        self._load_publisher = self.create_publisher(WrenchStamped, 'scenario/load', reliable)
+        # Transient local with a deep history (contract.QOS): a reader matched after a burst was
+        # sent still receives the window, and a recorder that falls behind catches up.
+        self._reference_publisher = self.create_publisher(JointState, contract.REFERENCE_TOPIC,
+                                                          qos('lookahead_publisher'))
+        self._load_publisher = self.create_publisher(WrenchStamped, contract.LOAD_TOPIC,
+                                                     qos('lookahead_publisher'))
         # Published as CDR bytes: a sim-mode refill is lookahead_steps messages in one burst,
         # and rclpy's message conversion would be a large part of it.
         self._reference_layout = JointStateLayout([JOINT], (1, 1, 0))
         self._load_layout = WrenchStampedLayout(JOINT)
         self.episode = None
-        self.create_subscription(String, 'episode/status', self._on_status, QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL))
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_service(Trigger, '~/start_episode', self._on_start_episode)
+        self.create_subscription(String, contract.STATUS_TOPIC, self._on_status, qos('status'))
+        self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
+        self.create_service(Trigger, contract.START_EPISODE_SERVICE, self._on_start_episode)
         if self.time_mode == 'sim':
             if not self.get_parameter('use_sim_time').value:
                 self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
                 self.set_parameters([Parameter('use_sim_time', value=True)])
-            clock_sub = self.create_subscription(ClockMsg, '/clock', self._on_clock, QoSProfile(
-                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+            clock_sub = self.create_subscription(ClockMsg, contract.CLOCK_TOPIC, self._on_clock,
+                                                 qos('clock_reader'), raw=True)
             # Taken directly while an episode still has samples to publish (spin_lockstep):
             # an executor callback per /clock would cost more than the refill it triggers.
             self.polled = [(clock_sub, self._on_clock)]
@@ -151,34 +149,23 @@ class LoadProfileNode(Node):
 
     # --- parameters -------------------------------------------------------------------------
 
-    def _on_set_parameters(self, parameters):
-        name = self._scenario_name
-        fields = dict(self._fields)
-        changed = []
-        for p in parameters:
-            if p.name == 'scenario':
-                name = p.value
-            elif p.name in fields:
-                fields[p.name] = p.value
-            else:
-                continue
-            changed.append(p)
-        if not changed:
-            return SetParametersResult(successful=True)
-        try:
-            scenario = build_scenario(name, fields)
-            if self.episode is not None and self.time_mode == 'sim':
-                arrays = self._samples(scenario, self.episode)
-        except (ScenarioError, ParameterException) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        for p in changed:
-            old = self._scenario_name if p.name == 'scenario' else self._fields[p.name]
-            self.get_logger().info(f'parameter {p.name}: {old!r} -> {p.value!r} (applies to '
-                                   f'samples not yet published)')
-        self._scenario_name, self._fields, self.scenario = name, fields, scenario
+    def _validate_scenario(self, changes):
+        name = changes.get('scenario', self._scenario_name)
+        fields = {**self._fields, **{k: v for k, v in changes.items() if k != 'scenario'}}
+        scenario = build_scenario(name, fields)
+        arrays = None
         if self.episode is not None and self.time_mode == 'sim':
+            arrays = self._samples(scenario, self.episode)
+        return name, fields, scenario, arrays
+
+    def _apply_scenario(self, configuration, changes):
+        for name, value in changes.items():
+            old = self._scenario_name if name == 'scenario' else self._fields[name]
+            self.get_logger().info(f'parameter {name}: {old!r} -> {value!r} (applies to '
+                                   f'samples not yet published)')
+        self._scenario_name, self._fields, self.scenario, arrays = configuration
+        if arrays is not None and self.episode is not None:
             self.episode.reference, self.episode.reference_rate, self.episode.load = arrays
-        return SetParametersResult(successful=True)
 
     # --- episodes ---------------------------------------------------------------------------
 
@@ -189,7 +176,7 @@ class LoadProfileNode(Node):
 
     def _on_status(self, msg):
         try:
-            status = json.loads(msg.data)
+            status = contract.decode_status(msg.data)
             number, start = status['episode'], status['start_time_ns']
             if start is None or status['status'] not in ('ready', 'started'):
                 return
@@ -197,7 +184,7 @@ class LoadProfileNode(Node):
                 return
             period = float(status['control_period'])
             episode = _Episode(number=int(number), start_time_ns=int(start),
-                               control_period=period, control_period_ns=round(period * 1e9),
+                               control_period=period, control_period_ns=seconds_to_ns(period),
                                duration=float(status['duration']))
         except (ValueError, KeyError, TypeError) as exc:
             self.get_logger().error(f'episode/status: cannot read {msg.data!r} ({exc})')
@@ -233,7 +220,7 @@ class LoadProfileNode(Node):
         number = 1 if self.episode is None else self.episode.number + 1
         period = 1.0 / self.get_parameter('control_rate').value
         self._arm(_Episode(number=number, start_time_ns=self.get_clock().now().nanoseconds,
-                           control_period=period, control_period_ns=round(period * 1e9),
+                           control_period=period, control_period_ns=seconds_to_ns(period),
                            duration=self.scenario.duration))
         response.success = True
         response.message = f'scenario started now ({self.scenario.duration} s)'
@@ -276,7 +263,8 @@ class LoadProfileNode(Node):
         episode = self.episode
         scenario_time = 0.0
         if episode is not None:
-            scenario_time = min(max((now - episode.start_time_ns) * 1e-9, 0.0), episode.duration)
+            scenario_time = min(max(ns_to_seconds(now - episode.start_time_ns), 0.0),
+                                episode.duration)
         scenario = self.scenario
         self._publish(now, scenario.reference(scenario_time),
                       scenario.reference_rate(scenario_time), scenario.load(scenario_time))

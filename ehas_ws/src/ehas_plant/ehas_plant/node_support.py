@@ -1,23 +1,14 @@
 """Node settings and the lockstep episode of the plant node (ROS-free, testable without rclpy).
 
-The stamp helpers, :class:`~ehas_load_profile.graph_support.StampBuffer` and the spin loops are
-shared by the three nodes in :mod:`ehas_load_profile.graph_support`.
+The stamps, :class:`~ehas_graph.stamps.StampBuffer` and the spin loops the three nodes share
+are in the ``ehas_graph`` package.
 """
 import dataclasses
-import math
-import numbers
 
-from ehas_load_profile.graph_support import StampBuffer
+from ehas_graph.parameters import check_number
+from ehas_graph.stamps import StampBuffer, seconds_to_ns
 from ehas_plant import model
 from ehas_plant.errors import PlantError
-
-
-def _number(name, value, unit, integer=False):
-    kinds = numbers.Integral if integer else numbers.Real
-    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
-        kind = 'an integer' if integer else 'a finite number'
-        raise PlantError(f'{name} = {value!r} is not allowed; use {kind} ({unit})')
-    return int(value) if integer else float(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,9 +59,11 @@ class SimulationSettings:
         for name, unit in (('control_period', 's'), ('initial_position', 'm'),
                            ('episode_duration', 's'), ('lockstep_timeout', 's'),
                            ('state_retransmit_interval', 's')):
-            object.__setattr__(self, name, _number(name, getattr(self, name), unit))
+            object.__setattr__(self, name, check_number(name, getattr(self, name), unit,
+                                                           PlantError))
         for name in ('n_substeps', 'diagnostics_decimation', 'clock_decimation'):
-            object.__setattr__(self, name, _number(name, getattr(self, name), 'steps', True))
+            object.__setattr__(self, name, check_number(name, getattr(self, name), 'steps',
+                                                           PlantError, integer=True))
         period_ns = self.control_period * 1e9
         if not (self.control_period > 0.0 and abs(period_ns - round(period_ns)) < 1e-6):
             raise PlantError(f'control_period = {self.control_period!r} s is not allowed; use a '
@@ -96,7 +89,7 @@ class SimulationSettings:
     @property
     def control_period_ns(self):
         """T in integer nanoseconds."""
-        return round(self.control_period * 1e9)
+        return seconds_to_ns(self.control_period)
 
     @property
     def steps(self):

@@ -8,30 +8,29 @@ QoS, services, episodes and the lockstep protocol are in docs/interfaces.md. Run
     python -m ehas_plant.plant_node --ros-args \
         --params-file ehas_ws/src/ehas_plant/config/plant_node.yaml
 """
-import json
 import math
 import sys
 import time
 
 import numpy as np
-from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from ehas_load_profile.graph_support import (DEFAULT_BUFFER_CAPACITY, PISTON_JOINT, VALVE_JOINT,
-                                             JointReader,
-                                             JointStateLayout, WrenchStampedLayout,
-                                             declare_time_mode, encode_clock,
-                                             parameter_descriptor, read_force_x, run_node,
-                                             spin_lockstep, spin_periodic)
+from ehas_graph import contract
+from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
+from ehas_graph.loops import spin_lockstep, spin_periodic
+from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
+    read_force_x
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.runtime import run_node
+from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_plant import model
 from ehas_plant.errors import PlantError
 from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
@@ -50,39 +49,25 @@ DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
 #: many periods, so one late timer cannot make the explicit integration unstable.
 MAX_REALTIME_GAP_PERIODS = 10
 THROTTLE = 1.0
-#: History of the state and diagnostics publishers (samples): the lockstep runs at about 7x real
-#: time, so a recorder starved of CPU for a moment lags by seconds; 5000 is the depth of the
-#: GraphClient's readers (5 s at 1 kHz).
-PUBLISHER_HISTORY = 5000
-
-# SimulationSettings fields as parameters: (description, unit, range, read_only).
-_SIMULATION_PARAMETERS = {
-    'control_period': ('control period T: one lockstep step (sim) or the integration timer '
-                       'period (realtime)', 's', (1e-5, 1.0), True),
-    'n_substeps': ('RK4 substeps per control period', '', (1, 1000), True),
-    'initial_position': ('position the plant is reset to, at rest (applies at the next reset)',
-                         'm', (0.0, 10.0), False),
-    'episode_duration': ('episode length (applies at the next reset)', 's', (1e-3, 1e5), False),
-    'diagnostics_decimation': ('publish actuator/diagnostics every this many steps; 0 never',
-                               '', (0, 1000000), False),
-    'clock_decimation': ('sim mode: publish /clock every this many steps (and at every episode '
-                         'start and end)', '', (1, 1000000), False),
-    'lockstep_timeout': ('sim mode: wall time to wait for a matching command or load before '
-                         'the episode is aborted', 's', (1e-3, 3600.0), False),
-    'state_retransmit_interval': ('sim mode: wall time without the current step\'s command '
-                                  'after which its state is sent again (the lockstep readers '
-                                  'are best effort)', 's', (1e-3, 3600.0), False),
-}
-
-
-def _spec_descriptor(spec):
-    if spec.choices:
-        return parameter_descriptor(spec.name, spec.description, spec.unit,
-                                    read_only=spec.read_only,
-                                    additional_constraints=f'one of {list(spec.choices)}')
-    return parameter_descriptor(
-        spec.name, spec.description, spec.unit, (float(spec.minimum), float(spec.maximum)),
-        spec.read_only, f'> {spec.minimum:g}' if spec.exclusive_minimum else '')
+#: SimulationSettings fields as parameters (the physical ones come from PlantParameters.specs()).
+SIMULATION_PARAMETERS = (
+    FieldSpec('control_period', 'control period T: one lockstep step (sim) or the integration '
+              'timer period (realtime)', 's', 1e-5, 1.0, read_only=True),
+    FieldSpec('n_substeps', 'RK4 substeps per control period', '', 1, 1000, read_only=True),
+    FieldSpec('initial_position', 'position the plant is reset to, at rest (applies at the next '
+              'reset)', 'm', 0.0, 10.0),
+    FieldSpec('episode_duration', 'episode length (applies at the next reset)', 's', 1e-3, 1e5),
+    FieldSpec('diagnostics_decimation', 'publish actuator/diagnostics every this many steps; 0 '
+              'never', '', 0, 1000000),
+    FieldSpec('clock_decimation', 'sim mode: publish /clock every this many steps (and at every '
+              'episode start and end)', '', 1, 1000000),
+    FieldSpec('lockstep_timeout', 'sim mode: wall time to wait for a matching command or load '
+              'before the episode is aborted', 's', 1e-3, 3600.0),
+    FieldSpec('state_retransmit_interval', 'sim mode: wall time without the current step\'s '
+              'command after which its state is sent again (the lockstep readers are best '
+              'effort)', 's', 1e-3, 3600.0),
+)
+_SIMULATION_NAMES = tuple(spec.name for spec in SIMULATION_PARAMETERS)
 
 
 class PlantNode(Node):
@@ -94,42 +79,40 @@ class PlantNode(Node):
             self, "'sim': owns time, lockstep with the controller; 'realtime': integrates on the "
                   "wall clock", PlantError)
         self._specs = PlantParameters.specs()
-        for spec in self._specs.values():
-            default = spec.default if spec.choices else float(spec.default)
-            self.declare_parameter(spec.name, default, _spec_descriptor(spec))
+        physical = declare(self, self._specs.values(), {
+            spec.name: spec.default if spec.choices else float(spec.default)
+            for spec in self._specs.values()})
         defaults = SimulationSettings()
-        for name, (description, unit, bounds, read_only) in _SIMULATION_PARAMETERS.items():
-            self.declare_parameter(name, getattr(defaults, name), parameter_descriptor(
-                name, description, unit, bounds, read_only))
-        self.parameters = PlantParameters(
-            **{name: self.get_parameter(name).value for name in self._specs})
-        self.settings = SimulationSettings(
-            **{name: self.get_parameter(name).value for name in _SIMULATION_PARAMETERS})
+        simulation = declare(self, SIMULATION_PARAMETERS,
+                             {name: getattr(defaults, name) for name in _SIMULATION_NAMES})
+        self.parameters = PlantParameters(**physical)
+        self.settings = SimulationSettings(**simulation)
         check_initial_position(self.settings.initial_position, self.parameters)
         self.pvec = self.parameters.to_vector()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._binding = SettingsBinding(self, (*self._specs, *_SIMULATION_NAMES),
+                                        self._validate_parameters, self._apply_parameters,
+                                        (PlantError, ParameterException))
 
         self.state = model.initial_state(self.pvec, self.settings.initial_position)
         self._outputs = np.zeros(model.N_OUTPUTS)
         self._warm_up()
         # Deep history: a recorder that falls behind (a bag, a tuner client) catches up instead of
         # losing samples; the lockstep itself never has more than one state in flight.
-        history = QoSProfile(depth=PUBLISHER_HISTORY, reliability=ReliabilityPolicy.RELIABLE)
-        self._state_publisher = self.create_publisher(JointState, 'actuator/state', history)
-        self._diagnostics_publisher = self.create_publisher(JointState, 'actuator/diagnostics',
-                                                            history)
-        self._status_publisher = self.create_publisher(String, 'episode/status', QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._state_publisher = self.create_publisher(JointState, contract.STATE_TOPIC,
+                                                      qos('recorded'))
+        self._diagnostics_publisher = self.create_publisher(
+            JointState, contract.DIAGNOSTICS_TOPIC, qos('recorded'))
+        self._status_publisher = self.create_publisher(String, contract.STATUS_TOPIC,
+                                                       qos('status'))
         # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
-        # the model's whole control period (graph_support, docs/interfaces.md).
+        # the model's whole control period (ehas_graph.messages).
         self._state_layout = JointStateLayout([STATE_JOINT], (1, 1, 1))
         self._diagnostics_layout = JointStateLayout([name for name, _, _ in DIAGNOSTICS],
                                                     (len(DIAGNOSTICS), 0, 0))
         self._command_reader = JointReader(COMMAND_JOINT, 'effort', (0, 0, 1))
         self._load_layout = WrenchStampedLayout(STATE_JOINT)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_service(Trigger, '~/start_episode', self._on_start_episode)
+        self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
+        self.create_service(Trigger, contract.START_EPISODE_SERVICE, self._on_start_episode)
         self.episode_number = 0
         self.episode = None
         self.running = False
@@ -150,28 +133,22 @@ class PlantNode(Node):
 
     # --- parameters -------------------------------------------------------------------------
 
-    def _on_set_parameters(self, parameters):
-        physical = {p.name: p.value for p in parameters if p.name in self._specs}
-        simulation = {p.name: p.value for p in parameters if p.name in _SIMULATION_PARAMETERS}
-        if not physical and not simulation:
-            return SetParametersResult(successful=True)
-        try:
-            new_parameters = self.parameters.replace(**physical)
-            new_settings = self.settings.replace(**simulation)
-            check_initial_position(new_settings.initial_position, new_parameters)
-            new_pvec = new_parameters.to_vector()
-        except (PlantError, ParameterException) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        for name, value in physical.items():
-            self.get_logger().info(f'parameter {name}: {getattr(self.parameters, name)!r} -> '
-                                   f'{value!r} (applies from the next control step)')
-        for name, value in simulation.items():
+    def _validate_parameters(self, changes):
+        physical = {name: value for name, value in changes.items() if name in self._specs}
+        simulation = {name: value for name, value in changes.items() if name not in self._specs}
+        parameters = self.parameters.replace(**physical)
+        settings = self.settings.replace(**simulation)
+        check_initial_position(settings.initial_position, parameters)
+        return parameters, settings, parameters.to_vector()
+
+    def _apply_parameters(self, configuration, changes):
+        for name, value in changes.items():
+            owner = self.parameters if name in self._specs else self.settings
             when = ('the next reset' if name in ('initial_position', 'episode_duration')
                     else 'the next control step')
-            self.get_logger().info(f'parameter {name}: {getattr(self.settings, name)!r} -> '
-                                   f'{value!r} (applies from {when})')
-        self.parameters, self.settings, self.pvec = new_parameters, new_settings, new_pvec
-        return SetParametersResult(successful=True)
+            self.get_logger().info(f'parameter {name}: {getattr(owner, name)!r} -> {value!r} '
+                                   f'(applies from {when})')
+        self.parameters, self.settings, self.pvec = configuration
 
     # --- publishing -------------------------------------------------------------------------
 
@@ -185,16 +162,15 @@ class PlantNode(Node):
         else:
             steps = self._realtime_steps
             start = self._realtime_start_ns
-            episode_time = 0.0 if start is None else (self._realtime_now_ns - start) * 1e-9
+            episode_time = 0.0 if start is None else ns_to_seconds(self._realtime_now_ns - start)
             retransmissions = repeated = 0
-        self._status_publisher.publish(String(data=json.dumps({
-            'episode': self.episode_number, 'status': status, 'mode': self.time_mode,
-            'steps': steps, 'steps_total': self.settings.steps if episode is None
-            else episode.steps_total, 'sim_time': episode_time, 'start_time_ns': start,
-            'control_period': self.settings.control_period,
-            'duration': self.settings.episode_duration if episode is None else episode.duration,
-            'retransmissions': retransmissions, 'repeated_commands': repeated,
-            'reason': reason})))
+        self._status_publisher.publish(String(data=contract.encode_status(
+            episode=self.episode_number, status=status, mode=self.time_mode, steps=steps,
+            steps_total=self.settings.steps if episode is None else episode.steps_total,
+            sim_time=episode_time, start_time_ns=start,
+            control_period=self.settings.control_period,
+            duration=self.settings.episode_duration if episode is None else episode.duration,
+            retransmissions=retransmissions, repeated_commands=repeated, reason=reason)))
         text = f'episode {self.episode_number} {status}: {steps} steps'
         if status == 'aborted':
             self.get_logger().warning(f'{text} ({reason})')
@@ -224,20 +200,15 @@ class PlantNode(Node):
             self.set_parameters([Parameter('use_sim_time', value=False)])
         self._next_start_ns = 0
         self._progress_wall = 0.0
-        self._clock_publisher = self.create_publisher(ClockMsg, '/clock', QoSProfile(
-            depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        # Best effort: a reliable reader makes every command publish also wake the controller's
-        # DDS event thread (a timer restarted per sample), about 10 us of each lockstep hop.
-        # A lost state or command is recovered by re-sending the state (_check_lockstep).
-        lockstep = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # Transient local: samples the load profile sent before this reader matched still arrive.
-        lookahead = QoSProfile(depth=DEFAULT_BUFFER_CAPACITY,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        command_sub = self.create_subscription(JointState, 'actuator/valve_command',
-                                               self._on_command_sim, lockstep, raw=True)
-        load_sub = self.create_subscription(WrenchStamped, 'scenario/load', self._on_load_sim,
-                                            lookahead, raw=True)
+        self._clock_publisher = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC,
+                                                      qos('clock'))
+        # Best effort (contract.QOS): a lost state or command is recovered by re-sending the
+        # state (_check_lockstep). Transient local lookahead: samples the load profile sent
+        # before this reader matched still arrive.
+        command_sub = self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
+                                               self._on_command_sim, qos('lockstep'), raw=True)
+        load_sub = self.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self._on_load_sim,
+                                            qos('lookahead'), raw=True)
         self.polled = [(command_sub, self._on_command_sim)]
         self.lookahead = [(load_sub, self._on_load_sim, self._needs_load)]
         self._peers = (
@@ -418,17 +389,17 @@ class PlantNode(Node):
     # --- realtime mode ----------------------------------------------------------------------
 
     def _setup_realtime(self):
-        best_effort = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
         self._command = 0.0
         self._load = 0.0
         self._realtime_start_ns = None
         self._realtime_now_ns = 0
         self._realtime_steps = 0
         self._last_tick = None
-        command_sub = self.create_subscription(JointState, 'actuator/valve_command',
-                                               self._on_command_realtime, best_effort, raw=True)
-        load_sub = self.create_subscription(WrenchStamped, 'scenario/load',
-                                            self._on_load_realtime, best_effort, raw=True)
+        command_sub = self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
+                                               self._on_command_realtime, qos('realtime'),
+                                               raw=True)
+        load_sub = self.create_subscription(WrenchStamped, contract.LOAD_TOPIC,
+                                            self._on_load_realtime, qos('realtime'), raw=True)
         # Drained right before each integration tick by spin_periodic.
         self.polled = [(command_sub, self._on_command_realtime),
                        (load_sub, self._on_load_realtime)]
@@ -467,7 +438,7 @@ class PlantNode(Node):
             return
         if self.running:
             self._realtime_now_ns = now_ns
-            if now_ns - self._realtime_start_ns >= self.settings.episode_duration * 1e9:
+            if now_ns - self._realtime_start_ns >= seconds_to_ns(self.settings.episode_duration):
                 self.running = False
                 self._publish_status('completed')
 

@@ -16,9 +16,8 @@ process, and every process is stopped by its PID.
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
   to the first valve command (the first control step).
 * :func:`codec_figures`: per-sample cost of the lockstep CDR codecs of
-  :mod:`ehas_load_profile.graph_support` against rclpy's serializer (in-process, no graph).
+  :mod:`ehas_graph.messages` against rclpy's serializer (in-process, no graph).
 """
-import json
 import os
 import re
 import signal
@@ -31,13 +30,15 @@ from pathlib import Path
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
-from ehas_load_profile.graph_support import JointReader, JointStateLayout
+from ehas_graph import contract
+from ehas_graph.contract import qos
+from ehas_graph.messages import JointReader, JointStateLayout
+from ehas_graph.stamps import seconds_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import testing
@@ -66,9 +67,8 @@ class _Client:
         self.executor.add_node(self.node)
         self.statuses = []
         self.node.create_subscription(
-            String, 'episode/status', lambda m: self.statuses.append(json.loads(m.data)),
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            String, contract.STATUS_TOPIC,
+            lambda m: self.statuses.append(contract.decode_status(m.data)), qos('status'))
         self.recording = None
 
     def record(self):
@@ -78,17 +78,17 @@ class _Client:
         reader (a few us a sample) instead of executor callbacks (a few hundred us), so it
         keeps up with the lockstep. A state the plant re-sent is kept once (same stamp).
         """
-        self.recording = {'actuator/state': {}, 'scenario/reference': {}}
-        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        self.recording = {contract.STATE_TOPIC: {}, contract.REFERENCE_TOPIC: {}}
         self._recorded = []
         for topic, table in self.recording.items():
-            reader = JointReader('piston', 'position',
-                                 (1, 1, 1) if topic == 'actuator/state' else (1, 1, 0))
+            reader = JointReader(contract.PISTON_JOINT, 'position',
+                                 (1, 1, 1) if topic == contract.STATE_TOPIC else (1, 1, 0))
 
             def put(data, table=table, reader=reader):
                 stamp, position = reader.read(data)
                 table[stamp] = position
-            subscription = self.node.create_subscription(JointState, topic, put, qos, raw=True)
+            subscription = self.node.create_subscription(JointState, topic, put,
+                                                         qos('recorded'), raw=True)
             self._recorded.append((subscription, put))
 
     def _drain(self):
@@ -191,9 +191,9 @@ def lockstep_figures():
     finally:
         client.close()
         testing.stop_all(processes)
-    states = client.recording['actuator/state']
-    references = client.recording['scenario/reference']
-    period_ns = round(recorded['control_period'] * 1e9)
+    states = client.recording[contract.STATE_TOPIC]
+    references = client.recording[contract.REFERENCE_TOPIC]
+    period_ns = seconds_to_ns(recorded['control_period'])
     itae = 0.0
     for k in range(recorded['steps_total']):
         stamp = recorded['start_time_ns'] + k * period_ns
@@ -257,8 +257,8 @@ def startup_figures():
     client = _Client(env)
     commands = []
     client.node.create_subscription(
-        JointState, 'actuator/valve_command', lambda m: commands.append(time.monotonic()),
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        JointState, contract.VALVE_COMMAND_TOPIC, lambda m: commands.append(time.monotonic()),
+        qos('recorded'))
     start = time.monotonic()
     script = subprocess.Popen(
         ['bash', str(REPO / 'scripts' / 'run_sim.sh'), '--episode', '--duration', '1',

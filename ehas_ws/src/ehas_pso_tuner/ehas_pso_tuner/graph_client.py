@@ -18,7 +18,6 @@ overhead and keeps this process off the lockstep's critical path.
 """
 import collections
 import dataclasses
-import json
 import math
 import time
 
@@ -30,34 +29,26 @@ from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
-from ehas_load_profile.graph_support import (JOINT_STATE_FIELDS, PISTON_JOINT, VALVE_JOINT,
-                                             JointStateLayout, WrenchStampedLayout, joint_value,
-                                             read_force_x)
+from ehas_graph import contract
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PISTON_JOINT, PLANT, VALVE_JOINT, qos
+from ehas_graph.messages import (JOINT_STATE_FIELDS, JointStateLayout, WrenchStampedLayout,
+                                 joint_value, read_force_x)
+from ehas_graph.stamps import seconds_to_ns, stamp_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import DEFAULT_ERROR_LIMIT, itae_on_grid, run_episode
 from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 from ehas_pso_tuner.tools.param import ParamClient, ParamToolError, python_value
+from ehas_pso_tuner.tuning import GAIN_NAMES
 
-PLANT = 'plant'
-CONTROLLER = 'fuzzy_controller'
-LOAD_PROFILE = 'load_profile'
-#: Controller parameter names of (KI, KP, KU).
-GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
-
-STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Deep enough for everything a lockstep episode can have in flight between two drains
-# (the load profile publishes up to 2 * lookahead_steps samples ahead).
-RECORD_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
-                        reliability=ReliabilityPolicy.RELIABLE)
+# The readers are as deep as the recorded publishers (contract.QOS 'recorded'): enough for
+# everything a lockstep episode can have in flight between two drains.
 
 # Executor wait between recorder drains (s). Every executor pass costs tens of microseconds of
 # Python, so a shorter wait only burns the CPU the lockstep needs; the readers' depth holds
@@ -80,10 +71,6 @@ class ParameterRefused(GraphError):
 
 class RecordingIncomplete(GraphError):
     """Samples of a completed episode never reached this client (see RECORD_RETRIES)."""
-
-
-def _stamp_ns(header):
-    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -281,24 +268,24 @@ class GraphClient:
         # Only the last few matter: a reset waits for the newest 'ready'.
         self._statuses = collections.deque(maxlen=100)
         self._status_sub = node.create_subscription(
-            String, self._full('episode/status'), self._on_status, STATUS_QOS) \
+            String, self._full(contract.STATUS_TOPIC), self._on_status, qos('status')) \
             if self.with_plant else None
         self._recorder_node = rclpy.create_node(
             f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
             if self.namespace else '/', context=node.context, start_parameter_services=False)
         self._recorder = None
         self.record_command_and_load = bool(record_command_and_load)
-        topics = [('actuator/state', JointState, self._on_state),
-                  ('scenario/reference', JointState, self._on_reference)]
+        topics = [(contract.STATE_TOPIC, JointState, self._on_state),
+                  (contract.REFERENCE_TOPIC, JointState, self._on_reference)]
         if self.record_command_and_load:
-            topics += [('actuator/valve_command', JointState, self._on_command),
-                       ('scenario/load', WrenchStamped, self._on_load)]
+            topics += [(contract.VALVE_COMMAND_TOPIC, JointState, self._on_command),
+                       (contract.LOAD_TOPIC, WrenchStamped, self._on_load)]
         # Taken raw and decoded with the nodes' own CDR layouts (about 1 us per sample against
         # about 10 us through rclpy's message conversion), so that this recorder keeps up with
         # a lockstep graph several times faster than real time.
         self._record_subs = [
             (self._recorder_node.create_subscription(msg_type, self._full(topic), _noop,
-                                                     RECORD_QOS, raw=True), handler)
+                                                     qos('recorded'), raw=True), handler)
             for topic, msg_type, handler in topics]
         self._mode = None
 
@@ -477,9 +464,9 @@ class GraphClient:
 
     def _on_status(self, msg):
         try:
-            status = json.loads(msg.data)
+            status = contract.decode_status(msg.data)
         except ValueError:
-            self.node.get_logger().error(f'{self._full("episode/status")}: not JSON: {msg.data!r}')
+            self.node.get_logger().error(f'{self._full(contract.STATUS_TOPIC)}: not JSON: {msg.data!r}')
             return
         self._statuses.append(status)
 
@@ -525,14 +512,14 @@ class GraphClient:
             raise GraphError(f'services {missing} are not available after {timeout:g} s: start '
                              f'the graph in namespace {self.namespace!r} on this ROS_DOMAIN_ID '
                              f'(scripts/run_sim.sh)') from None
-        endpoints = [('actuator/state', 'publisher'), ('actuator/state', 'subscription'),
-                     ('actuator/valve_command', 'publisher'),
-                     ('scenario/reference', 'publisher'),
-                     ('scenario/reference', 'subscription')]
+        endpoints = [(contract.STATE_TOPIC, 'publisher'), (contract.STATE_TOPIC, 'subscription'),
+                     (contract.VALVE_COMMAND_TOPIC, 'publisher'),
+                     (contract.REFERENCE_TOPIC, 'publisher'),
+                     (contract.REFERENCE_TOPIC, 'subscription')]
         if self.with_plant:
-            endpoints += [('actuator/valve_command', 'subscription'),
-                          ('scenario/load', 'publisher'), ('scenario/load', 'subscription'),
-                          ('episode/status', 'publisher')]
+            endpoints += [(contract.VALVE_COMMAND_TOPIC, 'subscription'),
+                          (contract.LOAD_TOPIC, 'publisher'), (contract.LOAD_TOPIC, 'subscription'),
+                          (contract.STATUS_TOPIC, 'publisher')]
         # Samples a reliable volatile writer sends before its reader is matched are lost, so
         # every lockstep endpoint must be in the graph before the first episode.
         self._spin_until(lambda: not self._missing_endpoints(endpoints),
@@ -661,7 +648,7 @@ class GraphClient:
         return run
 
     def _settle(self, recorder, since_ns):
-        hold_ns = round(SETTLE_HOLD_S * 1e9)
+        hold_ns = seconds_to_ns(SETTLE_HOLD_S)
 
         def settled():
             latest = recorder.latest_reference
@@ -794,7 +781,7 @@ def _read_joint(data, layout, joint=PISTON_JOINT):
     msg = deserialize_message(data, JointState)
     values = tuple(joint_value(msg.name, getattr(msg, field), joint)
                    for field, count in zip(JOINT_STATE_FIELDS, layout.counts) if count)
-    return _stamp_ns(msg.header), values
+    return stamp_to_ns(msg.header.stamp), values
 
 
 def _spin_until(clients, predicate, timeout, what):
@@ -827,7 +814,7 @@ class _EpisodeRun:
         self.episode = ready.get('episode', -1)
         self.control_period = float(ready.get('control_period') or 0.0) or \
             1.0 / client.get_parameters(CONTROLLER, ['control_rate'])['control_rate']
-        self.period_ns = round(self.control_period * 1e9)
+        self.period_ns = seconds_to_ns(self.control_period)
         self.duration = float(duration if duration is not None else ready['duration'])
         self.steps_total = round(self.duration / self.control_period)
         self.start_ns = ready.get('start_time_ns')

@@ -35,8 +35,8 @@ from ehas_pso_tuner.bag.episode_log import write_run
 from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_integer,
                                    check_real)
 from ehas_pso_tuner.fitness import combine_fitness
-from ehas_pso_tuner.graph_client import (CONTROLLER, LOAD_PROFILE, PLANT, EpisodeLimits,
-                                         GainRollback, GraphClient, run_episodes)
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
+from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient, run_episodes
 from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after

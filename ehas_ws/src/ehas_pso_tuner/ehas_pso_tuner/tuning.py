@@ -23,7 +23,7 @@ from pathlib import Path
 
 import yaml
 
-from ehas_fuzzy_controller.fis import LITERAL_RULES, ODD_SYMMETRIC_RULES
+from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES, load_scenario, sample
 from ehas_plant.errors import PlantError
@@ -36,7 +36,6 @@ from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
 
 EVALUATORS = ('batch', 'graph')
-RULE_TABLES = {'literal': LITERAL_RULES, 'odd_symmetric': ODD_SYMMETRIC_RULES}
 RECORD_MODES = ('initial_and_best', 'all')
 GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
 

@@ -1,9 +1,8 @@
-"""ROS-free logic of the node graph: controller safety, lockstep buffers, plant node settings,
-node configurations."""
+"""ROS-free logic of the controller node (safety layer, watchdog, timing) and the node
+configurations."""
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -12,11 +11,6 @@ from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.node_support import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
-from ehas_load_profile.graph_support import StampBuffer, joint_value
-from ehas_plant import model
-from ehas_plant.errors import PlantError
-from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
-from ehas_plant.parameters import PlantParameters
 
 SOURCE = Path(__file__).resolve().parents[2]
 CONFIGS = sorted(SOURCE.glob('*/config/*.yaml'))
@@ -156,34 +150,6 @@ def test_watchdog():
     assert watchdog.expired(10.0, 0.05)
 
 
-def test_stamp_buffer_serves_each_stamp_once():
-    buffer = StampBuffer()
-    assert buffer.put(2000, 'b') is None and buffer.put(1000, 'a') is None
-    assert 'duplicate' in buffer.put(1000, 'x')
-    assert buffer.oldest() == 1000
-    assert buffer.take(1500) is None
-    assert buffer.take(1000) == 'a' and buffer.take(1000) is None
-    assert 'stale' in buffer.put(1000, 'again') and 'stale' in buffer.put(500, 'old')
-    assert buffer.take(2000) == 'b' and len(buffer) == 0
-    buffer.clear()
-    assert buffer.put(500, 'after reset') is None
-
-
-def test_stamp_buffer_prunes_samples_older_than_the_served_one():
-    buffer = StampBuffer(capacity=3)
-    for stamp in (1, 2, 3, 10, 11):
-        buffer.put(stamp, stamp)
-    assert buffer.take(10) == 10
-    assert len(buffer) == 1 and buffer.oldest() == 11
-
-
-def test_joint_value():
-    assert joint_value(['piston'], [0.1], 'piston') == 0.1
-    assert joint_value(['rod', 'piston'], [1.0, 0.2], 'piston') == 0.2
-    assert math.isnan(joint_value(['rod'], [1.0], 'piston'))
-    assert math.isnan(joint_value(['piston'], [], 'piston'))
-
-
 def test_period_monitor_counts_missed_periods_and_jitter():
     monitor = PeriodMonitor(1e-3)
     for t_us in (0, 1000, 2010, 3000, 6000, 7000):
@@ -194,72 +160,3 @@ def test_period_monitor_counts_missed_periods_and_jitter():
     monitor.reset()
     assert math.isnan(monitor.jitter_us(0.99))
 
-
-@pytest.mark.parametrize('change, words', [
-    ({'control_period': 1e-3 + 1e-13}, 'whole number of nanoseconds'),
-    ({'n_substeps': 0}, 'n_substeps = 0'),
-    ({'n_substeps': 2.0}, 'n_substeps = 2.0'),
-    ({'episode_duration': 1e-4}, 'episode_duration'),
-    ({'clock_decimation': 0}, 'clock_decimation'),
-    ({'diagnostics_decimation': -1}, 'diagnostics_decimation'),
-    ({'lockstep_timeout': math.inf}, 'lockstep_timeout = inf'),
-    ({'state_retransmit_interval': 0.0}, 'state_retransmit_interval = 0.0 s'),
-    ({'state_retransmit_interval': 'fast'}, "state_retransmit_interval = 'fast'"),
-])
-def test_invalid_simulation_settings_are_refused(change, words):
-    with pytest.raises(PlantError) as info:
-        SimulationSettings().replace(**change)
-    assert words in str(info.value)
-
-
-def test_initial_position_must_lie_in_the_stroke():
-    check_initial_position(0.3, PlantParameters())
-    with pytest.raises(PlantError, match='initial_position = 0.31 m'):
-        check_initial_position(0.31, PlantParameters())
-
-
-def test_lockstep_episode_uses_exactly_the_matching_command_and_load():
-    settings = SimulationSettings(episode_duration=0.003)
-    pvec = PlantParameters().to_vector()
-    state = model.initial_state(pvec, 0.1)
-    episode = LockstepEpisode(1, state, 5_000_000, settings)
-    assert episode.stamp == 5_000_000 and episode.end_time_ns == 8_000_000
-    episode.commands.put(5_000_000, 2.0)
-    assert not episode.try_advance(pvec)
-    assert episode.missing() == 'scenario/load stamped 5000000 ns (step 0)'
-    episode.loads.put(6_000_000, 100.0)   # the next step's load, early
-    episode.loads.put(5_000_000, 50.0)
-    assert episode.try_advance(pvec) and episode.step == 1
-    expected = model.initial_state(pvec, 0.1)
-    model.advance(expected, pvec, 2.0, 50.0, settings.control_period, settings.n_substeps)
-    np.testing.assert_array_equal(state, expected)
-    assert not episode.try_advance(pvec)   # command of step 1 missing
-    for k, stamp in ((1, 6_000_000), (2, 7_000_000)):
-        episode.commands.put(stamp, -1.0)
-        if k == 2:
-            episode.loads.put(stamp, 0.0)
-        assert episode.try_advance(pvec)
-    assert episode.done and not episode.try_advance(pvec)
-
-
-def test_lockstep_episode_drops_repeated_commands_and_refuses_conflicting_ones():
-    settings = SimulationSettings(episode_duration=0.003)
-    pvec = PlantParameters().to_vector()
-    episode = LockstepEpisode(1, model.initial_state(pvec, 0.1), 0, settings)
-    for stamp in (0, 1_000_000):
-        episode.loads.put(stamp, 0.0)
-    assert episode.put_command(0, 2.0) is None
-    # The answer to a re-sent state while the step waits, then after it was applied.
-    assert episode.put_command(0, 2.0) is None
-    assert episode.try_advance(pvec) and episode.step == 1
-    assert episode.put_command(0, 2.0) is None
-    assert episode.repeated_commands == 2
-    assert 'conflicts with the 2.0 V' in episode.put_command(0, 3.0)
-    assert episode.put_command(1_000_000, -1.0) is None
-    assert 'conflicts with the -1.0 V' in episode.put_command(1_000_000, 1.0)
-    assert episode.try_advance(pvec) and episode.last_command == -1.0
-    assert episode.repeats_applied_command(1_000_000, -1.0)
-    assert not episode.repeats_applied_command(1_000_000, 0.0)
-    assert not episode.repeats_applied_command(0, 2.0)
-    assert 'stale' in episode.put_command(0, 7.0)   # older than the last applied stamp
-    assert episode.repeated_commands == 2

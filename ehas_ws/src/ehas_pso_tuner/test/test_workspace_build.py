@@ -50,14 +50,15 @@ THIRD_PARTY_KEYS = {
 BUILD_TYPE_MODULES = {'ament_python': frozenset(('setuptools',))}
 RUNTIME_TAGS = ('exec_depend', 'depend')
 TEST_TAGS = ('test_depend', 'exec_depend', 'depend')
-# docs/architecture.md: ehas_pso_tuner -> the other three; the plant and the controller -> the
-# load profile (its graph_support); nothing else between them.
+# docs/architecture.md: the plant, the controller and the load profile -> ehas_graph (the
+# contract and node runtime) only, never each other; ehas_pso_tuner -> all four.
 ALLOWED_WORKSPACE_IMPORTS = {
-    # The load profile owns the episode time base and the shared node helpers (graph_support).
-    'ehas_plant': frozenset(('ehas_load_profile',)),
-    'ehas_fuzzy_controller': frozenset(('ehas_load_profile',)),
-    'ehas_load_profile': frozenset(),
-    'ehas_pso_tuner': frozenset(('ehas_plant', 'ehas_fuzzy_controller', 'ehas_load_profile')),
+    'ehas_graph': frozenset(),
+    'ehas_plant': frozenset(('ehas_graph',)),
+    'ehas_fuzzy_controller': frozenset(('ehas_graph',)),
+    'ehas_load_profile': frozenset(('ehas_graph',)),
+    'ehas_pso_tuner': frozenset(('ehas_graph', 'ehas_plant', 'ehas_fuzzy_controller',
+                                 'ehas_load_profile')),
 }
 
 requires_colcon = pytest.mark.skipif(
@@ -187,8 +188,8 @@ def test_workspace_packages_depend_one_way():
             for module in sorted(imported_modules(path) & others):
                 if module not in ALLOWED_WORKSPACE_IMPORTS[package]:
                     violations.append(f'{path.relative_to(SOURCE_SPACE)} imports {module}')
-    assert not violations, ('docs/architecture.md: ehas_pso_tuner -> the other three only; the '
-                            'controller never imports plant code:\n' + '\n'.join(violations))
+    assert not violations, ('docs/architecture.md: the nodes -> ehas_graph only, ehas_pso_tuner '
+                            '-> the other four:\n' + '\n'.join(violations))
 
 
 def test_console_entry_points_name_existing_main_functions():
@@ -269,7 +270,8 @@ def test_install_has_the_ros2_run_layout(colcon_build, mode, monkeypatch):
         # are the executable files in <prefix>/lib/<package>.
         assert Path(get_package_prefix(package)) == prefix
         lib = prefix / 'lib' / package
-        executables = {path.name for path in lib.iterdir()
+        # A package without console entry points (ehas_graph) gets no lib/<package>.
+        executables = {path.name for path in (lib.iterdir() if lib.is_dir() else ())
                        if path.is_file() and path.stat().st_mode & stat.S_IXUSR}
         assert executables == set(console_scripts(package)), lib
         for executable in executables:

@@ -1,0 +1,7 @@
+"""Contract and node runtime of the EHA node graph, shared by the plant, controller and load profile.
+
+``contract`` (names, QoS table, episode status), ``stamps`` (integer-nanosecond time,
+:class:`~ehas_graph.stamps.StampBuffer`) and ``messages`` (the CDR fast path of the lockstep
+messages) import no rclpy; ``loops``, ``parameters`` and ``runtime`` import it when they are
+called. The nodes depend on this package and not on each other (docs/architecture.md).
+"""

@@ -1,0 +1,160 @@
+"""Node parameters declared one way: field specs -> ParameterDescriptor, validate, then apply.
+
+Every node parameter is described by a spec (:class:`FieldSpec`, or any object with the same
+attributes, such as the plant's ``ParameterSpec``); :func:`declare` turns the specs into
+descriptors with the unit in the description, a range and ``read_only``. :class:`SettingsBinding`
+validates a change in the on-set-parameters callback (a refused change alters nothing) and
+applies the validated value in the post-set callback, the split rclpy's parameter API makes.
+rclpy is imported when these are called.
+"""
+import dataclasses
+import math
+import numbers
+
+from ehas_graph.contract import TIME_MODES
+
+
+@dataclasses.dataclass(frozen=True)
+class FieldSpec:
+    """What a node parameter is and which values it accepts (SI units).
+
+    ``minimum``/``maximum`` give the descriptor's range (an IntegerRange when the default is an
+    int, else a FloatingPointRange; None: no range); ``choices`` the allowed strings;
+    ``exclusive_minimum`` marks a minimum that is itself not allowed.
+    """
+
+    name: str
+    description: str
+    unit: str = ''
+    minimum: object = None
+    maximum: object = None
+    read_only: bool = False
+    choices: tuple = ()
+    exclusive_minimum: bool = False
+
+
+def check_number(name, value, unit, error_type, integer=False):
+    """``value`` as float (int if ``integer``) if it is a finite number, else raise ``error_type``.
+
+    ``bool`` is refused (it is an int to Python, never a number to a user).
+    """
+    kinds = numbers.Integral if integer else numbers.Real
+    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
+        kind = 'an integer' if integer else 'a finite number'
+        raise error_type(f'{name} = {value!r} is not allowed; use {kind}'
+                         + (f' ({unit})' if unit else ''))
+    return int(value) if integer else float(value)
+
+
+def descriptor(spec, integer=False):
+    """ParameterDescriptor of ``spec``: description with the unit, range, read_only, constraints.
+
+    Parameters
+    ----------
+    spec : FieldSpec or alike
+    integer : bool
+        The parameter is an integer (its range is an IntegerRange).
+    """
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    text = f'{spec.description} ({spec.unit})' if spec.unit else spec.description
+    if spec.choices:
+        constraints = f'one of {list(spec.choices)}'
+    elif spec.exclusive_minimum:
+        constraints = f'> {spec.minimum:g}'
+    else:
+        constraints = ''
+    result = ParameterDescriptor(name=spec.name, description=text, read_only=spec.read_only,
+                                 additional_constraints=constraints)
+    if spec.choices or spec.minimum is None:
+        return result
+    if integer:
+        result.integer_range = [IntegerRange(from_value=int(spec.minimum),
+                                             to_value=int(spec.maximum), step=1)]
+    else:
+        result.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    return result
+
+
+def declare(node, specs, defaults):
+    """Declare one parameter per spec with its default; return ``{name: value}`` as set.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    specs : iterable of FieldSpec or alike
+    defaults : mapping
+        name -> default value (its type is the parameter's type; a float default makes an int
+        given in a parameter file a float).
+    """
+    values = {}
+    for spec in specs:
+        default = defaults[spec.name]
+        integer = isinstance(default, int) and not isinstance(default, bool)
+        node.declare_parameter(spec.name, default, descriptor(spec, integer))
+        values[spec.name] = node.get_parameter(spec.name).value
+    return values
+
+
+def declare_time_mode(node, description, error_type):
+    """Declare the read-only ``time_mode`` parameter of ``node`` and return its value.
+
+    Raises
+    ------
+    error_type
+        If the value is not one of :data:`~ehas_graph.contract.TIME_MODES`.
+    """
+    spec = FieldSpec('time_mode', description, read_only=True, choices=TIME_MODES)
+    time_mode = declare(node, [spec], {'time_mode': TIME_MODES[0]})['time_mode']
+    if time_mode not in TIME_MODES:
+        raise error_type(f'time_mode = {time_mode!r} is not allowed; use one of '
+                         f'{list(TIME_MODES)}')
+    return time_mode
+
+
+class SettingsBinding:
+    """Validate parameter changes in the on-set callback, apply them in the post-set callback.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    names : collection of str
+        Parameters this binding owns; changes of other parameters are accepted untouched.
+    validate : callable
+        ``validate(changes)`` with ``{name: value}`` of the owned parameters being set; returns
+        the validated new configuration or raises one of ``errors`` (the change is refused with
+        its message and nothing changes).
+    apply : callable
+        ``apply(configuration, changes)`` after rclpy has stored the new values.
+    errors : tuple of type
+        Exceptions that mean "refused".
+    """
+
+    def __init__(self, node, names, validate, apply, errors):
+        self._names = frozenset(names)
+        self._validate = validate
+        self._apply = apply
+        self._errors = tuple(errors)
+        self._pending = None
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._post_set)
+
+    def _changes(self, parameters):
+        return {p.name: p.value for p in parameters if p.name in self._names}
+
+    def _on_set(self, parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        changes = self._changes(parameters)
+        self._pending = None
+        if changes:
+            try:
+                self._pending = (self._validate(changes), changes)
+            except self._errors as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set(self, parameters):
+        if self._pending is not None and self._changes(parameters):
+            configuration, changes = self._pending
+            self._pending = None
+            self._apply(configuration, changes)
