@@ -26,6 +26,7 @@ setup(
             'record = ehas_pso_tuner.bag.record:main',
             'replay = ehas_pso_tuner.bag.replay:main',
             'info = ehas_pso_tuner.bag.info:main',
+            'repair = ehas_pso_tuner.bag.repair:main',
             'plot = ehas_pso_tuner.bag.plot:main',
             'param = ehas_pso_tuner.tools.param:main',
             'topic_echo = ehas_pso_tuner.tools.topic_echo:main',

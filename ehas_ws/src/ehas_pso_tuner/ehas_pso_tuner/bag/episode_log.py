@@ -13,7 +13,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from .errors import BagError
-from .writer import BagWriter
+from .writer import DEFAULT_CHUNK_SIZE, BagWriter
 
 _NS_PER_S = 1_000_000_000
 _RELIABLE_DEPTH_10 = QoSProfile(depth=10)
@@ -34,7 +34,7 @@ def _array(name, values, length):
 
 def write_run(path, time, reference, position, command, load=None, velocity=None,
               diagnostics=None, metadata=None, namespace='', start_time_ns=0,
-              compression='zstd', overwrite=False):
+              compression='zstd', overwrite=False, chunk_size=DEFAULT_CHUNK_SIZE):
     """Write one run to ``path`` as contract-topic messages.
 
     Parameters
@@ -58,6 +58,8 @@ def write_run(path, time, reference, position, command, load=None, velocity=None
         Clock time of sample 0 (ns).
     compression : {'zstd', 'lz4', 'none'}
     overwrite : bool
+    chunk_size : int
+        Uncompressed chunk size, B.
 
     Returns
     -------
@@ -88,7 +90,8 @@ def write_run(path, time, reference, position, command, load=None, velocity=None
     if diag:
         topics['diagnostics'] = (f'{prefix}/actuator/diagnostics', 'sensor_msgs/msg/JointState')
     stamps = int(start_time_ns) + np.round(t * _NS_PER_S).astype(np.int64)
-    with BagWriter(path, metadata, compression=compression, overwrite=overwrite) as bag:
+    with BagWriter(path, metadata, compression=compression, overwrite=overwrite,
+                   chunk_size=chunk_size) as bag:
         for name, type_name in topics.values():
             bag.add_topic(name, type_name, _RELIABLE_DEPTH_10)
         for k in range(n):

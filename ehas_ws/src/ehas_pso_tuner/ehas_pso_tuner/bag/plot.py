@@ -96,6 +96,13 @@ def main(argv=None):
     if args.labels and len(args.labels) != len(args.files):
         parser.error(f'--labels has {len(args.labels)} labels for {len(args.files)} files')
     try:
+        # Before the logs are loaded (seconds each): a bad -o fails at once.
+        os.makedirs(args.output_dir, exist_ok=True)
+    except OSError as error:
+        print(f'plot: -o {args.output_dir!r}: cannot create the output directory '
+              f'({error.strerror})', file=sys.stderr)
+        return 2
+    try:
         runs = []
         for index, path in enumerate(args.files):
             series = analysis.load_log(path, args.namespace, args.episode, recover=args.recover)
@@ -109,6 +116,10 @@ def main(argv=None):
             print(path)
     except TunerError as error:
         print(f'plot: {error}', file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f'plot: cannot write the figures to {args.output_dir!r} ({error.strerror})',
+              file=sys.stderr)
         return 2
     return 0
 

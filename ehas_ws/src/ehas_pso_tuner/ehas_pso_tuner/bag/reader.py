@@ -20,6 +20,7 @@ sorts them (stable) in memory.
 """
 import json
 import os
+import stat
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 from rclpy.serialization import deserialize_message
+from zstandard import ZstdError
 
 from . import msgdefs
 from .errors import BagDamagedError, BagError, BagFormatError, BagSchemaError, BagTopicError
@@ -36,9 +38,10 @@ from .writer import EHAS_METADATA_NAME, MESSAGE_ENCODING, ROSBAG2_METADATA_NAME,
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 DECODERS = ('rclpy', 'mcap_ros2', None)
-# Errors the mcap record parsers raise on damaged bytes (short reads, garbage lengths or text).
-_DAMAGE_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, IndexError,
-                  OverflowError, MemoryError, zlib.error, RuntimeError)
+# Errors the mcap record parsers raise on damaged bytes (short reads, garbage lengths or text)
+# and the decompressors on damaged chunk data (lz4 raises RuntimeError).
+DAMAGE_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, IndexError,
+                 OverflowError, MemoryError, zlib.error, RuntimeError, ZstdError)
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,7 @@ class _Scan:
     compressions: set = field(default_factory=set)
     chunk_count: int = 0
     bad_chunks: int = 0
+    orphan_messages: int = 0
     message_count: int = 0
     start_time_ns: int = None
     end_time_ns: int = None
@@ -105,14 +109,31 @@ class _PositionFile:
         self._file.close()
 
 
+def check_regular_file(path):
+    """Raise :class:`BagError` unless ``path`` is an existing regular file.
+
+    Opening a FIFO or a character device would block or read forever instead of failing.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise BagError(f'{path}: file does not exist') from None
+    except OSError as error:
+        raise BagError(f'{path}: cannot be read ({error.strerror})') from None
+    if stat.S_ISDIR(mode):
+        raise BagError(f'{path}: is a directory; give the .mcap file inside it')
+    if not stat.S_ISREG(mode):
+        raise BagFormatError(f'{path}: not a regular file (a FIFO, socket or device); an MCAP '
+                             'log must be a regular file')
+
+
 def _check_magic(path):
+    check_regular_file(path)
     try:
         with open(path, 'rb') as stream:
             magic = stream.read(MAGIC_SIZE)
-    except FileNotFoundError:
-        raise BagError(f'{path}: file does not exist') from None
-    except IsADirectoryError:
-        raise BagError(f'{path}: is a directory; give the .mcap file inside it') from None
+    except OSError as error:
+        raise BagError(f'{path}: cannot be read ({error.strerror})') from None
     if magic != MCAP_MAGIC:
         raise BagFormatError(f'{path}: not an MCAP file (starts with {magic[:8]!r}, expected '
                              f'the MCAP magic {MCAP_MAGIC!r})')
@@ -143,7 +164,7 @@ def _iterate(path, scan, on_damage, summary=None):
                 record = next(records)
             except StopIteration:
                 break
-            except _DAMAGE_ERRORS as error:
+            except DAMAGE_ERRORS as error:
                 truncated = offset >= stream.size or stream.tell() >= stream.size
                 text = (f'{"truncated" if truncated else "corrupted"} at byte {offset} of '
                         f'{stream.size}: {type(error).__name__}: '
@@ -164,7 +185,7 @@ def _iterate(path, scan, on_damage, summary=None):
                 scan.compressions.add(record.compression or 'none')
                 try:
                     inner = breakup_chunk(record, validate_crc=True)
-                except _DAMAGE_ERRORS as error:
+                except DAMAGE_ERRORS as error:
                     scan.bad_chunks += 1
                     _damaged(scan, on_damage, f'chunk at byte {offset} skipped '
                              f'({type(error).__name__}: {error})')
@@ -196,6 +217,7 @@ def _handle(record, scan, offset, on_damage):
     if isinstance(record, Message):
         channel = scan.channels.get(record.channel_id)
         if channel is None:
+            scan.orphan_messages += 1
             _damaged(scan, on_damage, f'message at byte {offset} names unknown channel '
                      f'{record.channel_id}; skipped')
             return None
@@ -229,7 +251,7 @@ def _read_summary(path):
             if summary is None or summary.statistics is None:
                 return None
             metadata = {record.name: dict(record.metadata) for record in reader.iter_metadata()}
-    except _DAMAGE_ERRORS:
+    except DAMAGE_ERRORS:
         return None
     if any(channel_id not in summary.channels
            for channel_id in summary.statistics.channel_message_counts):
@@ -400,6 +422,33 @@ class BagReader:
     def chunk_count(self):
         """Chunks found (including skipped damaged ones)."""
         return self._scan.chunk_count
+
+    @property
+    def skipped_chunks(self):
+        """Chunks whose data was damaged (CRC or decompression) and skipped by the last full read.
+
+        Counted by :meth:`verify` (and at open for a file without a usable summary).
+        """
+        return self._scan.bad_chunks
+
+    @property
+    def orphan_messages(self):
+        """Messages skipped by the last full read because their channel record was lost."""
+        return self._scan.orphan_messages
+
+    @property
+    def truncated_at(self):
+        """Byte offset where reading stopped (damage, or the end of an unfinished file), or None."""
+        return self._scan.stopped_at
+
+    @property
+    def channel_records(self):
+        """List of ``(channel, schema)`` mcap records (schema None if unknown), channel order.
+
+        For tools that rewrite a file with its original channel metadata and schema text.
+        """
+        return [(channel, self._scan.schemas.get(channel.schema_id))
+                for channel in self._scan.channels.values()]
 
     def resolve_topics(self, topics):
         """Return the stored names of ``topics`` (relative names get ``/``); raise if missing."""

@@ -10,9 +10,11 @@ profiles. Messages are taken as CDR bytes (no deserialisation); log time is the 
 time (with ``--use-sim-time``: the ROS clock, i.e. ``/clock``, when the callback runs), publish
 time the DDS source timestamp.
 
-SIGINT or SIGTERM finalise the file. Chunks are completed at ``--chunk-size`` bytes or every
-``--max-chunk-interval`` seconds, whichever comes first, and go to the OS at once: after SIGKILL
-at most that much data is lost.
+SIGINT or SIGTERM stop discovery, take every message the middleware received up to the signal
+(see :meth:`Recorder.catch_up`), then finalise the file. No chunk spans more than
+``--max-chunk-interval`` seconds of log time, and every completed chunk goes to the OS at once:
+after SIGKILL less than that much data is lost, plus what was not yet taken. A start that fails
+(bad option, unwritable path, ROS arguments) leaves no file behind.
 """
 import argparse
 import datetime
@@ -31,9 +33,9 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from . import msgdefs, qos
-from .cli import split_ros_args
+from .cli import chunk_size_argument, split_ros_args
 from .errors import BagError
-from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, MAX_CHUNK_SIZE, MIN_CHUNK_SIZE, BagWriter
+from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagWriter
 
 #: Subscription queue depth. rosbag2 requests 10; a Python process can lag behind a sim-mode
 #: lockstep at several times real time for a moment, and the DDS layer then drops what does not
@@ -42,6 +44,15 @@ from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, MAX_CHUNK_SIZE, MIN_CHUNK_
 QUEUE_DEPTH = 5000
 #: Seconds between executor passes (discovery and flush timers) while messages keep arriving.
 SERVICE_INTERVAL = 0.02
+#: Default longest log time one chunk spans, s: the loss bound after SIGKILL (docs/logging.md).
+DEFAULT_MAX_CHUNK_INTERVAL = 0.1
+#: After a stop signal, a topic without a message for this long counts as drained, s.
+DRAIN_QUIET = 1.0
+#: Longest time the drain after a stop signal takes, s (a second signal ends it at once).
+DRAIN_TIMEOUT = 5.0
+#: Poll period of the drain while nothing is waiting, s.
+DRAIN_POLL = 0.001
+_NS_PER_S = 1_000_000_000
 
 
 class Recorder(Node):
@@ -61,13 +72,15 @@ class Recorder(Node):
     discovery_interval : float
         Graph polling period, s.
     max_chunk_interval : float
-        Longest time a chunk stays open, s (bounds the loss after SIGKILL).
+        Period of the wall-clock flush of the open chunk, s (the writer's
+        ``max_chunk_duration_ns`` bounds the log time a chunk spans).
     use_sim_time : bool
         Log times from ``/clock``.
     """
 
     def __init__(self, writer, topics=(), all_topics=False, exclude=None,
-                 discovery_interval=0.5, max_chunk_interval=1.0, use_sim_time=False):
+                 discovery_interval=0.5, max_chunk_interval=DEFAULT_MAX_CHUNK_INTERVAL,
+                 use_sim_time=False):
         super().__init__(f'ehas_recorder_{id(self) % 100000}',
                          parameter_overrides=[Parameter('use_sim_time', value=use_sim_time)],
                          start_parameter_services=False)
@@ -75,13 +88,17 @@ class Recorder(Node):
         self._use_sim_time = use_sim_time
         self._wanted = {self.resolve_topic_name(t) for t in topics}
         self._all = all_topics
-        self._exclude = re.compile(exclude) if exclude else None
+        self._exclude = exclude_pattern(exclude)
         self._recorded = {}
         self._takers = []
         self._warned = set()
+        # Per topic, the older of the publish and reception time of the newest message taken.
+        self._newest = {}
         # Steady clock: with sim time a ROS-clock timer would not fire before the first /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(discovery_interval, self.discover, clock=steady)
+        self._discovery = self.create_timer(discovery_interval, self.discover, clock=steady)
+        # Log time bounds what a chunk spans; this timer also hands an idle graph's last
+        # messages (or those of a paused sim clock) to the OS.
         self.create_timer(max_chunk_interval, self.writer.flush, clock=steady)
         self.discover()
 
@@ -114,7 +131,7 @@ class Recorder(Node):
                 message_class, topic, callback, qos.request_for_offers(offered, QUEUE_DEPTH),
                 raw=True)
             self._recorded[topic] = subscription
-            self._takers.append((subscription.handle, message_class, callback))
+            self._takers.append((topic, subscription.handle, message_class, callback))
             self.get_logger().info(f'recording {topic} [{type_name}]')
 
     def drain(self):
@@ -124,16 +141,61 @@ class Recorder(Node):
         slow for a sim-mode graph publishing tens of thousands of messages a second; a direct
         take costs a few us.
         """
-        count = 0
-        for handle, message_class, callback in self._takers:
-            while True:
-                taken = handle.take_message(message_class, True)
-                if taken is None:
-                    break
-                callback(*taken)
-                count += 1
-        return count
+        return sum(self._take_all(handle, message_class, callback)
+                   for _, handle, message_class, callback in self._takers)
 
+    @staticmethod
+    def _take_all(handle, message_class, callback):
+        count = 0
+        while True:
+            taken = handle.take_message(message_class, True)
+            if taken is None:
+                return count
+            callback(*taken)
+            count += 1
+
+    def stop_discovery(self):
+        """Subscribe to nothing new (the stop path: the topics recorded so far are drained)."""
+        self._discovery.cancel()
+
+    def catch_up(self, cutoff_ns, quiet=DRAIN_QUIET, timeout=DRAIN_TIMEOUT, abort=None):
+        """Write what the middleware received before ``cutoff_ns``; return the topics left behind.
+
+        A topic is drained once a message taken from it was both published and received at or
+        after ``cutoff_ns`` (wall clock, ns): a reliable reader delivers a publisher's samples in
+        order, so nothing published before the cutoff is still on its way. A topic whose
+        publishers went silent is drained after ``quiet`` s without a message.
+
+        Parameters
+        ----------
+        cutoff_ns : int
+            Wall-clock time of the stop request, ns since the epoch.
+        quiet : float
+            Silence after which a topic counts as drained, s.
+        timeout : float
+            Longest time spent, s.
+        abort : callable, optional
+            Returns True to give up at once (a second stop signal).
+
+        Returns
+        -------
+        list of str
+            Topics neither caught up nor quiet when the drain ended (empty normally).
+        """
+        start = time.monotonic()
+        last_taken = dict.fromkeys(self._recorded, start)
+        pending = set(self._recorded)
+        while pending:
+            now = time.monotonic()
+            for topic, handle, message_class, callback in self._takers:
+                if self._take_all(handle, message_class, callback):
+                    last_taken[topic] = now
+            pending = {topic for topic in pending if self._newest.get(topic, 0) < cutoff_ns
+                       and now - last_taken[topic] < quiet}
+            if not pending or now - start >= timeout or (abort is not None and abort()):
+                break
+            time.sleep(DRAIN_POLL)
+        return sorted(pending)
     def _warn_once(self, topic, text):
         if topic not in self._warned:
             self._warned.add(topic)
@@ -146,11 +208,14 @@ class Recorder(Node):
         # milliseconds later under load, which would distort the recorded timing. Sim-time logs
         # need the ROS clock (reception time is wall time).
         use_reception_time = not self._use_sim_time
+        newest = self._newest
 
         def callback(data, info):
-            received = info.get('received_timestamp', 0) if use_reception_time else 0
-            write(topic, data, received or clock.now().nanoseconds,
-                  publish_time_ns=info.get('source_timestamp') or None,
+            received = info.get('received_timestamp', 0)
+            published = info.get('source_timestamp', 0)
+            newest[topic] = min(published, received or published)
+            write(topic, data, (received if use_reception_time else 0) or clock.now().nanoseconds,
+                  publish_time_ns=published or None,
                   sequence=info.get('publication_sequence_number', 0))
         return callback
 
@@ -158,6 +223,17 @@ class Recorder(Node):
     def recorded_topics(self):
         """Topics subscribed so far."""
         return sorted(self._recorded)
+
+
+def exclude_pattern(text):
+    """Compiled ``--exclude`` expression (None for none); :class:`BagError` if it is invalid."""
+    if not text:
+        return None
+    try:
+        return re.compile(text)
+    except re.error as error:
+        raise BagError(f'-x/--exclude {text!r} is not a valid regular expression ({error})') \
+            from None
 
 
 def _metadata_pairs(pairs):
@@ -183,17 +259,6 @@ def _positive(name):
     return parse
 
 
-def _chunk_size(text):
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not MIN_CHUNK_SIZE <= value <= MAX_CHUNK_SIZE:
-        raise argparse.ArgumentTypeError(f'--chunk-size {text!r} is not allowed; use an integer '
-                                         f'number of bytes in [{MIN_CHUNK_SIZE}, {MAX_CHUNK_SIZE}]')
-    return value
-
-
 def build_parser():
     """Command-line interface of ``scripts/record``."""
     parser = argparse.ArgumentParser(
@@ -205,16 +270,24 @@ def build_parser():
                         'rosbag2_YYYY_MM_DD-HH_MM_SS.mcap); must not exist')
     parser.add_argument('--compression', choices=sorted(COMPRESSIONS), default='zstd',
                         help='chunk compression (default zstd)')
-    parser.add_argument('--chunk-size', type=_chunk_size, default=DEFAULT_CHUNK_SIZE,
+    parser.add_argument('--chunk-size', type=chunk_size_argument, default=DEFAULT_CHUNK_SIZE,
                         help=f'chunk size in bytes (default {DEFAULT_CHUNK_SIZE})')
     parser.add_argument('--max-chunk-interval', type=_positive('--max-chunk-interval'),
-                        default=1.0, help='complete a chunk at least this often, s (default 1)')
+                        default=DEFAULT_MAX_CHUNK_INTERVAL,
+                        help='longest log time one chunk spans, so the most data a SIGKILL '
+                        f'loses, s (default {DEFAULT_MAX_CHUNK_INTERVAL})')
     parser.add_argument('--discovery-interval', type=_positive('--discovery-interval'),
                         default=0.5, help='graph polling period, s (default 0.5)')
     parser.add_argument('--use-sim-time', action='store_true', help='log time from /clock')
     parser.add_argument('--metadata', action='append', default=[], metavar='KEY=VALUE',
                         help='run setting for the ehas metadata record (YAML value; repeatable)')
     return parser
+
+
+def _start_error(text):
+    # One line, no traceback: the user only has to fix the command line.
+    print(f'record: {text}', file=sys.stderr, flush=True)
+    return 2
 
 
 def main(argv=None):
@@ -230,29 +303,42 @@ def main(argv=None):
         output += '.mcap'
     try:
         settings = _metadata_pairs(args.metadata)
+        exclude_pattern(args.exclude)
     except BagError as error:
-        parser.error(str(error))
+        return _start_error(error)
     stop = threading.Event()
+    signals = []
 
     def request_stop(signum, frame):
+        signals.append(time.time_ns())
         stop.set()
 
     # Own handlers, installed before the file exists: rclpy's would shut the context down while
-    # a message may be half written, and a default SIGINT would skip the finalisation.
+    # a message may be half written, and a default SIGINT would skip the drain and finalisation.
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
     writer = recorder = None
     try:
         try:
+            rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as error:
+            return _start_error(f'ROS arguments {ros_args} rejected: {str(error).splitlines()[0]}')
+        try:
             writer = BagWriter(output, settings, compression=args.compression,
-                               chunk_size=args.chunk_size)
+                               chunk_size=args.chunk_size,
+                               max_chunk_duration_ns=int(args.max_chunk_interval * _NS_PER_S))
         except BagError as error:
-            print(f'record: {error}', file=sys.stderr)
-            return 2
-        recorder = Recorder(writer, args.topics, args.all, args.exclude,
-                            args.discovery_interval, args.max_chunk_interval, args.use_sim_time)
-        print(f'record: recording to {output} (chunk size {args.chunk_size} B, '
-              f'{args.compression})', file=sys.stderr, flush=True)
+            return _start_error(error)
+        try:
+            recorder = Recorder(writer, args.topics, args.all, args.exclude,
+                                args.discovery_interval, args.max_chunk_interval,
+                                args.use_sim_time)
+        except (BagError, RuntimeError, ValueError) as error:
+            # Nothing was recorded yet: leave no file that would block the same command.
+            writer.discard()
+            return _start_error(f'could not start: {error}')
+        print(f'record: recording to {output} (chunk size {args.chunk_size} B, at most '
+              f'{args.max_chunk_interval} s of log time per chunk, {args.compression})',
+              file=sys.stderr, flush=True)
         executor = SingleThreadedExecutor()
         executor.add_node(recorder)
         next_service = 0.0
@@ -263,10 +349,16 @@ def main(argv=None):
                 # Idle: block until something arrives (the wait also serves the timers).
                 executor.spin_once(timeout_sec=0.0 if took else 0.1)
                 next_service = now + SERVICE_INTERVAL
+        recorder.stop_discovery()
+        before = sum(writer.message_counts.values())
+        started = time.monotonic()
+        behind = recorder.catch_up(signals[0], abort=lambda: len(signals) > 1)
+        print(f'record: stop requested; took {sum(writer.message_counts.values()) - before} '
+              f'waiting messages in {1e3 * (time.monotonic() - started):.0f} ms'
+              + (f'; not caught up on {behind}' if behind else ''), file=sys.stderr, flush=True)
     finally:
-        if writer is not None:
-            writer.close()
         if recorder is not None:
+            writer.close()
             recorder.destroy_node()
         rclpy.try_shutdown()
         for sig, handler in previous.items():

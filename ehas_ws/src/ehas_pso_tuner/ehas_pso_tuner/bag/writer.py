@@ -8,7 +8,9 @@ with the run's settings right after the header, and at close the ``rosbag2`` met
 
 Crash safety: every completed chunk goes straight to the OS with ``write(2)`` (the stream is not
 buffered in the process), so after SIGKILL all messages of completed chunks are on disk;
-``BagReader(path, recover=True)`` reads them back.
+``BagReader(path, recover=True)`` reads them back and ``scripts/repair`` rewrites them into a
+finalised file. With ``max_chunk_duration_ns`` a chunk never spans more log time than that, which
+bounds the loss to that much data whatever the message rate.
 """
 import json
 import operator
@@ -17,6 +19,8 @@ import threading
 from importlib.metadata import PackageNotFoundError, version
 
 from mcap import __version__ as mcap_version
+from mcap.data_stream import RecordBuilder
+from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, Writer
 from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
@@ -69,16 +73,24 @@ def _json_default(value):
 
 
 class _UnbufferedFile:
-    """File whose every write reaches the OS at once, so a killed process loses no chunk."""
+    """File whose every write reaches the OS at once, so a killed process loses no chunk.
+
+    ``written`` counts the bytes written, so the caller sees when the mcap writer completed a
+    chunk without a system call.
+    """
 
     def __init__(self, path):
-        self._file = open(path, 'wb', buffering=0)
+        # 'xb': the existence check and the creation are one step, so a file that appeared
+        # meanwhile is never truncated.
+        self._file = open(path, 'xb', buffering=0)
+        self.written = 0
 
     def write(self, data):
         view = memoryview(data)
         while view:
             written = self._file.write(view)
             view = view[written:]
+        self.written += len(data)
         return len(data)
 
     def tell(self):
@@ -131,6 +143,10 @@ class BagWriter:
         Uncompressed chunk size in bytes at which a chunk is completed and written (B).
     overwrite : bool
         Replace an existing file instead of raising.
+    max_chunk_duration_ns : int, optional
+        Complete the open chunk before a message whose log time is this far (ns) or further
+        from the chunk's first message, so no chunk spans more log time: a process killed with
+        SIGKILL loses less than this much data. None: chunks are completed by size only.
 
     Examples
     --------
@@ -140,7 +156,7 @@ class BagWriter:
     """
 
     def __init__(self, path, metadata=None, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 overwrite=False):
+                 overwrite=False, max_chunk_duration_ns=None):
         self.path = os.fspath(path)
         if compression not in COMPRESSIONS:
             raise BagError(f'compression {compression!r} is not supported; allowed: '
@@ -151,29 +167,47 @@ class BagWriter:
                            f'in [{MIN_CHUNK_SIZE}, {MAX_CHUNK_SIZE}]')
         if metadata is not None and not isinstance(metadata, dict):
             raise BagError(f'metadata {metadata!r} must be a dict of settings')
-        if os.path.exists(self.path) and not overwrite:
-            raise BagError(f'output {self.path!r} already exists; choose another path or pass '
-                           'overwrite=True')
+        if max_chunk_duration_ns is not None and (
+                isinstance(max_chunk_duration_ns, bool)
+                or not isinstance(max_chunk_duration_ns, int) or max_chunk_duration_ns <= 0):
+            raise BagError(f'max_chunk_duration_ns {max_chunk_duration_ns!r} is not allowed; '
+                           'use a positive integer number of nanoseconds or None')
+        settings = dict(metadata or {})
+        settings.setdefault('software_version', software_version())
+        encoded_settings = {str(key): encode_metadata_value(value)
+                            for key, value in settings.items()}
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
             raise BagError(f'output directory {directory!r} does not exist')
+        if overwrite and os.path.isfile(self.path):
+            os.unlink(self.path)
+        try:
+            self._stream = _UnbufferedFile(self.path)
+        except FileExistsError:
+            raise BagError(f'output {self.path!r} already exists; choose another path or pass '
+                           'overwrite=True') from None
+        except OSError as error:
+            raise BagError(f'output {self.path!r} cannot be created ({error.strerror}); choose '
+                           'a writable path') from None
         self.compression = compression
         self.chunk_size = chunk_size
+        self.max_chunk_duration_ns = max_chunk_duration_ns
         self._lock = threading.Lock()
-        self._stream = _UnbufferedFile(self.path)
         self._writer = Writer(self._stream, chunk_size=chunk_size,
                               compression=COMPRESSIONS[compression])
-        self._writer.start(profile=PROFILE, library=LIBRARY)
         self._schemas = {}
         self._topics = {}
         self._first_log_time = None
         self._last_log_time = None
+        self._chunk_first_log_time = None
         self._closed = False
-        settings = dict(metadata or {})
-        settings.setdefault('software_version', software_version())
         self.settings = settings
-        self._writer.add_metadata(EHAS_METADATA_NAME, {
-            str(key): encode_metadata_value(value) for key, value in settings.items()})
+        try:
+            self._writer.start(profile=PROFILE, library=LIBRARY)
+            self._writer.add_metadata(EHAS_METADATA_NAME, encoded_settings)
+        except OSError as error:
+            self.discard()
+            raise BagError(f'output {self.path!r} cannot be written ({error.strerror})') from None
 
     def __enter__(self):
         return self
@@ -199,6 +233,16 @@ class BagWriter:
     def _check_open(self):
         if self._closed:
             raise BagError(f'{self.path}: the writer is closed')
+
+    def discard(self):
+        """Close and delete the file: for a recording that failed before it held anything."""
+        with self._lock:
+            self._closed = True
+            self._stream.close()
+            try:
+                os.unlink(self.path)
+            except FileNotFoundError:
+                pass
 
     def add_topic(self, topic, msg_type, qos_profiles=None):
         """Register a topic (a channel) and, once per type, its schema.
@@ -233,6 +277,45 @@ class BagWriter:
                 raise BagError(f'topic {name}: qos_profiles {qos_profiles!r} must be QoSProfile '
                                'objects or a YAML string')
             qos_yaml = qos.profiles_to_yaml(profiles)
+        definition = None if type_name in self._schemas else msgdefs.message_definition(type_name)
+        return self._register(name, type_name, SCHEMA_ENCODING,
+                              definition.encode('utf-8') if definition is not None else b'',
+                              MESSAGE_ENCODING, qos_yaml, msgdefs.type_hash(type_name))
+
+    def add_recorded_topic(self, topic, schema_name, schema_encoding, schema_data,
+                           message_encoding, channel_metadata):
+        """Register a topic with the schema and channel records of another file, as they are.
+
+        For rewriting a log (``scripts/repair``): the schema text is kept even when the type is
+        not installed here, and the channel keeps its ``offered_qos_profiles`` and
+        ``topic_type_hash``.
+
+        Parameters
+        ----------
+        topic : str
+            Topic name (stored absolute).
+        schema_name, schema_encoding : str
+            The schema's name (``pkg/msg/Name``) and encoding (``ros2msg``).
+        schema_data : bytes
+            The schema's definition text.
+        message_encoding : str
+            The channel's message encoding (``cdr``).
+        channel_metadata : dict of str
+            The channel's metadata.
+
+        Returns
+        -------
+        str
+            The stored (absolute) topic name.
+        """
+        metadata = {str(key): str(value) for key, value in dict(channel_metadata).items()}
+        qos_yaml = metadata.get('offered_qos_profiles', '')
+        return self._register(absolute_topic(topic), schema_name, schema_encoding,
+                              bytes(schema_data), message_encoding, qos_yaml,
+                              metadata.get('topic_type_hash', ''), metadata)
+
+    def _register(self, name, type_name, schema_encoding, schema_data, message_encoding,
+                  qos_yaml, type_hash, channel_metadata=None):
         with self._lock:
             self._check_open()
             if name in self._topics:
@@ -241,16 +324,26 @@ class BagWriter:
                     raise BagError(f'topic {name} is already registered with type '
                                    f'{existing.type_name}, not {type_name}')
                 return name
+            records = RecordBuilder()
             schema_id = self._schemas.get(type_name)
             if schema_id is None:
-                definition = msgdefs.message_definition(type_name)
                 schema_id = self._writer.register_schema(
-                    name=type_name, encoding=SCHEMA_ENCODING, data=definition.encode('utf-8'))
+                    name=type_name, encoding=schema_encoding, data=schema_data)
                 self._schemas[type_name] = schema_id
-            type_hash = msgdefs.type_hash(type_name)
+                Schema(id=schema_id, name=type_name, encoding=schema_encoding,
+                       data=schema_data).write(records)
+            if channel_metadata is None:
+                channel_metadata = {'offered_qos_profiles': qos_yaml,
+                                    'topic_type_hash': type_hash}
             channel_id = self._writer.register_channel(
-                topic=name, message_encoding=MESSAGE_ENCODING, schema_id=schema_id,
-                metadata={'offered_qos_profiles': qos_yaml, 'topic_type_hash': type_hash})
+                topic=name, message_encoding=message_encoding, schema_id=schema_id,
+                metadata=channel_metadata)
+            Channel(id=channel_id, topic=name, message_encoding=message_encoding,
+                    schema_id=schema_id, metadata=channel_metadata).write(records)
+            # The mcap writer puts these records only into the chunk with the next messages;
+            # repeated outside chunks at once, they survive the loss of that chunk, so an
+            # unfinished file (no summary) still names the channel of every later message.
+            self._stream.write(records.end())
             self._topics[name] = _Topic(name, type_name, channel_id, qos_yaml, type_hash)
         return name
 
@@ -290,9 +383,18 @@ class BagWriter:
             publish_time_ns, 'publish_time_ns')
         with self._lock:
             self._check_open()
+            first = self._chunk_first_log_time
+            if first is not None and abs(log_time - first) >= (self.max_chunk_duration_ns
+                                                                or 1 << 64):
+                self._writer.flush()
+                first = None
+            before = self._stream.written
             self._writer.add_message(channel_id=entry.channel_id, log_time=log_time, data=data,
                                      publish_time=publish_time,
                                      sequence=int(sequence) & 0xFFFFFFFF)
+            # The size limit completes a chunk right after the message that filled it.
+            self._chunk_first_log_time = (None if self._stream.written != before
+                                          else log_time if first is None else first)
             entry.count += 1
             if self._first_log_time is None or log_time < self._first_log_time:
                 self._first_log_time = log_time
@@ -328,6 +430,7 @@ class BagWriter:
         with self._lock:
             self._check_open()
             self._writer.flush()
+            self._chunk_first_log_time = None
             if fsync:
                 self._stream.fsync()
 

@@ -1,0 +1,210 @@
+"""What a recording keeps when it is stopped (SIGINT), killed (SIGKILL) and then repaired.
+
+One publisher sends four topics at 1 kHz to two recorders; one is stopped with SIGINT and one
+killed with SIGKILL mid-stream, on an idle machine and with one CPU burner. The guarantees
+checked are those of docs/logging.md: every message published more than ``STOP_MARGIN`` before
+SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of data; the
+repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy typestore),
+in the mcap library's indexed reader and in our reader, with every recovered message.
+"""
+import signal
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from ehas_pso_tuner import testing
+from ehas_pso_tuner.bag import BagDamagedError, BagReader, repair
+
+STOP_MARGIN_NS = 20_000_000
+KILL_LOSS_BOUND_NS = 250_000_000
+TOPICS = ('/actuator/state', '/value_a', '/value_b', '/text')
+ROUNDS = 4000
+LAG = 0.3
+
+# Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
+# the round number, once every topic has two subscriptions; prints progress and finally saves
+# the wall-clock time of each round.
+PUBLISHER = textwrap.dedent('''
+    import sys, time
+    import numpy as np
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, String
+
+    rounds, output = int(sys.argv[1]), sys.argv[2]
+    rclpy.init()
+    node = Node('bag_stop_publisher')
+    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+    state = node.create_publisher(JointState, 'actuator/state', qos)
+    value_a = node.create_publisher(Float64, 'value_a', qos)
+    value_b = node.create_publisher(Float64, 'value_b', qos)
+    text = node.create_publisher(String, 'text', qos)
+    publishers = (state, value_a, value_b, text)
+    try:
+        deadline = time.monotonic() + 30.0
+        while min(p.get_subscription_count() for p in publishers) < 2:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                raise SystemExit('no subscribers')
+        time.sleep(0.5)
+        sent = np.zeros(rounds, dtype=np.int64)
+        start = time.monotonic()
+        for k in range(rounds):
+            delay = start + k * 1e-3 - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            sent[k] = time.time_ns()
+            message = JointState(name=['piston'], position=[k * 1e-6])
+            message.header.stamp.sec = k
+            state.publish(message)
+            value_a.publish(Float64(data=float(k)))
+            value_b.publish(Float64(data=-float(k)))
+            text.publish(String(data=str(k)))
+            if k % 100 == 0:
+                print(f'round {k}', flush=True)
+        np.save(output, sent)
+        print('done', flush=True)
+        for publisher in publishers:
+            publisher.wait_for_all_acked(Duration(seconds=2))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+''')
+
+
+def _rounds(reader, topic):
+    """Round numbers recorded on ``topic``, in file order."""
+    if topic == '/actuator/state':
+        return [m.message.header.stamp.sec for m in reader.messages(topic)]
+    if topic == '/text':
+        return [int(m.message.data) for m in reader.messages(topic)]
+    return [abs(int(m.message.data)) for m in reader.messages(topic)]
+
+
+def _progress(proc):
+    lines = [line for line in proc.read_log().splitlines() if line.startswith('round ')]
+    return int(lines[-1].split()[1]) if lines else -1
+
+
+def _check_repaired(path, recovered):
+    """The repaired file opens in three independent readers with exactly ``recovered``."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        counts = {}
+        for connection, _, data in reader.messages():
+            reader.deserialize(data, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+        assert reader.message_count == sum(recovered.values())
+    assert counts == recovered
+    with open(path, 'rb') as stream:
+        indexed = make_reader(stream)
+        summary = indexed.get_summary()
+        assert summary.statistics.message_count == sum(recovered.values())
+        assert summary.chunk_indexes
+        assert sum(1 for _ in indexed.iter_messages()) == sum(recovered.values())
+    ours = BagReader(path)
+    assert ours.finalised and not ours.verify()
+    assert f'- {path.name}' in ours.rosbag2_metadata
+    assert {name: topic.message_count for name, topic in ours.topics.items()} == recovered
+
+
+@pytest.mark.parametrize('burners', [0, 1], ids=['idle', 'one_cpu_burner'])
+def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywhere(
+        tmp_path, ros_env, processes, burners):
+    stopped, killed = tmp_path / 'stopped.mcap', tmp_path / 'killed.mcap'
+    recorders = {}
+    for output in (stopped, killed):
+        recorders[output] = testing.start_process(
+            [sys.executable, '-m', 'ehas_pso_tuner.bag.record', '-o', str(output),
+             '--discovery-interval', '0.1', *TOPICS], tmp_path / f'{output.stem}.log',
+            env=ros_env, description=f'recorder {output.stem}')
+        processes.append(recorders[output])
+    for _ in range(burners):
+        processes.append(testing.start_process(
+            [sys.executable, '-c', 'while 1: pass'], tmp_path / 'burner.log', env=ros_env,
+            description='CPU burner'))
+    script = tmp_path / 'publisher.py'
+    script.write_text(PUBLISHER)
+    sent_path = tmp_path / 'sent.npy'
+    publisher = testing.start_process([sys.executable, str(script), str(ROUNDS),
+                                       str(sent_path)], tmp_path / 'publisher.log',
+                                      env=ros_env, description='1 kHz publisher')
+    processes.append(publisher)
+    testing.wait_until(lambda: _progress(publisher) >= 1500, 60, 'the publisher to be mid-stream',
+                       processes=[publisher, *recorders.values()])
+    killed_ns = time.time_ns()
+    recorders[killed].send_signal(signal.SIGKILL)
+    testing.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
+                       processes=[publisher])
+    # Frozen for 0.3 s, the recorder lags behind as a Python process starved of CPU does: the
+    # stop must still write what was published before it.
+    recorders[stopped].send_signal(signal.SIGSTOP)
+    time.sleep(LAG)
+    interrupted_ns = time.time_ns()
+    recorders[stopped].send_signal(signal.SIGINT)
+    recorders[stopped].send_signal(signal.SIGCONT)
+    assert recorders[stopped].popen.wait(30) == 0, recorders[stopped].read_log()
+    assert recorders[killed].popen.wait(5) == -signal.SIGKILL
+    testing.wait_until(lambda: 'done' in publisher.read_log(), 60, 'the publisher to finish',
+                       processes=[publisher])
+    sent = np.load(sent_path)
+
+    reader = BagReader(stopped)
+    assert reader.finalised and not reader.verify()
+    due = int(np.count_nonzero(sent < interrupted_ns - STOP_MARGIN_NS))
+    before_signal = int(np.count_nonzero(sent < interrupted_ns))
+    for topic in TOPICS:
+        rounds = _rounds(reader, topic)
+        assert rounds == list(range(len(rounds))), f'{topic}: not a gap-free prefix'
+        assert len(rounds) >= due, (
+            f'{topic}: {due - len(rounds)} messages published more than '
+            f'{STOP_MARGIN_NS / 1e6} ms before SIGINT are missing')
+        print(f'SIGINT {topic}: recorded {len(rounds)} rounds, {before_signal} published '
+              f'before the signal, {max(0, before_signal - len(rounds))} of them missing')
+
+    with pytest.raises(BagDamagedError):
+        BagReader(killed)
+    salvaged = BagReader(killed, recover=True)
+    recovered = {name: topic.message_count for name, topic in salvaged.topics.items()}
+    for topic in TOPICS:
+        rounds = _rounds(salvaged, topic)
+        assert rounds == list(range(len(rounds))), f'{topic}: not a gap-free prefix'
+        # The data lost: from the first round missing to the kill.
+        lost_ns = killed_ns - sent[len(rounds)]
+        assert lost_ns <= KILL_LOSS_BOUND_NS, (
+            f'{topic}: {lost_ns / 1e6:.0f} ms of data lost by SIGKILL, bound '
+            f'{KILL_LOSS_BOUND_NS / 1e6:.0f} ms')
+        print(f'SIGKILL {topic}: lost {lost_ns / 1e6:.1f} ms of data')
+
+    repaired = tmp_path / 'repaired.mcap'
+    assert repair.main([str(killed), str(repaired)]) == 0
+    _check_repaired(repaired, recovered)
+
+
+def test_failed_starts_leave_no_file_and_one_line(tmp_path, ros_env):
+    # A bad exclude expression, an unwritable path, broken ROS arguments: the command can be
+    # rerun as is once fixed, because nothing is left behind.
+    output = tmp_path / 'out.mcap'
+    cases = [(['-a', '-x', '(', '-o', str(output)], 'not a valid regular expression'),
+             (['-a', '-o', '/proc/x.mcap'], "'/proc/x.mcap' cannot be created"),
+             (['-a', '-o', str(tmp_path / 'missing' / 'x.mcap')], 'does not exist'),
+             (['-a', '-o', str(output), '--ros-args', '-r', 'bad'], 'ROS arguments')]
+    import subprocess
+    for argv, expected in cases:
+        result = subprocess.run([sys.executable, '-m', 'ehas_pso_tuner.bag.record', *argv],
+                                capture_output=True, text=True, env=ros_env, timeout=60)
+        ours = [line for line in result.stderr.splitlines() if line.startswith('record:')]
+        assert result.returncode == 2 and len(ours) == 1 and expected in ours[0], result.stderr
+        assert 'Traceback' not in result.stderr
+        assert sorted(p.name for p in tmp_path.iterdir()) == [], argv
+    assert not Path('/proc/x.mcap').exists()
