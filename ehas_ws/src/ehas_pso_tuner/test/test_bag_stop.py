@@ -22,9 +22,13 @@ from ehas_pso_tuner.bag import BagDamagedError, BagReader, repair
 
 STOP_MARGIN_NS = 20_000_000
 KILL_LOSS_BOUND_NS = 250_000_000
-TOPICS = ('/actuator/state', '/value_a', '/value_b', '/text')
+# Not the contract's names: another test run that picked the same ROS domain must not mix in.
+TOPICS = ('/bag_stop/state', '/bag_stop/value_a', '/bag_stop/value_b', '/bag_stop/text')
 ROUNDS = 4000
-LAG = 0.3
+# Long enough for the old recorder, which closed at once, to lose ~100 rounds; short enough
+# that Fast DDS's shared-memory port queue (512 samples) does not overflow, which only a
+# heartbeat-driven retransmission (seconds) would repair.
+LAG = 0.1
 
 # Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
 # the round number, once every topic has two subscriptions; prints progress and finally saves
@@ -43,10 +47,10 @@ PUBLISHER = textwrap.dedent('''
     rclpy.init()
     node = Node('bag_stop_publisher')
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    state = node.create_publisher(JointState, 'actuator/state', qos)
-    value_a = node.create_publisher(Float64, 'value_a', qos)
-    value_b = node.create_publisher(Float64, 'value_b', qos)
-    text = node.create_publisher(String, 'text', qos)
+    state = node.create_publisher(JointState, '/bag_stop/state', qos)
+    value_a = node.create_publisher(Float64, '/bag_stop/value_a', qos)
+    value_b = node.create_publisher(Float64, '/bag_stop/value_b', qos)
+    text = node.create_publisher(String, '/bag_stop/text', qos)
     publishers = (state, value_a, value_b, text)
     try:
         deadline = time.monotonic() + 30.0
@@ -82,9 +86,9 @@ PUBLISHER = textwrap.dedent('''
 
 def _rounds(reader, topic):
     """Round numbers recorded on ``topic``, in file order."""
-    if topic == '/actuator/state':
+    if topic.endswith('/state'):
         return [m.message.header.stamp.sec for m in reader.messages(topic)]
-    if topic == '/text':
+    if topic.endswith('/text'):
         return [int(m.message.data) for m in reader.messages(topic)]
     return [abs(int(m.message.data)) for m in reader.messages(topic)]
 
@@ -146,7 +150,7 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     recorders[killed].send_signal(signal.SIGKILL)
     testing.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
                        processes=[publisher])
-    # Frozen for 0.3 s, the recorder lags behind as a Python process starved of CPU does: the
+    # Frozen for a moment, the recorder lags behind as a Python process starved of CPU does: the
     # stop must still write what was published before it.
     recorders[stopped].send_signal(signal.SIGSTOP)
     time.sleep(LAG)

@@ -43,6 +43,8 @@ THIRD_PARTY_KEYS = {
     'matplotlib': 'python3-matplotlib',
     'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'python3-mcap-ros2-support-pip',
+    'zstandard': 'python3-zstandard',
+    'rosbags': 'python3-rosbags-pip',
     'pytest': 'python3-pytest',
 }
 # Bloom adds python3-setuptools to every ament_python package, so setup.py's import of it is

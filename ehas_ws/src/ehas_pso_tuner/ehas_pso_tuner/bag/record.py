@@ -46,8 +46,14 @@ QUEUE_DEPTH = 5000
 SERVICE_INTERVAL = 0.02
 #: Default longest log time one chunk spans, s: the loss bound after SIGKILL (docs/logging.md).
 DEFAULT_MAX_CHUNK_INTERVAL = 0.1
-#: After a stop signal, a topic without a message for this long counts as drained, s.
-DRAIN_QUIET = 1.0
+#: After a stop signal, a silent topic (no message in the last DRAIN_ACTIVE s before it) or one
+#: without publishers counts as drained after this long without a message, s.
+DRAIN_QUIET = 0.1
+#: A topic with a message in this window before the stop signal counts as active, s.
+DRAIN_ACTIVE = 1.0
+#: An active topic counts as drained only after this long without a message, s: its samples may
+#: wait for a reliable retransmission, which Fast DDS triggers by writer heartbeats (3 s period).
+DRAIN_STALL = 3.5
 #: Longest time the drain after a stop signal takes, s (a second signal ends it at once).
 DRAIN_TIMEOUT = 5.0
 #: Poll period of the drain while nothing is waiting, s.
@@ -158,20 +164,20 @@ class Recorder(Node):
         """Subscribe to nothing new (the stop path: the topics recorded so far are drained)."""
         self._discovery.cancel()
 
-    def catch_up(self, cutoff_ns, quiet=DRAIN_QUIET, timeout=DRAIN_TIMEOUT, abort=None):
+    def catch_up(self, cutoff_ns, timeout=DRAIN_TIMEOUT, abort=None):
         """Write what the middleware received before ``cutoff_ns``; return the topics left behind.
 
         A topic is drained once a message taken from it was both published and received at or
         after ``cutoff_ns`` (wall clock, ns): a reliable reader delivers a publisher's samples in
-        order, so nothing published before the cutoff is still on its way. A topic whose
-        publishers went silent is drained after ``quiet`` s without a message.
+        order, so nothing published before the cutoff is still on its way. Without such a
+        message, a topic is drained after :data:`DRAIN_QUIET` s without messages if it was
+        silent before the cutoff or has no publishers left, else after :data:`DRAIN_STALL` s
+        (samples waiting for a retransmission).
 
         Parameters
         ----------
         cutoff_ns : int
             Wall-clock time of the stop request, ns since the epoch.
-        quiet : float
-            Silence after which a topic counts as drained, s.
         timeout : float
             Longest time spent, s.
         abort : callable, optional
@@ -180,9 +186,11 @@ class Recorder(Node):
         Returns
         -------
         list of str
-            Topics neither caught up nor quiet when the drain ended (empty normally).
+            Topics not drained when the time ran out or ``abort`` said so (empty normally).
         """
         start = time.monotonic()
+        active_since = cutoff_ns - int(DRAIN_ACTIVE * _NS_PER_S)
+        active = {topic for topic in self._recorded if self._newest.get(topic, 0) > active_since}
         last_taken = dict.fromkeys(self._recorded, start)
         pending = set(self._recorded)
         while pending:
@@ -190,12 +198,19 @@ class Recorder(Node):
             for topic, handle, message_class, callback in self._takers:
                 if self._take_all(handle, message_class, callback):
                     last_taken[topic] = now
-            pending = {topic for topic in pending if self._newest.get(topic, 0) < cutoff_ns
-                       and now - last_taken[topic] < quiet}
+            pending = {topic for topic in pending
+                       if self._newest.get(topic, 0) < cutoff_ns
+                       and not self._drained_by_silence(topic, now - last_taken[topic],
+                                                        topic in active)}
             if not pending or now - start >= timeout or (abort is not None and abort()):
                 break
             time.sleep(DRAIN_POLL)
         return sorted(pending)
+
+    def _drained_by_silence(self, topic, silent_for, active):
+        if silent_for < DRAIN_QUIET:
+            return False
+        return not active or silent_for >= DRAIN_STALL or self.count_publishers(topic) == 0
     def _warn_once(self, topic, text):
         if topic not in self._warned:
             self._warned.add(topic)
