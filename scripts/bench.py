@@ -7,12 +7,16 @@ import argparse
 import importlib
 import json
 import sys
+from pathlib import Path
+
+# The benchmark modules live in bench/ at the repository root, outside the shipped packages.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
 
 FIGURES = {
-    'graph_lockstep': 'ehas_pso_tuner.graph_bench:lockstep_figures',
-    'graph_realtime': 'ehas_pso_tuner.graph_bench:realtime_figures',
-    'graph_startup': 'ehas_pso_tuner.graph_bench:startup_figures',
-    'graph_codec': 'ehas_pso_tuner.graph_bench:codec_figures',
+    'graph_lockstep': 'graph_bench:lockstep_figures',
+    'graph_realtime': 'graph_bench:realtime_figures',
+    'graph_startup': 'graph_bench:startup_figures',
+    'graph_codec': 'graph_bench:codec_figures',
     'plant_batch_speedup_vs_lsoda': 'ehas_plant.bench:plant_batch_speedup_vs_lsoda',
     'plant_advance_ns_per_period': 'ehas_plant.bench:plant_advance_ns_per_period',
     'bag': 'ehas_pso_tuner.bag.bench:bag_figures',

@@ -12,6 +12,8 @@
   <exec_depend>ehas_fuzzy_controller</exec_depend>
   <exec_depend>ehas_load_profile</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -12,6 +12,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -30,6 +31,7 @@ setup(
             'plot = ehas_pso_tuner.bag.plot:main',
             'param = ehas_pso_tuner.tools.param:main',
             'topic_echo = ehas_pso_tuner.tools.topic_echo:main',
+            'run_graph = ehas_pso_tuner.tools.run_graph:main',
         ],
     },
 )

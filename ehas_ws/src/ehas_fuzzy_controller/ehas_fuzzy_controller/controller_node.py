@@ -10,6 +10,7 @@ import math
 import sys
 import time
 
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -22,7 +23,6 @@ from ehas_fuzzy_controller.node_support import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
 from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
-from ehas_graph.loops import spin_lockstep, spin_periodic
 from ehas_graph.messages import JointReader, JointStateLayout
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
 from ehas_graph.runtime import run_node
@@ -30,8 +30,6 @@ from ehas_graph.stamps import StampBuffer
 
 FEEDBACK_JOINT = PISTON_JOINT
 COMMAND_JOINT = VALVE_JOINT
-#: Wall seconds after the last lockstep state during which the node polls instead of waiting.
-HOT_WINDOW = 0.05
 #: Seconds between repeated (throttled) error messages of the same kind.
 THROTTLE = 1.0
 #: Seconds between timing reports in realtime mode.
@@ -141,30 +139,17 @@ class FuzzyControllerNode(Node):
             self.set_parameters([Parameter('use_sim_time', value=True)])
         self._states = StampBuffer()
         self._references = StampBuffer()
-        self._last_state_wall = -HOT_WINDOW
         #: CDR bytes of the last command computed; sent again for a re-sent state.
         self._answer = b''
         # Best effort (contract.QOS): a lost state or command makes the plant send the state
         # again, and a state answered before gets the same bytes again, never a second step of
         # the law (its integrator would count the error twice).
-        state_sub = self.create_subscription(JointState, contract.STATE_TOPIC,
-                                             self._on_state_sim, qos('lockstep'), raw=True)
-        reference_sub = self.create_subscription(JointState, contract.REFERENCE_TOPIC,
-                                                 self._on_reference_sim, qos('lookahead'),
-                                                 raw=True)
-        self.polled = [(state_sub, self._on_state_sim)]
-        self.lookahead = [(reference_sub, self._on_reference_sim, self._needs_reference)]
-
-    def is_hot(self):
-        """True while lockstep states are flowing (sim mode)."""
-        return time.monotonic() - self._last_state_wall < HOT_WINDOW
-
-    def _needs_reference(self):
-        stamp = self._states.oldest()
-        return stamp is not None and stamp not in self._references
+        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state_sim,
+                                 qos('lockstep'), raw=True)
+        self.create_subscription(JointState, contract.REFERENCE_TOPIC, self._on_reference_sim,
+                                 qos('lookahead'), raw=True)
 
     def _on_state_sim(self, data):
-        self._last_state_wall = time.monotonic()
         stamp, position = self._state_reader.read(data)
         if stamp == self._states.last_served:
             self._command_publisher.publish(self._answer)
@@ -210,14 +195,12 @@ class FuzzyControllerNode(Node):
         self._fault = None
         self._monitor = PeriodMonitor(self.settings.control_period)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
-        state_sub = self.create_subscription(JointState, contract.STATE_TOPIC,
-                                             self._on_state_realtime, qos('realtime'), raw=True)
-        reference_sub = self.create_subscription(JointState, contract.REFERENCE_TOPIC,
-                                                 self._on_reference_realtime, qos('realtime'),
-                                                 raw=True)
-        # Drained right before each control tick by spin_periodic (the node's control timer).
-        self.polled = [(state_sub, self._on_state_realtime),
-                       (reference_sub, self._on_reference_realtime)]
+        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state_realtime,
+                                 qos('realtime'), raw=True)
+        self.create_subscription(JointState, contract.REFERENCE_TOPIC,
+                                 self._on_reference_realtime, qos('realtime'), raw=True)
+        self.create_timer(self.settings.control_period, self.control_tick,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _on_state_realtime(self, data):
         self._watchdog.feed(time.monotonic())
@@ -265,13 +248,6 @@ class FuzzyControllerNode(Node):
         monitor.reset()
 
 
-def _spin(node, executor):
-    if node.time_mode == 'sim':
-        spin_lockstep(executor, node.polled, node.is_hot, node.lookahead)
-    else:
-        spin_periodic(executor, node.settings.control_period, node.polled, node.control_tick)
-
-
 def _shutdown(node):
     node.publish_safe_command()
     node.get_logger().info('shutdown: 0 V published')
@@ -281,8 +257,8 @@ def _shutdown(node):
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; publish 0 V before exiting."""
-    return run_node('fuzzy_controller', FuzzyControllerNode, _spin, (FuzzyControllerError,),
-                    _shutdown, args)
+    return run_node('fuzzy_controller', FuzzyControllerNode, (FuzzyControllerError,), _shutdown,
+                    args)
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """Timing statistics of the controller node (ROS-free, testable without rclpy).
 
-The stamps, the lockstep buffer and the spin loops the three nodes share are in the
+The stamps, the lockstep buffer and the node runtime the three nodes share are in the
 ``ehas_graph`` package.
 """
 import math

@@ -1,20 +1,32 @@
-"""run_node: the ``main()`` of every graph node, with one shutdown path."""
+"""The executor of the graph nodes and run_node, the ``main()`` of every node (one shutdown path)."""
 import gc
 import signal
 import sys
 
+#: Longest executor wait (s): bounds how late SIGINT/SIGTERM is seen while nothing arrives.
+SIGNAL_CHECK_INTERVAL = 0.1
 
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt
+
+def make_executor(context=None):
+    """rclpy's events executor for ``context`` (default: the global one).
+
+    The executor dispatches from C++: a lockstep message or a 1 kHz timer costs a few
+    microseconds of executor time instead of the few hundred of
+    ``rclpy.executors.SingleThreadedExecutor``, whose every pass rebuilds a wait set in Python
+    (benchmark ``graph_lockstep``). ``spin_once`` runs every callback that is ready.
+    """
+    from rclpy.experimental.events_executor import EventsExecutor
+    return EventsExecutor(context=context)
 
 
-def run_node(name, make_node, spin, errors, on_shutdown=None, args=None):
-    """Run one node in its own executor until SIGINT/SIGTERM (the ``main()`` of every node).
+def run_node(name, make_node, errors, on_shutdown=None, args=None):
+    """Run one node on its own :func:`make_executor` until SIGINT/SIGTERM.
 
     rclpy's own signal handlers would shut the context down at once, before the node could
     publish its last message (the controller's 0 V, the plant's ``aborted``), so SIGINT and
-    SIGTERM raise KeyboardInterrupt instead and ``on_shutdown`` runs while the context is still
-    valid.
+    SIGTERM only ask the loop to stop: the callback that runs meanwhile finishes (an exception
+    raised inside it would stop it halfway), and ``on_shutdown`` runs while the context is still
+    valid. A stop is seen at most :data:`SIGNAL_CHECK_INTERVAL` later.
 
     Parameters
     ----------
@@ -22,8 +34,6 @@ def run_node(name, make_node, spin, errors, on_shutdown=None, args=None):
         Prefix of the error printed on stderr.
     make_node : callable
         Returns the node (called after ``rclpy.init``).
-    spin : callable
-        ``spin(node, executor)``: runs until interrupted.
     errors : tuple of type
         Configuration errors of the package: printed on stderr, exit status 1 (rclpy's
         ParameterException is always included).
@@ -39,24 +49,23 @@ def run_node(name, make_node, spin, errors, on_shutdown=None, args=None):
     """
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
+    stop_requests = []
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    node = None
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda number, frame: stop_requests.append(number))
+    node = executor = None
     status = 0
     try:
         node = make_node()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         # Full collections scan every object numba, numpy and rclpy created at start-up (tens of
         # milliseconds each, a stalled control period); frozen objects are never scanned again.
         gc.collect()
         gc.freeze()
-        spin(node, executor)
-    except KeyboardInterrupt:
-        pass
+        while executor.context.ok() and not stop_requests:
+            executor.spin_once(timeout_sec=SIGNAL_CHECK_INTERVAL)
     except (*errors, ParameterException) as exc:
         print(f'{name}: {exc}', file=sys.stderr)
         status = 1
@@ -66,6 +75,8 @@ def run_node(name, make_node, spin, errors, on_shutdown=None, args=None):
                 if on_shutdown is not None:
                     on_shutdown(node)
             finally:
+                if executor is not None:
+                    executor.remove_node(node)
                 node.destroy_node()
         rclpy.try_shutdown()
     return status

@@ -13,6 +13,7 @@ import dataclasses
 import sys
 
 from geometry_msgs.msg import WrenchStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -23,7 +24,6 @@ from std_srvs.srv import Trigger
 
 from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, qos
-from ehas_graph.loops import spin_lockstep, spin_periodic
 from ehas_graph.messages import JointStateLayout, WrenchStampedLayout, decode_clock
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
 from ehas_graph.runtime import run_node
@@ -139,11 +139,11 @@ class LoadProfileNode(Node):
             if not self.get_parameter('use_sim_time').value:
                 self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
                 self.set_parameters([Parameter('use_sim_time', value=True)])
-            clock_sub = self.create_subscription(ClockMsg, contract.CLOCK_TOPIC, self._on_clock,
-                                                 qos('clock_reader'), raw=True)
-            # Taken directly while an episode still has samples to publish (spin_lockstep):
-            # an executor callback per /clock would cost more than the refill it triggers.
-            self.polled = [(clock_sub, self._on_clock)]
+            self.create_subscription(ClockMsg, contract.CLOCK_TOPIC, self._on_clock,
+                                     qos('clock_reader'), raw=True)
+        else:
+            self.create_timer(1.0 / self.get_parameter('control_rate').value, self.realtime_tick,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'load profile ready ({self.time_mode} mode, scenario '
                                f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
 
@@ -245,13 +245,12 @@ class LoadProfileNode(Node):
                           float(episode.load[k]))
         episode.published = max(episode.published, end)
 
-    def is_hot(self):
-        """True while a sim episode has samples left to publish (``/clock`` is polled)."""
+    def _has_samples_left(self):
         episode = self.episode
         return episode is not None and episode.published < episode.reference.size
 
     def _on_clock(self, data):
-        if not self.is_hot():
+        if not self._has_samples_left():
             return
         episode = self.episode
         now = decode_clock(data)
@@ -270,19 +269,9 @@ class LoadProfileNode(Node):
                       scenario.reference_rate(scenario_time), scenario.load(scenario_time))
 
 
-def _spin(node, executor):
-    if node.time_mode == 'sim':
-        # No busy polling: the load profile is off the critical path (it publishes ahead), so
-        # it blocks until the next /clock.
-        spin_lockstep(executor, node.polled, node.is_hot, spin_budget=0.0)
-    else:
-        spin_periodic(executor, 1.0 / node.get_parameter('control_rate').value, [],
-                      node.realtime_tick)
-
-
 def main(args=None):
     """Run the node until SIGINT/SIGTERM."""
-    return run_node('load_profile', LoadProfileNode, _spin, (ScenarioError,), args=args)
+    return run_node('load_profile', LoadProfileNode, (ScenarioError,), args=args)
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """Node settings and the lockstep episode of the plant node (ROS-free, testable without rclpy).
 
-The stamps, :class:`~ehas_graph.stamps.StampBuffer` and the spin loops the three nodes share
+The stamps, :class:`~ehas_graph.stamps.StampBuffer` and the node runtime the three nodes share
 are in the ``ehas_graph`` package.
 """
 import dataclasses

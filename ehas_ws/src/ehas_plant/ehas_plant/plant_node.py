@@ -25,7 +25,6 @@ from std_srvs.srv import Trigger
 
 from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
-from ehas_graph.loops import spin_lockstep, spin_periodic
 from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
     read_force_x
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
@@ -209,8 +208,6 @@ class PlantNode(Node):
                                                self._on_command_sim, qos('lockstep'), raw=True)
         load_sub = self.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self._on_load_sim,
                                             qos('lookahead'), raw=True)
-        self.polled = [(command_sub, self._on_command_sim)]
-        self.lookahead = [(load_sub, self._on_load_sim, self._needs_load)]
         self._peers = (
             (self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
             (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
@@ -220,14 +217,6 @@ class PlantNode(Node):
         self._state_sent_wall = 0.0
         self.create_timer(0.01, self._check_lockstep, clock=self._steady)
         self._publish_clock(0)
-
-    def is_hot(self):
-        """True while a sim episode runs (the lockstep subscriptions are polled)."""
-        return self.running
-
-    def _needs_load(self):
-        episode = self.episode
-        return self.running and episode.stamp not in episode.loads
 
     def _publish_clock(self, stamp_ns):
         self._clock_publisher.publish(encode_clock(stamp_ns))
@@ -395,14 +384,11 @@ class PlantNode(Node):
         self._realtime_now_ns = 0
         self._realtime_steps = 0
         self._last_tick = None
-        command_sub = self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
-                                               self._on_command_realtime, qos('realtime'),
-                                               raw=True)
-        load_sub = self.create_subscription(WrenchStamped, contract.LOAD_TOPIC,
-                                            self._on_load_realtime, qos('realtime'), raw=True)
-        # Drained right before each integration tick by spin_periodic.
-        self.polled = [(command_sub, self._on_command_realtime),
-                       (load_sub, self._on_load_realtime)]
+        self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
+                                 self._on_command_realtime, qos('realtime'), raw=True)
+        self.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self._on_load_realtime,
+                                 qos('realtime'), raw=True)
+        self.create_timer(self.settings.control_period, self.realtime_tick, clock=self._steady)
 
     def _on_command_realtime(self, data):
         _, command = self._command_reader.read(data)
@@ -443,13 +429,6 @@ class PlantNode(Node):
                 self._publish_status('completed')
 
 
-def _spin(node, executor):
-    if node.time_mode == 'sim':
-        spin_lockstep(executor, node.polled, node.is_hot, node.lookahead)
-    else:
-        spin_periodic(executor, node.settings.control_period, node.polled, node.realtime_tick)
-
-
 def _shutdown(node):
     if node.running:
         node.abort('shutdown')
@@ -457,7 +436,7 @@ def _shutdown(node):
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; a running episode is reported aborted."""
-    return run_node('plant', PlantNode, _spin, (PlantError,), _shutdown, args)
+    return run_node('plant', PlantNode, (PlantError,), _shutdown, args)
 
 
 if __name__ == '__main__':

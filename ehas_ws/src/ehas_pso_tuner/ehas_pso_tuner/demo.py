@@ -28,7 +28,7 @@ from rclpy.context import Context
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from ehas_pso_tuner import analysis, testing
+from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
@@ -46,7 +46,6 @@ DEFAULT_ITERATIONS = 100
 PAPER_PARTICLES = 25
 PAPER_ITERATIONS = 500
 #: Repository root (this file is ehas_ws/src/ehas_pso_tuner/ehas_pso_tuner/demo.py).
-REPO = Path(__file__).resolve().parents[4]
 DEFAULT_LOG = 'flc_default.mcap'
 BEST_LOG = 'pso_flc_best.mcap'
 SUMMARY = 'summary.yaml'
@@ -106,7 +105,8 @@ def _parse(argv):
 def _output_dir(args):
     if args.out is not None:
         return args.out.resolve()
-    base = REPO / 'out'
+    # The working directory, not the source tree: a colcon install has no repository around it.
+    base = Path.cwd() / 'out'
     if args.resume:
         candidates = sorted(p for p in base.glob('demo-*') if (p / CHECKPOINT).is_file())
         if not candidates:
@@ -195,7 +195,7 @@ def run(args):
     if args.resume and not checkpoint.exists():
         raise TunerError(f'--resume is not allowed: {checkpoint} does not exist')
     batch = make_batch_evaluator(settings)
-    env = testing.isolated_ros_env(args.domain_id)
+    env = launcher.isolated_ros_env(args.domain_id)
     out.mkdir(parents=True, exist_ok=True)
     settings.to_yaml(out / 'settings.yaml')
     print(f'demo: output {out}, ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}', flush=True)
@@ -213,7 +213,7 @@ def run(args):
     started = time.perf_counter()
     try:
         for namespace in namespaces:
-            processes += testing.start_graph(
+            processes += launcher.start_graph(
                 out / 'logs' / (namespace or 'graph'), namespace, env,
                 plant={'leakage_opening': args.leakage_opening,
                        'episode_duration': settings.duration})
@@ -271,7 +271,7 @@ def run(args):
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         # Load profile and controller first: the controller publishes 0 V on its way out.
-        testing.stop_all(reversed(processes))
+        launcher.stop_all(reversed(processes))
 
     t0 = time.perf_counter()
     series = {label: analysis.load_log(out / name, label=label)

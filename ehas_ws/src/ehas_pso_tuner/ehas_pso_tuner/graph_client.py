@@ -12,9 +12,12 @@ The recorded feedback is turned into the fitness exactly as ``ehas_pso_tuner.epi
 reference ``r_k`` matched by their stamps (sim mode: exact integer nanoseconds). In real-time mode
 the recorded samples are resampled onto the same grid (linear interpolation in their stamps).
 
-The recording subscriptions live on a private node that no executor spins: they are drained with
-``take_message`` between short executor waits, which costs a fraction of the executor's per-message
-overhead and keeps this process off the lockstep's critical path.
+The client spins its node's executor; a node without one gets rclpy's events executor
+(:func:`ehas_graph.runtime.make_executor`), on which a recorded sample costs a few microseconds
+instead of the few hundred of ``SingleThreadedExecutor``: the recorder keeps up with a lockstep
+several times faster than real time and this process stays off its critical path. The
+recording subscriptions live on a node of their own (not seen as a peer by
+:meth:`GraphClient.wait_for_graph`) on the same executor.
 """
 import collections
 import dataclasses
@@ -27,7 +30,6 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import SetParametersAtomically
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -36,6 +38,7 @@ from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
+from ehas_graph.runtime import make_executor
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PISTON_JOINT, PLANT, VALVE_JOINT, qos
 from ehas_graph.messages import (JOINT_STATE_FIELDS, JointStateLayout, WrenchStampedLayout,
                                  joint_value, read_force_x)
@@ -258,7 +261,7 @@ class GraphClient:
                                            min_inclusive=False, unit='m')
         executor = node.executor
         if executor is None:
-            executor = SingleThreadedExecutor(context=node.context)
+            executor = make_executor(context=node.context)
             executor.add_node(node)
         # Held strongly: a node refers to its executor only weakly.
         self.executor = executor
@@ -274,6 +277,7 @@ class GraphClient:
             f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
             if self.namespace else '/', context=node.context, start_parameter_services=False)
         self._recorder = None
+        self._samples_seen = 0
         self.record_command_and_load = bool(record_command_and_load)
         topics = [(contract.STATE_TOPIC, JointState, self._on_state),
                   (contract.REFERENCE_TOPIC, JointState, self._on_reference)]
@@ -283,10 +287,10 @@ class GraphClient:
         # Taken raw and decoded with the nodes' own CDR layouts (about 1 us per sample against
         # about 10 us through rclpy's message conversion), so that this recorder keeps up with
         # a lockstep graph several times faster than real time.
-        self._record_subs = [
-            (self._recorder_node.create_subscription(msg_type, self._full(topic), _noop,
-                                                     qos('recorded'), raw=True), handler)
-            for topic, msg_type, handler in topics]
+        for topic, msg_type, handler in topics:
+            self._recorder_node.create_subscription(
+                msg_type, self._full(topic), self._recording(handler), qos('recorded'), raw=True)
+        self.executor.add_node(self._recorder_node)
         self._mode = None
 
     def _full(self, name):
@@ -301,6 +305,7 @@ class GraphClient:
         self._service_clients.clear()
         if self._status_sub is not None:
             self.node.destroy_subscription(self._status_sub)
+        self.executor.remove_node(self._recorder_node)
         self._recorder_node.destroy_node()
 
     # --- parameters -------------------------------------------------------------------------
@@ -727,14 +732,23 @@ class GraphClient:
 
     # --- recording --------------------------------------------------------------------------
 
-    def _drain(self):
-        for sub, handler in self._record_subs:
-            while True:
-                taken = sub.handle.take_message(sub.msg_type, True)
-                if taken is None:
-                    break
-                if self._recorder is not None:
-                    handler(taken[0])
+    def poll_recorder(self):
+        """Run the recorder's callbacks for every sample that has arrived (no wait)."""
+        # One spin_once serves one executor event (often a single sample): repeat until one
+        # serves nothing.
+        while True:
+            seen = self._samples_seen
+            self.executor.spin_once(timeout_sec=0.0)
+            if self._samples_seen == seen:
+                return
+
+    def _recording(self, handler):
+        def record(data):
+            self._samples_seen += 1
+            # Samples outside a recording window (between episodes) are dropped.
+            if self._recorder is not None:
+                handler(data)
+        return record
 
     def _on_state(self, data):
         stamp, (position, velocity, force) = _read_joint(data, _STATE_LAYOUT)
@@ -789,7 +803,7 @@ def _spin_until(clients, predicate, timeout, what):
     deadline = time.monotonic() + timeout
     while True:
         for client in clients:
-            client._drain()
+            client.poll_recorder()
         value = predicate()
         if value:
             return value
@@ -797,10 +811,6 @@ def _spin_until(clients, predicate, timeout, what):
             raise GraphError(f'timed out after {timeout:g} s waiting for {what} (namespaces '
                              f'{[client.namespace for client in clients]})')
         clients[0].executor.spin_once(timeout_sec=_POLL_S)
-
-
-def _noop(_msg):
-    """Subscriptions of the recorder node are drained by take_message, never by a callback."""
 
 
 class _EpisodeRun:

@@ -1,4 +1,4 @@
-"""Fixtures for tests that start real ROS node processes (see ehas_pso_tuner.testing).
+"""Fixtures for tests that start real ROS node processes (see ehas_pso_tuner.launcher).
 
 Every test run gets its own ROS_DOMAIN_ID with discovery limited to localhost, the in-process
 client node joins the same domain, and every process a test starts is stopped by its PID when
@@ -8,13 +8,13 @@ import os
 
 import pytest
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 
 
 @pytest.fixture(scope='session')
 def ros_env():
     """Environment of the isolated ROS graph of this test run (also applied to os.environ)."""
-    env = testing.isolated_ros_env()
+    env = launcher.isolated_ros_env()
     keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')
     saved = {key: os.environ.get(key) for key in keys}
     # The in-process client reads these at rclpy init; it must join the children's domain.
@@ -33,16 +33,25 @@ def ros_env():
 
 @pytest.fixture(scope='session')
 def ros_node(ros_env):
-    """An rclpy node in its own context on the test run's domain (shared by the session)."""
+    """An rclpy node in its own context on the test run's domain (shared by the session).
+
+    It is on an events executor for the whole session (``ros_node.executor``): a node must be
+    spun by one executor only, and every GraphClient and test spins that one.
+    """
     import rclpy
     from rclpy.context import Context
+    from ehas_graph.runtime import make_executor
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
     node = rclpy.create_node('ehas_test_client', context=context,
                              start_parameter_services=False)
+    executor = make_executor(context=context)
+    executor.add_node(node)
     try:
         yield node
     finally:
+        executor.remove_node(node)
+        executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
 

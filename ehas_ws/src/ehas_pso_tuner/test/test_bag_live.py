@@ -11,7 +11,7 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.bag import BagDamagedError, BagReader, BagWriter
 
 # Publishes numbered JointState and String messages once the recorder has matched, then a
@@ -60,7 +60,7 @@ PUBLISHER = textwrap.dedent('''
 def _start_publisher(tmp_path, env, processes, count, period, wait_for=1):
     script = tmp_path / 'publisher.py'
     script.write_text(PUBLISHER)
-    proc = testing.start_process([sys.executable, str(script), str(count), str(period),
+    proc = launcher.start_process([sys.executable, str(script), str(count), str(period),
                                   str(wait_for)], tmp_path / 'publisher.log', env=env,
                                  description='test publisher')
     processes.append(proc)
@@ -68,7 +68,7 @@ def _start_publisher(tmp_path, env, processes, count, period, wait_for=1):
 
 
 def _start_recorder(tmp_path, env, processes, output, *options):
-    proc = testing.start_process(
+    proc = launcher.start_process(
         [sys.executable, '-m', 'ehas_pso_tuner.bag.record', '-o', str(output),
          '--discovery-interval', '0.1', *options], tmp_path / f'{output.stem}.log', env=env,
         description='recorder')
@@ -85,7 +85,7 @@ def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, proc
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a', '--metadata',
                                'seed=11', '--metadata', 'scenario=excavator')
     publisher = _start_publisher(tmp_path, ros_env, processes, count=100, period=0.002)
-    testing.wait_until(lambda: not publisher.is_running(), 30, 'the publisher to finish',
+    launcher.wait_until(lambda: not publisher.is_running(), 30, 'the publisher to finish',
                        processes=[recorder])
     assert publisher.popen.returncode == 0, publisher.read_log()
     assert len(_sent(publisher)) == 100
@@ -120,12 +120,12 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
     from ehas_pso_tuner.graph_client import GraphClient
     output = tmp_path / 'episode.mcap'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a')
-    processes.extend(testing.start_graph(tmp_path / 'graph', 'rec', ros_env))
+    processes.extend(launcher.start_graph(tmp_path / 'graph', 'rec', ros_env))
     client = GraphClient(ros_node, 'rec', timeout=20.0)
     try:
         client.wait_for_graph(timeout=60.0)
         for topic in ('state', 'valve_command', 'reference', 'load'):
-            testing.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
+            launcher.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
                                f'the recorder to subscribe to {topic}', processes=[recorder])
         duration = 10.0
         episode = client.run_episode(duration)
@@ -147,7 +147,7 @@ def test_sigkill_keeps_every_completed_chunk(tmp_path, ros_env, processes):
     recorder = _start_recorder(tmp_path, ros_env, processes, output, 'actuator/state', 'text',
                                '--chunk-size', '4096', '--max-chunk-interval', '0.2')
     publisher = _start_publisher(tmp_path, ros_env, processes, count=2000, period=0.002)
-    testing.wait_until(lambda: len(_sent(publisher)) > 300, 30, 'messages being published',
+    launcher.wait_until(lambda: len(_sent(publisher)) > 300, 30, 'messages being published',
                        processes=[recorder, publisher])
     recorder.send_signal(signal.SIGKILL)
     killed_ns = time.time_ns()
@@ -183,7 +183,7 @@ def _bag_to_replay(path):
 
 
 def _replay(tmp_path, env, *options, subscribers=1):
-    proc = testing.start_process(
+    proc = launcher.start_process(
         [sys.executable, '-m', 'ehas_pso_tuner.bag.replay', *options, '--wait-for-subscribers',
          str(subscribers), '--delay', '0.3'], tmp_path / 'replay.log', env=env,
         description='replay')
@@ -240,7 +240,6 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
 
 
 def test_replay_loop_until_interrupted(tmp_path, ros_env, ros_node, processes):
-    from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Float64
 
     source = tmp_path / 'short.mcap'
@@ -251,10 +250,9 @@ def test_replay_loop_until_interrupted(tmp_path, ros_env, ros_node, processes):
     received = []
     subscription = ros_node.create_subscription(Float64, '/looped',
                                                 lambda m: received.append(m.data), 100)
-    executor = SingleThreadedExecutor(context=ros_node.context)
-    executor.add_node(ros_node)
+    executor = ros_node.executor
     try:
-        player = testing.start_process(
+        player = launcher.start_process(
             [sys.executable, '-m', 'ehas_pso_tuner.bag.replay', str(source), '--loop',
              '--remap', '/value:=/looped', '--wait-for-subscribers', '1'],
             tmp_path / 'loop.log', env=ros_env, description='looping replay')
@@ -263,11 +261,10 @@ def test_replay_loop_until_interrupted(tmp_path, ros_env, ros_node, processes):
         def enough():
             executor.spin_once(timeout_sec=0.05)
             return len(received) >= 50
-        testing.wait_until(enough, 30, 'three passes of the loop', poll=0.0,
+        launcher.wait_until(enough, 30, 'three passes of the loop', poll=0.0,
                            processes=[player])
         player.send_signal(signal.SIGINT)
         assert player.popen.wait(10) == 0, player.read_log()
     finally:
-        executor.remove_node(ros_node)
         ros_node.destroy_subscription(subscription)
     assert received[:50] == [float(k % 20) for k in range(50)]

@@ -6,11 +6,11 @@ import yaml
 
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 
 
 def node_parameters(package, stem):
-    with open(testing.config_file(package, stem), encoding='utf-8') as stream:
+    with open(launcher.config_file(package, stem), encoding='utf-8') as stream:
         return yaml.safe_load(stream)['/**']['ros__parameters']
 
 

@@ -7,7 +7,7 @@ import time
 
 import yaml
 
-from ehas_pso_tuner import analysis, testing
+from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.bag import BagReader
 
 # Two iterations of three particles on 2 s episodes: every step of the job, in well under a
@@ -32,7 +32,7 @@ def test_demo_writes_every_output(ros_env, tmp_path):
     text, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, text
     pids = _pids(text)
-    assert len(pids) == 3 and not any(testing.pid_running(pid) for pid in pids)
+    assert len(pids) == 3 and not any(launcher.pid_running(pid) for pid in pids)
     summary = yaml.safe_load((out / 'summary.yaml').read_text())
     for label in ('FLC', 'PSO-FLC'):
         row = summary['runs'][label]
@@ -74,7 +74,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
                 break
         assert 'through the graph' in lines[-1], ''.join(lines)
         pids = _pids(''.join(lines))
-        assert len(pids) == 3 and all(testing.pid_running(pid) for pid in pids)
+        assert len(pids) == 3 and all(launcher.pid_running(pid) for pid in pids)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
@@ -85,7 +85,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
     text = ''.join(lines) + text
     assert proc.returncode == 130, text
     assert 'interrupted; every node stopped; the search had not started' in text
-    assert not any(testing.pid_running(pid) for pid in pids)
+    assert not any(launcher.pid_running(pid) for pid in pids)
     # Nothing half-written: no partial log, no temporary file; whatever exists is complete.
     assert not list(out.rglob('*.part')) and not list(out.rglob('.*.tmp'))
     for log in out.rglob('*.mcap'):

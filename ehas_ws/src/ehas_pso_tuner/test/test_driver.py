@@ -33,7 +33,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient
@@ -135,15 +135,15 @@ def driver_graph(ros_env, ros_node, tmp_path_factory):
     folder = tmp_path_factory.mktemp('driver')
     script = folder / 'emulator.py'
     script.write_text(EMULATOR)
-    procs = [testing.start_process([sys.executable, str(script), '--ros-args', '-r',
+    procs = [launcher.start_process([sys.executable, str(script), '--ros-args', '-r',
                                     '__ns:=/rig'], folder / 'emulator.log', env=ros_env,
                                    description='actuator emulator')]
-    procs.append(testing.start_node(
+    procs.append(launcher.start_node(
         'ehas_fuzzy_controller.controller_node', namespace='rig', env=ros_env,
         log_path=folder / 'controller.log',
         params=dict(time_mode='realtime', error_gain=GAINS[0], error_rate_gain=GAINS[1],
                     output_gain=GAINS[2], feedback_timeout=0.25)))
-    procs.append(testing.start_node('ehas_load_profile.load_profile_node', namespace='rig',
+    procs.append(launcher.start_node('ehas_load_profile.load_profile_node', namespace='rig',
                                     env=ros_env, log_path=folder / 'load_profile.log',
                                     params=SCENARIO))
     client = GraphClient(ros_node, 'rig', timeout=20.0, with_plant=False)
@@ -223,7 +223,7 @@ def test_watchdog_and_bad_feedback_give_zero_volts_then_resume(driver_graph):
     try:
         # An episode window longer than the test: only the live commands matter here.
         client.start_episode(duration=30.0)
-        testing.wait_until(lambda: all(c.service_is_ready() for c in switches.values()), 10.0,
+        launcher.wait_until(lambda: all(c.service_is_ready() for c in switches.values()), 10.0,
                            'the emulator services')
         spin_for(1.5)
         assert any(abs(u) > 0.1 for _, u in commands), 'the controller never moved the valve'

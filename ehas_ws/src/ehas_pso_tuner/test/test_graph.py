@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ehas_load_profile.scenario import sample
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.episode import run_episode_batch
 from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, run_episodes
@@ -33,7 +33,7 @@ def graphs(ros_env, ros_node, tmp_path_factory):
     started = {}
     try:
         for namespace in ('g1', 'g2'):
-            started[namespace] = (None, testing.start_graph(
+            started[namespace] = (None, launcher.start_graph(
                 tmp_path_factory.mktemp(namespace), namespace, ros_env))
         for namespace, (_, procs) in started.items():
             client = GraphClient(ros_node, namespace, timeout=20.0)
@@ -44,7 +44,7 @@ def graphs(ros_env, ros_node, tmp_path_factory):
         for client, procs in started.values():
             if client is not None:
                 client.close()
-            testing.stop_all(reversed(procs), timeout=5.0)
+            launcher.stop_all(reversed(procs), timeout=5.0)
 
 
 def assert_equal_to_ros_free(episode, reference):
@@ -91,7 +91,7 @@ def test_a_stalled_controller_gets_the_state_again_and_the_episode_stays_exact(g
 
 def test_start_graph_puts_the_lockstep_pair_on_one_cpu(graphs):
     import os
-    cpu = testing.lockstep_cpu()
+    cpu = launcher.lockstep_cpu()
     if cpu is None:
         pytest.skip('this process may use one CPU only: nothing to choose')
     controller, load_profile, plant = graphs['g1'][1]
@@ -313,5 +313,5 @@ def test_repeated_samples_are_recorded_once_and_conflicting_ones_abort_the_recor
 @pytest.mark.parametrize('pin_cpu', [True, 1.0, 'last', 4096, -1])
 def test_start_graph_refuses_a_bad_pin_cpu_before_starting_anything(tmp_path, pin_cpu):
     with pytest.raises(GraphError, match="pin_cpu=.* is not allowed: use 'auto', None or one of"):
-        testing.start_graph(tmp_path, pin_cpu=pin_cpu)
+        launcher.start_graph(tmp_path, pin_cpu=pin_cpu)
     assert not list(tmp_path.iterdir())

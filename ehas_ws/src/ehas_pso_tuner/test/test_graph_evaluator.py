@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from ehas_pso_tuner import analysis, testing
+from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.graph_client import GraphClient
 from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
@@ -29,7 +29,7 @@ def clients(ros_env, ros_node, tmp_path_factory):
     processes = []
     try:
         for namespace in NAMESPACES:
-            processes += testing.start_graph(logs / namespace, namespace, ros_env,
+            processes += launcher.start_graph(logs / namespace, namespace, ros_env,
                                              plant={'leakage_opening': 235e-5,
                                                     'episode_duration': DURATION})
         graph_clients = [GraphClient(ros_node, namespace) for namespace in NAMESPACES]
@@ -104,7 +104,7 @@ REALTIME_SETTINGS = TuningSettings(duration=3.0, error_limit=1e-2)
 
 
 def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path):
-    processes = testing.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',
+    processes = launcher.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',
                                     plant={'leakage_opening': 235e-5})
     try:
         client = GraphClient(ros_node, 'rig')

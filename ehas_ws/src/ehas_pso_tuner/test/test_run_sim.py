@@ -1,4 +1,4 @@
-"""scripts/run_sim.sh: one episode and exit, Ctrl-C, the CPU of the lockstep pair, bad options.
+"""scripts/run_sim.sh (tools/run_graph): one episode, Ctrl-C, the lockstep CPU, bad options.
 
 Every run gets the test run's isolated ROS environment (its own domain id, localhost discovery);
 the nodes are found by the PIDs the script prints and checked to be gone afterwards.
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 
 SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'run_sim.sh'
-STARTED = re.compile(r'run_sim\.sh: started (\w+) \(pid (\d+),')
+STARTED = re.compile(r'run_graph: started (\w+) \(pid (\d+),')
 
 
 def _run(ros_env, tmp_path, *args, timeout=180):
@@ -26,7 +26,7 @@ def _run(ros_env, tmp_path, *args, timeout=180):
         # The script was killed before its trap could stop the nodes (own sessions): do it.
         output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
         for _, pid in STARTED.findall(output):
-            if testing.pid_running(int(pid)):
+            if launcher.pid_running(int(pid)):
                 os.kill(int(pid), signal.SIGKILL)
         raise
 
@@ -38,11 +38,11 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     assert re.search(r'episode \d+ completed: 500 steps, ITAE [0-9.e+-]+ m s\^2', result.stdout)
     started = dict(STARTED.findall(result.stdout))
     assert set(started) == {'fuzzy_controller', 'load_profile', 'plant'}
-    assert not any(testing.pid_running(int(pid)) for pid in started.values())
+    assert not any(launcher.pid_running(int(pid)) for pid in started.values())
     for name in started:
-        assert (tmp_path / f'{name}.log').stat().st_size > 0
-    if testing.lockstep_cpu() is not None:
-        assert f'plant and fuzzy_controller on CPU {testing.lockstep_cpu()}' in result.stdout
+        assert (tmp_path / f'{name}_node.log').stat().st_size > 0
+    if launcher.lockstep_cpu() is not None:
+        assert f'plant and fuzzy_controller on CPU {launcher.lockstep_cpu()}' in result.stdout
 
 
 def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tmp_path):
@@ -57,13 +57,12 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
             assert line, 'run_sim.sh ended before starting its nodes'
             started.update(STARTED.findall(line))
         pids = {name: int(pid) for name, pid in started.items()}
-        controller_log = tmp_path / 'fuzzy_controller.log'
-        # The log appears when tee opens it, a moment after the node started.
+        controller_log = tmp_path / 'fuzzy_controller_node.log'
         while not (controller_log.is_file() and
                    'fuzzy controller ready' in controller_log.read_text()) and \
                 time.monotonic() < deadline:
             time.sleep(0.2)
-        cpu = testing.lockstep_cpu()
+        cpu = launcher.lockstep_cpu()
         if cpu is not None:
             assert os.sched_getaffinity(pids['plant']) == {cpu}
             assert os.sched_getaffinity(pids['fuzzy_controller']) == {cpu}
@@ -77,11 +76,11 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
             script.wait()
         # The nodes run in sessions of their own: a failed test must not leave them behind.
         for pid in (int(pid) for pid in started.values()):
-            if testing.pid_running(pid):
+            if launcher.pid_running(pid):
                 os.kill(pid, signal.SIGKILL)
     assert script.returncode == 130
     assert 'all nodes stopped' in output
-    assert not any(testing.pid_running(pid) for pid in pids.values())
+    assert not any(launcher.pid_running(pid) for pid in pids.values())
     assert 'shutdown: 0 V published' in controller_log.read_text()
 
 

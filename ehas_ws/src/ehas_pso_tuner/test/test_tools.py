@@ -13,7 +13,7 @@ import textwrap
 import pytest
 import yaml
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.tools import param, topic_echo
 
 NAMESPACE = 'tools_test'
@@ -75,7 +75,7 @@ def knob(ros_env, tmp_path_factory):
     folder = tmp_path_factory.mktemp('knob')
     script = folder / 'knob_node.py'
     script.write_text(KNOB_NODE)
-    proc = testing.start_process([sys.executable, str(script), '--ros-args', '-r',
+    proc = launcher.start_process([sys.executable, str(script), '--ros-args', '-r',
                                   f'__ns:=/{NAMESPACE}'], folder / 'knob.log', env=ros_env,
                                  description='knob test node')
     yield proc

@@ -7,10 +7,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.bag import BagReader
 from ehas_pso_tuner.graph_client import GraphClient
 from ehas_pso_tuner.tuner_node import PROGRESS_QOS
@@ -24,14 +23,11 @@ def _tuner(tmp_path, env, name, *parameters, config=CONFIG):
         argv += ['--params-file', str(config)]
     for parameter in parameters:
         argv += ['-p', parameter]
-    return testing.start_process(argv, tmp_path / f'{name}.log', env=env, description=name)
+    return launcher.start_process(argv, tmp_path / f'{name}.log', env=env, description=name)
 
 
 def _executor(node):
-    # The session's node may already belong to a GraphClient's executor; a node has only one.
-    if node.executor is None:
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
+    # The session's node has one executor for the session (conftest); a node has only one.
     return node.executor
 
 
@@ -99,7 +95,7 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
 
 def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_node,
                                                          processes):
-    processes += testing.start_graph(tmp_path / 'logs', 'tuned', ros_env,
+    processes += launcher.start_graph(tmp_path / 'logs', 'tuned', ros_env,
                                      plant={'leakage_opening': 235e-5})
     output = tmp_path / 'out'
     proc = _tuner(tmp_path, ros_env, 'tuner', 'evaluator:=graph', 'n_particles:=2',

@@ -34,7 +34,8 @@ RUN_TIMEOUT = 120.0  # s; draw_surface compiles its numba kernels on the first r
 # rosdistro keys (rosdep/python.yaml), the MCAP ones the `-pip` form for pip-only packages.
 ROS_PACKAGES = frozenset((
     'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'rosgraph_msgs', 'std_srvs',
-    'rcl_interfaces', 'builtin_interfaces', 'diagnostic_msgs', 'ament_index_python'))
+    'rcl_interfaces', 'builtin_interfaces', 'diagnostic_msgs', 'ament_index_python', 'launch',
+    'launch_ros'))
 THIRD_PARTY_KEYS = {
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',
@@ -268,6 +269,10 @@ def test_install_has_the_ros2_run_layout(colcon_build, mode, monkeypatch):
         for config in sorted((SOURCE_SPACE / package / 'config').glob('*.yaml')):
             installed = share / 'config' / config.name
             assert installed.read_bytes() == config.read_bytes(), installed
+        # ros2launch finds <file> of `ros2 launch <package> <file>` in share/<package>/launch.
+        for launch_file in sorted((SOURCE_SPACE / package / 'launch').glob('*.launch.py')):
+            installed = share / 'launch' / launch_file.name
+            assert installed.read_bytes() == launch_file.read_bytes(), installed
         # ros2run.api.get_executable_path: the ament index gives the prefix, the executables
         # are the executable files in <prefix>/lib/<package>.
         assert Path(get_package_prefix(package)) == prefix

@@ -28,10 +28,10 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, GetParameterTypes
 from rcl_interfaces.srv import ListParameters, SetParameters
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.signals import SignalHandlerOptions
 
+from ehas_graph.runtime import make_executor
 from ehas_pso_tuner.tools import ToolError
 
 #: Exit codes of the tool.
@@ -187,7 +187,7 @@ class ParamClient:
         Seconds to wait for each service and for each answer, s.
     executor : rclpy.executors.Executor, optional
         Executor that spins ``node`` while waiting (default: the node's executor, else a new
-        single-threaded one). Nobody else may spin ``node`` while a request runs.
+        events executor). Nobody else may spin ``node`` while a request runs.
     """
 
     def __init__(self, node, remote_node, timeout=5.0, executor=None):
@@ -198,7 +198,7 @@ class ParamClient:
         if executor is None:
             executor = node.executor
         if executor is None:
-            executor = SingleThreadedExecutor(context=node.context)
+            executor = make_executor(context=node.context)
             executor.add_node(node)
         # Held strongly: a node refers to its executor only weakly.
         self.executor = executor

@@ -1,12 +1,12 @@
 """Benchmarks of the ROS 2 node graph (registered in scripts/bench.py).
 
-Every graph runs in its own isolated ROS domain (ehas_pso_tuner.testing), each node in its own
+Every graph runs in its own isolated ROS domain (ehas_pso_tuner.launcher), each node in its own
 process, and every process is stopped by its PID.
 
 * :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
   20 s sim-mode episode at 1 kHz, from ``plant/start_episode`` to the ``completed`` status, with
   no recorder attached, the plant and the controller on one CPU as ``run_sim.sh`` and
-  ``testing.start_graph`` start them by default), ``lockstep_realtime_factor_unpinned`` (the
+  ``launcher.start_graph`` start them by default), ``lockstep_realtime_factor_unpinned`` (the
   same graph free to use every CPU, as ``run_sim.sh --pin-cpu none``) and
   ``graph_vs_batch_itae_rel_diff`` (a recorded episode of the same graph against
   ``episode.run_episode`` with the same settings; sim mode is deterministic, so all graph
@@ -29,7 +29,6 @@ from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
@@ -38,12 +37,15 @@ from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
 from ehas_graph.contract import qos
 from ehas_graph.messages import JointReader, JointStateLayout
+from ehas_graph.runtime import make_executor
 from ehas_graph.stamps import seconds_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError
+
+import pingpong
 
 #: Gains of the benchmark episodes (KI 1/m, KP s/m, KU V): a controller that tracks the default
 #: scenario, so the episode exercises the whole stroke.
@@ -51,7 +53,7 @@ GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 EPISODE_DURATION = 20.0
 #: Realtime measurement window (s): three of the controller's 10 s timing reports.
 REALTIME_WINDOW = 30.0
-REPO = Path(__file__).resolve().parents[4]
+REPO = Path(__file__).resolve().parents[1]
 _TIMING = re.compile(r'timing: (\d+) periods, interval jitter p99 ([0-9.]+) us, max ([0-9.]+) '
                      r'us, missed periods (\d+)')
 
@@ -63,7 +65,7 @@ class _Client:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(env['ROS_DOMAIN_ID']))
         self.node = rclpy.create_node('graph_bench_client', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(context=self.context)
         self.executor.add_node(self.node)
         self.statuses = []
         self.node.create_subscription(
@@ -74,12 +76,11 @@ class _Client:
     def record(self):
         """Record states and references (stamp ns -> position m) from now on.
 
-        The recorder drains its subscriptions with raw ``take_message`` and the lockstep's CDR
-        reader (a few us a sample) instead of executor callbacks (a few hundred us), so it
-        keeps up with the lockstep. A state the plant re-sent is kept once (same stamp).
+        Raw samples decoded by the lockstep's CDR reader on the events executor (a few us a
+        sample), so the recorder keeps up with the lockstep. A state the plant re-sent is kept
+        once (same stamp).
         """
         self.recording = {contract.STATE_TOPIC: {}, contract.REFERENCE_TOPIC: {}}
-        self._recorded = []
         for topic, table in self.recording.items():
             reader = JointReader(contract.PISTON_JOINT, 'position',
                                  (1, 1, 1) if topic == contract.STATE_TOPIC else (1, 1, 0))
@@ -87,22 +88,11 @@ class _Client:
             def put(data, table=table, reader=reader):
                 stamp, position = reader.read(data)
                 table[stamp] = position
-            subscription = self.node.create_subscription(JointState, topic, put,
-                                                         qos('recorded'), raw=True)
-            self._recorded.append((subscription, put))
-
-    def _drain(self):
-        for subscription, put in self._recorded if self.recording else ():
-            while True:
-                taken = subscription.handle.take_message(subscription.msg_type, True)
-                if taken is None:
-                    break
-                put(taken[0])
+            self.node.create_subscription(JointState, topic, put, qos('recorded'), raw=True)
 
     def spin_until(self, predicate, timeout, what, processes=(), progress=None):
         deadline = time.monotonic() + timeout
         while not predicate():
-            self._drain()
             for proc in processes:
                 if not proc.is_running():
                     raise GraphError(f'{proc.description} exited while waiting for {what}:\n'
@@ -110,7 +100,7 @@ class _Client:
             if time.monotonic() > deadline:
                 got = f' (got {progress()})' if progress else ''
                 raise GraphError(f'timed out after {timeout} s waiting for {what}{got}')
-            self.executor.spin_once(timeout_sec=0.001 if self.recording else 0.05)
+            self.executor.spin_once(timeout_sec=0.05)
 
     def trigger(self, service, processes=()):
         client = self.node.create_client(Trigger, service)
@@ -144,16 +134,9 @@ class _Client:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(env, log_dir, mode, duration, cpu=None):
-    common = {'time_mode': mode}
-    return [
-        testing.start_node('ehas_fuzzy_controller.controller_node', {**common, **GAINS},
-                           log_path=log_dir / 'fuzzy_controller.log', env=env, cpu=cpu),
-        testing.start_node('ehas_load_profile.load_profile_node', common,
-                           log_path=log_dir / 'load_profile.log', env=env),
-        testing.start_node('ehas_plant.plant_node', {**common, 'episode_duration': duration},
-                           log_path=log_dir / 'plant.log', env=env, cpu=cpu),
-    ]
+def _start_graph(env, log_dir, mode, duration):
+    return launcher.start_graph(log_dir, env=env, time_mode=mode, controller=GAINS,
+                                plant={'episode_duration': duration})
 
 
 def _set_affinity(process, cpus):
@@ -170,11 +153,14 @@ def lockstep_figures():
     list of (str, float, str)
         ``lockstep_realtime_factor`` (x), ``lockstep_period_us`` (wall us per control period),
         ``lockstep_realtime_factor_unpinned`` (x, every CPU allowed),
-        ``graph_vs_batch_itae_rel_diff`` (1).
+        ``graph_vs_batch_itae_rel_diff`` (1), ``pingpong_round_trip_us`` (a plain rclpy
+        Float64 ping-pong between two processes, :mod:`pingpong`, measured right after the
+        episodes) and ``lockstep_speedup_vs_naive_pingpong`` (that round trip over
+        ``lockstep_period_us``: one lockstep step is the same two hops; goal >= 2).
     """
-    env = testing.isolated_ros_env()
+    env = launcher.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_lockstep_'))
-    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION, cpu=testing.lockstep_cpu())
+    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION)
     client = _Client(env)
     try:
         status, wall = client.episode(processes)
@@ -190,7 +176,7 @@ def lockstep_figures():
                                             in client.recording.items()})
     finally:
         client.close()
-        testing.stop_all(processes)
+        launcher.stop_all(processes)
     states = client.recording[contract.STATE_TOPIC]
     references = client.recording[contract.REFERENCE_TOPIC]
     period_ns = seconds_to_ns(recorded['control_period'])
@@ -201,8 +187,12 @@ def lockstep_figures():
             * recorded['control_period']
     expected = run_episode(PlantParameters(), ControllerSettings(**GAINS).gains,
                            ExcavatorScenario(), duration=EPISODE_DURATION).itae
+    period_us = wall / status['steps'] * 1e6
+    round_trip = pingpong.round_trip_us()
     return [('lockstep_realtime_factor', status['sim_time'] / wall, 'x'),
-            ('lockstep_period_us', wall / status['steps'] * 1e6, 'us'),
+            ('lockstep_period_us', period_us, 'us'),
+            ('pingpong_round_trip_us', round_trip, 'us'),
+            ('lockstep_speedup_vs_naive_pingpong', round_trip / period_us, 'x'),
             ('lockstep_realtime_factor_unpinned', unpinned['sim_time'] / unpinned_wall, 'x'),
             ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
 
@@ -220,7 +210,7 @@ def realtime_figures():
         ``realtime_period_jitter_p99_us`` (us), ``realtime_period_jitter_max_us`` (us),
         ``realtime_missed_periods`` (periods in the window).
     """
-    env = testing.isolated_ros_env()
+    env = launcher.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_realtime_'))
     processes = _start_graph(env, log_dir, 'realtime', REALTIME_WINDOW)
     client = _Client(env)
@@ -229,7 +219,7 @@ def realtime_figures():
         time.sleep(1.0)   # the controller's third 10 s report has been written
     finally:
         client.close()
-        testing.stop_all(processes)
+        launcher.stop_all(processes)
     windows = round(REALTIME_WINDOW / 10.0)
     reports = _TIMING.findall(processes[0].read_log())[:windows]
     if len(reports) < windows:
@@ -252,7 +242,7 @@ def startup_figures():
     list of (str, float, str)
         ``graph_startup_s`` (s).
     """
-    env = testing.isolated_ros_env()
+    env = launcher.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_startup_'))
     client = _Client(env)
     commands = []

@@ -1,11 +1,15 @@
-"""Harness for tests and scripts that start real ROS 2 node processes.
+"""The one launcher of the node graph: its nodes, and their start as isolated child processes.
 
-Every process started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``,
+:data:`GRAPH_NODES` and :func:`node_parameters` / :func:`clock_remappings` say what a graph copy
+is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and ``scripts/run_sim.sh``
+through ``tools/run_graph``), and the launch files in ``launch/`` build their launch_ros ``Node``
+actions from the same table (:func:`launch_nodes`). Every process started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``,
 discovery limited to localhost) so that parallel test runs and other ROS graphs on the machine
 never see each other, and every process is stopped by its PID, never by name: other ROS
 processes of other users may be running on the same host.
 """
 import atexit
+import dataclasses
 import importlib
 import math
 import os
@@ -19,6 +23,7 @@ from pathlib import Path
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
+from ehas_graph.contract import TIME_MODES
 from ehas_pso_tuner.errors import GraphError
 
 #: Domain ids 0 (the default of every ROS install) and above 101 (reserved ranges of Fast DDS on
@@ -305,12 +310,89 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
     return start_process(argv, log_path, env=env, description=description)
 
 
-#: The three nodes of a graph: (module, package, config file stem), in start order.
+@dataclasses.dataclass(frozen=True)
+class GraphNode:
+    """One node of a graph copy: where it lives and how it starts."""
+
+    #: ament package, console entry point (``ros2 run`` / launch_ros) and module (``python -m``).
+    package: str
+    executable: str
+    module: str
+    #: ``config/<config>.yaml`` of the package: the node's parameter file.
+    config: str
+    #: One of the lockstep pair (plant, controller), pinned to one CPU together in sim mode.
+    lockstep: bool
+
+
+#: The three nodes of a graph copy, in start order (the plant last: its first state waits for
+#: the other two).
 GRAPH_NODES = (
-    ('ehas_fuzzy_controller.controller_node', 'ehas_fuzzy_controller', 'fuzzy_controller_node'),
-    ('ehas_load_profile.load_profile_node', 'ehas_load_profile', 'load_profile_node'),
-    ('ehas_plant.plant_node', 'ehas_plant', 'plant_node'),
+    GraphNode('ehas_fuzzy_controller', 'fuzzy_controller_node',
+              'ehas_fuzzy_controller.controller_node', 'fuzzy_controller_node', True),
+    GraphNode('ehas_load_profile', 'load_profile_node', 'ehas_load_profile.load_profile_node',
+              'load_profile_node', False),
+    GraphNode('ehas_plant', 'plant_node', 'ehas_plant.plant_node', 'plant_node', True),
 )
+
+
+def graph_nodes(with_plant=True):
+    """:data:`GRAPH_NODES`, without the plant when a driver takes its place (docs/driver.md)."""
+    return GRAPH_NODES if with_plant else tuple(n for n in GRAPH_NODES if n.package != 'ehas_plant')
+
+
+def node_parameters(node, time_mode):
+    """Parameters every graph node gets besides its config file: the time mode and sim time.
+
+    The plant is the clock in sim mode; the other two follow it only in sim mode.
+    """
+    return {'time_mode': time_mode,
+            'use_sim_time': time_mode == 'sim' and node.package != 'ehas_plant'}
+
+
+def clock_remappings(namespace):
+    """``[(from, to)]`` for a graph copy in ``namespace``: its own ``/<namespace>/clock``.
+
+    /clock is absolute: copies sharing a domain would each follow every plant's clock (a load
+    profile refilling on another copy's time stalls its lockstep). The remap covers rclpy's
+    TimeSource subscription too.
+    """
+    ns = namespace.strip('/')
+    return [('/clock', f'/{ns}/clock')] if ns else []
+
+
+def launch_nodes(node_action, time_mode, namespace='', with_plant=True):
+    """launch_ros ``Node`` actions of one graph copy (the launch files in ``launch/``).
+
+    Parameters
+    ----------
+    node_action : type
+        ``launch_ros.actions.Node`` (passed in so that this module needs no launch framework).
+    time_mode : str
+        ``'sim'`` or ``'realtime'``.
+    namespace : str
+        Namespace of the copy (``''``: the root).
+    with_plant : bool
+        False: a driver takes the plant's place (realtime mode only).
+    """
+    check_time_mode(time_mode, with_plant)
+    cpu = lockstep_cpu() if time_mode == 'sim' else None
+    return [node_action(
+        package=node.package, executable=node.executable, namespace=namespace.strip('/'),
+        parameters=[str(config_file(node.package, node.config)),
+                    node_parameters(node, time_mode)],
+        remappings=clock_remappings(namespace), output='screen', emulate_tty=True,
+        # taskset execs the node, so the PID stays the node's.
+        **({'prefix': f'taskset -c {cpu}'} if cpu is not None and node.lockstep else {}))
+        for node in graph_nodes(with_plant)]
+
+
+def check_time_mode(time_mode, with_plant=True):
+    """Raise GraphError unless ``time_mode`` is allowed (without the plant: realtime only)."""
+    if time_mode not in TIME_MODES:
+        raise GraphError(f'time_mode={time_mode!r} is not allowed: use one of {list(TIME_MODES)}')
+    if not with_plant and time_mode != 'realtime':
+        raise GraphError('a graph without the plant needs time_mode realtime (a driver runs on '
+                         'the wall clock)')
 
 
 def config_file(package, stem):
@@ -341,7 +423,7 @@ def config_file(package, stem):
 
 
 def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,
-                load_profile=None, plant=None, pin_cpu='auto'):
+                load_profile=None, plant=None, pin_cpu='auto', with_plant=True):
     """Start controller, load profile and plant with their config files (plus overrides).
 
     Parameters
@@ -350,7 +432,7 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         Folder for the logs (``<node>.log``) and override parameter files.
     namespace : str
         Namespace of this graph copy; a non-empty one also moves ``/clock`` to
-        ``/<namespace>/clock`` so that copies in one ROS domain keep their own sim time.
+        ``/<namespace>/clock`` (:func:`clock_remappings`).
     env : mapping, optional
         Environment shared by the nodes (default :func:`isolated_ros_env`).
     time_mode : str
@@ -359,16 +441,17 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         Parameter overrides per node.
     pin_cpu : 'auto', int or None
         CPU for the plant and the controller: ``'auto'`` is :func:`lockstep_cpu` in sim mode
-        and no pinning in realtime mode (there both loops run on their own timers); None
+        and no pinning in realtime mode (there both nodes run on their own timers); None
         never pins.
+    with_plant : bool
+        False: start only the controller and the load profile, for a driver (realtime only).
 
     Returns
     -------
     list of NodeProcess
-        In start order (controller, load profile, plant); stop them in reverse.
+        In start order (controller, load profile[, plant]); stop them in reverse.
     """
-    if time_mode not in ('sim', 'realtime'):
-        raise GraphError(f'time_mode={time_mode!r} is not allowed: use sim or realtime')
+    check_time_mode(time_mode, with_plant)
     if pin_cpu == 'auto':
         pin_cpu = lockstep_cpu() if time_mode == 'sim' else None
     elif pin_cpu is not None and (isinstance(pin_cpu, bool) or not isinstance(pin_cpu, int)
@@ -377,23 +460,16 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
                          f'the CPUs this process may use {sorted(os.sched_getaffinity(0))}')
     env = isolated_ros_env() if env is None else env
     log_dir = Path(log_dir)
-    overrides = (controller, load_profile, plant)
-    ns = namespace.strip('/')
-    # /clock is absolute: copies sharing a domain would each follow every plant's clock (a
-    # load profile refilling on another copy's time stalls its lockstep), so each copy gets
-    # its own. The remap covers rclpy's TimeSource subscription too.
-    remap = ['-r', f'/clock:=/{ns}/clock'] if ns else []
+    overrides = {'ehas_fuzzy_controller': controller, 'ehas_load_profile': load_profile,
+                 'ehas_plant': plant}
+    remap = [arg for old, new in clock_remappings(namespace) for arg in ('-r', f'{old}:={new}')]
     procs = []
     try:
-        for (module, package, stem), params in zip(GRAPH_NODES, overrides):
-            # The plant is the clock in sim mode; the other two follow it only in sim mode.
-            mode = dict(time_mode=time_mode, use_sim_time=time_mode == 'sim' and
-                        package != 'ehas_plant')
-            procs.append(start_node(module, dict(mode, **(params or {})), namespace,
-                                    log_dir / f'{stem}.log', env,
-                                    params_files=[config_file(package, stem)],
-                                    ros_args=remap,
-                                    cpu=None if package == 'ehas_load_profile' else pin_cpu))
+        for node in graph_nodes(with_plant):
+            params = dict(node_parameters(node, time_mode), **(overrides[node.package] or {}))
+            procs.append(start_node(node.module, params, namespace, log_dir / f'{node.config}.log',
+                                    env, params_files=[config_file(node.package, node.config)],
+                                    ros_args=remap, cpu=pin_cpu if node.lockstep else None))
     except BaseException:
         stop_all(reversed(procs))
         raise
@@ -453,82 +529,3 @@ def wait_until(predicate, timeout, what, poll=0.05, processes=()):
         if time.monotonic() > deadline:
             raise GraphError(f'timed out after {timeout} s waiting for {what}')
         time.sleep(poll)
-
-
-def _full_name(namespace, name):
-    if name.startswith('/'):
-        return name
-    namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
-    return f'{namespace}/{name}'
-
-
-def wait_for_topic(node, topic, timeout=10.0, processes=()):
-    """Wait until ``topic`` has a publisher in the graph seen by ``node``.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        Node whose graph view is used.
-    topic : str
-        Fully qualified topic name (e.g. ``/copy1/actuator/state``).
-    timeout : float
-        Seconds, s.
-    processes : sequence of NodeProcess
-        Processes that must stay alive.
-
-    Returns
-    -------
-    list of str
-        The topic's type names.
-    """
-    def types():
-        for name, type_names in node.get_topic_names_and_types():
-            if name == topic and node.count_publishers(topic) > 0:
-                return type_names
-        return None
-    return wait_until(types, timeout, f'a publisher on {topic}', processes=processes)
-
-
-def wait_for_service(node, srv_type, service, timeout=10.0, processes=()):
-    """Create a client for ``service`` and wait until the server is available.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        Node that owns the client.
-    srv_type : type
-        Service type (e.g. ``std_srvs.srv.Trigger``).
-    service : str
-        Fully qualified service name.
-    timeout : float
-        Seconds, s.
-    processes : sequence of NodeProcess
-        Processes that must stay alive.
-
-    Returns
-    -------
-    rclpy.client.Client
-    """
-    client = node.create_client(srv_type, service)
-    wait_until(client.service_is_ready, timeout, f'the service {service}', processes=processes)
-    return client
-
-
-def wait_for_node(node, full_name, timeout=10.0, processes=()):
-    """Wait until a node called ``full_name`` (namespace + name) is in the graph.
-
-    Parameters
-    ----------
-    node : rclpy.node.Node
-        Node whose graph view is used.
-    full_name : str
-        E.g. ``/fuzzy_controller`` or ``/copy1/plant``.
-    timeout : float
-        Seconds, s.
-    processes : sequence of NodeProcess
-        Processes that must stay alive.
-    """
-    def present():
-        return full_name in {_full_name(ns, name)
-                             for name, ns in node.get_node_names_and_namespaces()}
-    wait_until(present, timeout, f'the node {full_name}', processes=processes)

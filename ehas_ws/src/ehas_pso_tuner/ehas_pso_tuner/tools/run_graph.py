@@ -1,0 +1,175 @@
+"""Start the node graph (controller, load profile, plant), each in its own process, until Ctrl-C.
+
+The command behind ``scripts/run_sim.sh`` (``ros2 run ehas_pso_tuner run_graph``); it starts the
+graph through :func:`ehas_pso_tuner.launcher.start_graph`, as the tests and the demo do. Each
+node's log goes to ``DIR/<node>_node.log`` and to the terminal, prefixed with the node name.
+Ctrl-C (or SIGTERM) stops the controller first (it publishes 0 V), then the load profile and
+the plant, each by its PID. ``--episode`` resets the graph, runs one episode, prints its result
+and exits (status 0 if it completed). ``--no-plant`` starts only the controller and the load
+profile (realtime mode), for a real actuator driver (docs/driver.md). ``--pin-cpu`` runs the
+plant and the controller on one CPU; ``auto`` does so in sim mode (docs/interfaces.md).
+"""
+import argparse
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from ehas_pso_tuner import launcher
+from ehas_pso_tuner.errors import GraphError
+
+PROG = 'run_graph'
+#: Node names in start order (launcher.GRAPH_NODES).
+NODE_NAMES = ('fuzzy_controller', 'load_profile', 'plant')
+#: Shortcut options: option -> (node, parameter).
+SHORTCUTS = {'x0': ('plant', 'leakage_opening'), 'ki': ('fuzzy_controller', 'error_gain'),
+             'kp': ('fuzzy_controller', 'error_rate_gain'),
+             'ku': ('fuzzy_controller', 'output_gain')}
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument('--mode', choices=('sim', 'realtime'), default='sim')
+    for option, (node, name) in SHORTCUTS.items():
+        parser.add_argument(f'--{option}', type=float, help=f'{node} {name}')
+    parser.add_argument('--scenario', help="'excavator' or a CSV/YAML duty cycle")
+    parser.add_argument('--duration', type=float, help='episode length (s)')
+    parser.add_argument('--log-dir', type=Path,
+                        default=Path('out/run_graph') / time.strftime('%Y%m%d-%H%M%S'))
+    parser.add_argument('--namespace', default='')
+    parser.add_argument('--episode', action='store_true', help='run one episode and exit')
+    parser.add_argument('--no-plant', action='store_true', help='a driver replaces the plant')
+    parser.add_argument('--pin-cpu', default='auto', help='CPU, auto or none')
+    parser.add_argument('-p', dest='assignments', action='append', default=[],
+                        metavar='NODE:NAME:=VALUE', help='a parameter of one node')
+    return parser
+
+
+def _pin_cpu(value):
+    if value in ('auto', 'none'):
+        return {'auto': 'auto', 'none': None}[value]
+    if value.isdigit() and int(value) in os.sched_getaffinity(0):
+        return int(value)
+    raise GraphError(f'--pin-cpu {value}: use auto, none or a CPU number this machine allows '
+                     f'(see nproc)')
+
+
+def _overrides(args):
+    overrides = {node: {} for node in NODE_NAMES}
+    for option, (node, name) in SHORTCUTS.items():
+        if getattr(args, option) is not None:
+            overrides[node][name] = getattr(args, option)
+    if args.scenario is not None:
+        overrides['load_profile']['scenario'] = args.scenario
+    if args.duration is not None:
+        overrides['load_profile' if args.no_plant else 'plant'][
+            'duration' if args.no_plant else 'episode_duration'] = args.duration
+    for assignment in args.assignments:
+        node, _, rest = assignment.partition(':')
+        name, _, value = rest.partition(':=')
+        if node not in NODE_NAMES or not name or not value:
+            raise GraphError(f'-p {assignment}: use NODE:NAME:=VALUE with NODE one of '
+                             f'{list(NODE_NAMES)}')
+        # As rcl reads a value given on the command line: YAML.
+        overrides[node][name] = yaml.safe_load(value)
+    return overrides
+
+
+def _follow(name, process, stop):
+    """Copy ``process``'s log to stdout, each line prefixed with ``[name]``."""
+    with open(process.log_path, 'r', errors='replace') as log:
+        while True:
+            line = log.readline()
+            if line:
+                print(f'[{name}] {line}', end='', flush=True)
+            elif stop.is_set():
+                return
+            else:
+                time.sleep(0.05)
+
+
+def _run_episode(namespace, with_plant):
+    import rclpy
+    from ehas_pso_tuner.graph_client import GraphClient
+    rclpy.init()
+    node = rclpy.create_node('run_graph_episode')
+    try:
+        client = GraphClient(node, namespace=namespace, with_plant=with_plant)
+        client.wait_for_graph(timeout=60.0)
+        result = client.run_episode()
+        print(f'{PROG}: episode {result.episode} {result.status}: {result.steps} steps, '
+              f'ITAE {result.itae:.6g} m s^2' + (f' ({result.reason})' if result.reason else ''),
+              flush=True)
+        return 0 if result.ok else 1
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(signum)
+
+
+def main(argv=None):
+    """Start the graph; return 0, 1 (episode failed), 2 (bad options), 130/143 (signal)."""
+    args = _parser().parse_args(argv)
+    try:
+        pin_cpu = _pin_cpu(args.pin_cpu)
+        overrides = _overrides(args)
+        launcher.check_time_mode(args.mode, not args.no_plant)
+    except GraphError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 2
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _raise_interrupt)
+    stop = threading.Event()
+    processes, followers = [], []
+    status = 0
+    try:
+        if pin_cpu == 'auto':
+            pin_cpu = launcher.lockstep_cpu() if args.mode == 'sim' else None
+        if pin_cpu is not None:
+            print(f'{PROG}: plant and fuzzy_controller on CPU {pin_cpu} (--pin-cpu none: any '
+                  f'CPU)', flush=True)
+        # The caller's ROS environment (domain, discovery range): the graph is for its user.
+        env = {key: value for key, value in os.environ.items()
+               if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+        processes = launcher.start_graph(
+            args.log_dir, args.namespace, env=env, time_mode=args.mode, pin_cpu=pin_cpu,
+            with_plant=not args.no_plant, controller=overrides['fuzzy_controller'],
+            load_profile=overrides['load_profile'], plant=overrides['plant'])
+        for name, process in zip(NODE_NAMES, processes):
+            print(f'{PROG}: started {name} (pid {process.pid}, log {process.log_path})',
+                  flush=True)
+            followers.append(threading.Thread(target=_follow, args=(name, process, stop),
+                                              daemon=True))
+            followers[-1].start()
+        if args.episode:
+            status = _run_episode(args.namespace, not args.no_plant)
+        else:
+            print(f'{PROG}: graph running in {args.mode} mode; Ctrl-C stops it', flush=True)
+            while all(process.is_running() for process in processes):
+                time.sleep(0.2)
+    except KeyboardInterrupt as interrupt:
+        signum = interrupt.args[0] if interrupt.args else signal.SIGINT
+        status = 128 + signum
+    except GraphError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        status = 1
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
+        launcher.stop_all(processes)
+        stop.set()
+        for follower in followers:
+            follower.join(timeout=2.0)
+        print(f'{PROG}: all nodes stopped (logs in {args.log_dir})', flush=True)
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""The launch files: what they start is what the packages install, and the launcher agrees.
+
+The ``launch`` framework is not on PyPI, so where it is missing each launch file is imported with
+``launch`` and ``launch_ros`` replaced by recording stand-ins and its ``Node`` actions are checked
+against the console entry points of setup.py and the config files; where the framework is
+importable the real one builds the description instead.
+"""
+import ast
+import importlib.util
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from ehas_pso_tuner import launcher
+
+PACKAGE = Path(__file__).resolve().parents[1]
+SOURCE_SPACE = PACKAGE.parent
+LAUNCH_FILES = sorted((PACKAGE / 'launch').glob('*.launch.py'))
+#: File -> (time mode, namespaces, with the plant) it must start.
+EXPECTED = {
+    'sim_graph.launch.py': ('sim', [''], True),
+    'realtime_graph.launch.py': ('realtime', [''], True),
+    'driver_graph.launch.py': ('realtime', [''], False),
+    'copies.launch.py': ('sim', ['copy1', 'copy2'], True),
+}
+HAVE_LAUNCH = importlib.util.find_spec('launch') is not None \
+    and importlib.util.find_spec('launch_ros') is not None
+
+
+class _Recorded:
+    """Stand-in for a launch action or substitution: keeps what it was built with."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+class _LaunchConfiguration(_Recorded):
+    def perform(self, context):
+        return context.launch_configurations[self.args[0]]
+
+
+def _stub_modules():
+    launch = types.ModuleType('launch')
+    launch.LaunchDescription = lambda actions: list(actions)
+    actions = types.ModuleType('launch.actions')
+    actions.DeclareLaunchArgument = type('DeclareLaunchArgument', (_Recorded,), {})
+    actions.OpaqueFunction = type('OpaqueFunction', (_Recorded,), {})
+    substitutions = types.ModuleType('launch.substitutions')
+    substitutions.LaunchConfiguration = _LaunchConfiguration
+    launch_ros = types.ModuleType('launch_ros')
+    ros_actions = types.ModuleType('launch_ros.actions')
+    ros_actions.Node = type('Node', (_Recorded,), {})
+    launch.actions, launch.substitutions, launch_ros.actions = actions, substitutions, ros_actions
+    return {'launch': launch, 'launch.actions': actions, 'launch.substitutions': substitutions,
+            'launch_ros': launch_ros, 'launch_ros.actions': ros_actions}
+
+
+def _load(path):
+    spec = importlib.util.spec_from_file_location(path.name.replace('.', '_'), path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _stubbed_nodes(path, monkeypatch):
+    """Node stand-ins of a launch file, opaque functions run with the declared defaults."""
+    for name, module in _stub_modules().items():
+        monkeypatch.setitem(sys.modules, name, module)
+    description = _load(path).generate_launch_description()
+    defaults = {action.args[0] if action.args else action.kwargs['name']:
+                action.kwargs['default_value'] for action in description
+                if type(action).__name__ == 'DeclareLaunchArgument'}
+    context = types.SimpleNamespace(launch_configurations=defaults)
+    nodes = []
+    for action in description:
+        kind = type(action).__name__
+        if kind == 'OpaqueFunction':
+            nodes += action.kwargs['function'](context)
+        elif kind == 'Node':
+            nodes.append(action)
+    return [node.kwargs for node in nodes]
+
+
+def console_scripts(package):
+    tree = ast.parse((SOURCE_SPACE / package / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.keyword) and node.arg == 'entry_points':
+            return {line.split('=')[0].strip()
+                    for line in ast.literal_eval(node.value).get('console_scripts', [])}
+    return set()
+
+
+def test_every_launch_file_is_expected_and_installed():
+    assert {path.name for path in LAUNCH_FILES} == set(EXPECTED)
+    setup = (PACKAGE / 'setup.py').read_text()
+    assert "('share/' + package_name + '/launch', glob('launch/*.launch.py'))" in setup
+
+
+@pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda path: path.name)
+def test_launch_file_starts_installed_executables_with_their_config(path, monkeypatch):
+    time_mode, namespaces, with_plant = EXPECTED[path.name]
+    nodes = _stubbed_nodes(path, monkeypatch)
+    expected = launcher.graph_nodes(with_plant)
+    assert len(nodes) == len(expected) * len(namespaces)
+    for index, node in enumerate(nodes):
+        graph_node = expected[index % len(expected)]
+        namespace = namespaces[index // len(expected)]
+        assert (node['package'], node['executable']) == (graph_node.package,
+                                                         graph_node.executable)
+        assert node['executable'] in console_scripts(node['package']), node
+        params_file, parameters = node['parameters']
+        config = SOURCE_SPACE / node['package'] / 'config' / f'{graph_node.config}.yaml'
+        assert Path(params_file).read_bytes() == config.read_bytes()
+        assert parameters == launcher.node_parameters(graph_node, time_mode)
+        assert node['namespace'] == namespace
+        assert node['remappings'] == ([('/clock', f'/{namespace}/clock')] if namespace else [])
+        pinned = node.get('prefix')
+        assert pinned is None or (graph_node.lockstep and time_mode == 'sim'
+                                  and pinned == f'taskset -c {launcher.lockstep_cpu()}')
+
+
+@pytest.mark.skipif(not HAVE_LAUNCH, reason='the launch framework is not importable here')
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda path: path.name)
+def test_launch_file_loads_in_the_real_framework(path):
+    from launch import LaunchContext, LaunchDescription
+    from launch.actions import OpaqueFunction
+    from launch_ros.actions import Node
+    description = _load(path).generate_launch_description()
+    assert isinstance(description, LaunchDescription)
+    context = LaunchContext()
+    nodes = []
+    for action in description.entities:   # in order: the arguments set their defaults first
+        if isinstance(action, Node):
+            nodes.append(action)
+        elif isinstance(action, OpaqueFunction):
+            nodes += [entity for entity in action.execute(context) or ()
+                      if isinstance(entity, Node)]
+        else:
+            action.execute(context)
+    time_mode, namespaces, with_plant = EXPECTED[path.name]
+    assert len(nodes) == len(launcher.graph_nodes(with_plant)) * len(namespaces)
+    for node in nodes:
+        assert node.node_package in {n.package for n in launcher.graph_nodes(with_plant)}
+        assert node.node_executable in console_scripts(node.node_package)
+
+
+def test_the_driver_graph_needs_realtime_mode():
+    with pytest.raises(Exception, match='needs time_mode realtime'):
+        launcher.launch_nodes(dict, 'sim', with_plant=False)
+    with pytest.raises(Exception, match="time_mode='fast' is not allowed"):
+        launcher.launch_nodes(dict, 'fast')
