@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from ehas_pso_tuner import testing
+from ehas_pso_tuner import launcher
 from ehas_pso_tuner.bag import BagDamagedError, BagReader, repair
 
 STOP_MARGIN_NS = 20_000_000
@@ -128,27 +128,27 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     stopped, killed = tmp_path / 'stopped.mcap', tmp_path / 'killed.mcap'
     recorders = {}
     for output in (stopped, killed):
-        recorders[output] = testing.start_process(
+        recorders[output] = launcher.start_process(
             [sys.executable, '-m', 'ehas_pso_tuner.bag.record', '-o', str(output),
              '--discovery-interval', '0.1', *TOPICS], tmp_path / f'{output.stem}.log',
             env=ros_env, description=f'recorder {output.stem}')
         processes.append(recorders[output])
     for _ in range(burners):
-        processes.append(testing.start_process(
+        processes.append(launcher.start_process(
             [sys.executable, '-c', 'while 1: pass'], tmp_path / 'burner.log', env=ros_env,
             description='CPU burner'))
     script = tmp_path / 'publisher.py'
     script.write_text(PUBLISHER)
     sent_path = tmp_path / 'sent.npy'
-    publisher = testing.start_process([sys.executable, str(script), str(ROUNDS),
+    publisher = launcher.start_process([sys.executable, str(script), str(ROUNDS),
                                        str(sent_path)], tmp_path / 'publisher.log',
                                       env=ros_env, description='1 kHz publisher')
     processes.append(publisher)
-    testing.wait_until(lambda: _progress(publisher) >= 1500, 60, 'the publisher to be mid-stream',
+    launcher.wait_until(lambda: _progress(publisher) >= 1500, 60, 'the publisher to be mid-stream',
                        processes=[publisher, *recorders.values()])
     killed_ns = time.time_ns()
     recorders[killed].send_signal(signal.SIGKILL)
-    testing.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
+    launcher.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
                        processes=[publisher])
     # Frozen for a moment, the recorder lags behind as a Python process starved of CPU does: the
     # stop must still write what was published before it.
@@ -159,7 +159,7 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     recorders[stopped].send_signal(signal.SIGCONT)
     assert recorders[stopped].popen.wait(30) == 0, recorders[stopped].read_log()
     assert recorders[killed].popen.wait(5) == -signal.SIGKILL
-    testing.wait_until(lambda: 'done' in publisher.read_log(), 60, 'the publisher to finish',
+    launcher.wait_until(lambda: 'done' in publisher.read_log(), 60, 'the publisher to finish',
                        processes=[publisher])
     sent = np.load(sent_path)
 
