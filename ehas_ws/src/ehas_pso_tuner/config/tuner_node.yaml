@@ -31,12 +31,21 @@
     initial_gains: [2000.0, 10.0, 0.5]
     include_initial_gains: true
     seed: 0
-    # --- fitness: ITAE (eq 37) of one episode per leakage opening X0 [m]
+    # --- fitness: ITAE (eq 37) of one episode per variant: leakage opening X0 [m] ...
     leakage_openings: [0.00235]
-    # 'mean' or 'worst' over the X0 list
+    # 'mean', 'worst' or 'cvar' over the variants
     aggregate: mean
     # weight of the command total variation [m s^2/V] (0: the paper's plain ITAE)
     variation_weight: 0.0
+    # aggregate 'cvar': mean of the worst (1 - cvar_level) of the variants
+    cvar_level: 0.9
+    # ... times the variants of an uncertainty set (docs/scale-out.md), e.g.
+    # "leakage_opening uniform 8e-5 235e-5; mass uniform 18 180" ('' = the nominal plant)
+    uncertainty: ''
+    # variants sampled from it: count, 'lhs' or 'sobol' (a power of 2), seed
+    n_variants: 16
+    variant_sampler: lhs
+    variant_seed: 0
     # --- episode
     # 'excavator' or the path of a .csv/.yaml duty cycle
     scenario: excavator
@@ -52,8 +61,14 @@
     # episode abort threshold on the tracking error [m]
     error_limit: 0.1
     # --- evaluation and outputs
-    # 'batch' (ROS-free episodes, numba-parallel) or 'graph' (live nodes)
+    # 'batch' (ROS-free episodes, numba-parallel), 'dask' (the same episodes on a Dask cluster)
+    # or 'graph' (live nodes)
     evaluator: batch
+    # evaluator 'dask': tcp://host:8786 of a running scheduler ('' = a LocalCluster here),
+    # seconds to wait for it, episodes per task (0 = about 4 tasks per worker)
+    scheduler_address: ''
+    scheduler_timeout: 10.0
+    chunk_rows: 0
     # checkpoint.json, results.yaml, best_gains.yaml, verification.yaml, episodes/*.mcap
     output_dir: out/tuning
     # graph episodes recorded: 'initial_and_best' or 'all'

@@ -164,10 +164,13 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
 
 
 @njit(parallel=True, **_JIT)
-def _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps, rules,
-                  min_position, max_position, error_limit, itae, status, total_variation):
+def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, control_period,
+                  n_substeps, rules, min_position, max_position, error_limit, itae, status,
+                  total_variation):
     empty_trace = np.empty((0, _N_TRACE))
     for b in prange(pvecs.shape[0]):
+        reference = references[profile_index[b]]
+        load = loads[profile_index[b]]
         state = np.empty(N_STATES)
         set_initial_state(state, pvecs[b], reference[0])
         upper = min(max_position, pvecs[b, P_STROKE])
@@ -248,12 +251,14 @@ def _check_limits(min_position, max_position, error_limit):
     return min_position, float(max_position), error_limit
 
 
-def _check_profile(reference, load):
+def _check_profile(reference, load, ndim=1):
     reference = np.ascontiguousarray(reference, dtype=np.float64)
     load = np.ascontiguousarray(load, dtype=np.float64)
-    if reference.ndim != 1 or reference.size < 1 or load.shape != reference.shape:
+    if reference.ndim != ndim or reference.size < 1 or load.shape != reference.shape:
+        kind = ('two 1-D arrays of the same length N >= 1' if ndim == 1 else
+                'two arrays of the same shape (n_profiles, N) with n_profiles, N >= 1')
         raise TunerError(f'reference shape {reference.shape} and load shape {load.shape} are not '
-                         f'allowed: use two 1-D arrays of the same length N >= 1')
+                         f'allowed: use {kind}')
     for name, values in (('reference', reference), ('load', load)):
         bad = np.flatnonzero(~np.isfinite(values))
         if bad.size:
@@ -336,7 +341,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
 def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
                       n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, output_limit=10.0,
                       min_position=0.0, max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT,
-                      return_total_variation=False):
+                      return_total_variation=False, profile_index=None):
     """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
 
     Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
@@ -352,8 +357,9 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
         Columns ``[KI, KP, KU]`` (error gain 1/m, error-rate gain s/m, output gain V), finite;
         their signs are not checked, so a swarm may probe any value (``FuzzyPIGains`` checks
         the gains of a single controller).
-    reference, load : array_like, shape (N,)
-        ``r_k`` (m) and ``F_k`` (N) on the control grid (from ``scenario.sample``).
+    reference, load : array_like, shape (N,) or (n_profiles, N)
+        ``r_k`` (m) and ``F_k`` (N) on the control grid (from ``scenario.sample``): one profile
+        for every row, or one per scenario variant, selected per row by ``profile_index``.
     control_period : float
         T (s), > 0.
     n_substeps : int
@@ -369,6 +375,9 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
         Abort threshold on ``|e_k|`` (m), > 0.
     return_total_variation : bool
         Also return ``sum_k |u_k - u_{k-1}|`` per row (V), for an anti-chattering penalty.
+    profile_index : array_like of int, shape (B,), optional
+        Row of ``reference``/``load`` that each row runs; required with 2-D profiles, not
+        allowed with 1-D ones.
 
     Returns
     -------
@@ -392,7 +401,17 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     if gains.shape != (pvecs.shape[0], 3) or not np.all(np.isfinite(gains)):
         raise TunerError(f'gains shape {gains.shape} is not allowed: use finite ({pvecs.shape[0]},'
                          f' 3) columns [KI, KP, KU], one row per plant row')
-    reference, load = _check_profile(reference, load)
+    if profile_index is None:
+        references, loads = (profile[None, :] for profile in _check_profile(reference, load))
+        profile_index = np.zeros(pvecs.shape[0], dtype=np.int64)
+    else:
+        references, loads = _check_profile(reference, load, ndim=2)
+        profile_index = np.ascontiguousarray(profile_index, dtype=np.int64)
+        if profile_index.shape != (pvecs.shape[0],) or np.any(profile_index < 0) or np.any(
+                profile_index >= references.shape[0]):
+            raise TunerError(f'profile_index (shape {profile_index.shape}) is not allowed: use '
+                             f'{pvecs.shape[0]} integers in [0, {references.shape[0]}), one '
+                             'profile row per plant row')
     control_period = check_real('control_period', control_period, 0.0, min_inclusive=False,
                                 unit='s')
     n_substeps = check_integer('n_substeps', n_substeps, 1)
@@ -407,9 +426,9 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     # (numba's default splits the rows into one fixed block per thread).
     previous_chunksize = numba.set_parallel_chunksize(1)
     try:
-        _batch_kernel(pvecs, gains, output_limit, reference, load, control_period, n_substeps,
-                      table, min_position, max_position, error_limit, itae, status,
-                      total_variation)
+        _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index,
+                      control_period, n_substeps, table, min_position, max_position, error_limit,
+                      itae, status, total_variation)
     finally:
         numba.set_parallel_chunksize(previous_chunksize)
     if return_total_variation:

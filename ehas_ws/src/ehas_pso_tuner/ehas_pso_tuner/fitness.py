@@ -3,13 +3,14 @@
 The paper's fitness is the ITAE of one episode (eq 37) at one leakage opening X0. Two options,
 off by default, make it more useful on a real machine:
 
-* robust fitness over several X0 values (the leakage grows as the valve wears): the mean or the
-  worst case of the per-X0 costs;
+* robust fitness over several X0 values (the leakage grows as the valve wears) or over a sampled
+  uncertainty set of plant and scenario variants (:mod:`ehas_pso_tuner.uncertainty`): the mean,
+  the worst case or the CVaR (mean of the worst tail) of the per-variant costs;
 * a penalty on the total variation of the valve command, ``sum_k |u_k - u_{k-1}|`` (V), against
   chattering, the very symptom the paper tunes against, which ITAE alone does not see.
 
-Per episode ``j`` (one X0) the cost is ``J_j = ITAE_j + variation_weight * TV_j``; the fitness
-of a particle aggregates ``J_j`` over the X0 list. An aborted or diverged episode has
+Per episode ``j`` (one variant) the cost is ``J_j = ITAE_j + variation_weight * TV_j``; the
+fitness of a particle aggregates ``J_j`` over the variants. An aborted or diverged episode has
 ``ITAE = +inf``, so its particle's fitness is ``+inf`` under either aggregate and the run goes
 on.
 """
@@ -22,8 +23,9 @@ from ehas_fuzzy_controller.fis import LITERAL_RULES
 from ehas_plant.model import DEFAULT_SUBSTEPS
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check_real
+from ehas_pso_tuner.uncertainty import VariantTable
 
-AGGREGATES = ('mean', 'worst')
+AGGREGATES = ('mean', 'worst', 'cvar')
 
 #: The paper's leakage opening of the tuning run (Fig. 17), m.
 PAPER_TUNING_LEAKAGE_OPENING = 235e-5
@@ -50,21 +52,28 @@ class FitnessSettings:
     leakage_openings : tuple of float
         Leakage openings X0 (m) each particle is evaluated at; default the paper's 235e-5 m.
     aggregate : str
-        ``'mean'`` or ``'worst'`` (maximum) of the per-X0 costs; irrelevant for one X0.
+        ``'mean'``, ``'worst'`` (maximum) or ``'cvar'`` of the per-variant costs; irrelevant
+        for one variant.
     variation_weight : float
         Weight of the command total variation in the cost (m s^2 / V, ITAE per volt), >= 0;
         0 (default) gives the paper's plain ITAE.
+    cvar_level : float
+        Level alpha of ``aggregate: cvar``, in [0, 1): the fitness is the mean of the
+        ``ceil((1 - alpha) n)`` largest of the ``n`` per-variant costs (0.9: the worst tenth).
     """
 
     leakage_openings: tuple = (PAPER_TUNING_LEAKAGE_OPENING,)
     aggregate: str = 'mean'
     variation_weight: float = 0.0
+    cvar_level: float = 0.9
 
     def __post_init__(self):
         object.__setattr__(self, 'leakage_openings', _check_leakage_openings(self.leakage_openings))
         check_choice('aggregate', self.aggregate, AGGREGATES)
         object.__setattr__(self, 'variation_weight', check_real(
             'variation_weight', self.variation_weight, 0.0, unit='m s^2/V'))
+        object.__setattr__(self, 'cvar_level', check_real('cvar_level', self.cvar_level, 0.0,
+                                                          1.0, max_inclusive=False))
 
 
 def combine_fitness(itae, total_variation, settings):
@@ -72,9 +81,9 @@ def combine_fitness(itae, total_variation, settings):
 
     Parameters
     ----------
-    itae : array_like, shape (n_particles, n_leakage_openings)
+    itae : array_like, shape (n_particles, n_variants)
         ITAE of each episode (m s^2), ``+inf`` for an aborted one.
-    total_variation : array_like or None, shape (n_particles, n_leakage_openings)
+    total_variation : array_like or None, shape (n_particles, n_variants)
         ``sum_k |u_k - u_{k-1}|`` of each episode (V); only read if
         ``settings.variation_weight > 0`` (None allowed otherwise).
     settings : FitnessSettings
@@ -86,9 +95,9 @@ def combine_fitness(itae, total_variation, settings):
         the particle was aborted.
     """
     cost = np.array(itae, dtype=np.float64)
-    if cost.ndim != 2 or cost.shape[1] != len(settings.leakage_openings):
+    if cost.ndim != 2 or cost.shape[1] < 1:
         raise TunerError(f'itae shape {cost.shape} is not allowed: use (n_particles, '
-                         f'{len(settings.leakage_openings)}), one column per leakage opening')
+                         'n_variants), one column per variant')
     if np.any(np.isnan(cost)):
         raise TunerError('itae contains NaN, which is not allowed: an aborted episode must '
                          'report +inf')
@@ -101,6 +110,10 @@ def combine_fitness(itae, total_variation, settings):
         cost = cost + settings.variation_weight * np.where(np.isfinite(cost), variation, 0.0)
     if settings.aggregate == 'worst':
         return cost.max(axis=1)
+    if settings.aggregate == 'cvar':
+        tail = math.ceil(round((1.0 - settings.cvar_level) * cost.shape[1], 9))
+        # Sorting keeps +inf last, so a particle with an aborted episode stays at +inf.
+        return np.sort(cost, axis=1)[:, cost.shape[1] - tail:].mean(axis=1)
     return cost.mean(axis=1)
 
 
@@ -108,16 +121,19 @@ class BatchEvaluator:
     """Evaluate particles ``(KI, KP, KU)`` with ROS-free closed-loop episodes, all at once.
 
     One call of :meth:`evaluate` runs ``ehas_pso_tuner.episode.run_episode_batch`` once, with
-    ``n_particles * n_leakage_openings`` rows (row ``i * n_leakage_openings + j`` is particle
-    ``i`` at X0 number ``j``), i.e. the same numba kernels as the nodes, parallel over rows.
+    ``n_particles * n_variants`` rows (row ``i * n_variants + j`` is particle ``i`` on variant
+    ``j``), i.e. the same numba kernels as the nodes, parallel over rows. The variants are the
+    leakage openings of ``fitness`` on ``plant_params`` or, if given, a
+    :class:`~ehas_pso_tuner.uncertainty.VariantTable`.
 
     Parameters
     ----------
     plant_params : ehas_plant.parameters.PlantParameters
-        Plant; its ``leakage_opening`` is replaced by each value of the X0 list.
+        Plant; its ``leakage_opening`` is replaced by each value of the X0 list. Ignored
+        with ``variants``.
     reference, load : array_like, shape (N,)
         Reference position (m) and load force (N) on the control grid ``t_k = k T``
-        (``ehas_load_profile.scenario.sample``).
+        (``ehas_load_profile.scenario.sample``). Ignored with ``variants``.
     fitness : FitnessSettings
         X0 list, aggregate and variation penalty.
     control_period : float
@@ -130,23 +146,36 @@ class BatchEvaluator:
         Controller command saturation (V).
     error_limit : float
         Abort threshold on the tracking error (m).
+    variants : ehas_pso_tuner.uncertainty.VariantTable, optional
+        Plant vectors and profiles of the variants (``uncertainty.variant_table``).
 
     Attributes
     ----------
+    variants : ehas_pso_tuner.uncertainty.VariantTable
+        The variants in use.
     last_itae, last_status, last_total_variation : numpy.ndarray or None
-        Per-episode results of the last call, shape (n_particles, n_leakage_openings).
+        Per-episode results of the last call, shape (n_particles, n_variants).
     """
 
     def __init__(self, plant_params, reference, load, fitness=FitnessSettings(),
                  control_period=1e-3, n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES,
-                 output_limit=10.0,
-                 error_limit=episode.DEFAULT_ERROR_LIMIT):
+                 output_limit=10.0, error_limit=episode.DEFAULT_ERROR_LIMIT, variants=None):
         if not isinstance(fitness, FitnessSettings):
             raise TunerError(f'fitness={fitness!r} is not allowed: use a FitnessSettings')
         self._fitness = fitness
-        self._pvecs = episode.plant_vectors(plant_params, fitness.leakage_openings)
-        self._reference = np.ascontiguousarray(reference, dtype=np.float64)
-        self._load = np.ascontiguousarray(load, dtype=np.float64)
+        if variants is None:
+            openings = fitness.leakage_openings
+            reference = np.ascontiguousarray(reference, dtype=np.float64)
+            load = np.ascontiguousarray(load, dtype=np.float64)
+            variants = VariantTable(
+                plant_vectors=episode.plant_vectors(plant_params, openings),
+                references=reference[None, :], loads=load[None, :],
+                profile_index=np.zeros(len(openings), dtype=np.int64),
+                names=('leakage_opening',), values=np.array(openings)[:, None])
+        elif not isinstance(variants, VariantTable):
+            raise TunerError(f'variants={variants!r} is not allowed: use a VariantTable '
+                             '(ehas_pso_tuner.uncertainty.variant_table)')
+        self.variants = variants
         self._options = dict(
             control_period=check_real('control_period', control_period, 0.0,
                                       min_inclusive=False, unit='s'),
@@ -168,8 +197,75 @@ class BatchEvaluator:
 
     @property
     def episodes_per_particle(self):
-        """Episodes run per particle (the number of leakage openings)."""
-        return len(self._fitness.leakage_openings)
+        """Episodes run per particle (the number of variants)."""
+        return self.variants.n_variants
+
+    def rows(self, particles):
+        """The episode rows of ``particles``: variant number and gains of each row.
+
+        Parameters
+        ----------
+        particles : array_like, shape (n_particles, 3)
+            Columns ``[KI, KP, KU]``.
+
+        Returns
+        -------
+        variant_index : numpy.ndarray of int64, shape (n_particles * n_variants,)
+        gains : numpy.ndarray, shape (n_particles * n_variants, 3)
+            Row ``i * n_variants + j`` is particle ``i`` on variant ``j``.
+        """
+        particles = np.asarray(particles, dtype=np.float64)
+        if particles.ndim != 2 or particles.shape[1] != 3 or particles.shape[0] < 1:
+            raise TunerError(f'particles shape {particles.shape} is not allowed: use '
+                             '(n_particles, 3) columns [KI, KP, KU]')
+        n_variants = self.episodes_per_particle
+        variant_index = np.tile(np.arange(n_variants, dtype=np.int64), particles.shape[0])
+        return variant_index, np.repeat(particles, n_variants, axis=0)
+
+    def run_rows(self, variant_index, gains):
+        """Run the episodes of some rows (one ``run_episode_batch`` call).
+
+        Parameters
+        ----------
+        variant_index : array_like of int, shape (B,)
+            Variant of each row.
+        gains : array_like, shape (B, 3)
+            ``[KI, KP, KU]`` of each row.
+
+        Returns
+        -------
+        itae : numpy.ndarray, shape (B,)
+            ITAE (m s^2), ``+inf`` for a row whose status is not ok.
+        status : numpy.ndarray of int64, shape (B,)
+        total_variation : numpy.ndarray, shape (B,)
+            Command total variation (V).
+        """
+        variant_index = np.asarray(variant_index, dtype=np.int64)
+        table = self.variants
+        itae, status, total_variation = episode.run_episode_batch(
+            table.plant_vectors[variant_index], gains, table.references, table.loads,
+            profile_index=table.profile_index[variant_index], return_total_variation=True,
+            **self._options)
+        return np.where(status == episode.STATUS_OK, itae, math.inf), status, total_variation
+
+    def combine(self, n_particles, itae, status, total_variation):
+        """Fitness per particle from the results of all rows (kept in the ``last_*`` arrays).
+
+        Parameters
+        ----------
+        n_particles : int
+        itae, status, total_variation : numpy.ndarray, shape (n_particles * n_variants,)
+            From :meth:`run_rows` over the rows of :meth:`rows`, in that order.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_particles,)
+        """
+        shape = (n_particles, self.episodes_per_particle)
+        self.last_itae = np.asarray(itae).reshape(shape)
+        self.last_status = np.asarray(status).reshape(shape)
+        self.last_total_variation = np.asarray(total_variation).reshape(shape)
+        return combine_fitness(self.last_itae, self.last_total_variation, self._fitness)
 
     def evaluate(self, particles):
         """Fitness of each particle.
@@ -184,19 +280,6 @@ class BatchEvaluator:
         numpy.ndarray, shape (n_particles,)
             Fitness (m s^2), ``+inf`` for a particle with an aborted episode.
         """
-        particles = np.asarray(particles, dtype=np.float64)
-        if particles.ndim != 2 or particles.shape[1] != 3 or particles.shape[0] < 1:
-            raise TunerError(f'particles shape {particles.shape} is not allowed: use '
-                             '(n_particles, 3) columns [KI, KP, KU]')
-        n_particles, n_openings = particles.shape[0], self.episodes_per_particle
-        gains = np.repeat(particles, n_openings, axis=0)
-        pvecs = np.tile(self._pvecs, (n_particles, 1))
-        itae, status, total_variation = episode.run_episode_batch(
-            pvecs, gains, self._reference, self._load, return_total_variation=True,
-            **self._options)
-        shape = (n_particles, n_openings)
-        itae = np.where(status == episode.STATUS_OK, itae, math.inf).reshape(shape)
-        self.last_itae = itae
-        self.last_status = status.reshape(shape)
-        self.last_total_variation = total_variation.reshape(shape)
-        return combine_fitness(itae, self.last_total_variation, self._fitness)
+        variant_index, gains = self.rows(particles)
+        return self.combine(len(gains) // self.episodes_per_particle,
+                            *self.run_rows(variant_index, gains))

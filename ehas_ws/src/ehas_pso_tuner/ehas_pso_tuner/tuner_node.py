@@ -1,4 +1,4 @@
-"""ROS 2 tuner node: APSO over KI, KP, KU with ITAE fitness, batch or live-graph evaluation.
+"""ROS 2 tuner node: APSO over KI, KP, KU with ITAE fitness, batch, Dask or live-graph evaluation.
 
 ``ros2 run ehas_pso_tuner tuner_node --ros-args --params-file config/tuner_node.yaml`` (or
 ``python -m ehas_pso_tuner.tuner_node ...``). Every :class:`~ehas_pso_tuner.tuning.TuningSettings`
@@ -37,7 +37,9 @@ from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import AGGREGATES
 from ehas_pso_tuner.tuning import (EVALUATORS, GAIN_NAMES, RECORD_MODES, RULE_TABLES,
                                    ProgressBar, TuningSettings, atomic_write_text,
-                                   make_batch_evaluator, run_tuning, write_outputs)
+                                   make_batch_evaluator, make_evaluator, run_tuning,
+                                   write_outputs)
+from ehas_pso_tuner.uncertainty import SAMPLERS
 
 CHECKPOINT = 'checkpoint.json'
 PROGRESS_TOPIC = 'tuner/progress'
@@ -71,7 +73,15 @@ _SETTINGS = {
     'include_initial_gains': ('put initial_gains into the first swarm', '', None, None),
     'seed': ('random seed of the optimiser (same seed, same run)', '', 0, 2**62),
     'leakage_openings': ('leakage openings X0 each particle is evaluated at', 'm', None, None),
-    'aggregate': ("robust fitness over several X0: 'mean' or 'worst'", '', None, None),
+    'aggregate': ("robust fitness over the variants: 'mean', 'worst' or 'cvar'", '', None,
+                  None),
+    'cvar_level': ("aggregate 'cvar': mean of the worst (1 - cvar_level) of the variants", '',
+                   0.0, 1.0),
+    'uncertainty': ('uncertainty set, "<name> <distribution> <lower> <upper>" entries '
+                    "separated by ';' ('' = none; docs/scale-out.md)", 'SI', None, None),
+    'n_variants': ('variants sampled from the uncertainty set', '', 1, 10**6),
+    'variant_sampler': ("design of the variants: 'lhs' or 'sobol'", '', None, None),
+    'variant_seed': ('seed of the variants (same seed, same variants)', '', 0, 2**62),
     'variation_weight': ('weight of the command total variation in the fitness (0: ITAE only)',
                          'm s^2/V', 0.0, _UNBOUNDED),
     'scenario': ("'excavator' or the path of a .csv/.yaml duty cycle", '', None, None),
@@ -82,7 +92,14 @@ _SETTINGS = {
     'rule_table': ("FIS rule table: 'literal' (Table 1) or 'odd_symmetric'", '', None, None),
     'output_limit': ('controller command saturation', 'V', 0.0, 1000.0),
     'error_limit': ('episode abort threshold on the tracking error', 'm', 0.0, _UNBOUNDED),
-    'evaluator': ("'batch' (ROS-free episodes) or 'graph' (live nodes)", '', None, None),
+    'evaluator': ("'batch' (ROS-free episodes), 'dask' (the same on a Dask cluster) or 'graph' "
+                  '(live nodes)', '', None, None),
+    'scheduler_address': ("evaluator 'dask': tcp://host:8786 of a running scheduler ('' = a "
+                          'local cluster)', '', None, None),
+    'scheduler_timeout': ("evaluator 'dask': seconds to wait for the scheduler", 's', 0.0,
+                          3600.0),
+    'chunk_rows': ("evaluator 'dask': episodes per task (0 = about 4 tasks per worker)", '', 0,
+                   10**6),
     'output_dir': ('directory of checkpoint, results, parameter file and MCAP logs', '', None,
                    None),
     'record_episodes': ("graph episodes recorded: 'initial_and_best' or 'all'", '', None, None),
@@ -104,6 +121,7 @@ _NODE_PARAMETERS = {
 _CHOICES = {name: f'one of {list(choices)}' for name, choices in (
     ('algorithm', ALGORITHMS), ('space', SPACES), ('boundary', BOUNDARY_MODES),
     ('aggregate', AGGREGATES), ('rule_table', tuple(RULE_TABLES)), ('evaluator', EVALUATORS),
+    ('variant_sampler', SAMPLERS),
     ('record_episodes', RECORD_MODES))}
 _KINDS = {int: 'an integer', float: 'a number with a decimal point', str: 'a string',
           bool: 'true or false', list: 'a list'}
@@ -142,7 +160,7 @@ def progress_message(info, state='running'):
     str
         ``{"state", "iteration", "total", "best_fitness", "best_gains": {error_gain,
         error_rate_gain, output_gain} or null, "iteration_best_fitness", "n_infinite",
-        "elapsed_s", "eta_s"}``; an infinite fitness is ``null``.
+        "elapsed_s", "eta_s", "episodes_per_s"}``; an infinite fitness is ``null``.
     """
     def number(value):
         return value if math.isfinite(value) else None
@@ -153,7 +171,7 @@ def progress_message(info, state='running'):
                                                                     info.best_gains)),
         'iteration_best_fitness': number(info.iteration_best_fitness),
         'n_infinite': info.n_infinite, 'elapsed_s': info.elapsed_s,
-        'eta_s': number(info.eta_s)})
+        'eta_s': number(info.eta_s), 'episodes_per_s': info.episodes_per_s})
 
 
 class TunerNode(Node):
@@ -277,9 +295,14 @@ def run(node):
     batch = make_batch_evaluator(settings)
     verify = node.get_parameter('verify_best').value
     apply = node.get_parameter('apply_best').value
+    if verify and settings.uncertainty:
+        raise TunerError('verify_best=true is not allowed with an uncertainty set: the graph '
+                         'runs the nominal plant, the robust fitness covers every variant; set '
+                         'verify_best false')
     output.mkdir(parents=True, exist_ok=True)
     settings.to_yaml(output / 'settings.yaml')
     graph = None
+    evaluator = None
     client_node = None
     clients = []
     verification = {}
@@ -307,8 +330,10 @@ def run(node):
         if completed:
             logger.info(f'resuming from {checkpoint} after iteration {completed}')
         progress = _Progress(node)
-        result = run_tuning(settings, graph if settings.evaluator == 'graph' else batch,
-                            progress=progress, checkpoint_path=checkpoint)
+        evaluator = {'graph': graph, 'batch': batch}.get(settings.evaluator)
+        if evaluator is None:
+            evaluator = make_evaluator(settings)
+        result = run_tuning(settings, evaluator, progress=progress, checkpoint_path=checkpoint)
         paths = write_outputs(result, output)
         if progress.last is not None:
             node.publish_progress(progress.last, state='done')
@@ -347,6 +372,8 @@ def run(node):
             client.close()
         if client_node is not None:
             client_node.destroy_node()
+        if evaluator not in (None, graph, batch):
+            evaluator.close()
 
 
 #: Signals received; see main() for why a signal can surface as another exception.

@@ -1,22 +1,20 @@
-"""Tuning run of the fuzzy PI gains: settings, the ask/tell loop, checkpoints, outputs, progress.
+"""Tuning run of the fuzzy PI gains: settings, evaluators, the ask/tell loop, the command line.
 
 ``run_tuning(settings, evaluator)`` drives a swarm optimiser (:mod:`ehas_pso_tuner.apso`) with
 any evaluator that has ``evaluate(particles (n, 3)) -> fitness (n,)``: the ROS-free
-:class:`~ehas_pso_tuner.fitness.BatchEvaluator` (:func:`make_batch_evaluator`) or a graph
+:class:`~ehas_pso_tuner.fitness.BatchEvaluator` (:func:`make_batch_evaluator`), the same
+episodes on a Dask cluster (:func:`make_evaluator` with ``evaluator: dask``) or a graph
 evaluator that runs episodes on live nodes. After every iteration it writes a checkpoint
-atomically; started again with the same checkpoint it continues with the next iteration, so a
+(:mod:`ehas_pso_tuner.checkpoint`) atomically; started again with the same checkpoint it continues with the next iteration, so a
 crash or Ctrl-C loses nothing and repeats nothing. :func:`write_outputs` writes the results
-file and a controller parameter file that loads with ``--params-file``.
+file and a controller parameter file that loads with ``--params-file``
+(:mod:`ehas_pso_tuner.outputs`).
 
 Run without ROS: ``python -m ehas_pso_tuner.tuning --config tuning.yaml --output-dir DIR``.
 """
 import argparse
 import dataclasses
-import datetime
 import functools
-import importlib.metadata
-import math
-import platform
 import sys
 import time
 from pathlib import Path
@@ -25,8 +23,7 @@ import yaml
 
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_load_profile.errors import ScenarioError
-from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES, load_scenario, sample
-from ehas_plant.errors import PlantError
+from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES, load_scenario
 from ehas_plant.model import DEFAULT_SUBSTEPS
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
@@ -34,10 +31,12 @@ from ehas_pso_tuner.apso import SwarmOptimizer, SwarmSettings, make_optimizer
 from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint, write_checkpoint
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check_real
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
+from ehas_pso_tuner.outputs import GAIN_NAMES, gain_mapping, write_outputs
+from ehas_pso_tuner.progress import ProgressBar, ProgressInfo
+from ehas_pso_tuner.uncertainty import SAMPLERS, UncertainParameter, UncertaintySet, variant_table
 
-EVALUATORS = ('batch', 'graph')
+EVALUATORS = ('batch', 'dask', 'graph')
 RECORD_MODES = ('initial_and_best', 'all')
-GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
 
 #: Half-width of the default search box around the default gains, in decades: the box spans
 #: ``[g / 10, g * 10]`` for each gain. ITAE alone keeps improving towards ever stiffer gains
@@ -47,10 +46,10 @@ GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')
 #: an ideal sensor would tolerate.
 DEFAULT_BOX_DECADES = 1.0
 
-RESULTS_FORMAT = 'ehas_pso_tuner.results'
-
-#: Settings that do not change what a run computes, so a checkpoint stays valid when they change.
-_RESUME_INDEPENDENT = ('output_dir', 'record_episodes')
+#: Settings that do not change what a run computes, so a checkpoint stays valid when they change
+#: (the Dask evaluator's results equal the batch evaluator's bit for bit).
+_RESUME_INDEPENDENT = ('output_dir', 'record_episodes', 'scheduler_address', 'scheduler_timeout',
+                       'chunk_rows')
 
 
 def _default_gains():
@@ -94,8 +93,15 @@ class TuningSettings:
         than them.
     seed : int
         Seed of the optimiser's random generator (>= 0).
-    leakage_openings, aggregate, variation_weight
+    leakage_openings, aggregate, variation_weight, cvar_level
         Fitness (see :class:`~ehas_pso_tuner.fitness.FitnessSettings`).
+    uncertainty : str
+        Uncertainty set, ``""`` for none: entries ``"<name> <distribution> <lower> <upper>"``
+        separated by ``;`` or new lines (see :mod:`ehas_pso_tuner.uncertainty`); stored in a
+        canonical form.
+    n_variants, variant_sampler, variant_seed
+        Variants sampled from ``uncertainty``, with ``'lhs'`` or ``'sobol'``, from this seed
+        (see :class:`~ehas_pso_tuner.uncertainty.UncertaintySet`).
     scenario : str
         ``'excavator'`` (the parametric scenario) or the path of a CSV/YAML scenario file.
     duration : float
@@ -111,7 +117,15 @@ class TuningSettings:
     error_limit : float
         Episode abort threshold on the tracking error (m).
     evaluator : str
-        ``'batch'`` (ROS-free episodes) or ``'graph'`` (live nodes; built by the tuner node).
+        ``'batch'`` (ROS-free episodes in this process), ``'dask'`` (the same episodes on a
+        Dask cluster) or ``'graph'`` (live nodes; built by the tuner node).
+    scheduler_address : str
+        ``evaluator: dask``: address of a running scheduler (``tcp://host:8786``); ``""``
+        starts a LocalCluster with one single-threaded worker per core of this machine.
+    scheduler_timeout : float
+        Seconds to wait for the scheduler before giving up (s).
+    chunk_rows : int
+        Episodes (rows) per Dask task; 0 chooses about four tasks per worker thread.
     output_dir : str
         Directory of checkpoint, results and parameter file.
     record_episodes : str
@@ -139,6 +153,11 @@ class TuningSettings:
     leakage_openings: tuple = FitnessSettings().leakage_openings
     aggregate: str = 'mean'
     variation_weight: float = 0.0
+    cvar_level: float = 0.9
+    uncertainty: str = ''
+    n_variants: int = 16
+    variant_sampler: str = 'lhs'
+    variant_seed: int = 0
     scenario: str = 'excavator'
     duration: float = 20.0
     control_period: float = 1e-3
@@ -147,6 +166,9 @@ class TuningSettings:
     output_limit: float = 10.0
     error_limit: float = episode.DEFAULT_ERROR_LIMIT
     evaluator: str = 'batch'
+    scheduler_address: str = ''
+    scheduler_timeout: float = 10.0
+    chunk_rows: int = 0
     output_dir: str = 'out/tuning'
     record_episodes: str = 'initial_and_best'
 
@@ -157,8 +179,11 @@ class TuningSettings:
         for field in dataclasses.fields(SwarmSettings):
             set_(field.name, getattr(swarm, field.name))
         fitness = self.fitness_settings()
-        for name in ('leakage_openings', 'aggregate', 'variation_weight'):
+        for name in ('leakage_openings', 'aggregate', 'variation_weight', 'cvar_level'):
             set_(name, getattr(fitness, name))
+        uncertainty = self.uncertainty_set()
+        if uncertainty is not None:
+            set_('uncertainty', '; '.join(p.to_text() for p in uncertainty.parameters))
         units = ('1/m', 's/m', 'V')
         for name, unit in zip(('error_gain_bounds', 'error_rate_gain_bounds',
                                'output_gain_bounds'), units):
@@ -206,6 +231,16 @@ class TuningSettings:
         set_('error_limit', check_real('error_limit', self.error_limit, 0.0,
                                        min_inclusive=False, unit='m'))
         check_choice('evaluator', self.evaluator, EVALUATORS)
+        if self.evaluator == 'graph' and self.uncertainty:
+            raise TunerError(f'uncertainty={self.uncertainty!r} is not allowed with '
+                             "evaluator='graph' (the graph runs the nominal plant): use "
+                             "evaluator 'batch' or 'dask'")
+        if not isinstance(self.scheduler_address, str):
+            raise TunerError(f'scheduler_address={self.scheduler_address!r} is not allowed: use '
+                             'a string such as "tcp://host:8786" ("" for a local cluster)')
+        set_('scheduler_timeout', check_real('scheduler_timeout', self.scheduler_timeout, 0.0,
+                                             3600.0, min_inclusive=False, unit='s'))
+        set_('chunk_rows', check_integer('chunk_rows', self.chunk_rows, 0, 10**6))
         if not isinstance(self.output_dir, str) or not self.output_dir:
             raise TunerError(f'output_dir={self.output_dir!r} is not allowed: use a directory '
                              'path')
@@ -219,7 +254,27 @@ class TuningSettings:
     def fitness_settings(self):
         """The fitness part as :class:`~ehas_pso_tuner.fitness.FitnessSettings`."""
         return FitnessSettings(leakage_openings=self.leakage_openings, aggregate=self.aggregate,
-                               variation_weight=self.variation_weight)
+                               variation_weight=self.variation_weight,
+                               cvar_level=self.cvar_level)
+
+    def uncertainty_set(self):
+        """The uncertainty part as :class:`~ehas_pso_tuner.uncertainty.UncertaintySet`.
+
+        Returns
+        -------
+        UncertaintySet or None
+            None when ``uncertainty`` is empty (the variants are the leakage openings).
+        """
+        if not isinstance(self.uncertainty, str):
+            raise TunerError(f'uncertainty={self.uncertainty!r} is not allowed: use a string of '
+                             'entries "<name> <distribution> <lower> <upper>" separated by ";"')
+        entries = [e.strip() for e in self.uncertainty.replace('\n', ';').split(';')]
+        entries = [e for e in entries if e]
+        if not entries:
+            return None
+        return UncertaintySet(tuple(UncertainParameter.parse(e) for e in entries),
+                              n_variants=self.n_variants, sampler=self.variant_sampler,
+                              seed=self.variant_seed)
 
     @property
     def bounds(self):
@@ -269,6 +324,9 @@ class TuningSettings:
                     value = float(value)
                 except ValueError:
                     pass
+            if key == 'uncertainty' and isinstance(value, list):
+                # A YAML list of entries reads as well as the one-string form.
+                value = '; '.join(str(entry) for entry in value)
             values[key] = tuple(value) if isinstance(value, list) else value
         return cls(**values)
 
@@ -326,7 +384,8 @@ def make_batch_evaluator(settings, plant_params=None):
     settings : TuningSettings
     plant_params : ehas_plant.parameters.PlantParameters, optional
         Base plant (default ``PlantParameters()``, Table 2); each X0 of
-        ``settings.leakage_openings`` replaces its ``leakage_opening``.
+        ``settings.leakage_openings`` replaces its ``leakage_opening``, each variant of the
+        uncertainty set the quantities it names.
 
     Returns
     -------
@@ -336,53 +395,42 @@ def make_batch_evaluator(settings, plant_params=None):
         plant_params = PlantParameters()
     try:
         scenario = load_scenario(settings.scenario)
-        _, reference, load = sample(scenario, settings.control_period, settings.duration)
+        variants = variant_table(plant_params, scenario, settings.control_period,
+                                 settings.duration, settings.leakage_openings,
+                                 settings.uncertainty_set())
     except ScenarioError as error:
         raise TunerError(f'scenario={settings.scenario!r} is not allowed: {error}') from None
-    try:
-        return BatchEvaluator(plant_params, reference, load, settings.fitness_settings(),
-                              control_period=settings.control_period,
-                              n_substeps=settings.n_substeps,
-                              rules=RULE_TABLES[settings.rule_table],
-                              output_limit=settings.output_limit,
-                              error_limit=settings.error_limit)
-    except PlantError as error:
-        raise TunerError(f'leakage_openings={list(settings.leakage_openings)!r} is not allowed: '
-                         f'{error}') from None
+    return BatchEvaluator(plant_params, None, None, settings.fitness_settings(),
+                          control_period=settings.control_period,
+                          n_substeps=settings.n_substeps, rules=RULE_TABLES[settings.rule_table],
+                          output_limit=settings.output_limit, error_limit=settings.error_limit,
+                          variants=variants)
 
 
-@dataclasses.dataclass(frozen=True)
-class ProgressInfo:
-    """What a progress callback receives after each iteration.
+def make_evaluator(settings, plant_params=None):
+    """Build the ROS-free evaluator that ``settings.evaluator`` names.
 
-    Attributes
+    Parameters
     ----------
-    iteration : int
-        Completed iterations (1..total).
-    total : int
-        Iterations of the run.
-    best_fitness : float
-        Best fitness so far (m s^2 for ITAE), ``inf`` before any finite one.
-    best_gains : tuple of float or None
-        ``(KI, KP, KU)`` of the best so far.
-    iteration_best_fitness : float
-        Best fitness of this iteration's swarm.
-    n_infinite : int
-        Particles of this iteration with ``+inf`` (aborted episodes).
-    elapsed_s : float
-        Wall time of the run so far (s), resumed sessions included.
-    eta_s : float
-        Estimated remaining wall time (s), from this session's mean time per iteration.
-    """
+    settings : TuningSettings
+        ``evaluator`` 'batch' or 'dask' (the tuner node builds 'graph').
+    plant_params : ehas_plant.parameters.PlantParameters, optional
+        Base plant (default Table 2).
 
-    iteration: int
-    total: int
-    best_fitness: float
-    best_gains: tuple
-    iteration_best_fitness: float
-    n_infinite: int
-    elapsed_s: float
-    eta_s: float
+    Returns
+    -------
+    BatchEvaluator or ehas_pso_tuner.dask_evaluator.DaskEvaluator
+        Call ``close()`` on a DaskEvaluator when done (it stops a cluster it started).
+    """
+    if settings.evaluator == 'dask':
+        from ehas_pso_tuner.dask_evaluator import DaskEvaluator
+        return DaskEvaluator(functools.partial(make_batch_evaluator, settings, plant_params),
+                             scheduler_address=settings.scheduler_address,
+                             timeout=settings.scheduler_timeout, chunk_rows=settings.chunk_rows)
+    if settings.evaluator != 'batch':
+        raise TunerError(f'evaluator={settings.evaluator!r} is not allowed here: use batch or '
+                         'dask (the tuner node builds the graph evaluator)')
+    return make_batch_evaluator(settings, plant_params)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -466,6 +514,7 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
         optimizer = make_optimizer(settings.bounds, settings.swarm_settings(), settings.seed,
                                    initial)
     total = settings.n_iterations
+    episodes_per_iteration = settings.n_particles * getattr(evaluator, 'episodes_per_particle', 1)
     session_start = time.perf_counter()
     session_iterations = 0
     while not optimizer.done:
@@ -484,7 +533,8 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
                 best_gains=None if best is None else tuple(best.tolist()),
                 iteration_best_fitness=record['iteration_best_fitness'],
                 n_infinite=record['n_infinite'], elapsed_s=elapsed,
-                eta_s=session_elapsed / session_iterations * (total - optimizer.iteration)))
+                eta_s=session_elapsed / session_iterations * (total - optimizer.iteration),
+                episodes_per_s=episodes_per_iteration * session_iterations / session_elapsed))
     best = optimizer.best_position
     elapsed = elapsed_before + (time.perf_counter() - session_start)
     return TuningResult(
@@ -494,184 +544,35 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
         elapsed_s=elapsed, resumed_at=resumed_at, settings=settings)
 
 
-def software_versions():
-    """Versions of Python, numpy, scipy, numba and the four project packages (dict of str)."""
-    versions = {'python': platform.python_version()}
-    for distribution in ('numpy', 'scipy', 'numba', 'ehas_plant', 'ehas_fuzzy_controller',
-                         'ehas_load_profile', 'ehas_pso_tuner'):
-        try:
-            versions[distribution] = importlib.metadata.version(distribution)
-        except importlib.metadata.PackageNotFoundError:
-            versions[distribution] = 'not installed'
-    return versions
-
-
-def _gain_mapping(gains):
-    return None if gains is None else dict(zip(GAIN_NAMES, (float(g) for g in gains)))
-
-
-def results_document(result):
-    """The results file content of ``result`` as plain builtins.
-
-    Parameters
-    ----------
-    result : TuningResult
-
-    Returns
-    -------
-    dict
-        ``best_gains`` (KI/KP/KU by controller parameter name), ``best_fitness``,
-        ``initial_gains``, ``best_fitness_per_iteration``, ``history``, ``iterations``,
-        ``evaluations``, ``elapsed_s``, ``seed``, ``settings``, ``software``, ``written``.
-    """
-    settings = result.settings
-    return {
-        'format': RESULTS_FORMAT,
-        'best_gains': _gain_mapping(result.best_gains),
-        'best_fitness': result.best_fitness,
-        'fitness': ('ITAE (m s^2)' if settings.variation_weight == 0.0
-                    else 'ITAE + variation_weight * command total variation (m s^2)'),
-        'initial_gains': _gain_mapping(settings.initial_gains),
-        'iterations': result.iterations,
-        'evaluations': result.evaluations,
-        'elapsed_s': result.elapsed_s,
-        'seed': settings.seed,
-        'best_fitness_per_iteration': result.best_fitness_per_iteration,
-        'history': result.history,
-        'settings': settings.to_dict(),
-        'software': software_versions(),
-        'written': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
-    }
-
-
-def controller_parameters_document(gains, node_name='fuzzy_controller'):
-    """A ROS parameter file mapping that sets the controller's gains.
-
-    Parameters
-    ----------
-    gains : sequence of float
-        ``(KI, KP, KU)``.
-    node_name : str
-        Node the file addresses (``'/**'`` addresses every node).
-
-    Returns
-    -------
-    dict
-        ``{node_name: {'ros__parameters': {'error_gain': KI, 'error_rate_gain': KP,
-        'output_gain': KU}}}``.
-    """
-    if gains is None:
-        raise TunerError('gains=None is not allowed: the run found no finite fitness, so there '
-                         'are no gains to write')
-    return {node_name: {'ros__parameters': _gain_mapping(gains)}}
-
-
-def write_outputs(result, output_dir=None):
-    """Write ``results.yaml`` and ``best_gains.yaml`` (controller ``--params-file``) atomically.
-
-    Parameters
-    ----------
-    result : TuningResult
-    output_dir : str or pathlib.Path, optional
-        Default ``result.settings.output_dir``.
-
-    Returns
-    -------
-    dict
-        ``{'results': Path, 'parameters': Path or None}``; no parameter file when no gain set
-        had a finite fitness.
-    """
-    directory = Path(result.settings.output_dir if output_dir is None else output_dir)
-    paths = {'results': directory / 'results.yaml', 'parameters': None}
-    atomic_write_text(paths['results'], yaml.safe_dump(results_document(result),
-                                                       sort_keys=False))
-    if result.best_gains is not None:
-        paths['parameters'] = directory / 'best_gains.yaml'
-        header = (f'# Fuzzy PI gains found by ehas_pso_tuner ({result.settings.algorithm}, '
-                  f'seed {result.settings.seed}), fitness {result.best_fitness!r}.\n'
-                  '# Use: controller_node --ros-args --params-file best_gains.yaml\n')
-        atomic_write_text(paths['parameters'], header + yaml.safe_dump(
-            controller_parameters_document(result.best_gains), sort_keys=False))
-    return paths
-
-
-def _format_duration(seconds):
-    if not math.isfinite(seconds):
-        return '--:--'
-    seconds = int(round(seconds))
-    hours, rest = divmod(seconds, 3600)
-    minutes, seconds = divmod(rest, 60)
-    return f'{hours}:{minutes:02d}:{seconds:02d}' if hours else f'{minutes:02d}:{seconds:02d}'
-
-
-class ProgressBar:
-    """Terminal progress callback for :func:`run_tuning` (no third-party dependency).
-
-    On a terminal the bar redraws in place; otherwise (a log file, CI) one line is printed per
-    tenth of the run, so a log stays short.
-
-    Parameters
-    ----------
-    stream : file-like, optional
-        Default ``sys.stderr``.
-    width : int
-        Characters of the bar itself.
-    """
-
-    def __init__(self, stream=None, width=30):
-        self._stream = sys.stderr if stream is None else stream
-        self._width = check_integer('width', width, 1, 200)
-        self._interactive = bool(getattr(self._stream, 'isatty', lambda: False)())
-        self._last_tenth = -1
-
-    def format(self, info):
-        """The progress line for ``info`` (str, without line ending)."""
-        filled = int(self._width * info.iteration / info.total)
-        bar = '#' * filled + '-' * (self._width - filled)
-        gains = ('' if info.best_gains is None else
-                 ' KI={:.4g} KP={:.4g} KU={:.4g}'.format(*info.best_gains))
-        failed = f' inf={info.n_infinite}' if info.n_infinite else ''
-        return (f'[{bar}] {info.iteration}/{info.total} best {info.best_fitness:.6g}{gains}'
-                f'{failed} elapsed {_format_duration(info.elapsed_s)} '
-                f'ETA {_format_duration(info.eta_s)}')
-
-    def __call__(self, info):
-        line = self.format(info)
-        last = info.iteration >= info.total
-        if self._interactive:
-            self._stream.write('\r' + line + ('\n' if last else ''))
-        else:
-            tenth = (10 * info.iteration) // info.total
-            if tenth == self._last_tenth and not last:
-                return
-            self._last_tenth = tenth
-            self._stream.write(line + '\n')
-        self._stream.flush()
-
-
 def main(argv=None):
-    """Command line: tune with the batch evaluator, resume from the checkpoint, write outputs."""
+    """Command line: tune (batch or Dask evaluator), resume from the checkpoint, write outputs."""
     parser = argparse.ArgumentParser(
         prog='python -m ehas_pso_tuner.tuning',
         description='Tune KI, KP, KU of the fuzzy PI controller with ROS-free episodes.')
     parser.add_argument('--config', help='settings YAML (plain or ROS parameter file)')
     parser.add_argument('--output-dir', help='override output_dir')
+    parser.add_argument('--evaluator', choices=('batch', 'dask'), help='override evaluator')
+    parser.add_argument('--scheduler-address',
+                        help='override scheduler_address (evaluator dask; tcp://host:8786)')
     parser.add_argument('--restart', action='store_true',
                         help='ignore (and replace) an existing checkpoint')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     checkpoint = None
+    evaluator = None
     try:
         settings = TuningSettings.from_yaml(args.config) if args.config else TuningSettings()
-        if args.output_dir:
-            settings = settings.replace(output_dir=args.output_dir)
-        if settings.evaluator != 'batch':
-            raise TunerError(f"evaluator={settings.evaluator!r} is not allowed here: this "
-                             "command runs evaluator 'batch'; use the tuner node for 'graph'")
+        overrides = {name: value for name, value in (
+            ('output_dir', args.output_dir), ('evaluator', args.evaluator),
+            ('scheduler_address', args.scheduler_address)) if value is not None}
+        settings = settings.replace(**overrides)
+        if settings.evaluator == 'graph':
+            raise TunerError("evaluator='graph' is not allowed here: this command runs "
+                             "evaluator 'batch' or 'dask'; use the tuner node for 'graph'")
         checkpoint = Path(settings.output_dir) / 'checkpoint.json'
         if args.restart:
             checkpoint.unlink(missing_ok=True)
-        evaluator = make_batch_evaluator(settings)
+        evaluator = make_evaluator(settings)
         settings.to_yaml(Path(settings.output_dir) / 'settings.yaml')
         result = run_tuning(settings, evaluator, progress=None if args.quiet else ProgressBar(),
                             checkpoint_path=checkpoint)
@@ -682,8 +583,11 @@ def main(argv=None):
         where = f' from {checkpoint}' if checkpoint is not None else ''
         print(f'\ninterrupted: run the same command again to resume{where}', file=sys.stderr)
         return 130
+    finally:
+        if evaluator is not None and hasattr(evaluator, 'close'):
+            evaluator.close()
     paths = write_outputs(result)
-    gains = _gain_mapping(result.best_gains)
+    gains = gain_mapping(result.best_gains)
     print(f'best fitness {result.best_fitness!r} with {gains}; wrote {paths["results"]}'
           + (f' and {paths["parameters"]}' if paths['parameters'] else ''))
     return 0

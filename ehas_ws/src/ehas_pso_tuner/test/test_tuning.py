@@ -193,11 +193,13 @@ def test_progress_bar_lines():
     for iteration in range(1, 21):
         bar(ProgressInfo(iteration=iteration, total=20, best_fitness=1.0 / iteration,
                          best_gains=(1000.0, 100.0, 0.01), iteration_best_fitness=1.0,
-                         n_infinite=2, elapsed_s=iteration * 1.5, eta_s=(20 - iteration) * 1.5))
+                         n_infinite=2, elapsed_s=iteration * 1.5, eta_s=(20 - iteration) * 1.5,
+                         episodes_per_s=16.5))
     lines = stream.getvalue().splitlines()
     # Not a terminal: the first iteration, then one line per tenth of the run.
     assert len(lines) == 11
-    assert lines[0].startswith('[----------] 1/20 best 1 KI=1000 KP=100 KU=0.01 inf=2')
+    assert lines[0].startswith('[----------] 1/20 best 1 KI=1000 KP=100 KU=0.01 inf=2 16.5 '
+                               'episodes/s')
     assert lines[1].startswith('[#---------] 2/20 best 0.5 ')
     assert lines[-1].endswith('elapsed 00:30 ETA 00:00') and lines[-1].startswith('[##########]')
 
@@ -206,7 +208,7 @@ def test_progress_bar_lines():
             return True
 
     terminal = Terminal()
-    ProgressBar(terminal)(ProgressInfo(1, 2, math.inf, None, math.inf, 25, 0.5, 0.5))
+    ProgressBar(terminal)(ProgressInfo(1, 2, math.inf, None, math.inf, 25, 0.5, 0.5, 50.0))
     assert terminal.getvalue().startswith('\r[') and 'best inf' in terminal.getvalue()
 
 

@@ -46,6 +46,7 @@ THIRD_PARTY_KEYS = {
     'mcap_ros2': 'python3-mcap-ros2-support-pip',
     'zstandard': 'python3-zstandard',
     'rosbags': 'python3-rosbags-pip',
+    'distributed': 'python3-distributed',
     'pytest': 'python3-pytest',
 }
 # Bloom adds python3-setuptools to every ament_python package, so setup.py's import of it is
