@@ -23,6 +23,7 @@ FIGURES = {
     'pso_paper_scale_s': 'ehas_pso_tuner.bench:pso_paper_scale',
     'flc_eval_ns': 'ehas_fuzzy_controller.bench:flc_eval_figures',
     'episode_batch_s': 'ehas_pso_tuner.episode:benchmark',
+    'dask_local_efficiency': 'dask_bench:dask_local_efficiency',
 }
 
 
