@@ -63,7 +63,8 @@ def dask_local_efficiency(iterations=3):
     client, cluster = connect('', timeout=120.0, n_workers=WORKERS)
     try:
         cluster_start = time.perf_counter() - start
-        dask = DaskEvaluator(functools.partial(make_batch_evaluator, ROBUST), client=client)
+        dask = DaskEvaluator(functools.partial(make_batch_evaluator, ROBUST), client=client,
+                         numba_threads=1)
         start = time.perf_counter()
         dask.evaluate(_particles(99))
         first = time.perf_counter() - start

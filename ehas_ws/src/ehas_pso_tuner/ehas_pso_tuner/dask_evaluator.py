@@ -14,13 +14,13 @@ package version or scenario file on that host). A worker that dies mid-iteration
 the scheduler runs its chunks again on another worker.
 
 Without a scheduler address a ``LocalCluster`` is started with one single-threaded worker
-process per core (numba limited to one thread per worker, so the cores are not
-oversubscribed); with ``scheduler_address`` the client connects to a running scheduler, and an
+process per core (numba limited to one thread per task, so the cores are not oversubscribed); with ``scheduler_address`` the client connects to a running scheduler, and an
 unreachable one is a :class:`~ehas_pso_tuner.errors.TunerError` naming the address.
 """
 import math
 import os
 
+import numba
 import numpy as np
 from distributed import Client, KilledWorker, LocalCluster
 
@@ -34,8 +34,11 @@ CHUNKS_PER_THREAD = 4
 _WORKER_EVALUATORS = {}
 
 
-def _chunk_result(build, digest, variant_index, gains):
+def _chunk_result(build, digest, numba_threads, variant_index, gains):
     """Task body on a worker: ``run_rows`` of the evaluator that ``build()`` makes."""
+    if numba_threads:
+        # Per task: numba's thread count is a setting of the calling thread.
+        numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
     evaluator = _WORKER_EVALUATORS.get(digest)
     if evaluator is None:
         evaluator = build()
@@ -86,7 +89,7 @@ def connect(scheduler_address='', timeout=10.0, n_workers=None):
         n_workers = os.cpu_count() or 1
     n_workers = check_integer('n_workers', n_workers, 1)
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, env={'NUMBA_NUM_THREADS': '1'})
+                           dashboard_address=None)
     try:
         return Client(cluster, timeout=timeout), cluster
     except BaseException:
@@ -112,6 +115,9 @@ class DaskEvaluator:
         :data:`CHUNKS_PER_THREAD` chunks per worker thread.
     client : distributed.Client, optional
         Use this client (not closed by :meth:`close`) instead of connecting.
+    numba_threads : int, optional
+        numba threads per task; 0 leaves the workers' setting (``NUMBA_NUM_THREADS``). Default
+        1 on a LocalCluster started here (one worker per core), else 0.
 
     Attributes
     ----------
@@ -120,7 +126,8 @@ class DaskEvaluator:
         As for the batch evaluator, shape (n_particles, n_variants).
     """
 
-    def __init__(self, build, scheduler_address='', timeout=10.0, chunk_rows=0, client=None):
+    def __init__(self, build, scheduler_address='', timeout=10.0, chunk_rows=0, client=None,
+                 numba_threads=None):
         self._build = build
         self._local = build()
         self._digest = self._local.variants.digest()
@@ -130,6 +137,9 @@ class DaskEvaluator:
         if client is None:
             client, self._cluster = connect(scheduler_address, timeout)
         self.client = client
+        if numba_threads is None:
+            numba_threads = 1 if self._cluster is not None else 0
+        self._numba_threads = check_integer('numba_threads', numba_threads, 0)
 
     @property
     def variants(self):
@@ -183,7 +193,7 @@ class DaskEvaluator:
         variant_index, gains = self._local.rows(particles)
         size = self.chunk_size(len(gains))
         futures = [self.client.submit(_chunk_result, self._build, self._digest,
-                                      variant_index[start:start + size],
+                                      self._numba_threads, variant_index[start:start + size],
                                       gains[start:start + size], pure=False)
                    for start in range(0, len(gains), size)]
         try:

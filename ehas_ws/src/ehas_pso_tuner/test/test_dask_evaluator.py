@@ -46,7 +46,7 @@ def cluster(batch):
 def test_robust_tuning_on_dask_equals_the_batch_evaluator(cluster, batch):
     assert batch.episodes_per_particle == 32
     dask = DaskEvaluator(functools.partial(make_batch_evaluator, SETTINGS), client=cluster,
-                         chunk_rows=7)
+                         chunk_rows=7, numba_threads=1)
     values = dask.evaluate(PARTICLES)
     np.testing.assert_array_equal(values, batch.evaluate(PARTICLES))
     for name in ('last_itae', 'last_status', 'last_total_variation'):
@@ -78,7 +78,7 @@ def test_a_killed_worker_loses_no_result(cluster, batch):
     reference = make_batch_evaluator(settings)
     expected = reference.evaluate(PARTICLES)
     dask = DaskEvaluator(functools.partial(make_batch_evaluator, settings), client=cluster,
-                         chunk_rows=1)
+                         chunk_rows=1, numba_threads=1)
     dask.evaluate(PARTICLES[:1])  # both workers hold the evaluator
     pids = cluster.run(os.getpid)
     victim = next(iter(pids))

@@ -1,6 +1,7 @@
 """The tuner node as a process: refused configurations, outputs, progress topic, resume, graph."""
 import json
 import signal
+import socket
 import sys
 import time
 from pathlib import Path
@@ -117,3 +118,24 @@ def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_
     assert client.get_gains() == tuple(results['best_gains'][name] for name in (
         'error_gain', 'error_rate_gain', 'output_gain'))
     client.close()
+
+
+def test_dask_evaluator_over_an_uncertainty_set_names_an_unreachable_scheduler(
+        tmp_path, ros_env, processes):
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        address = f'tcp://127.0.0.1:{probe.getsockname()[1]}'
+    output = tmp_path / 'out'
+    robust = ('uncertainty:=mass uniform 18 180; peak_load uniform 250 2000', 'n_variants:=4')
+    proc = _tuner(tmp_path, ros_env, 'tuner', 'evaluator:=dask', f'scheduler_address:={address}',
+                  'scheduler_timeout:=1.0', *robust, f'output_dir:={output}')
+    processes.append(proc)
+    assert proc.popen.wait(60) == 2, proc.read_log()
+    # The graph cannot verify a robust fitness: refused before anything runs.
+    assert 'verify_best=true is not allowed with an uncertainty set' in proc.read_log()
+    proc = _tuner(tmp_path, ros_env, 'tuner_dask', 'evaluator:=dask',
+                  f'scheduler_address:={address}', 'scheduler_timeout:=1.0', *robust,
+                  'verify_best:=false', f'output_dir:={output}')
+    processes.append(proc)
+    assert proc.popen.wait(60) == 2, proc.read_log()
+    assert f"scheduler_address='{address}' cannot be reached within 1 s" in proc.read_log()

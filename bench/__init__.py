@@ -1,0 +1,1 @@
+"""Benchmarks run by scripts/bench.sh that are not part of any package."""
