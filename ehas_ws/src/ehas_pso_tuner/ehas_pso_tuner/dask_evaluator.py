@@ -14,7 +14,8 @@ package version or scenario file on that host). A worker that dies mid-iteration
 the scheduler runs its chunks again on another worker.
 
 Without a scheduler address a ``LocalCluster`` is started with one single-threaded worker
-process per core (numba limited to one thread per task, so the cores are not oversubscribed); with ``scheduler_address`` the client connects to a running scheduler, and an
+process per core (numba limited to one thread per task, so the cores are not
+oversubscribed); with ``scheduler_address`` the client connects to a running scheduler, and an
 unreachable one is a :class:`~ehas_pso_tuner.errors.TunerError` naming the address.
 """
 import math

@@ -5,10 +5,10 @@ any evaluator that has ``evaluate(particles (n, 3)) -> fitness (n,)``: the ROS-f
 :class:`~ehas_pso_tuner.fitness.BatchEvaluator` (:func:`make_batch_evaluator`), the same
 episodes on a Dask cluster (:func:`make_evaluator` with ``evaluator: dask``) or a graph
 evaluator that runs episodes on live nodes. After every iteration it writes a checkpoint
-(:mod:`ehas_pso_tuner.checkpoint`) atomically; started again with the same checkpoint it continues with the next iteration, so a
-crash or Ctrl-C loses nothing and repeats nothing. :func:`write_outputs` writes the results
-file and a controller parameter file that loads with ``--params-file``
-(:mod:`ehas_pso_tuner.outputs`).
+(:mod:`ehas_pso_tuner.checkpoint`) atomically; started again with the same checkpoint it
+continues with the next iteration, so a crash or Ctrl-C loses nothing and repeats nothing.
+:func:`write_outputs` writes the results file and a controller parameter file that loads with
+``--params-file`` (:mod:`ehas_pso_tuner.outputs`).
 
 Run without ROS: ``python -m ehas_pso_tuner.tuning --config tuning.yaml --output-dir DIR``.
 """
@@ -33,7 +33,7 @@ from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
 from ehas_pso_tuner.outputs import GAIN_NAMES, gain_mapping, write_outputs
 from ehas_pso_tuner.progress import ProgressBar, ProgressInfo
-from ehas_pso_tuner.uncertainty import SAMPLERS, UncertainParameter, UncertaintySet, variant_table
+from ehas_pso_tuner.uncertainty import UncertainParameter, UncertaintySet, variant_table
 
 EVALUATORS = ('batch', 'dask', 'graph')
 RECORD_MODES = ('initial_and_best', 'all')

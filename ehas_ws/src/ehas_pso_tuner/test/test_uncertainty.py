@@ -1,4 +1,4 @@
-"""Uncertainty sets: parsing, reproducible space-filling samples, variant rows, robust aggregates."""
+"""Uncertainty sets: parsing, reproducible space-filling samples, variant rows, aggregates."""
 import math
 
 import numpy as np
@@ -49,7 +49,8 @@ def test_bad_entries_are_refused(text, match):
 
 
 def test_bad_set_options_are_refused():
-    with pytest.raises(TunerError, match="n_variants=12 is not allowed with variant_sampler='sobol'"):
+    with pytest.raises(TunerError,
+                       match="n_variants=12 is not allowed with variant_sampler='sobol'"):
         TuningSettings(uncertainty='mass uniform 18 180', n_variants=12, variant_sampler='sobol')
     with pytest.raises(TunerError, match='^variant_sampler='):
         TuningSettings(uncertainty='mass uniform 18 180', variant_sampler='grid')
