@@ -1,1 +1,0 @@
-"""Benchmarks run by scripts/bench.sh that are not part of any package."""
