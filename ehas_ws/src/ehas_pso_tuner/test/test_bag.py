@@ -131,6 +131,45 @@ def _expected_definition(*parts):
     return '\n'.join(texts)
 
 
+def test_messages_written_from_objects_have_the_exact_cdr_length(tmp_path):
+    # rclpy's serialize_message returns the estimated length: stray bytes follow an empty
+    # float64 sequence (velocity, effort), which rosbags rejects. What DDS would send is kept.
+    from rclpy.serialization import deserialize_message, serialize_message
+    from rosbags.typesys import Stores, get_typestore
+    from std_msgs.msg import Empty
+    from ehas_pso_tuner.bag.episode_log import write_run
+
+    sparse = JointState(name=['piston'], position=[1e-3])
+    sparse.header.frame_id = 'ab'
+    array_parameter = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY)
+    cases = {'/sparse': sparse, '/bare': JointState(), '/empty': Empty(),
+             '/events': ParameterEvent(node='/n', new_parameters=[
+                 Parameter(name='gains', value=array_parameter)])}
+    cases.update({topic: factory(3) for topic, (_, factory) in MESSAGES.items()})
+    path = tmp_path / 'objects.mcap'
+    with BagWriter(path) as bag:
+        for topic, message in cases.items():
+            bag.add_topic(topic, msgdefs.normalize_type(
+                f'{type(message).__module__.split(".")[0]}/msg/{type(message).__name__}'))
+            bag.write(topic, message, 1)
+    assert len(serialize_message(sparse)) > len(
+        next(BagReader(path).messages('/sparse', decoder=None)).data)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for stored in BagReader(path).messages(decoder=None):
+        message = cases[stored.topic]
+        assert deserialize_message(stored.data, type(message)) == message
+        # rosbags' own serialiser writes as many bytes (rclpy leaves padding bytes
+        # uninitialised, so only lengths compare).
+        assert len(store.serialize_cdr(store.deserialize_cdr(stored.data, stored.type),
+                                       stored.type)) == len(stored.data), stored.topic
+    # Episode logs (JointState without efforts) open in rosbags too.
+    time = np.arange(0.0, 0.01, 1e-3)
+    episode = tmp_path / 'episode.mcap'
+    write_run(episode, time, time, time, time, load=time)
+    for stored in BagReader(episode).messages(decoder=None):
+        store.deserialize_cdr(stored.data, stored.type)
+
+
 def test_schema_channel_and_metadata_follow_the_rosbag2_profile(tmp_path):
     path = tmp_path / 'profile.mcap'
     offered = QoSProfile(depth=5, durability=DurabilityPolicy.TRANSIENT_LOCAL)

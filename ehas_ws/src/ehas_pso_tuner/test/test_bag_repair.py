@@ -22,10 +22,7 @@ def _write(path, compression, count=300):
         bag.add_metadata('notes', {'operator': 'test'})
         for k in range(count):
             log_time = 9_000_000_000 + 1_000_000 * k
-            # Every sequence filled: rclpy's serialize_message appends stray bytes after an
-            # empty float64 sequence, which rosbags' strict size check rejects.
-            state = JointState(name=['piston'], position=[k * 1e-6], velocity=[0.0],
-                               effort=[-k * 1.0])
+            state = JointState(name=['piston'], position=[k * 1e-6])
             state.header.stamp.sec = k
             bag.write('/actuator/state', state, log_time, sequence=k)
             bag.write('/episode/status', String(data=f'step {k}'), log_time)

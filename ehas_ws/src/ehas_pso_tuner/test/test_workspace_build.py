@@ -35,7 +35,7 @@ RUN_TIMEOUT = 120.0  # s; draw_surface compiles its numba kernels on the first r
 ROS_PACKAGES = frozenset((
     'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'rosgraph_msgs', 'std_srvs',
     'rcl_interfaces', 'builtin_interfaces', 'diagnostic_msgs', 'ament_index_python', 'launch',
-    'launch_ros'))
+    'launch_ros', 'rosidl_parser'))
 THIRD_PARTY_KEYS = {
     'numpy': 'python3-numpy',
     'scipy': 'python3-scipy',

@@ -20,7 +20,7 @@ import time
 import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 
@@ -28,6 +28,7 @@ from . import msgdefs, qos
 from .cli import split_ros_args
 from .errors import BagError
 from .reader import BagReader
+from .writer import trimmed_serialization
 
 SCENARIO_TOPICS = ('scenario/reference', 'scenario/load')
 #: Publisher history. rosbag2 offers depth 10; a reliable writer can only retransmit what its
@@ -146,7 +147,7 @@ class Player(Node):
             decoded = deserialize_message(data, self._classes[message.topic])
             if hasattr(decoded, 'header'):
                 decoded.header.stamp = self.get_clock().now().to_msg()
-                data = serialize_message(decoded)
+                data = trimmed_serialization(decoded)
         self._players[message.topic].publish(data)
         self.published += 1
 

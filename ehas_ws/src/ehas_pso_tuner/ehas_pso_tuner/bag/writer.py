@@ -27,6 +27,7 @@ from rclpy.serialization import serialize_message
 import yaml
 
 from . import msgdefs, qos
+from .cdr import UnsupportedType, serialized_size
 from .errors import BagError
 
 PROFILE = 'ros2'
@@ -62,6 +63,16 @@ def encode_metadata_value(value):
         return json.dumps(value, sort_keys=True, allow_nan=True, default=_json_default)
     except (TypeError, ValueError) as error:
         raise BagError(f'metadata value {value!r} cannot be stored as JSON ({error})') from error
+
+
+def trimmed_serialization(message):
+    """``serialize_message`` cut to the exact CDR length (see :mod:`.cdr`), as DDS sends it."""
+    data = serialize_message(message)
+    try:
+        size = serialized_size(message)
+    except UnsupportedType:
+        return data
+    return data[:size] if size < len(data) else data
 
 
 def _json_default(value):
@@ -377,7 +388,7 @@ class BagWriter:
             if not isinstance(message, entry.message_class):
                 raise BagError(f'topic {name} has type {entry.type_name}; got a '
                                f'{type(message).__module__}.{type(message).__name__}')
-            data = serialize_message(message)
+            data = trimmed_serialization(message)
         log_time = self._check_time(log_time_ns, 'log_time_ns')
         publish_time = log_time if publish_time_ns is None else self._check_time(
             publish_time_ns, 'publish_time_ns')
