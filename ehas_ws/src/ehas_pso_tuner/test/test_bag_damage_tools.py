@@ -82,6 +82,7 @@ def test_flipped_bytes_in_chunk_data_give_one_line_or_a_counted_skip(tmp_path, c
         assert code != 0 and len(ours) == 1 and where in ours[0], (tool, captured.err)
     code, captured = _run(capsys, 'info', [str(damaged), '--recover'])
     assert code == 0 and f'Damage:            {where} skipped' in captured.out
+    assert 'Skipped:           1 damaged chunk(s), 0 message(s) without channel' in captured.out
     code, captured = _run(capsys, 'plot', [str(damaged), '--recover', '--no-chattering', '-o',
                                            figures])
     assert code == 0 and 'lost states in 1 gap(s)' in captured.err
@@ -102,6 +103,7 @@ def test_replay_plays_what_a_damaged_file_holds_with_recover(tmp_path, capsys, r
     kept = summary.statistics.message_count - sum(
         count for count in [_chunk_messages(source, summary.chunk_indexes[0])])
     assert code == 0 and f'playing {kept} messages' in captured.err
+    assert '1 damaged part(s) skipped (1 chunk(s), 0 message(s) without channel)' in captured.err
 
 
 def _chunk_messages(path, chunk):

@@ -54,6 +54,9 @@ def describe(reader):
         f'Chunks:            {reader.chunk_count} ({", ".join(reader.compression) or "none"})',
         f'Finalised:         {"yes" if reader.finalised else "no (not closed: recovered)"}',
     ]
+    if reader.damage:
+        lines.append(f'Skipped:           {reader.skipped_chunks} damaged chunk(s), '
+                     f'{reader.orphan_messages} message(s) without channel')
     for problem in reader.damage:
         lines.append(f'Damage:            {problem}')
     lines.append('Topic information:')

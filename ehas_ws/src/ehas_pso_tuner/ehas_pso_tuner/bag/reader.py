@@ -427,7 +427,8 @@ class BagReader:
     def skipped_chunks(self):
         """Chunks whose data was damaged (CRC or decompression) and skipped by the last full read.
 
-        Counted by :meth:`verify` (and at open for a file without a usable summary).
+        Counted at open for a file without a usable summary, by :meth:`verify`, and by every
+        completed :meth:`messages` pass.
         """
         return self._scan.bad_chunks
 
@@ -556,3 +557,6 @@ class BagReader:
             yield BagMessage(topic=channel.topic, type=schema.name if schema else '',
                              log_time_ns=record.log_time, publish_time_ns=record.publish_time,
                              sequence=record.sequence, data=record.data, message=decoded)
+        # Every pass reads every chunk (filters apply per message): its counts are the file's.
+        self._scan.bad_chunks = scan.bad_chunks
+        self._scan.orphan_messages = scan.orphan_messages

@@ -46,6 +46,8 @@ QUEUE_DEPTH = 5000
 SERVICE_INTERVAL = 0.02
 #: Default longest log time one chunk spans, s: the loss bound after SIGKILL (docs/logging.md).
 DEFAULT_MAX_CHUNK_INTERVAL = 0.1
+#: Shortest period of the wall-clock flush of the open chunk, s.
+IDLE_FLUSH_PERIOD = 1.0
 #: After a stop signal, a silent topic (no message in the last DRAIN_ACTIVE s before it) or one
 #: without publishers counts as drained after this long without a message, s.
 DRAIN_QUIET = 0.1
@@ -78,8 +80,9 @@ class Recorder(Node):
     discovery_interval : float
         Graph polling period, s.
     max_chunk_interval : float
-        Period of the wall-clock flush of the open chunk, s (the writer's
-        ``max_chunk_duration_ns`` bounds the log time a chunk spans).
+        Longest log time a chunk spans, s (the writer's ``max_chunk_duration_ns``, set by the
+        caller); also the period of the wall-clock flush of the open chunk, at least
+        :data:`IDLE_FLUSH_PERIOD`.
     use_sim_time : bool
         Log times from ``/clock``.
     """
@@ -103,9 +106,11 @@ class Recorder(Node):
         # Steady clock: with sim time a ROS-clock timer would not fire before the first /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._discovery = self.create_timer(discovery_interval, self.discover, clock=steady)
-        # Log time bounds what a chunk spans; this timer also hands an idle graph's last
-        # messages (or those of a paused sim clock) to the OS.
-        self.create_timer(max_chunk_interval, self.writer.flush, clock=steady)
+        # The writer bounds the log time a chunk spans (the loss after SIGKILL); this timer only
+        # hands an idle graph's last messages to the OS. Not faster: while messages keep
+        # arriving the executor serves one callback per pass, and /clock (sim time) needs them.
+        self.create_timer(max(max_chunk_interval, IDLE_FLUSH_PERIOD), self.writer.flush,
+                          clock=steady)
         self.discover()
 
     def _selected(self, topic):

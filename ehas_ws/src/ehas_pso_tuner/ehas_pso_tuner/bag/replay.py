@@ -235,6 +235,10 @@ def main(argv=None):
                 time.monotonic() < deadline or args.wait_for_subscribers and min(
                     player.publishers_matched().values(), default=0) < args.wait_for_subscribers):
             stop.wait(0.05)
+        if reader.damage:
+            print(f'replay: {args.file}: {len(reader.damage)} damaged part(s) skipped '
+                  f'({reader.skipped_chunks} chunk(s), {reader.orphan_messages} message(s) '
+                  f'without channel), first: {reader.damage[0]}', file=sys.stderr, flush=True)
         print(f'replay: playing {player.message_count} messages of {args.file} at rate '
               f'{args.rate}', file=sys.stderr, flush=True)
         while player.play_once(stop) and args.loop:
