@@ -392,12 +392,19 @@ class FileScenario:
         if extension not in FILE_EXTENSIONS:
             raise ScenarioError(
                 f'scenario file {path!r} has extension {extension!r}; allowed: {FILE_EXTENSIONS}')
+        if os.path.exists(path) and not os.path.isfile(path):
+            # A FIFO or device would block the open or the read.
+            raise ScenarioError(f'scenario file {path!r} is not a regular file; allowed: a '
+                                'CSV or YAML file')
         try:
             with open(path, newline='', encoding='utf-8') as stream:
                 parse = _parse_csv if extension == '.csv' else _parse_yaml
                 columns, row_label = parse(stream, path)
         except OSError as exc:
             raise ScenarioError(f'scenario file {path!r} cannot be read: {exc.strerror}') from exc
+        except UnicodeDecodeError:
+            raise ScenarioError(f'scenario file {path!r} is not UTF-8 text; allowed: a CSV or '
+                                'YAML text file') from None
         time = np.asarray(columns['time'], dtype=np.float64)
         load = np.asarray(columns['load'], dtype=np.float64)
         reference = columns.get('reference')

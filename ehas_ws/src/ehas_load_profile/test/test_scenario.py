@@ -1,5 +1,6 @@
 """Tests of the excavator scenario core (parametric, file, sampling, factory)."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -166,6 +167,17 @@ def test_bad_files_name_the_row_and_the_problem(tmp_path, name, text, words):
     path = write(tmp_path, name, text)
     with pytest.raises(ScenarioError, match=words):
         FileScenario.from_file(path)
+
+
+@pytest.mark.parametrize('name', ['a.csv', 'a.yaml'])
+def test_binary_file_and_fifo_are_refused_without_blocking(tmp_path, name):
+    (tmp_path / name).write_bytes(bytes(range(128, 256)) * 4)
+    with pytest.raises(ScenarioError, match='is not UTF-8 text; allowed: a CSV or YAML'):
+        FileScenario.from_file(tmp_path / name)
+    os.unlink(tmp_path / name)
+    os.mkfifo(tmp_path / name)
+    with pytest.raises(ScenarioError, match='is not a regular file'):
+        FileScenario.from_file(tmp_path / name)
 
 
 def test_missing_file_and_factory_errors(tmp_path):

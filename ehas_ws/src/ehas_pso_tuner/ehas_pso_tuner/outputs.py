@@ -7,6 +7,7 @@ from pathlib import Path
 import yaml
 
 from ehas_pso_tuner.checkpoint import atomic_write_text
+from ehas_pso_tuner.errors import TunerError
 
 RESULTS_FORMAT = 'ehas_pso_tuner.results'
 GAIN_NAMES = ('error_gain', 'error_rate_gain', 'output_gain')

@@ -28,7 +28,8 @@ from ehas_plant.model import DEFAULT_SUBSTEPS
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.apso import SwarmOptimizer, SwarmSettings, make_optimizer
-from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint, write_checkpoint
+from ehas_pso_tuner.checkpoint import (atomic_write_text, read_checkpoint, read_yaml,
+                                       write_checkpoint)
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check_real
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings
 from ehas_pso_tuner.outputs import GAIN_NAMES, gain_mapping, write_outputs
@@ -345,16 +346,8 @@ class TuningSettings:
         -------
         TuningSettings
         """
-        try:
-            with open(path, encoding='utf-8') as stream:
-                data = yaml.safe_load(stream)
-        except OSError as error:
-            raise TunerError(f'settings file {str(path)!r} cannot be read: '
-                             f'{error.strerror}') from None
-        except yaml.YAMLError as error:
-            raise TunerError(f'settings file {str(path)!r} is not valid YAML: {error}') from None
-        if data is None:
-            data = {}
+        data = read_yaml(path)
+        data = {} if data is None else data
         if (isinstance(data, dict) and len(data) == 1
                 and isinstance(next(iter(data.values())), dict)
                 and 'ros__parameters' in next(iter(data.values()))):
@@ -519,6 +512,15 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     session_iterations = 0
     while not optimizer.done:
         optimizer.tell(evaluator.evaluate(optimizer.ask()))
+        if optimizer.best_position is None and (settings.include_initial_gains or optimizer.done):
+            # Not even the initial gains held the error within error_limit: the scenario (or
+            # error_limit), not the gains, is wrong, and searching on cannot fix it.
+            raise TunerError(
+                f'scenario={settings.scenario!r} is not allowed with error_limit='
+                f'{settings.error_limit!r} m: every episode failed (fitness +inf for all '
+                f'{settings.n_particles} particles'
+                + (', the initial gains included)' if settings.include_initial_gains else ')')
+                + ': use a load and reference the actuator can follow, or a larger error_limit')
         session_iterations += 1
         session_elapsed = time.perf_counter() - session_start
         elapsed = elapsed_before + session_elapsed
@@ -576,6 +578,7 @@ def main(argv=None):
         settings.to_yaml(Path(settings.output_dir) / 'settings.yaml')
         result = run_tuning(settings, evaluator, progress=None if args.quiet else ProgressBar(),
                             checkpoint_path=checkpoint)
+        paths = write_outputs(result)
     except TunerError as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
@@ -586,7 +589,6 @@ def main(argv=None):
     finally:
         if evaluator is not None and hasattr(evaluator, 'close'):
             evaluator.close()
-    paths = write_outputs(result)
     gains = gain_mapping(result.best_gains)
     print(f'best fitness {result.best_fitness!r} with {gains}; wrote {paths["results"]}'
           + (f' and {paths["parameters"]}' if paths['parameters'] else ''))
