@@ -22,5 +22,6 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case "${1:-}" in -h|--help) sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
 bash "$repo/scripts/setup.sh" >/dev/null
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
+source "$repo/scripts/ros_env.sh"
 export PYTHONUNBUFFERED=1 RCUTILS_LOGGING_BUFFERED_STREAM=0
 exec "$repo/.venv/bin/python" -m ehas_pso_tuner.tools.run_graph --log-dir "$repo/out/run_sim/$(date +%Y%m%d-%H%M%S)" "$@"

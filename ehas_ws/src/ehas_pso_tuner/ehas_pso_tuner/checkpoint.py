@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.errors import TunerError, os_error_reason
 
 CHECKPOINT_FORMAT = 'ehas_pso_tuner.checkpoint'
 CHECKPOINT_VERSION = 1
@@ -86,10 +86,8 @@ def atomic_write_text(path, text):
         descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.',
                                                  suffix='.tmp')
     except OSError as error:
-        reason = ('it exists and is not a directory'
-                  if isinstance(error, (FileExistsError, NotADirectoryError)) else error.strerror)
         raise TunerError(f'output file {str(path)!r} cannot be written: {error.filename!r}: '
-                         f'{reason}; use a path in a writable directory') from None
+                         f'{os_error_reason(error)}; use a path in a writable directory') from None
     try:
         os.fchmod(descriptor, _file_mode())
         with os.fdopen(descriptor, 'w', encoding='utf-8') as stream:

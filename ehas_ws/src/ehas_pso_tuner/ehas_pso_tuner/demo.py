@@ -30,7 +30,7 @@ import yaml
 
 from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.episode import DEFAULT_GAINS
-from ehas_pso_tuner.errors import GraphError, TunerError
+from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
 from ehas_pso_tuner.graph_client import GraphClient
 from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
@@ -196,7 +196,11 @@ def run(args):
         raise TunerError(f'--resume is not allowed: {checkpoint} does not exist')
     batch = make_batch_evaluator(settings)
     env = launcher.isolated_ros_env(args.domain_id)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise TunerError(f'--out {str(out)!r} is not allowed: {error.filename!r}: '
+                         f'{os_error_reason(error)}; use a path in a writable directory') from None
     settings.to_yaml(out / 'settings.yaml')
     print(f'demo: output {out}, ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}', flush=True)
     # The in-process client joins the children's isolated domain.

@@ -23,6 +23,25 @@ class GraphError(TunerError):
     """
 
 
+def os_error_reason(error):
+    """What an ``OSError`` from creating a file or directory means, in words for a message.
+
+    Parameters
+    ----------
+    error : OSError
+
+    Returns
+    -------
+    str
+        E.g. ``'it exists and is not a directory'`` or the system's ``strerror``.
+    """
+    if isinstance(error, FileExistsError):
+        return 'it exists and is not a directory'
+    if isinstance(error, NotADirectoryError):
+        return 'a part of the path is a file, not a directory'
+    return error.strerror or str(error)
+
+
 def check_choice(name, value, allowed):
     """Return ``value`` if it is one of ``allowed``, else raise :class:`TunerError`.
 

@@ -152,7 +152,7 @@ def test_scenario_that_fails_every_episode_stops_without_gains(tmp_path, capsys)
 
 @pytest.mark.parametrize('output_dir, fragment', [
     ('a_file', 'it exists and is not a directory'),
-    ('a_file/below', 'it exists and is not a directory'),
+    ('a_file/below', 'a part of the path is a file, not a directory'),
     ('/proc/ehas_no_such/out', 'No such file or directory'),
 ])
 def test_unwritable_output_dir_is_refused(tmp_path, capsys, output_dir, fragment):
@@ -177,15 +177,26 @@ def test_outputs_get_the_umask_mode(tmp_path, capsys):
     assert stat.S_IMODE((tmp_path / 'strict' / 'file.txt').stat().st_mode) == 0o600
 
 
+def run_module(*args):
+    env = {key: value for key, value in os.environ.items()
+           if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+    return subprocess.run([sys.executable, '-m', *args], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
+
+
 def test_command_line_process_exits_2_with_one_line(tmp_path):
     """The real process: exit status 2 and one stderr line, nothing from the interpreter."""
     (tmp_path / 'tuning.yaml').write_bytes(b'seed: 1\nseed: 2\n')
-    env = {key: value for key, value in os.environ.items()
-           if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
-    done = subprocess.run([sys.executable, '-m', 'ehas_pso_tuner.tuning', '--config',
-                           str(tmp_path / 'tuning.yaml')], env=env, capture_output=True,
-                          text=True, timeout=120, check=False)
+    done = run_module('ehas_pso_tuner.tuning', '--config', str(tmp_path / 'tuning.yaml'))
     assert done.returncode == 2
     assert done.stderr.splitlines() == [
         f"error: settings file '{tmp_path / 'tuning.yaml'}' is not valid YAML: duplicate key "
         f"'seed' (allowed: each key once) in \"{tmp_path / 'tuning.yaml'}\", line 2, column 1"]
+
+
+def test_demo_refuses_an_unwritable_out_before_starting_anything():
+    done = run_module('ehas_pso_tuner.demo', '--out', '/proc/ehas_demo_out')
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == [
+        "demo: error: --out '/proc/ehas_demo_out' is not allowed: '/proc/ehas_demo_out': No such "
+        'file or directory; use a path in a writable directory']
