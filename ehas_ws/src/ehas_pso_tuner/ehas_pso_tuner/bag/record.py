@@ -45,7 +45,7 @@ QUEUE_DEPTH = 5000
 #: Seconds between executor passes (discovery and flush timers) while messages keep arriving.
 SERVICE_INTERVAL = 0.02
 #: Default longest log time one chunk spans, s: the loss bound after SIGKILL (docs/logging.md).
-DEFAULT_MAX_CHUNK_INTERVAL = 0.1
+DEFAULT_MAX_CHUNK_INTERVAL = 0.05
 #: Shortest period of the wall-clock flush of the open chunk, s.
 IDLE_FLUSH_PERIOD = 1.0
 #: After a stop signal, a silent topic (no message in the last DRAIN_ACTIVE s before it) or one
