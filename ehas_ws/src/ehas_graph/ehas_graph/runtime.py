@@ -1,7 +1,10 @@
 """The executor of the graph nodes and run_node, the ``main()`` of every node (one shutdown path)."""
 import gc
+import os
 import signal
 import sys
+
+import yaml
 
 #: Longest executor wait (s): bounds how late SIGINT/SIGTERM is seen while nothing arrives.
 SIGNAL_CHECK_INTERVAL = 0.1
@@ -17,6 +20,44 @@ def make_executor(context=None):
     """
     from rclpy.experimental.events_executor import EventsExecutor
     return EventsExecutor(context=context)
+
+
+def params_file_error(args):
+    """Why a ``--params-file`` of ``args`` cannot be loaded, or None if every one can.
+
+    rcl refuses such a file inside ``rclpy.init`` with an ``RCLError`` traceback and log lines
+    that name neither the problem nor what is allowed; this check comes first.
+
+    Parameters
+    ----------
+    args : list of str
+        Command line (``sys.argv``).
+
+    Returns
+    -------
+    str or None
+        One-line message naming the file, what is wrong and what is allowed.
+    """
+    for flag, path in zip(args, args[1:]):
+        if flag != '--params-file':
+            continue
+        allowed = 'use a YAML file "<node>: {ros__parameters: {name: value}}"'
+        if not os.path.isfile(path):
+            problem = 'does not exist' if not os.path.exists(path) else 'is not a regular file'
+            return f'--params-file {path!r} {problem}: {allowed}'
+        try:
+            with open(path, encoding='utf-8') as stream:
+                document = yaml.safe_load(stream)
+        except OSError as error:
+            return f'--params-file {path!r} cannot be read: {error.strerror}'
+        except UnicodeDecodeError:
+            return f'--params-file {path!r} is not UTF-8 text: {allowed}'
+        except yaml.YAMLError as error:
+            detail = ' '.join(str(error).split())
+            return f'--params-file {path!r} is not valid YAML ({detail}): {allowed}'
+        if not isinstance(document, dict):
+            return f'--params-file {path!r} holds a {type(document).__name__}: {allowed}'
+    return None
 
 
 def run_node(name, make_node, errors, on_shutdown=None, args=None):
@@ -45,12 +86,17 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     Returns
     -------
     int
-        Exit status: 0, or 1 after a configuration error.
+        Exit status: 0, or 1 after a configuration error (also a ``--params-file`` that is
+        missing, not a regular file, not UTF-8 or not a YAML mapping: one line on stderr).
     """
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.signals import SignalHandlerOptions
     stop_requests = []
+    problem = params_file_error(sys.argv if args is None else args)
+    if problem is not None:
+        print(f'{name}: {problem}', file=sys.stderr)
+        return 1
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda number, frame: stop_requests.append(number))

@@ -200,3 +200,38 @@ def test_demo_refuses_an_unwritable_out_before_starting_anything():
     assert done.stderr.splitlines() == [
         "demo: error: --out '/proc/ehas_demo_out' is not allowed: '/proc/ehas_demo_out': No such "
         'file or directory; use a path in a writable directory']
+
+
+@pytest.mark.parametrize('content, fragment', [
+    (None, 'does not exist'),
+    ('fifo', 'is not a regular file'),
+    (bytes(range(128, 256)) * 4, 'is not UTF-8 text'),
+    (b'plant: {ros__parameters: {a: [1,\n', 'is not valid YAML'),
+    (b'- 1\n', 'holds a list'),
+], ids=['missing', 'fifo', 'binary', 'malformed', 'a list'])
+def test_bad_params_file_of_a_node_is_named_before_rclpy_init(tmp_path, content, fragment):
+    from ehas_graph.runtime import params_file_error
+    path = tmp_path / 'params.yaml'
+    if content == 'fifo':
+        os.mkfifo(path)
+    elif content is not None:
+        path.write_bytes(content)
+    good = tmp_path / 'good.yaml'
+    good.write_text('plant: {ros__parameters: {leakage_opening: 1.0e-4}}\n')
+    message = params_file_error(['plant_node', '--ros-args', '--params-file', str(good),
+                                 '--params-file', str(path)])
+    assert message.startswith(f'--params-file {str(path)!r} ') and fragment in message
+    assert 'use a YAML file' in message or 'cannot be read' in message
+    assert params_file_error(['plant_node', '--ros-args', '--params-file', str(good)]) is None
+
+
+def test_node_with_a_malformed_params_file_exits_1_with_one_line(tmp_path, ros_env):
+    (tmp_path / 'params.yaml').write_text('plant: {ros__parameters: {a: [1,\n')
+    done = subprocess.run([sys.executable, '-m', 'ehas_plant.plant_node', '--ros-args',
+                           '--params-file', str(tmp_path / 'params.yaml')],
+                          env={k: v for k, v in ros_env.items()
+                               if k != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'},
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 1
+    assert done.stderr.splitlines() == [done.stderr.strip()]
+    assert done.stderr.startswith(f"plant: --params-file '{tmp_path / 'params.yaml'}' is not valid")
