@@ -67,6 +67,8 @@
     valve_natural_frequency: 628.0
     # spool damping ratio DR_v (second_order)
     valve_damping_ratio: 0.7
+    # fixed-step integrator of each substep: 'rk4' (classical Runge-Kutta, validated in docs/model.md) or 'euler' (explicit Euler, for reproducing coarse fixed-step simulations)
+    integrator: rk4
     # --- how the node runs the model
     # control period T [s], read-only
     control_period: 0.001

@@ -15,6 +15,10 @@ Model (docs/model.md maps every line to the paper):
 - port flows: four-orifice Eryilmaz-Wilson relations, eqs 19-26, symmetric valve;
 - friction: LuGre, eqs 16-18;
 - spool: ``X_v = k_v u`` (eq 12), or first-order (eq 9) or second-order (eq 10) dynamics.
+
+Integration (:func:`advance`): fixed steps of classical RK4 (the default) or of explicit Euler,
+the integrators a fixed-step Simulink model might use (``P_INTEGRATOR``); both call the same
+:func:`rates`.
 """
 import math
 
@@ -55,6 +59,10 @@ VALVE_STATIC = 0
 VALVE_FIRST_ORDER = 1
 VALVE_SECOND_ORDER = 2
 
+# Integrator codes stored at P_INTEGRATOR.
+INTEGRATOR_RK4 = 0
+INTEGRATOR_EULER = 1
+
 # Parameter vector layout (derived constants are precomputed by PlantParameters.to_vector).
 P_SUPPLY_PRESSURE = 0
 P_RETURN_PRESSURE = 1
@@ -84,7 +92,8 @@ P_VALVE_MODE = 24
 P_VALVE_INVERSE_TIME_CONSTANT = 25
 P_VALVE_NATURAL_FREQUENCY_SQUARED = 26
 P_VALVE_TWO_ZETA_OMEGA = 27
-N_PARAMS = 28
+P_INTEGRATOR = 28
+N_PARAMS = 29
 
 # Substeps of RK4 per 1 ms control period; chosen from the convergence table in docs/model.md.
 DEFAULT_SUBSTEPS = 4
@@ -415,10 +424,11 @@ def initial_state(pvec, position):
 
 @njit(**_JIT)
 def advance(state, pvec, command_voltage, load_force, control_period, n_substeps):
-    """Advance one plant over one control period in place (classical RK4, fixed substeps).
+    """Advance one plant over one control period in place (fixed substeps).
 
     The command (saturated at the maximum command voltage) and the load are held over the
-    period. No allocation: callable from other ``@njit`` code, including ``prange`` loops.
+    period. The integrator is classical RK4 or explicit Euler, as ``pvec[P_INTEGRATOR]`` says.
+    No allocation: callable from other ``@njit`` code, including ``prange`` loops.
 
     Parameters
     ----------
@@ -433,16 +443,26 @@ def advance(state, pvec, command_voltage, load_force, control_period, n_substeps
     control_period : float
         Period, s.
     n_substeps : int
-        RK4 steps per period.
+        Integration steps per period.
     """
     target = spool_target(command_voltage, pvec)
     h = control_period / n_substeps
     half = 0.5 * h
     sixth = h / 6.0
+    euler = pvec[P_INTEGRATOR] == INTEGRATOR_EULER
     x0, x1, x2, x3, x4, x5, x6 = (state[0], state[1], state[2], state[3], state[4], state[5],
                                   state[6])
     for _ in range(n_substeps):
         a = rates(x0, x1, x2, x3, x4, x5, x6, target, load_force, pvec)
+        if euler:
+            x0 += h * a[0]
+            x1 += h * a[1]
+            x2 += h * a[2]
+            x3 += h * a[3]
+            x4 += h * a[4]
+            x5 += h * a[5]
+            x6 += h * a[6]
+            continue
         b = rates(x0 + half * a[0], x1 + half * a[1], x2 + half * a[2], x3 + half * a[3],
                   x4 + half * a[4], x5 + half * a[5], x6 + half * a[6], target, load_force, pvec)
         c = rates(x0 + half * b[0], x1 + half * b[1], x2 + half * b[2], x3 + half * b[3],
@@ -484,7 +504,7 @@ def advance_batch(states, pvecs, command_voltages, load_forces, control_period, 
     control_period : float
         Period, s.
     n_substeps : int
-        RK4 steps per period.
+        Integration steps per period.
     """
     for i in range(states.shape[0]):
         advance(states[i], pvecs[i], command_voltages[i], load_forces[i], control_period,

@@ -9,6 +9,7 @@ from ehas_plant.errors import PlantError
 
 VALVE_DYNAMICS = {'static': model.VALVE_STATIC, 'first_order': model.VALVE_FIRST_ORDER,
                   'second_order': model.VALVE_SECOND_ORDER}
+INTEGRATORS = {'rk4': model.INTEGRATOR_RK4, 'euler': model.INTEGRATOR_EULER}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,6 +111,10 @@ class PlantParameters:
                                             '(second_order)', 'rad/s', 0.0, 1e5, True)
     valve_damping_ratio: float = _field(0.7, 'spool damping ratio DR_v (second_order)', '1',
                                         0.0, 100.0)
+    integrator: str = _field('rk4', "fixed-step integrator of each substep: 'rk4' (classical "
+                             "Runge-Kutta, validated in docs/model.md) or 'euler' (explicit "
+                             "Euler, for reproducing coarse fixed-step simulations)", '',
+                             choices=tuple(INTEGRATORS))
 
     def __post_init__(self):
         for spec in self.specs().values():
@@ -195,4 +200,5 @@ class PlantParameters:
         p[model.P_VALVE_NATURAL_FREQUENCY_SQUARED] = self.valve_natural_frequency ** 2
         p[model.P_VALVE_TWO_ZETA_OMEGA] = (2.0 * self.valve_damping_ratio
                                            * self.valve_natural_frequency)
+        p[model.P_INTEGRATOR] = INTEGRATORS[self.integrator]
         return p

@@ -262,3 +262,27 @@ def test_laminar_transition_is_odd_c1_and_exact_beyond_the_transition():
     assert slope_at_zero == pytest.approx(1.25 / math.sqrt(transition), rel=1e-9)
     drops = np.linspace(-2.0 * transition, 2.0 * transition, 2001)
     assert np.all(np.diff([model.orifice_root(d, pvec) for d in drops]) > 0.0)
+
+
+
+def _position_after_step(params, n_substeps):
+    plant = Plant(params, n_substeps=n_substeps)
+    plant.reset(0.1)
+    for _ in range(20):
+        plant.step(2.0, 100.0)
+    return plant.state[model.POSITION]
+
+
+def test_euler_integrator_is_first_order_and_rk4_stays_the_default():
+    # Open-loop valve step at X0 = 8e-5 m over 20 ms: Euler's error halves with the step; RK4 at
+    # the default 0.25 ms beats Euler at 1/128 ms. Both integrate the same rates kernel.
+    assert PlantParameters().integrator == 'rk4'
+    assert PlantParameters(integrator='euler').to_vector()[model.P_INTEGRATOR] == (
+        model.INTEGRATOR_EULER)
+    reference = _position_after_step(PlantParameters(), 64)
+    euler = PlantParameters(integrator='euler')
+    coarse = abs(_position_after_step(euler, 64) - reference)
+    fine = abs(_position_after_step(euler, 128) - reference)
+    rk4 = abs(_position_after_step(PlantParameters(), model.DEFAULT_SUBSTEPS) - reference)
+    assert 1.6 < coarse / fine < 2.4, (coarse, fine)
+    assert rk4 < 0.1 * fine, (rk4, fine)

@@ -8,7 +8,9 @@ with ``t_k = k T``:
 2. ``e_k = r_k - y_k`` and ``u_k = fuzzy_pi_step(e_k, e_{k-1}, u_{k-1}, ...)`` (paper eqs 29, 36;
    after reset ``e_{-1} = e_0`` and ``u_{-1} = 0``);
 3. ``advance(state, pvec, u_k, F_k, T, n_substeps)`` holds ``u_k`` and ``F_k`` over
-   ``[t_k, t_{k+1})``.
+   ``[t_k, t_{k+1})``; with a transport delay of d periods (``command_delay``, a study option:
+   the latency of a real sensor-to-valve path) the plant gets ``u_{k-d}`` instead, 0 V before
+   the first command.
 
 The fitness is eq 37 on the control grid by the rectangle rule,
 ``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
@@ -118,7 +120,7 @@ def itae_on_grid(reference, position, control_period):
 @njit(**_JIT)
 def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                     reference, load, control_period, n_substeps, rules, min_position,
-                    max_position, error_limit, trace):
+                    max_position, error_limit, command_delay, trace):
     """Run one closed-loop episode from ``state`` (modified in place).
 
     ``trace`` is ``(N, _N_TRACE)`` to record the time series or ``(0, _N_TRACE)`` not to.
@@ -130,6 +132,8 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
     total_variation = 0.0
     previous_error = 0.0
     previous_command = 0.0
+    # Ring buffer of the last command_delay commands: slot k % d holds u_{k-d} until step k.
+    delay_line = np.zeros(max(command_delay, 1))
     for k in range(reference.shape[0]):
         position = state[POSITION]
         error = reference[k] - position
@@ -155,7 +159,12 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
             return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
         itae += itae_term(k, error, control_period)
         total_variation += abs(command - previous_command)
-        advance(state, pvec, command, load[k], control_period, n_substeps)
+        applied = command
+        if command_delay > 0:
+            slot = k % command_delay
+            applied = delay_line[slot]
+            delay_line[slot] = command
+        advance(state, pvec, applied, load[k], control_period, n_substeps)
         if not _all_finite(state):
             return math.inf, STATUS_DIVERGED, total_variation, k + 1
         previous_error = error
@@ -165,8 +174,8 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
 
 @njit(parallel=True, **_JIT)
 def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, control_period,
-                  n_substeps, rules, min_position, max_position, error_limit, itae, status,
-                  total_variation):
+                  n_substeps, rules, min_position, max_position, error_limit, command_delay, itae,
+                  status, total_variation):
     empty_trace = np.empty((0, _N_TRACE))
     for b in prange(pvecs.shape[0]):
         reference = references[profile_index[b]]
@@ -177,20 +186,20 @@ def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, 
         itae[b], status[b], total_variation[b], _ = _episode_kernel(
             state, pvecs[b], gains[b, 0], gains[b, 1], gains[b, 2], output_limit, reference,
             load, control_period, n_substeps, rules, min_position, upper, error_limit,
-            empty_trace)
+            command_delay, empty_trace)
 
 
 @njit(**_JIT)
 def _single_kernel(pvec, error_gain, error_rate_gain, output_gain, output_limit, reference, load,
                    control_period, n_substeps, rules, min_position, max_position, error_limit,
-                   trace):
+                   command_delay, trace):
     # Same state construction and limits as one row of _batch_kernel, so results match bit for bit.
     state = np.empty(N_STATES)
     set_initial_state(state, pvec, reference[0])
     upper = min(max_position, pvec[P_STROKE])
     return _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                            reference, load, control_period, n_substeps, rules, min_position,
-                           upper, error_limit, trace)
+                           upper, error_limit, command_delay, trace)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -269,7 +278,7 @@ def _check_profile(reference, load, ndim=1):
 
 def run_episode(plant_params, gains, scenario, duration=None, control_period=None,
                 n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, min_position=0.0,
-                max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT):
+                max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT, command_delay=0):
     """Run one closed-loop episode and return its time series and ITAE.
 
     Parameters
@@ -294,6 +303,8 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
         plant's stroke. Leaving them aborts with status ``stroke_limit``.
     error_limit : float
         Abort threshold on ``|e_k|`` (m), > 0.
+    command_delay : int
+        Transport delay between controller and valve in control periods, >= 0 (0: none).
 
     Returns
     -------
@@ -317,6 +328,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
                          f'control_period={gains.control_period!r} s (the controller\'s error '
                          f'rate depends on it)')
     n_substeps = check_integer('n_substeps', n_substeps, 1)
+    command_delay = check_integer('command_delay', command_delay, 0)
     table = validate_rules(rules)
     min_position, max_position, error_limit = _check_limits(min_position, max_position,
                                                             error_limit)
@@ -326,7 +338,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
     itae, status, total_variation, steps = _single_kernel(
         plant_params.to_vector(), float(gains.error_gain), float(gains.error_rate_gain),
         float(gains.output_gain), float(gains.output_limit), reference, load, control_period,
-        n_substeps, table, min_position, max_position, error_limit, trace)
+        n_substeps, table, min_position, max_position, error_limit, command_delay, trace)
     columns = {name: np.ascontiguousarray(trace[:, column]) for name, column in (
         ('position', _TRACE_POSITION), ('velocity', _TRACE_VELOCITY),
         ('chamber1_pressure', _TRACE_CHAMBER1_PRESSURE),
@@ -341,7 +353,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
 def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
                       n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, output_limit=10.0,
                       min_position=0.0, max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT,
-                      return_total_variation=False, profile_index=None):
+                      return_total_variation=False, profile_index=None, command_delay=0):
     """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
 
     Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
@@ -378,6 +390,8 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     profile_index : array_like of int, shape (B,), optional
         Row of ``reference``/``load`` that each row runs; required with 2-D profiles, not
         allowed with 1-D ones.
+    command_delay : int
+        Transport delay between controller and valve in control periods, >= 0 (0: none).
 
     Returns
     -------
@@ -415,6 +429,7 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     control_period = check_real('control_period', control_period, 0.0, min_inclusive=False,
                                 unit='s')
     n_substeps = check_integer('n_substeps', n_substeps, 1)
+    command_delay = check_integer('command_delay', command_delay, 0)
     table = validate_rules(rules)
     output_limit = check_real('output_limit', output_limit, 0.0, min_inclusive=False, unit='V')
     min_position, max_position, error_limit = _check_limits(min_position, max_position,
@@ -428,7 +443,7 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     try:
         _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index,
                       control_period, n_substeps, table, min_position, max_position, error_limit,
-                      itae, status, total_variation)
+                      command_delay, itae, status, total_variation)
     finally:
         numba.set_parallel_chunksize(previous_chunksize)
     if return_total_variation:

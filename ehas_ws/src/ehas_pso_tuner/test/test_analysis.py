@@ -63,6 +63,28 @@ def test_wiggles_below_the_amplitude_threshold_are_ignored():
     assert len(strict.intervals) == 1
 
 
+def test_a_command_at_rest_is_never_chattering():
+    # Rounding noise of an actuator at rest: 1 % of its range would count every wiggle.
+    rng = np.random.default_rng(1)
+    at_rest = 0.3 + 1e-14 * rng.standard_normal(TIME.size)
+    report = analysis.chattering(TIME, at_rest)
+    assert report.intervals == () and report.min_amplitude == analysis.DEFAULT_AMPLITUDE_FLOOR
+    quiet = 0.3 + 5e-5 * rng.standard_normal(TIME.size)
+    assert analysis.chattering(TIME, quiet).intervals == ()
+
+
+@pytest.mark.parametrize('amplitude', [5e-3, 13e-3])
+def test_a_few_millivolt_100_hz_cycle_is_found_when_asked_for(amplitude):
+    # The converged chattering of stiff gains at large X0: ~100 Hz, 5-13 mV, on a moving command.
+    cycle = _clean() + _burst(14.0, 15.2, frequency=100.0, amplitude=amplitude)
+    assert analysis.chattering(TIME, cycle).intervals == ()
+    report = analysis.chattering(TIME, cycle, ChatteringSettings(min_amplitude=2e-3))
+    assert len(report.intervals) == 1
+    interval = report.intervals[0]
+    assert abs(interval.start - 14.0) < EDGE_TOLERANCE and abs(interval.end - 15.2) < EDGE_TOLERANCE
+    assert interval.rate == pytest.approx(200.0, rel=0.1)
+
+
 def test_chattering_settings_are_validated():
     with pytest.raises(AnalysisError, match='min_rate -1'):
         ChatteringSettings(min_rate=-1)
@@ -70,6 +92,8 @@ def test_chattering_settings_are_validated():
         ChatteringSettings(min_amplitude=0)
     with pytest.raises(AnalysisError, match='window nan'):
         ChatteringSettings(window=float('nan'))
+    with pytest.raises(AnalysisError, match='amplitude_floor 0'):
+        ChatteringSettings(amplitude_floor=0)
 
 
 def test_integral_metrics_match_their_definitions():

@@ -71,6 +71,32 @@ def test_episode_is_the_documented_step_order_of_the_public_kernels():
     assert result.itae == itae
 
 
+@pytest.mark.parametrize('delay', [1, 2])
+def test_transport_delay_gives_the_plant_the_command_of_delay_periods_ago(delay):
+    plant = PlantParameters(leakage_opening=235e-5, integrator='euler')
+    gains = episode.DEFAULT_GAINS
+    result = episode.run_episode(plant, gains, SCENARIO, 0.5, n_substeps=8, command_delay=delay)
+    _, reference, load = sample(SCENARIO, PERIOD, 0.5)
+    pvec = plant.to_vector()
+    state = model.initial_state(pvec, reference[0])
+    previous_error, commands = None, [0.0] * delay + [0.0]
+    for k in range(reference.size):
+        error = reference[k] - state[model.POSITION]
+        command = fuzzy_pi_step(error, error if k == 0 else previous_error, commands[-1],
+                                gains.error_gain, gains.error_rate_gain, gains.output_gain,
+                                gains.output_limit, PERIOD, LITERAL_RULES)
+        assert result.position[k] == state[model.POSITION] and result.command[k] == command
+        commands.append(command)
+        model.advance(state, pvec, commands[-1 - delay], load[k], PERIOD, 8)
+        previous_error = error
+    _, reference, load = sample(SCENARIO, PERIOD, 0.5)
+    itae, _ = episode.run_episode_batch([pvec], [gains_row(gains)], reference, load,
+                                        n_substeps=8, command_delay=delay)
+    assert itae[0] == result.itae
+    with pytest.raises(TunerError, match='command_delay'):
+        episode.run_episode(plant, gains, SCENARIO, 0.5, command_delay=-1)
+
+
 def test_itae_and_variation_are_the_rectangle_sums_of_the_trace():
     result = episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 3.0)
     assert result.steps == 3000 and result.status == 'ok'

@@ -1,0 +1,318 @@
+"""docs/paper.md from a study's ``results.json``: tables, figure links and the verdict."""
+import math
+import os
+
+import numpy as np
+
+from ehas_pso_tuner.analysis import DEFAULT_AMPLITUDE_FLOOR
+from ehas_pso_tuner.study import figures, solvers, sweep
+
+
+def _num(value, digits=3):
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return 'inf'
+    return f'{value:.{digits}g}'
+
+
+def _um(value):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return '-'
+    return f'{1e6 * value:.3g}'
+
+
+def _spans(spans):
+    return ', '.join(f'{a:.2f}-{b:.2f}' for a, b in spans) or 'none'
+
+
+def _x0(value):
+    return '-' if value is None else f'{value * 1e5:.4g}e-5'
+
+
+def _table(header, rows):
+    lines = ['| ' + ' | '.join(header) + ' |', '| ' + ' | '.join('---' for _ in header) + ' |']
+    lines += ['| ' + ' | '.join(str(c) for c in row) + ' |' for row in rows]
+    return '\n'.join(lines)
+
+
+def _rows(results, gains=None, variant='static valve'):
+    return [r for r in results['sweep'] if r['variant'] == variant
+            and (gains is None or r['gains'] == gains)]
+
+
+def _row_at(results, gains, x0, variant='static valve'):
+    for r in _rows(results, gains, variant):
+        if abs(r['x0'] - x0) < 1e-9:
+            return r
+    return None
+
+
+def _first_chattering(rows):
+    for r in sorted(rows, key=lambda r: r['x0']):
+        if r['chattering'] or r['status'] != 'ok':
+            return r['x0']
+    return None
+
+
+def gains_section(results):
+    """Table of the gain sets and how each was found."""
+    how = {
+        'FLC (default)': 'project default (docs/results.md: robust hand tuning at 8e-5 m)',
+        'PSO-FLC (235e-5)': 'APSO, paper settings, plain ITAE at 235e-5 m, seed 0',
+        'paper-like FLC': 'grid search below: tracks at 8e-5 m, chattering onset closest to '
+                          '229e-5 m',
+        'robust (worst)': 'APSO, worst ITAE over the robust X0 set, seed 0',
+        'robust (mean)': 'APSO, mean ITAE over the robust X0 set, seed 0',
+    }
+    rows = [(label, _num(g[0], 5), _num(g[1], 4), _num(g[2], 4), how.get(label, ''))
+            for label, g in results['gain_sets'].items()]
+    return _table(('gain set', 'KI (1/m)', 'KP (s/m)', 'KU (V)', 'found by'), rows)
+
+
+def sweep_section(results):
+    """The full X0 sweep (static valve) and the variants' summary."""
+    rows = []
+    for r in _rows(results):
+        rows.append((r['gains'], _x0(r['x0']), r['status'], _num(r['itae'], 4),
+                     _um(r['max_error']), _um(r['overshoot']), _um(r['steady_state_error']),
+                     _num(r['total_variation'], 4), _spans(r['chattering']),
+                     _spans(r['fine_chattering'])))
+    main = _table(('gains', 'X0 (m)', 'status', 'ITAE (m s^2)', 'max error (um)',
+                   'overshoot (um)', 'steady-state error (um)', 'command TV (V)',
+                   'chattering (s)', f'chattering at {sweep.FINE_AMPLITUDE * 1e3:g} mV (s)'),
+                  rows)
+    variant_rows = []
+    for variant in sweep.VARIANTS:
+        for label in results['gain_sets']:
+            mine = _rows(results, label, variant)
+            if not mine:
+                continue
+            small, large = mine[0], _row_at(results, label, sweep.PAPER_TUNING_OPENING, variant)
+            chattering = [r['x0'] for r in mine if r['chattering'] or r['status'] != 'ok']
+            variant_rows.append((
+                variant, label, _num(small['itae'], 4),
+                _num(large['itae'], 4) if large else '-',
+                _num(max(r['total_variation'] for r in mine), 4),
+                f'{len(chattering)} of {len(mine)}' + (
+                    f' ({_x0(min(chattering))} .. {_x0(max(chattering))})' if chattering else '')))
+    variants = _table(('variant', 'gains', f'ITAE at {_x0(mine[0]["x0"])} m',
+                       'ITAE at 235e-5 m', 'largest command TV (V)',
+                       'X0 with chattering or abort'), variant_rows)
+    return main, variants
+
+
+def paper_table(results):
+    """The paper's stated results beside ours (converged solver, static valve)."""
+    flc_small = _row_at(results, 'FLC (default)', 8e-5)
+    flc = _row_at(results, 'FLC (default)', sweep.PAPER_TUNING_OPENING)
+    pso = _row_at(results, 'PSO-FLC (235e-5)', sweep.PAPER_TUNING_OPENING)
+    like = results['tuning']['paper_like']
+    like_small = _row_at(results, 'paper-like FLC', 8e-5)
+    like_large = _row_at(results, 'paper-like FLC', sweep.PAPER_TUNING_OPENING)
+    rows = [
+        ('FLC tracks at X0 = 8e-5 m, no overshoot or steady-state error (Fig. 15)',
+         f'max error {_um(flc_small["max_error"])} um, overshoot {_um(flc_small["overshoot"])}'
+         f' um, steady-state {_um(flc_small["steady_state_error"])} um' if flc_small else '-',
+         f'max error {_um(like_small["max_error"])} um, chattering '
+         f'{_spans(like_small["chattering"])}' if like_small else '-'),
+        ('FLC chattering first seen at X0 = 229e-5 m',
+         f'first chattering X0 in the sweep: {_x0(_first_chattering(_rows(results, "FLC (default)")))}',
+         f'screened onset {_x0(like["onset"])} (sweep: '
+         f'{_x0(_first_chattering(_rows(results, "paper-like FLC")))})'),
+        ('FLC at 235e-5 m: deflection from 8 s, chattering 14-18 s (Fig. 16)',
+         f'chattering {_spans(flc["chattering"])}; max error {_um(flc["max_error"])} um'
+         if flc else '-',
+         f'chattering {_spans(like_large["chattering"])}; max error '
+         f'{_um(like_large["max_error"])} um' if like_large else '-'),
+        ('PSO-FLC at 235e-5 m: chattering only 14-15.2 s (Fig. 17)',
+         f'chattering {_spans(pso["chattering"])}, ITAE {_num(pso["itae"])} m s^2 '
+         f'({_spans(pso["fine_chattering"])} at {sweep.FINE_AMPLITUDE * 1e3:g} mV)'
+         if pso else '-', ''),
+    ]
+    return _table(('paper', 'here: FLC (default) / PSO-FLC', 'here: paper-like FLC'), rows)
+
+
+def solver_section(results):
+    """Onset X0 of every solver per dead volume, per gain set."""
+    volumes = sorted({r['dead_volume'] for r in results['solvers']})
+    rows = []
+    for label in dict.fromkeys(r['gains'] for r in results['solvers']):
+        for solver in solvers.SOLVERS:
+            cells = []
+            for volume in volumes:
+                row = next(r for r in results['solvers'] if r['gains'] == label
+                           and r['solver'] == solver and r['dead_volume'] == volume)
+                ranges = '; '.join(f'{_x0(a)}..{_x0(b)}' for a, b in row['failing'])
+                kinds = ', '.join(f'{k} {v}' for k, v in row['kinds'].items())
+                cells.append(f'{ranges} ({kinds})' if ranges else 'none')
+            rows.append((label, solver, *cells))
+    header = ('gains', 'solver', *[f'V_dead {v * 1e4:g}e-4 m^3' for v in volumes])
+    episodes = [(e['gains'], e['solver'], f'{e["dead_volume"] * 1e4:g}e-4', _x0(e['x0']),
+                 e['status'], _num(e['abort_time']), _spans(e['chattering']))
+                for e in results['solver_episodes']]
+    return (_table(header, rows),
+            _table(('gains', 'solver', 'V_dead (m^3)', 'first failing X0 (m)', 'status',
+                    'abort time (s)', 'chattering (s)'), episodes))
+
+
+def robust_section(results):
+    """Gains tuned at one X0 against gains tuned over the range, at every sweep X0."""
+    labels = [k for k in results['gain_sets'] if k != 'paper-like FLC']
+    rows = []
+    for label in labels:
+        mine = _rows(results, label)
+        itae = np.array([math.inf if r['itae'] is None else r['itae'] for r in mine])
+        chattering = sum(1 for r in mine if r['chattering'] or r['status'] != 'ok')
+        rows.append((label, _num(float(np.max(itae)), 4), _num(float(np.mean(itae)), 4),
+                     _num(float(itae[0]), 4),
+                     _num(_row_at(results, label, sweep.PAPER_TUNING_OPENING)['itae'], 4),
+                     f'{chattering} of {len(mine)}'))
+    return _table(('gains', 'worst ITAE over the sweep', 'mean ITAE over the sweep',
+                   'ITAE at the smallest X0', 'ITAE at 235e-5 m', 'X0 with chattering'), rows)
+
+
+def optimiser_section(results):
+    """Best ITAE distribution and wall time per optimiser."""
+    rows = []
+    for algorithm in dict.fromkeys(r['algorithm'] for r in results['comparison']):
+        runs = [r for r in results['comparison'] if r['algorithm'] == algorithm]
+        best = np.array([r['best_fitness'] for r in runs])
+        at_10 = np.array([r['curve'][min(9, len(r['curve']) - 1)] for r in runs])
+        rows.append((algorithm, len(runs), _num(float(np.min(best)), 4),
+                     _num(float(np.median(best)), 4), _num(float(np.max(best)), 4),
+                     _num(float(np.median(at_10)), 4),
+                     f'{np.mean([r["wall_s"] for r in runs]):.1f}'))
+    return _table(('optimiser', 'seeds', 'best ITAE min', 'median', 'max',
+                   'median after 10 iterations', 'wall s per run'), rows)
+
+
+def verdict(results):
+    """The verdict on where the paper's chattering comes from, with its evidence (list of str)."""
+    lines = []
+    flc_onset = _first_chattering(_rows(results, 'FLC (default)'))
+    like = results['tuning']['paper_like']
+    reference_volume = 1e-4
+    coarse = [r for r in results['solvers'] if r['gains'] == 'FLC (default)'
+              and r['solver'] != solvers.CONVERGED]
+    converged = [r for r in results['solvers'] if r['solver'] == solvers.CONVERGED]
+    converged_fail = [r for r in converged if r['onset'] is not None]
+    lines.append(f'- Converged solver: the default FLC has no chattering interval anywhere in the '
+                 f'sweep (first chattering X0: {_x0(flc_onset)}); the converged solver never '
+                 f'aborts in {len(converged) - len(converged_fail)} of {len(converged)} solver-'
+                 f'study rows (all gain sets and dead volumes).')
+    if like['gains'] is not None:
+        lines.append(f'- Physical chattering exists with other gains: the paper-like FLC '
+                     f'{tuple(round(g, 4) for g in like["gains"])} tracks at 8e-5 m and chatters '
+                     f'from X0 = {_x0(like["onset"])} m (screened; {like["admissible"]} of '
+                     f'{like["candidates"]} grid gain sets track at 8e-5 m; their onsets: '
+                     f'{like["onset_histogram"]}). Where it starts is a property of the gains, '
+                     'which the paper does not publish.')
+    for r in sorted(coarse, key=lambda r: (r['solver'], r['dead_volume'])):
+        if r['dead_volume'] == reference_volume:
+            failing = '; '.join(f'{_x0(a)}..{_x0(b)}' for a, b in r['failing']) or 'nowhere'
+            lines.append(f'- {r["solver"]} (V_dead 1e-4 m^3, FLC): fails at {failing} '
+                         f'({", ".join(f"{k} {v}" for k, v in r["kinds"].items()) or "-"}).')
+    rk4 = [r for r in coarse if r['solver'] == 'RK4 1 ms' and r['onset'] is not None]
+    if rk4:
+        closest = min(rk4, key=lambda r: abs(math.log(r['onset'] / sweep.PAPER_ONSET)))
+        episodes = [e for e in results['solver_episodes'] if e['solver'] == 'RK4 1 ms'
+                    and e['gains'] == 'FLC (default)'
+                    and e['dead_volume'] == closest['dead_volume']]
+        when = (f'; at that X0 the run {episodes[0]["status"]} at t = '
+                f'{_num(episodes[0]["abort_time"])} s' if episodes and
+                episodes[0]['abort_time'] is not None else '')
+        lines.append(f'- RK4 at 1 ms fails from X0 = {_x0(closest["onset"])} m with a dead '
+                     f'volume of {closest["dead_volume"] * 1e4:g}e-4 m^3 per chamber, the value '
+                     f'of those studied that puts its onset closest to the paper\'s 229e-5 m'
+                     f'{when}. The onset scales with the dead volume: '
+                     + ', '.join(f'{r["dead_volume"] * 1e4:g}e-4 -> {_x0(r["onset"])}'
+                                 for r in sorted(rk4, key=lambda r: r['dead_volume'])) + '.')
+    return lines
+
+
+def write_report(results, out_dir, scenario):
+    """Write ``out_dir/paper.md`` and the figures; returns the markdown path."""
+    paths = figures.write_all(results, scenario, out_dir)
+    main, variants = sweep_section(results)
+    solver_table, solver_episodes = solver_section(results)
+    config = results['config']
+    like = results['tuning']['paper_like']
+    rel = {k: os.path.relpath(v, out_dir) for k, v in paths.items()}
+    text = [
+        '# Reproducing Wonohadidjojo, Kothapalli & Hassan 2013',
+        '',
+        f'Generated by `scripts/reproduce_paper.sh` (run `{config["name"]}`, '
+        f'{results["wall_s"]:.0f} s, load average at the start '
+        f'{results["load_average"][0]:.1f}, at the end {results["load_average_end"][0]:.1f} '
+        'on 2 cores). Every episode is the project\'s ROS-free closed loop '
+        '(`ehas_pso_tuner.episode`, 1 kHz, default excavator scenario'
+        + (f', {config["duration"]} s' if config['duration'] else ', 20 s') + ').',
+        '',
+        '## Gain sets',
+        '',
+        gains_section(results),
+        '',
+        f'Paper-like search: {like["candidates"]} gain sets (KI x KP x KU grid) at X0 = '
+        f'{", ".join(_x0(x) for x in config["search_openings"])} m; a set "chatters" at an X0 '
+        f'when its command total variation exceeds {sweep.CHATTER_TV_RATIO:g} x that of the '
+        'default gains there or the episode aborts.',
+        '',
+        '## X0 sweep',
+        '',
+        f'![ITAE and command total variation against X0]({rel["sweep"]})',
+        '',
+        main,
+        '',
+        '### Valve dynamics and transport delay',
+        '',
+        variants,
+        '',
+        '## Figs 15-17 side by side',
+        '',
+        f'![Figs 15-17]({rel["paper"]})',
+        '',
+        paper_table(results),
+        '',
+        '## Where the chattering comes from: coarse fixed-step solvers and the dead volume',
+        '',
+        f'![first failing X0 against dead volume]({rel["solvers"]})',
+        '',
+        'A coarse run "fails" at an X0 when it aborts (diverged, stroke or error limit) or its '
+        f'command total variation exceeds {sweep.CHATTER_TV_RATIO:g} x the converged run\'s.',
+        '',
+        solver_table,
+        '',
+        'First failure of each coarse solver at its onset:',
+        '',
+        solver_episodes,
+        '',
+        '### Evidence',
+        '',
+        *verdict(results),
+        '',
+        '## Robust tuning',
+        '',
+        robust_section(results),
+        '',
+        '## Optimisers on the same budget',
+        '',
+        f'{config["comparison_particles"]} x {config["comparison_iterations"]} episodes per run, '
+        f'{config["comparison_seeds"]} seeds, plain ITAE at 235e-5 m, the tuner\'s default '
+        'search box.',
+        '',
+        f'![optimiser convergence]({rel["optimisers"]})',
+        '',
+        optimiser_section(results),
+        '',
+        '## Chattering metric',
+        '',
+        'Reversal threshold: `min_amplitude` when given, else 1 % of the command\'s range but '
+        f'at least `amplitude_floor` = {DEFAULT_AMPLITUDE_FLOOR * 1e3:g} mV. The column '
+        f'"chattering at {sweep.FINE_AMPLITUDE * 1e3:g} mV" uses `min_amplitude` = '
+        f'{sweep.FINE_AMPLITUDE:g} V.',
+    ]
+    if 'fine' in rel:
+        text += ['', f'![small converged chattering]({rel["fine"]})']
+    path = os.path.join(out_dir, 'paper.md')
+    with open(path, 'w') as stream:
+        stream.write('\n'.join(text) + '\n')
+    return path
