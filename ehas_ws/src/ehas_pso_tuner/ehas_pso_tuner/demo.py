@@ -229,21 +229,27 @@ def run(args):
                    signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node('ehas_demo', context=context, start_parameter_services=False)
         clients = [GraphClient(node, namespace, timeout=30.0) for namespace in namespaces]
+        print('demo: waiting for the graph (services and lockstep endpoints; usually 3-8 s)',
+              flush=True)
         for client in clients:
             client.wait_for_graph(120.0)
         graph = GraphEvaluator(clients, settings, record_dir=out / 'episodes',
                                record=settings.record_episodes)
         wall['graph_startup'] = time.perf_counter() - started
+        print(f"demo: graph up after {wall['graph_startup']:.1f} s", flush=True)
 
         default_gains = (DEFAULT_GAINS.error_gain, DEFAULT_GAINS.error_rate_gain,
                          DEFAULT_GAINS.output_gain)
         print(f'demo: FLC with the default gains {_gains_text(default_gains)} through the '
-              'graph', flush=True)
+              f'graph ({settings.duration:g} s lockstep episode, typically 7-40 s of wall time)',
+              flush=True)
         t0 = time.perf_counter()
         default = verify_gains(graph, batch, default_gains, out / DEFAULT_LOG,
                                {'label': 'FLC (default gains)'})
         _check_graph_run(default, 'the default gains')
         wall['default_graph_episode'] = time.perf_counter() - t0
+        print(f"demo: FLC episode done in {wall['default_graph_episode']:.1f} s, ITAE "
+              f'{default.graph_fitness:.6e} m s^2', flush=True)
 
         print(f'demo: tuning with {settings.algorithm.upper()}, {settings.n_particles} particles '
               f'x {settings.n_iterations} iterations, {settings.evaluator} evaluator', flush=True)
@@ -262,12 +268,15 @@ def run(args):
             graph.write_best_episodes()
 
         print(f'demo: PSO-FLC with the tuned gains {_gains_text(result.best_gains)} through '
-              'the graph', flush=True)
+              f"the graph (the FLC episode took {wall['default_graph_episode']:.0f} s)",
+              flush=True)
         t0 = time.perf_counter()
         best = verify_gains(graph, batch, result.best_gains, out / BEST_LOG,
                             {'label': 'PSO-FLC (tuned gains)'})
         _check_graph_run(best, 'the tuned gains')
         wall['best_graph_episode'] = time.perf_counter() - t0
+        print(f"demo: PSO-FLC episode done in {wall['best_graph_episode']:.1f} s, ITAE "
+              f'{best.graph_fitness:.6e} m s^2', flush=True)
     finally:
         for client in clients:
             client.close()
@@ -278,9 +287,12 @@ def run(args):
         launcher.stop_all(reversed(processes))
 
     t0 = time.perf_counter()
-    series = {label: analysis.load_log(out / name, label=label)
-              for label, name in (('FLC', DEFAULT_LOG), ('PSO-FLC', BEST_LOG))}
-    figures = _plot(list(series.values()), out / 'figures')
+    series = {}
+    for label, name in (('FLC', DEFAULT_LOG), ('PSO-FLC', BEST_LOG)):
+        print(f'demo: analysis: loading {name} (typically 3-8 s per 20 s episode)', flush=True)
+        series[label] = analysis.load_log(out / name, label=label)
+    print('demo: analysis: drawing the figures', flush=True)
+    figures = _plot(list(series.values()), out / 'figures', result.history)
     wall['analysis_and_figures'] = time.perf_counter() - t0
     wall['total'] = time.perf_counter() - started
     runs = {}
@@ -322,12 +334,35 @@ def run(args):
     return 0
 
 
-def _plot(series, directory):
+def _plot_convergence(history, path):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    best = [record['best_fitness'] for record in history]
+    swarm = [record['iteration_best_fitness'] for record in history]
+    figure, axes = plt.subplots(figsize=(8.0, 4.0))
+    axes.semilogy(range(len(best)), best, label='best so far (PSO-FLC)')
+    axes.semilogy(range(len(swarm)), swarm, linestyle='none', marker='.', markersize=3,
+                  label='best of the iteration\'s swarm')
+    axes.set_xlabel('iteration')
+    axes.set_ylabel('ITAE (m s^2)')
+    axes.set_title('APSO convergence: best ITAE per iteration')
+    axes.grid(True, which='both', alpha=0.3)
+    axes.legend(fontsize='small')
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return path
+
+
+def _plot(series, directory, history):
     from ehas_pso_tuner.bag.plot import plot_runs
     # Figures go to a temporary directory first, so an interrupted run leaves none half-drawn.
     temporary = directory.with_name(f'.{directory.name}.part')
     temporary.mkdir(parents=True, exist_ok=True)
     names = [Path(p).name for p in plot_runs(series, temporary)]
+    names.append(Path(_plot_convergence(history, temporary / 'convergence.png')).name)
     directory.mkdir(parents=True, exist_ok=True)
     for name in names:
         os.replace(temporary / name, directory / name)

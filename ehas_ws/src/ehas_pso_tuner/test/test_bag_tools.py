@@ -39,7 +39,7 @@ def test_info_lists_topics_counts_and_metadata(tmp_path, capsys):
     assert 'Damage:' in capsys.readouterr().out
 
 
-def test_plot_writes_the_four_figures_with_runs_overlaid(tmp_path):
+def test_plot_writes_the_figures_with_runs_overlaid(tmp_path):
     first, second = tmp_path / 'flc.mcap', tmp_path / 'pso.mcap'
     _log(first, 'FLC', 1.8)
     _log(second, 'PSO-FLC', 1.2)
@@ -49,7 +49,8 @@ def test_plot_writes_the_four_figures_with_runs_overlaid(tmp_path):
                             timeout=120)
     assert result.returncode == 0, result.stderr
     names = [line.rsplit('/', 1)[-1] for line in result.stdout.split()]
-    assert names == ['load.png', 'position.png', 'error.png', 'valve_command.png']
+    assert names == ['load.png', 'position.png', 'error.png', 'error_zoom.png',
+                     'valve_command.png']
     for name in names:
         data = (output / name).read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 10_000

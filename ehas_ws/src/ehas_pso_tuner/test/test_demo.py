@@ -50,7 +50,7 @@ def test_demo_writes_every_output(ros_env, tmp_path):
         series = analysis.load_log(out / name)
         assert series.position.size == 2000
     assert BagReader(out / 'pso_flc_best.mcap').settings['gains'] == results['best_gains']
-    for figure in ('position', 'error', 'valve_command', 'load'):
+    for figure in ('position', 'error', 'error_zoom', 'valve_command', 'load', 'convergence'):
         assert (out / 'figures' / f'{figure}.png').stat().st_size > 0
     assert not (out / 'checkpoint.json').exists()
     assert 'ITAE batch' in text and 'PSO-FLC' in text

@@ -2,10 +2,11 @@
 
 Usage: ``scripts/plot FILE [FILE ...] [-o DIR] [--namespace NS] [--episode N] [--labels ...]``
 
-Writes four PNGs: ``load.png`` (Fig 14, load force), ``position.png`` (Figs 15-17, piston position
-against the reference), ``error.png`` (tracking error) and ``valve_command.png`` (servo-valve
-command). The detected chattering intervals of each run's command (analysis.chattering) are
-shaded on the error and command plots. Legends come from ``--labels``, else the ``label`` setting
+Writes five PNGs: ``load.png`` (Fig 14, load force), ``position.png`` (Figs 15-17, piston position
+against the reference), ``error.png`` (tracking error, um), ``error_zoom.png`` (1 s around the
+largest error) and ``valve_command.png`` (servo-valve command). The detected chattering
+intervals of each run's command (analysis.chattering) are shaded on the error and command plots
+and listed ("no chattering detected" otherwise); legends carry each run's ITAE. Legends come from ``--labels``, else the ``label`` setting
 of the log's ``ehas`` metadata, else the file name.
 """
 import argparse
@@ -16,11 +17,12 @@ import matplotlib
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from ehas_pso_tuner import analysis  # noqa: E402
 from ehas_pso_tuner.errors import TunerError  # noqa: E402
 
-FIGURES = ('load', 'position', 'error', 'valve_command')
+FIGURES = ('load', 'position', 'error', 'error_zoom', 'valve_command')
 
 
 def _label(series, explicit):
@@ -29,8 +31,25 @@ def _label(series, explicit):
     return str(series.settings.get('label') or series.label)
 
 
-def plot_runs(runs, output_dir, dpi=120, shade_chattering=True):
-    """Write the four figures for ``runs`` (list of :class:`analysis.LogSeries`).
+def _itae_text(run):
+    rows = run.complete()
+    return f'ITAE {analysis.itae(run.time[rows], run.error[rows]):.4g} m s^2'
+
+
+def _opening_text(runs):
+    values = [run.settings.get('leakage_opening') for run in runs]
+    openings = sorted({float(v) for v in values
+                       if isinstance(v, (int, float)) and not isinstance(v, bool)})
+    return (', X0 = ' + ', '.join(f'{x0:g} m' for x0 in openings)) if openings else ''
+
+
+def plot_runs(runs, output_dir, dpi=120, shade_chattering=True, zoom_window=1.0):
+    """Write the figures for ``runs`` (list of :class:`analysis.LogSeries`).
+
+    ``error.png`` is in micrometres, ``error_zoom.png`` shows ``zoom_window`` seconds around the
+    largest error of any run (the runs lie on top of each other at the scale of the stroke).
+    Legends carry each run's ITAE, titles the leakage opening X0 of the logs' metadata; the
+    command's chattering intervals are shaded and listed, or "no chattering detected" is said.
 
     Returns
     -------
@@ -42,37 +61,54 @@ def plot_runs(runs, output_dir, dpi=120, shade_chattering=True):
     os.makedirs(output_dir, exist_ok=True)
     figures = {name: plt.subplots(figsize=(8.0, 4.0)) for name in FIGURES}
     colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    notes = []
+    peak = (0.0, None)
     for index, run in enumerate(runs):
         color = colors[index % len(colors)]
+        label = f'{run.label} ({_itae_text(run)})'
+        rows = run.complete()
         figures['load'][1].plot(run.time, run.load, color=color, label=run.label)
         axes = figures['position'][1]
-        axes.plot(run.time, run.position, color=color, label=f'{run.label}: position')
+        axes.plot(run.time, run.position, color=color, label=f'{label}: position')
         axes.plot(run.time, run.reference, color=color, linestyle='--', linewidth=1.0,
                   label=f'{run.label}: reference')
-        figures['error'][1].plot(run.time, run.error, color=color, label=run.label)
-        figures['valve_command'][1].plot(run.time, run.command, color=color, label=run.label)
+        for name in ('error', 'error_zoom'):
+            figures[name][1].plot(run.time, 1e6 * run.error, color=color, label=label)
+        figures['valve_command'][1].plot(run.time, run.command, color=color, label=label)
+        largest = int(np.argmax(np.abs(run.error[rows]))) + rows.start
+        if abs(run.error[largest]) > peak[0]:
+            peak = (abs(run.error[largest]), float(run.time[largest]))
         if shade_chattering:
-            rows = run.complete()
             report = analysis.chattering(run.time[rows], run.command[rows])
             for interval in report.intervals:
-                for name in ('error', 'valve_command'):
+                for name in ('error', 'error_zoom', 'valve_command'):
                     figures[name][1].axvspan(interval.start, interval.end, color=color,
                                              alpha=0.15, linewidth=0)
+            spans = ', '.join(f'{i.start:.2f}-{i.end:.2f} s' for i in report.intervals)
+            notes.append(f'{run.label}: {spans or "no chattering detected"}')
+    opening = _opening_text(runs)
+    shaded = ' (shaded: chattering)' if shade_chattering else ''
     titles = {
         'load': ('Load force (Fig. 14)', 'load force F_L (N)'),
-        'position': ('Piston position and reference (Figs. 15-17)', 'position (m)'),
-        'error': ('Tracking error r - y (shaded: chattering)', 'error (m)'),
-        'valve_command': ('Servo-valve command (shaded: chattering)', 'command u (V)'),
+        'position': (f'Piston position and reference (Figs. 15-17){opening}', 'position (m)'),
+        'error': (f'Tracking error r - y{opening}{shaded}', 'error (um)'),
+        'error_zoom': (f'Tracking error around its largest value{opening}', 'error (um)'),
+        'valve_command': (f'Servo-valve command{opening}{shaded}', 'command u (V)'),
     }
+    if peak[1] is not None:
+        figures['error_zoom'][1].set_xlim(peak[1] - zoom_window / 2, peak[1] + zoom_window / 2)
     paths = []
     for name in FIGURES:
         figure, axes = figures[name]
         title, ylabel = titles[name]
-        axes.set_title(title)
+        axes.set_title(title, fontsize='medium')
         axes.set_xlabel('time (s)')
         axes.set_ylabel(ylabel)
         axes.grid(True, alpha=0.3)
         axes.legend(fontsize='small')
+        if notes and name in ('error', 'valve_command'):
+            axes.text(0.01, 0.02, '\n'.join(notes), transform=axes.transAxes, fontsize='small',
+                      va='bottom')
         figure.tight_layout()
         path = os.path.join(output_dir, f'{name}.png')
         figure.savefig(path, dpi=dpi)

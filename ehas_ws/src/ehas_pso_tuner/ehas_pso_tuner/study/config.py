@@ -34,7 +34,9 @@ class StudyConfig:
     duration : float or None
         Episode length (s); None: the scenario's 20 s.
     tuning_particles, tuning_iterations : int
-        Budget of the PSO-FLC and robust tuning runs.
+        Budget of the PSO-FLC run (the demo's default budget).
+    robust_iterations : int
+        Iterations of the robust tuning runs (same particles).
     robust_openings : tuple of float
         X0 values the robust fitness runs every particle at (m).
     comparison_particles, comparison_iterations, comparison_seeds : int
@@ -52,6 +54,7 @@ class StudyConfig:
     duration: float
     tuning_particles: int
     tuning_iterations: int
+    robust_iterations: int
     robust_openings: tuple
     comparison_particles: int
     comparison_iterations: int
@@ -81,11 +84,15 @@ def full_config(paper_budget=False):
         search_openings=(8e-5, 50e-5, 100e-5, 150e-5, 200e-5, 215e-5, 229e-5, 245e-5, 275e-5,
                          300e-5),
         dead_volumes=(0.25e-4, 0.5e-4, 0.75e-4, 1e-4, 1.5e-4, 2e-4),
-        solver_openings=tuple(np.round(np.arange(8e-5, 301e-5, 4e-5), 7)) + (229e-5, 235e-5),
+        solver_openings=tuple(np.round(np.arange(8e-5, 301e-5, 8e-5), 7)) + (
+            220e-5, 225e-5, 229e-5, 235e-5, 250e-5, 260e-5, 275e-5, 290e-5),
         duration=None,
         tuning_particles=25,
         tuning_iterations=100,
-        robust_openings=(8e-5, 100e-5, 200e-5, 235e-5, 300e-5),
+        # Each robust particle runs 4 episodes: 60 iterations (alpha down to 5 % of alpha0)
+        # keep the two runs at about the cost of the PSO-FLC run each.
+        robust_iterations=60,
+        robust_openings=(8e-5, 150e-5, 235e-5, 300e-5),
         comparison_particles=25,
         comparison_iterations=500 if paper_budget else 100,
         comparison_seeds=10 if paper_budget else 5,
@@ -106,6 +113,7 @@ def quick_config():
         duration=5.0,
         tuning_particles=6,
         tuning_iterations=4,
+        robust_iterations=3,
         robust_openings=(8e-5, 235e-5),
         comparison_particles=6,
         comparison_iterations=4,

@@ -88,7 +88,7 @@ def run_study(config, out_dir, progress=None):
     """
     progress = progress or Progress()
     os.makedirs(out_dir, exist_ok=True)
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     scenario = ExcavatorScenario()
     _, reference, load = sample(scenario, 1e-3, config.duration)
     tick = progress.phase('start-up (numba kernels)')
@@ -104,10 +104,10 @@ def run_study(config, out_dir, progress=None):
     robust = {}
     for aggregate in ('worst', 'mean'):
         tick = progress.phase(f'robust tuning ({aggregate} over {len(config.robust_openings)} '
-                              f'X0, {particles} x {iterations})')
+                              f'X0, {particles} x {config.robust_iterations})')
         robust[aggregate] = optimisers.run_optimiser(
             'apso', 0, optimisers.evaluator(config.robust_openings, reference, load, aggregate),
-            particles, iterations, tick)
+            particles, config.robust_iterations, tick)
     tick = progress.phase('paper-like FLC search')
     paper_like = sweep.paper_like_search(config, reference, load, tick)
     results['tuning'] = {'pso_flc': pso_run, 'robust': robust, 'paper_like': paper_like}
@@ -146,6 +146,8 @@ def run_study(config, out_dir, progress=None):
         tick(done + 1, len(runs))
     results['comparison'] = comparison
     results['wall_s'] = time.perf_counter() - started
+    # CPU seconds of all threads: on two idle cores the run would take about half of it.
+    results['cpu_s'] = time.process_time() - cpu_started
     results['phases_s'] = dict(progress.phases)
     results['load_average_end'] = list(os.getloadavg())
     results = _finite(results)
