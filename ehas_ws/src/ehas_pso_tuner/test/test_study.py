@@ -30,7 +30,7 @@ def test_quick_study_writes_tables_figures_and_progress(quick_study):
                     '## Chattering metric'):
         assert heading in text
     for name in ('x0_sweep', 'figs_15_17', 'solvers', 'optimisers'):
-        assert (out / 'figures' / f'{name}.png').stat().st_size > 1000
+        assert (out / 'paper_figures' / f'{name}.png').stat().st_size > 1000
     config = results['config']
     variants, gain_sets = 4, len(results['gain_sets'])
     assert len(results['sweep']) == variants * gain_sets * len(config['leakage_openings'])

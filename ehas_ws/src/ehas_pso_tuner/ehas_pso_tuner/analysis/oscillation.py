@@ -60,7 +60,8 @@ class ChatteringSettings:
                 and math.isfinite(self.min_amplitude)):
             raise AnalysisError(f'min_amplitude {self.min_amplitude!r} is not allowed; use a '
                                 'positive finite amplitude or None (relative threshold)')
-        for name in ('relative_amplitude', 'amplitude_floor', 'trend_window', 'min_rate', 'window', 'merge_gap', 'min_duration'):
+        for name in ('relative_amplitude', 'amplitude_floor', 'trend_window', 'min_rate',
+                     'window', 'merge_gap', 'min_duration'):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and not isinstance(value, bool)
                     and math.isfinite(value) and value > 0):

@@ -6,8 +6,8 @@ Writes five PNGs: ``load.png`` (Fig 14, load force), ``position.png`` (Figs 15-1
 against the reference), ``error.png`` (tracking error, um), ``error_zoom.png`` (1 s around the
 largest error) and ``valve_command.png`` (servo-valve command). The detected chattering
 intervals of each run's command (analysis.chattering) are shaded on the error and command plots
-and listed ("no chattering detected" otherwise); legends carry each run's ITAE. Legends come from ``--labels``, else the ``label`` setting
-of the log's ``ehas`` metadata, else the file name.
+and listed ("no chattering detected" otherwise). Legends come from ``--labels``, else the
+``label`` setting of the log's ``ehas`` metadata, else the file name, followed by the run's ITAE.
 """
 import argparse
 import os

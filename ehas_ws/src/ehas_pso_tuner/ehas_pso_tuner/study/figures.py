@@ -138,8 +138,8 @@ def chattering_detail(result, row, path, title):
 
 
 def write_all(results, scenario, out_dir):
-    """Every figure of the study into ``out_dir/figures``; returns name -> path."""
-    directory = os.path.join(out_dir, 'figures')
+    """Every figure of the study into ``out_dir/paper_figures``; returns name -> path."""
+    directory = os.path.join(out_dir, 'paper_figures')
     os.makedirs(directory, exist_ok=True)
     gain_sets = {k: tuple(v) for k, v in results['gain_sets'].items()}
     duration = results['config']['duration']

@@ -1,6 +1,13 @@
-"""docs/paper.md from a study's ``results.json``: tables, figure links and the verdict."""
+"""docs/paper.md from a study's ``results.json``: tables, figure links and the verdict.
+
+``python -m ehas_pso_tuner.study.report RESULTS_JSON OUT_DIR`` writes ``OUT_DIR/paper.md`` and
+``OUT_DIR/paper_figures/`` again from a finished run (``OUT_DIR = docs`` updates the docs).
+"""
+import argparse
+import json
 import math
 import os
+import sys
 
 import numpy as np
 
@@ -115,7 +122,8 @@ def paper_table(results):
          f'max error {_um(like_small["max_error"])} um, chattering '
          f'{_spans(like_small["chattering"])}' if like_small else '-'),
         ('FLC chattering first seen at X0 = 229e-5 m',
-         f'first chattering X0 in the sweep: {_x0(_first_chattering(_rows(results, "FLC (default)")))}',
+         'first chattering X0 in the sweep: '
+         f'{_x0(_first_chattering(_rows(results, "FLC (default)")))}',
          f'screened onset {_x0(like["onset"])} (sweep: '
          f'{_x0(_first_chattering(_rows(results, "paper-like FLC")))})'),
         ('FLC at 235e-5 m: deflection from 8 s, chattering 14-18 s (Fig. 16)',
@@ -229,6 +237,106 @@ def verdict(results):
     return lines
 
 
+#: Why the run is shaped as it is.
+DESIGN = [
+    '- **Budget.** The issue asks for 3 optimisers x 10 seeds x 25 x 500 episodes; one 25 x 500 '
+    'APSO run takes about 70 s on two idle cores, so that alone is about 35 min. The default run '
+    'compares the optimisers at the main job\'s budget, **25 x 100 episodes, 5 seeds each** '
+    '(APSO with gamma = 0.95 has settled by then: its random step is 0.6 % of alpha0 after 100 '
+    'iterations, docs/demo.md), and reuses seed 0 of APSO as the PSO-FLC run. '
+    '`--paper-budget` runs the comparison at 25 x 500 with 10 seeds. The robust runs evaluate '
+    'every particle at 4 X0, so they run 60 iterations (alpha down to 5 % of alpha0) to cost '
+    'about as much as one PSO-FLC run each.',
+    '- **CMA-ES from `cma`** (pinned in requirements.txt): the reference implementation by '
+    'CMA-ES\'s author, pure Python on numpy (no compiled code, no other dependency), with the '
+    'same ask/tell loop as `apso`, box bounds and a population size we can set to the swarm\'s '
+    '25, so it runs on the same `BatchEvaluator` one generation per batch. `nevergrad` would '
+    'bring a large dependency tree for the same algorithm, and `optuna`\'s CMA-ES sampler '
+    'proposes trials one by one (batching needs its ask/tell API over a study object and the '
+    'separate `cmaes` package). It runs in the tuner\'s normalised log box, started at the '
+    'default gains with a step of 0.2 box widths (APSO\'s alpha0); aborted episodes score '
+    '1 m s^2 because CMA-ES needs finite values.',
+    '- **Converged solution**: RK4 with 4 steps per 1 ms period, the validated default '
+    '(model.md: ITAE error <= 1e-6). **Coarse solvers**: explicit Euler (ode1) and RK4 (ode4) '
+    'at 1 ms and 0.5 ms, the same `model.rates` (`PlantParameters(integrator=...)`, '
+    '`n_substeps`).',
+    '- **Dead volume** per chamber (not in the paper; our default 1e-4 m^3, model.md choice 2) '
+    'is swept because it sets the hydraulic stiffness and so the stiffest eigenvalue a '
+    'fixed-step solver must resolve.',
+]
+
+
+def _near(x0, tolerance=0.1):
+    return x0 is not None and abs(x0 / sweep.PAPER_ONSET - 1.0) <= tolerance
+
+
+def conclusion(results):
+    """The verdict paragraph (list of str), worded from the run's numbers.
+
+    A mechanism is *consistent* with the paper when it is smooth at 8e-5 m and chatters (a
+    bounded command oscillation, not a divergence) from an X0 within 10 % of 229e-5 m; the
+    verdict is the mechanism(s) that pass, or undetermined when both or neither do.
+    """
+    like = results['tuning']['paper_like']
+    flc_rows = _rows(results, 'FLC (default)')
+    flc_onset = _first_chattering(flc_rows)
+    coarse = [r for r in results['solvers'] if r['solver'] != solvers.CONVERGED]
+    bounded = [r for r in coarse if r['onset'] is not None and _near(r['onset'])
+               and set(r['kinds']) == {'chatters'} and 8e-5 not in
+               [a for a, _ in r['failing']]]
+    diverging = [r for r in coarse if r['onset'] is not None and _near(r['onset'])
+                 and 'chatters' not in r['kinds']]
+    physical = _near(like['onset']) if like['gains'] is not None else False
+    like_large = _row_at(results, 'paper-like FLC', sweep.PAPER_TUNING_OPENING)
+    numerical = bool(bounded)
+    if physical and numerical:
+        word = '**Undetermined**: both a physical and a numerical cause fit the paper\'s onset.'
+    elif physical:
+        word = ('**Most likely physical** (a limit cycle of aggressive, integral-dominated gains '
+                'on the leaky valve), **but not proven**: the converged model chatters from '
+                '229e-5 m with suitable gains, while no coarse solver studied turns into a '
+                'bounded chattering there.')
+    elif numerical:
+        word = ('**Most likely a numerical artefact**: a coarse fixed-step solver chatters from '
+                'near 229e-5 m where the converged solution does not, and no gain set of the '
+                'search chatters from there physically.')
+    else:
+        word = ('**Undetermined**: neither mechanism reproduces a chattering onset within 10 % '
+                'of 229e-5 m with the paper\'s other results.')
+    lines = [word, '']
+    lines.append(f'- With the converged solver and our default gains the loop is smooth over the '
+                 f'whole sweep (first chattering X0: {_x0(flc_onset)}); the paper\'s FLC '
+                 'therefore differs from ours, and its gains are not published.')
+    if like['gains'] is not None:
+        spans = _spans(like_large['chattering']) if like_large else '-'
+        lines.append(f'- Physical: the paper-like FLC (KI, KP, KU) = '
+                     f'({like["gains"][0]:.4g}, {like["gains"][1]:.4g}, {like["gains"][2]:.4g}) '
+                     f'tracks at 8e-5 m and chatters from X0 = {_x0(like["onset"])} m (screened '
+                     f'onset); at 235e-5 m its command chatters {spans} s, the paper\'s FLC '
+                     '14-18 s. Over the search grid the onset is a property of the gains '
+                     f'(onsets of the {like["admissible"]} sets that track at 8e-5 m: '
+                     f'{like["onset_histogram"]}).')
+    for r in diverging[:3]:
+        when = [e for e in results['solver_episodes'] if e['solver'] == r['solver']
+                and e['gains'] == r['gains'] and e['dead_volume'] == r['dead_volume']]
+        at = (f', at t = {_num(when[0]["abort_time"])} s' if when
+              and when[0]['abort_time'] is not None else '')
+        lines.append(f'- Numerical: {r["solver"]} with a dead volume of '
+                     f'{r["dead_volume"] * 1e4:g}e-4 m^3 ({r["gains"]}) fails from X0 = '
+                     f'{_x0(r["onset"])} m, but by diverging '
+                     f'({", ".join(r["kinds"])}{at}), not by chattering and recovering as '
+                     'Fig. 16 does after 18 s.')
+    for r in bounded[:3]:
+        lines.append(f'- Numerical: {r["solver"]} with a dead volume of '
+                     f'{r["dead_volume"] * 1e4:g}e-4 m^3 ({r["gains"]}) chatters from X0 = '
+                     f'{_x0(r["onset"])} m where the converged solution is smooth.')
+    euler = [r for r in coarse if r['solver'] == 'Euler 1 ms' and r['gains'] == 'FLC (default)']
+    if euler and all(r['onset'] is not None and r['onset'] <= 8e-5 for r in euler):
+        lines.append('- Explicit Euler at 1 ms fails already at 8e-5 m for every dead volume, so '
+                     'a model integrated that way could not have produced Fig. 15.')
+    return lines
+
+
 def write_report(results, out_dir, scenario):
     """Write ``out_dir/paper.md`` and the figures; returns the markdown path."""
     paths = figures.write_all(results, scenario, out_dir)
@@ -240,12 +348,36 @@ def write_report(results, out_dir, scenario):
     text = [
         '# Reproducing Wonohadidjojo, Kothapalli & Hassan 2013',
         '',
-        f'Generated by `scripts/reproduce_paper.sh` (run `{config["name"]}`, '
-        f'{results["wall_s"]:.0f} s, load average at the start '
-        f'{results["load_average"][0]:.1f}, at the end {results["load_average_end"][0]:.1f} '
-        'on 2 cores). Every episode is the project\'s ROS-free closed loop '
-        '(`ehas_pso_tuner.episode`, 1 kHz, default excavator scenario'
-        + (f', {config["duration"]} s' if config['duration'] else ', 20 s') + ').',
+        'Generated by `scripts/reproduce_paper.sh` from its `results.json`; do not edit by hand '
+        '(regenerate, or change `ehas_pso_tuner/study/report.py`). Every episode is the '
+        'project\'s ROS-free closed loop (`ehas_pso_tuner.episode`: fuzzy PI at 1 kHz, default '
+        'excavator scenario'
+        + (f', {config["duration"]} s' if config['duration'] else ', 20 s') + ', plant of '
+        '[model.md](model.md)); batches go through `episode.run_episode_batch` and '
+        '`fitness.BatchEvaluator`, swarms through `apso`.',
+        '',
+        '## Verdict: where the paper\'s chattering comes from',
+        '',
+        *conclusion(results),
+        '',
+        'The evidence is in the sections below; every number here is from the run that '
+        'generated this page.',
+        '',
+        '## The run',
+        '',
+        '```',
+        'scripts/reproduce_paper.sh [--out DIR] [--quick] [--paper-budget]',
+        '```',
+        '',
+        f'This page: run `{config["name"]}`, {results["wall_s"] / 60:.1f} min of wall time '
+        f'({results.get("cpu_s", 0.0) / 60:.1f} min of CPU over all threads, so about '
+        f'{results.get("cpu_s", 0.0) / 120:.1f} min on two idle cores), 1-min load average '
+        f'{results["load_average"][0]:.1f} at the start and {results["load_average_end"][0]:.1f} '
+        'at the end on the shared 2-core machine (other jobs running). Phases (wall s): '
+        + ', '.join(f'{name} {value:.0f}' for name, value in results['phases_s'].items())
+        + '.',
+        '',
+        *DESIGN,
         '',
         '## Gain sets',
         '',
@@ -316,3 +448,21 @@ def write_report(results, out_dir, scenario):
     with open(path, 'w') as stream:
         stream.write('\n'.join(text) + '\n')
     return path
+
+
+def main(argv=None):
+    """Regenerate paper.md and its figures from a results file; returns the exit code."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('results', help='results.json of a study run')
+    parser.add_argument('out_dir', help='directory for paper.md and paper_figures/')
+    args = parser.parse_args(argv)
+    from ehas_load_profile.scenario import ExcavatorScenario
+
+    with open(args.results) as stream:
+        results = json.load(stream)
+    print(write_report(results, args.out_dir, ExcavatorScenario()))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

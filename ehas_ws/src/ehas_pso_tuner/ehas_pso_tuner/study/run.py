@@ -157,8 +157,8 @@ def run_study(config, out_dir, progress=None):
 
 
 def _solver_episodes(rows, gain_sets, scenario, config):
-    """Time and kind of the first failure at each coarse solver's onset (dead volume 1e-4 and
-    the one closest to the paper's onset)."""
+    """Traces and metrics of every coarse solver run at its first failing X0 (for the time and
+    kind of the failure)."""
     out = []
     for row in rows:
         if row['onset'] is None or row['solver'] == solvers.CONVERGED:
