@@ -32,6 +32,8 @@
   <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
+  <!-- CMA-ES of the reproduction study's optimiser comparison (ehas_pso_tuner.study) -->
+  <exec_depend>python3-cma-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-rosbags-pip</test_depend>

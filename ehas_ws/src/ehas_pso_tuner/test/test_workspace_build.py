@@ -47,6 +47,7 @@ THIRD_PARTY_KEYS = {
     'zstandard': 'python3-zstandard',
     'rosbags': 'python3-rosbags-pip',
     'distributed': 'python3-distributed',
+    'cma': 'python3-cma-pip',
     'pytest': 'python3-pytest',
 }
 # Bloom adds python3-setuptools to every ament_python package, so setup.py's import of it is
