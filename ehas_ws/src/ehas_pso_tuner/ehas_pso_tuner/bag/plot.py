@@ -62,6 +62,7 @@ def plot_runs(runs, output_dir, dpi=120, shade_chattering=True, zoom_window=1.0)
     figures = {name: plt.subplots(figsize=(8.0, 4.0)) for name in FIGURES}
     colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
     notes = []
+    shaded_any = False
     peak = (0.0, None)
     for index, run in enumerate(runs):
         color = colors[index % len(colors)]
@@ -80,6 +81,7 @@ def plot_runs(runs, output_dir, dpi=120, shade_chattering=True, zoom_window=1.0)
             peak = (abs(run.error[largest]), float(run.time[largest]))
         if shade_chattering:
             report = analysis.chattering(run.time[rows], run.command[rows])
+            shaded_any = shaded_any or bool(report.intervals)
             for interval in report.intervals:
                 for name in ('error', 'error_zoom', 'valve_command'):
                     figures[name][1].axvspan(interval.start, interval.end, color=color,
@@ -87,7 +89,7 @@ def plot_runs(runs, output_dir, dpi=120, shade_chattering=True, zoom_window=1.0)
             spans = ', '.join(f'{i.start:.2f}-{i.end:.2f} s' for i in report.intervals)
             notes.append(f'{run.label}: {spans or "no chattering detected"}')
     opening = _opening_text(runs)
-    shaded = ' (shaded: chattering)' if shade_chattering else ''
+    shaded = ' (shaded: chattering)' if shaded_any else ''
     titles = {
         'load': ('Load force (Fig. 14)', 'load force F_L (N)'),
         'position': (f'Piston position and reference (Figs. 15-17){opening}', 'position (m)'),
