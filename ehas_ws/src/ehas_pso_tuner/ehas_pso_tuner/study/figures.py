@@ -12,6 +12,7 @@ from ehas_pso_tuner import analysis  # noqa: E402
 from ehas_pso_tuner.study import solvers, sweep  # noqa: E402
 
 DPI = 72
+FINE_MV = sweep.FINE_AMPLITUDE * 1e3
 
 
 def _save(fig, path):
@@ -132,7 +133,7 @@ def chattering_detail(result, row, path, title):
     axes.plot(result.time[:n][window], 1e3 * detrended[window], marker='.', markersize=3)
     axes.set_xlabel('time (s)')
     axes.set_ylabel('command minus 0.1 s mean (mV)')
-    axes.set_title(title, fontsize=9)
+    axes.set_title(title, fontsize=8)
     axes.grid(True, alpha=0.3)
     return _save(fig, path)
 
@@ -162,6 +163,6 @@ def write_all(results, scenario, out_dir):
         spans = ', '.join(f'{a:.2f}-{b:.2f} s' for a, b in row['fine_chattering'])
         paths['fine'] = chattering_detail(
             result, row, os.path.join(directory, 'fine_chattering.png'),
-            f'{chosen["gains"]} at X0 = {chosen["x0"] * 1e5:g}e-5 m: {spans}, median swing '
-            f'{1e3 * row["fine_amplitude"]:.1f} mV')
+            f'{chosen["gains"]} at X0 = {chosen["x0"] * 1e5:g}e-5 m, median swing '
+            f'{1e3 * row["fine_amplitude"]:.1f} mV\nchattering at {FINE_MV:g} mV: {spans}')
     return paths

@@ -178,6 +178,27 @@ def robust_section(results):
                    'ITAE at the smallest X0', 'ITAE at 235e-5 m', 'X0 with chattering'), rows)
 
 
+def robust_findings(results):
+    """What robust tuning buys, and what a valve lag or a delay does to each gain set."""
+    lines = []
+    for label in ('robust (worst)', 'robust (mean)'):
+        mine, pso = _rows(results, label), _rows(results, 'PSO-FLC (235e-5)')
+        if not mine or not pso:
+            continue
+        worst = max(math.inf if r['itae'] is None else r['itae'] for r in mine)
+        pso_worst = max(math.inf if r['itae'] is None else r['itae'] for r in pso)
+        lines.append(f'- {label}: worst ITAE over the sweep {_num(worst)} m s^2 against '
+                     f'{_num(pso_worst)} for the gains tuned at 235e-5 m alone.')
+    for variant in list(sweep.VARIANTS)[1:]:
+        counts = []
+        for label in results['gain_sets']:
+            mine = _rows(results, label, variant)
+            bad = sum(1 for r in mine if r['chattering'] or r['status'] != 'ok')
+            counts.append(f'{label} {bad}/{len(mine)}')
+        lines.append(f'- {variant}: X0 with chattering or abort: ' + ', '.join(counts) + '.')
+    return lines
+
+
 def optimiser_section(results):
     """Best ITAE distribution and wall time per optimiser."""
     rows = []
@@ -273,67 +294,100 @@ def _near(x0, tolerance=0.1):
 def conclusion(results):
     """The verdict paragraph (list of str), worded from the run's numbers.
 
-    A mechanism is *consistent* with the paper when it is smooth at 8e-5 m and chatters (a
-    bounded command oscillation, not a divergence) from an X0 within 10 % of 229e-5 m; the
-    verdict is the mechanism(s) that pass, or undetermined when both or neither do.
+    A mechanism *fits the onset* when it is smooth at 8e-5 m and fails from an X0 within 10 % of
+    229e-5 m: physically, a gain set of the search that chatters from there with the converged
+    solver; numerically, a coarse solver (at some dead volume) that fails from there where the
+    converged one does not. Both fitting is undetermined; the details say which also fits the
+    timing of Fig. 16 (chattering 14-18 s, tracking again after 18 s).
     """
     like = results['tuning']['paper_like']
-    flc_rows = _rows(results, 'FLC (default)')
-    flc_onset = _first_chattering(flc_rows)
-    coarse = [r for r in results['solvers'] if r['solver'] != solvers.CONVERGED]
-    bounded = [r for r in coarse if r['onset'] is not None and _near(r['onset'])
-               and set(r['kinds']) == {'chatters'} and 8e-5 not in
-               [a for a, _ in r['failing']]]
-    diverging = [r for r in coarse if r['onset'] is not None and _near(r['onset'])
-                 and 'chatters' not in r['kinds']]
-    physical = _near(like['onset']) if like['gains'] is not None else False
+    flc_onset = _first_chattering(_rows(results, 'FLC (default)'))
+    coarse = [r for r in results['solvers'] if r['solver'] != solvers.CONVERGED
+              and r['gains'] == 'FLC (default)']
+    fitting = [r for r in coarse if _near(r['onset'])]
+    bounded = [r for r in fitting if set(r['kinds']) == {'chatters'}]
+    physical = like['gains'] is not None and _near(like['onset'])
     like_large = _row_at(results, 'paper-like FLC', sweep.PAPER_TUNING_OPENING)
-    numerical = bool(bounded)
-    if physical and numerical:
-        word = '**Undetermined**: both a physical and a numerical cause fit the paper\'s onset.'
+    # Fig. 16: the chattering ends at 18 s and the system tracks again.
+    ends_at_18 = bool(like_large and like_large['chattering']
+                      and abs(like_large['chattering'][-1][1] - 18.0) <= 0.5)
+    aborts = [e['abort_time'] for e in results['solver_episodes']
+              if e['gains'] == 'FLC (default)' and _near(e['x0']) and e['abort_time'] is not None]
+    early = f'diverges by t = {_num(max(aborts))} s' if aborts else 'diverges'
+    if physical and fitting and ends_at_18:
+        word = ('**Undetermined between two candidates, with the physical one fitting more of '
+                'the paper.** Both a physical limit cycle (aggressive gains on the leaky valve, '
+                'converged solver) and a numerical instability (RK4 at a 1 ms fixed step, for a '
+                'dead volume the paper does not give) start at the paper\'s 229e-5 m. The '
+                'physical one also chatters late in the return stroke and stops at 18 s, as '
+                f'Fig. 16 does; the numerical one, in this model, {early} instead (whether a '
+                'Simulink model with pressure limits would turn that into a bounded chattering '
+                'cannot be decided without the paper\'s model).'
+                if not bounded else
+                '**Undetermined**: a physical limit cycle and a coarse solver\'s chattering both '
+                'start at the paper\'s 229e-5 m.')
+    elif physical and fitting:
+        word = ('**Undetermined**: a physical limit cycle and a coarse solver both fail from the '
+                'paper\'s 229e-5 m, and neither reproduces Fig. 16\'s timing.')
     elif physical:
-        word = ('**Most likely physical** (a limit cycle of aggressive, integral-dominated gains '
-                'on the leaky valve), **but not proven**: the converged model chatters from '
-                '229e-5 m with suitable gains, while no coarse solver studied turns into a '
-                'bounded chattering there.')
-    elif numerical:
-        word = ('**Most likely a numerical artefact**: a coarse fixed-step solver chatters from '
-                'near 229e-5 m where the converged solution does not, and no gain set of the '
-                'search chatters from there physically.')
+        word = ('**Most likely physical** (a limit cycle of aggressive gains on the leaky valve), '
+                '**but not proven**: the converged model chatters from 229e-5 m with suitable '
+                'gains, while no coarse solver studied fails there.')
+    elif fitting:
+        word = ('**Most likely a numerical artefact**: a coarse fixed-step solver fails from near '
+                '229e-5 m where the converged solution does not, and no gain set of the search '
+                'chatters from there physically.')
     else:
-        word = ('**Undetermined**: neither mechanism reproduces a chattering onset within 10 % '
-                'of 229e-5 m with the paper\'s other results.')
+        word = ('**Undetermined**: neither mechanism reproduces an onset within 10 % of '
+                '229e-5 m.')
     lines = [word, '']
-    lines.append(f'- With the converged solver and our default gains the loop is smooth over the '
-                 f'whole sweep (first chattering X0: {_x0(flc_onset)}); the paper\'s FLC '
-                 'therefore differs from ours, and its gains are not published.')
+    openings = [r['x0'] for r in _rows(results, 'FLC (default)')]
+    lines.append('- Our default gains are smooth over the whole sweep with the converged solver ('
+                 + (f'first chattering at {_x0(flc_onset)} m' if flc_onset else
+                    f'no chattering up to {_x0(max(openings))} m')
+                 + '), so the paper\'s FLC is not ours; its gains are not published.')
     if like['gains'] is not None:
         spans = _spans(like_large['chattering']) if like_large else '-'
+        fine = _spans(like_large['fine_chattering']) if like_large else '-'
         lines.append(f'- Physical: the paper-like FLC (KI, KP, KU) = '
-                     f'({like["gains"][0]:.4g}, {like["gains"][1]:.4g}, {like["gains"][2]:.4g}) '
-                     f'tracks at 8e-5 m and chatters from X0 = {_x0(like["onset"])} m (screened '
-                     f'onset); at 235e-5 m its command chatters {spans} s, the paper\'s FLC '
-                     '14-18 s. Over the search grid the onset is a property of the gains '
-                     f'(onsets of the {like["admissible"]} sets that track at 8e-5 m: '
-                     f'{like["onset_histogram"]}).')
-    for r in diverging[:3]:
-        when = [e for e in results['solver_episodes'] if e['solver'] == r['solver']
-                and e['gains'] == r['gains'] and e['dead_volume'] == r['dead_volume']]
-        at = (f', at t = {_num(when[0]["abort_time"])} s' if when
-              and when[0]['abort_time'] is not None else '')
-        lines.append(f'- Numerical: {r["solver"]} with a dead volume of '
-                     f'{r["dead_volume"] * 1e4:g}e-4 m^3 ({r["gains"]}) fails from X0 = '
-                     f'{_x0(r["onset"])} m, but by diverging '
-                     f'({", ".join(r["kinds"])}{at}), not by chattering and recovering as '
-                     'Fig. 16 does after 18 s.')
-    for r in bounded[:3]:
-        lines.append(f'- Numerical: {r["solver"]} with a dead volume of '
-                     f'{r["dead_volume"] * 1e4:g}e-4 m^3 ({r["gains"]}) chatters from X0 = '
-                     f'{_x0(r["onset"])} m where the converged solution is smooth.')
-    euler = [r for r in coarse if r['solver'] == 'Euler 1 ms' and r['gains'] == 'FLC (default)']
+                     f'({like["gains"][0]:.4g} 1/m, {like["gains"][1]:.4g} s/m, '
+                     f'{like["gains"][2]:.4g} V) tracks at 8e-5 m (Fig. 15) and chatters from '
+                     f'X0 = {_x0(like["onset"])} m (screened onset). At 235e-5 m its command '
+                     f'chatters {spans} s ({fine} s counting swings from '
+                     f'{sweep.FINE_AMPLITUDE * 1e3:g} mV), against the paper\'s 14-18 s: the '
+                     'return-stroke interval ends near 18 s like the paper\'s, the other ends at '
+                     '8 s, where the paper\'s "deflection" begins. The onset is a property of '
+                     f'the gains: of the {like["admissible"]} grid sets that track at 8e-5 m, '
+                     + ', '.join(f'{v} start chattering at {float(k) * 1e5:g}e-5 m'
+                                 if k != 'never' else f'{v} never do'
+                                 for k, v in like['onset_histogram'].items()) + '.')
+    rk4 = sorted((r for r in coarse if r['solver'] == 'RK4 1 ms' and r['onset'] is not None),
+                 key=lambda r: r['dead_volume'])
+    if rk4:
+        closest = min(rk4, key=lambda r: abs(math.log(r['onset'] / sweep.PAPER_ONSET)))
+        when = [e for e in results['solver_episodes'] if e['solver'] == 'RK4 1 ms'
+                and e['gains'] == 'FLC (default)' and e['dead_volume'] == closest['dead_volume']]
+        how = {'stroke_limit': 'diverges and leaves the stroke', 'diverged': 'diverges',
+               'error_limit': 'diverges past the error limit'}
+        at = (f'; it {how.get(when[0]["status"], when[0]["status"])} at t = '
+              f'{_num(when[0]["abort_time"])} s' if when and when[0]['abort_time'] is not None
+              else '')
+        total = 0.3 * 2.97e-3 + 2 * closest['dead_volume']
+        lines.append(f'- Numerical: RK4 at 1 ms (default gains) fails from an X0 that grows with '
+                     'the dead volume: ' + ', '.join(f'{r["dead_volume"] * 1e4:g}e-4 m^3 -> '
+                                                    f'{_x0(r["onset"])} m' for r in rk4)
+                     + f'. With {closest["dead_volume"] * 1e4:g}e-4 m^3 per chamber (total oil '
+                     f'volume {total * 1e3:.2f}e-3 m^3, against Table 2\'s V_t = 0.89e-3 m^3) it '
+                     f'fails from {_x0(closest["onset"])} m{at}: the leakage conductance '
+                     'K X0 / (2 sqrt(dp)) into the smallest chamber makes an eigenvalue that '
+                     'leaves RK4\'s stability region at h = 1 ms. RK4 at 0.5 ms and the '
+                     'converged solver never fail in the sweep.')
+    euler = [r for r in coarse if r['solver'] == 'Euler 1 ms']
     if euler and all(r['onset'] is not None and r['onset'] <= 8e-5 for r in euler):
-        lines.append('- Explicit Euler at 1 ms fails already at 8e-5 m for every dead volume, so '
-                     'a model integrated that way could not have produced Fig. 15.')
+        lines.append('- Explicit Euler at 1 ms fails at 8e-5 m for every dead volume, and at '
+                     '0.5 ms it fails at the small openings and works at the large ones (the '
+                     'lightly damped hydraulic mode at small X0 is outside its stability '
+                     'region): neither could have produced Fig. 15 followed by Fig. 16.')
     return lines
 
 
@@ -424,6 +478,8 @@ def write_report(results, out_dir, scenario):
         '## Robust tuning',
         '',
         robust_section(results),
+        '',
+        *robust_findings(results),
         '',
         '## Optimisers on the same budget',
         '',
