@@ -284,6 +284,15 @@ DESIGN = [
     '- **Dead volume** per chamber (not in the paper; our default 1e-4 m^3, model.md choice 2) '
     'is swept because it sets the hydraulic stiffness and so the stiffest eigenvalue a '
     'fixed-step solver must resolve.',
+    '- **Valve dynamics and delay**: the 100 Hz second-order valve of model.md '
+    '(`valve_dynamics=\'second_order\'`, 628 rad/s, damping 0.7) and a transport delay of 1 or 2 '
+    'control periods between controller and valve (`episode.run_episode(..., command_delay=d)`: '
+    'the plant gets u_{k-d}).',
+    '- **Test**: `test_study.py` runs `scripts/reproduce_paper.sh --quick` (5 s episodes, small '
+    'grids) and asserts the tables\' structure and three physics facts: ITAE rises with X0 for '
+    'the default gains; RK4 at 1 ms fails at 300e-5 m with 1e-4 m^3 of dead volume and at '
+    '235e-5 m with half of it while the converged solver never fails; Euler at 1 ms fails at '
+    '8e-5 m. The chattering metric\'s floor and fine threshold are tested in test_analysis.py.',
 ]
 
 
@@ -422,6 +431,11 @@ def write_report(results, out_dir, scenario):
         '```',
         'scripts/reproduce_paper.sh [--out DIR] [--quick] [--paper-budget]',
         '```',
+        '',
+        'It writes `results.json` (every row of every part), `paper.md` and `paper_figures/` into '
+        '`--out` (default `out/paper-<UTC time>`) and prints every phase with an ETA. '
+        '`python -m ehas_pso_tuner.study.report RESULTS.json DIR` writes the page again from a '
+        'finished run (`DIR = docs` for this page; `results.json` itself is not committed).',
         '',
         f'This page: run `{config["name"]}`, {results["wall_s"] / 60:.1f} min of wall time '
         f'({results.get("cpu_s", 0.0) / 60:.1f} min of CPU over all threads, so about '
