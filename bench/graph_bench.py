@@ -5,9 +5,10 @@ process, and every process is stopped by its PID.
 
 * :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
   20 s sim-mode episode at 1 kHz, from ``plant/start_episode`` to the ``completed`` status, with
-  no recorder attached, the plant and the controller on one CPU as ``run_sim.sh`` and
-  ``launcher.start_graph`` start them by default), ``lockstep_realtime_factor_unpinned`` (the
-  same graph free to use every CPU, as ``run_sim.sh --pin-cpu none``) and
+  no recorder attached, every node free to use every CPU as ``run_sim.sh`` and
+  ``launcher.start_graph`` start them by default), ``lockstep_realtime_factor_pinned`` (the
+  same graph with the plant and the controller on one CPU, as ``run_sim.sh --pin-cpu auto``),
+  ``lockstep_speedup_vs_naive_pingpong`` and
   ``graph_vs_batch_itae_rel_diff`` (a recorded episode of the same graph against
   ``episode.run_episode`` with the same settings; sim mode is deterministic, so all graph
   episodes are the same episode).
@@ -152,7 +153,8 @@ def lockstep_figures():
     -------
     list of (str, float, str)
         ``lockstep_realtime_factor`` (x), ``lockstep_period_us`` (wall us per control period),
-        ``lockstep_realtime_factor_unpinned`` (x, every CPU allowed),
+        ``lockstep_realtime_factor_pinned`` (x, plant and controller on one CPU; absent with
+        a single allowed CPU),
         ``graph_vs_batch_itae_rel_diff`` (1), ``pingpong_round_trip_us`` (a plain rclpy
         Float64 ping-pong between two processes, :mod:`pingpong`, measured right after the
         episodes) and ``lockstep_speedup_vs_naive_pingpong`` (that round trip over
@@ -164,9 +166,14 @@ def lockstep_figures():
     client = _Client(env)
     try:
         status, wall = client.episode(processes)
-        for process in (processes[0], processes[2]):
-            _set_affinity(process, os.sched_getaffinity(0))
-        unpinned, unpinned_wall = client.episode(processes)
+        cpu = launcher.lockstep_cpu()
+        pinned = pinned_wall = None
+        if cpu is not None:
+            for process in (processes[0], processes[2]):
+                _set_affinity(process, {cpu})
+            pinned, pinned_wall = client.episode(processes)
+            for process in (processes[0], processes[2]):
+                _set_affinity(process, os.sched_getaffinity(0))
         client.record()
         recorded, _ = client.episode(processes)
         steps = recorded['steps_total']
@@ -193,7 +200,8 @@ def lockstep_figures():
             ('lockstep_period_us', period_us, 'us'),
             ('pingpong_round_trip_us', round_trip, 'us'),
             ('lockstep_speedup_vs_naive_pingpong', round_trip / period_us, 'x'),
-            ('lockstep_realtime_factor_unpinned', unpinned['sim_time'] / unpinned_wall, 'x'),
+            *([] if pinned is None else [
+                ('lockstep_realtime_factor_pinned', pinned['sim_time'] / pinned_wall, 'x')]),
             ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
 
 

@@ -16,7 +16,7 @@
 # only the controller and the load profile (in realtime mode), for a real actuator driver that
 # takes the plant's place (docs/driver.md). --pin-cpu runs the plant and the controller on one
 # CPU (taskset); auto does so in sim mode on the highest CPU allowed (if more than one is);
-# none never pins.
+# none, the default, never pins.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 case "${1:-}" in -h|--help) sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac

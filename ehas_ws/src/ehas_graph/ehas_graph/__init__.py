@@ -1,4 +1,4 @@
-"""Contract and node runtime of the EHA node graph, shared by the plant, controller and load profile.
+"""Contract and node runtime of the EHA node graph, shared by plant, controller and load profile.
 
 ``contract`` (names, QoS table, episode status), ``stamps`` (integer-nanosecond time,
 :class:`~ehas_graph.stamps.StampBuffer`) and ``messages`` (the CDR fast path of the lockstep

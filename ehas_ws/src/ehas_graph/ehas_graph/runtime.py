@@ -1,4 +1,4 @@
-"""The executor of the graph nodes and run_node, the ``main()`` of every node (one shutdown path)."""
+"""The executor of the graph nodes and run_node, every node's ``main()`` (one shutdown path)."""
 import gc
 import os
 import signal

@@ -32,8 +32,8 @@ from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
-from ehas_pso_tuner.graph_client import GraphClient
-from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
 from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
                                    make_batch_evaluator, run_tuning, write_outputs)
 

@@ -1,12 +1,13 @@
 """The one launcher of the node graph: its nodes, and their start as isolated child processes.
 
 :data:`GRAPH_NODES` and :func:`node_parameters` / :func:`clock_remappings` say what a graph copy
-is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and ``scripts/run_sim.sh``
-through ``tools/run_graph``), and the launch files in ``launch/`` build their launch_ros ``Node``
-actions from the same table (:func:`launch_nodes`). Every process started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``,
-discovery limited to localhost) so that parallel test runs and other ROS graphs on the machine
-never see each other, and every process is stopped by its PID, never by name: other ROS
-processes of other users may be running on the same host.
+is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and
+``scripts/run_sim.sh`` through ``tools/run_graph``), and the launch files in ``launch/`` build
+their launch_ros ``Node`` actions from the same table (:func:`launch_nodes`). Every process
+started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``, discovery limited
+to localhost) so that parallel test runs and other ROS graphs on the machine never see each
+other, and every process is stopped by its PID, never by name: other ROS processes of other
+users may be running on the same host.
 """
 import atexit
 import dataclasses
@@ -240,13 +241,12 @@ def pid_running(pid):
 
 
 def lockstep_cpu():
-    """CPU for a sim-mode graph's plant and controller, or None to leave them unpinned.
+    """CPU for a sim-mode graph's plant and controller with ``pin_cpu='auto'``, or None.
 
     The lockstep is a strict alternation of the two processes, so they never need two CPUs;
-    on one CPU each hands over to the other without a cross-CPU wake-up, which costs about
-    100 us on this virtual machine (docs/interfaces.md, "Performance"). The highest CPU this
-    process may use is taken (the load profile and any recorder keep the others); with a
-    single allowed CPU there is nothing to choose.
+    the highest CPU this process may use is taken (the load profile and any recorder keep the
+    others); with a single allowed CPU there is nothing to choose. With the events executor the
+    pair is faster unpinned (docs/performance-log.md), so nothing pins by default.
 
     Returns
     -------
@@ -337,7 +337,8 @@ GRAPH_NODES = (
 
 def graph_nodes(with_plant=True):
     """:data:`GRAPH_NODES`, without the plant when a driver takes its place (docs/driver.md)."""
-    return GRAPH_NODES if with_plant else tuple(n for n in GRAPH_NODES if n.package != 'ehas_plant')
+    return GRAPH_NODES if with_plant else tuple(
+        node for node in GRAPH_NODES if node.package != 'ehas_plant')
 
 
 def node_parameters(node, time_mode):
@@ -375,14 +376,11 @@ def launch_nodes(node_action, time_mode, namespace='', with_plant=True):
         False: a driver takes the plant's place (realtime mode only).
     """
     check_time_mode(time_mode, with_plant)
-    cpu = lockstep_cpu() if time_mode == 'sim' else None
     return [node_action(
         package=node.package, executable=node.executable, namespace=namespace.strip('/'),
         parameters=[str(config_file(node.package, node.config)),
                     node_parameters(node, time_mode)],
-        remappings=clock_remappings(namespace), output='screen', emulate_tty=True,
-        # taskset execs the node, so the PID stays the node's.
-        **({'prefix': f'taskset -c {cpu}'} if cpu is not None and node.lockstep else {}))
+        remappings=clock_remappings(namespace), output='screen', emulate_tty=True)
         for node in graph_nodes(with_plant)]
 
 
@@ -423,7 +421,7 @@ def config_file(package, stem):
 
 
 def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,
-                load_profile=None, plant=None, pin_cpu='auto', with_plant=True):
+                load_profile=None, plant=None, pin_cpu=None, with_plant=True):
     """Start controller, load profile and plant with their config files (plus overrides).
 
     Parameters
@@ -440,9 +438,9 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
     controller, load_profile, plant : mapping, optional
         Parameter overrides per node.
     pin_cpu : 'auto', int or None
-        CPU for the plant and the controller: ``'auto'`` is :func:`lockstep_cpu` in sim mode
-        and no pinning in realtime mode (there both nodes run on their own timers); None
-        never pins.
+        CPU for the plant and the controller; None (default) pins nothing: on the events
+        executor the lockstep is faster with both nodes free to use every CPU
+        (docs/performance-log.md). ``'auto'`` is :func:`lockstep_cpu` in sim mode.
     with_plant : bool
         False: start only the controller and the load profile, for a driver (realtime only).
 

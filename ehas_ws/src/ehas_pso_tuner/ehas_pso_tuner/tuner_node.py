@@ -282,8 +282,8 @@ def run(node):
     int
         0 on success.
     """
-    from ehas_pso_tuner.graph_client import GraphClient
-    from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+    from ehas_pso_tuner.graph.client import GraphClient
+    from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
 
     settings = node.settings
     logger = node.get_logger()

@@ -117,7 +117,7 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
     # The lockstep publishes four lockstep topics at several thousand messages a second each;
     # a recorder that dispatched them through the executor lost a third of them.
     from ehas_pso_tuner import analysis
-    from ehas_pso_tuner.graph_client import GraphClient
+    from ehas_pso_tuner.graph.client import GraphClient
     output = tmp_path / 'episode.mcap'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a')
     processes.extend(launcher.start_graph(tmp_path / 'graph', 'rec', ros_env))

@@ -36,7 +36,9 @@ from std_srvs.srv import SetBool
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.episode import itae_on_grid
-from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.episode_run import GainRollback
+from ehas_pso_tuner.graph.limits import EpisodeLimits
 
 GAINS = (30.0, 3.0, 0.2)
 TRACKING_BOUND = 5e-3

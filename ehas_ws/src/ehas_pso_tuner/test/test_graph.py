@@ -18,7 +18,9 @@ from ehas_load_profile.scenario import sample
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.episode import run_episode_batch
-from ehas_pso_tuner.graph_client import EpisodeLimits, GraphClient, run_episodes
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.episode_run import run_episodes
+from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.tools import param
 
 DURATION = 2.0
@@ -33,8 +35,10 @@ def graphs(ros_env, ros_node, tmp_path_factory):
     started = {}
     try:
         for namespace in ('g1', 'g2'):
+            # g1 with the lockstep pair on one CPU, g2 as started by default (any CPU).
             started[namespace] = (None, launcher.start_graph(
-                tmp_path_factory.mktemp(namespace), namespace, ros_env))
+                tmp_path_factory.mktemp(namespace), namespace, ros_env,
+                pin_cpu='auto' if namespace == 'g1' else None))
         for namespace, (_, procs) in started.items():
             client = GraphClient(ros_node, namespace, timeout=20.0)
             started[namespace] = (client, procs)
@@ -89,7 +93,7 @@ def test_a_stalled_controller_gets_the_state_again_and_the_episode_stays_exact(g
     assert run.end_status['repeated_commands'] >= 1, run.end_status
 
 
-def test_start_graph_puts_the_lockstep_pair_on_one_cpu(graphs):
+def test_start_graph_can_put_the_lockstep_pair_on_one_cpu(graphs):
     import os
     cpu = launcher.lockstep_cpu()
     if cpu is None:
@@ -223,7 +227,7 @@ def test_episode_limits_validate_and_name_the_violation():
 
 
 class _FinishedSimClient:
-    """What _EpisodeRun needs of a GraphClient whose plant already announced 'completed'."""
+    """What EpisodeRun needs of a GraphClient whose plant already announced 'completed'."""
 
     namespace = 'late'
     with_plant = True
@@ -238,26 +242,30 @@ class _FinishedSimClient:
         self.node = type('Node', (), {'get_logger': staticmethod(
             lambda: rclpy.logging.get_logger('late_client'))})()
 
-    def _latest_status(self, episode, states):
+    def latest_status(self, episode, states):
         return {'status': 'completed', 'episode': episode, 'steps': 4, 'reason': ''} \
             if 'completed' in states else None
 
     def set_gains(self, *gains):
         self.gains = gains
 
-    def _trigger(self, service):
+    def trigger(self, service):
         self.triggered.append(service)
+
+    def stop_recording(self):
+        self.stopped = True
 
 
 def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_aborts():
     # The lockstep may finish before this client looked at its samples; the record must end
     # with the limit the batch episode stops at, not as a completed episode.
-    from ehas_pso_tuner.graph_client import _EpisodeRun, _Recorder
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
     period_ns = 1_000_000
     for bad_step, expected in ((None, 'completed'), (2, 'error_limit')):
         client = _FinishedSimClient()
-        recorder = _Recorder()
-        run = _EpisodeRun(client, {'episode': 3, 'control_period': 1e-3, 'start_time_ns': 0,
+        recorder = Recording()
+        run = EpisodeRun(client, {'episode': 3, 'control_period': 1e-3, 'start_time_ns': 0,
                                    'mode': 'sim'}, 4e-3, EpisodeLimits(error_limit=0.005),
                           (1.0, 2.0, 3.0), recorder)
         for k in range(4):
@@ -283,10 +291,11 @@ def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_abor
 
 def test_repeated_samples_are_recorded_once_and_conflicting_ones_abort_the_record():
     # A re-sent state and the controller's repeated answer carry the same values.
-    from ehas_pso_tuner.graph_client import _EpisodeRun, _Recorder
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
     for conflict in (False, True):
-        recorder = _Recorder()
-        run = _EpisodeRun(_FinishedSimClient(), {'episode': 3, 'control_period': 1e-3,
+        recorder = Recording()
+        run = EpisodeRun(_FinishedSimClient(), {'episode': 3, 'control_period': 1e-3,
                                                  'start_time_ns': 0, 'mode': 'sim'},
                           4e-3, EpisodeLimits(), (1.0, 2.0, 3.0), recorder)
         for k in range(4):

@@ -6,8 +6,8 @@ import pytest
 
 from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.errors import TunerError
-from ehas_pso_tuner.graph_client import GraphClient
-from ehas_pso_tuner.graph_evaluator import GraphEvaluator, verify_gains
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
 from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator
 
 # Short episodes keep the test fast; the lockstep makes them as exact as 20 s ones.

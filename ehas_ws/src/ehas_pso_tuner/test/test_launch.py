@@ -117,9 +117,7 @@ def test_launch_file_starts_installed_executables_with_their_config(path, monkey
         assert parameters == launcher.node_parameters(graph_node, time_mode)
         assert node['namespace'] == namespace
         assert node['remappings'] == ([('/clock', f'/{namespace}/clock')] if namespace else [])
-        pinned = node.get('prefix')
-        assert pinned is None or (graph_node.lockstep and time_mode == 'sim'
-                                  and pinned == f'taskset -c {launcher.lockstep_cpu()}')
+        assert 'prefix' not in node   # any CPU, as start_graph's default
 
 
 @pytest.mark.skipif(not HAVE_LAUNCH, reason='the launch framework is not importable here')

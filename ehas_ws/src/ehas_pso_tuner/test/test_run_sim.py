@@ -41,12 +41,12 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     assert not any(launcher.pid_running(int(pid)) for pid in started.values())
     for name in started:
         assert (tmp_path / f'{name}_node.log').stat().st_size > 0
-    if launcher.lockstep_cpu() is not None:
-        assert f'plant and fuzzy_controller on CPU {launcher.lockstep_cpu()}' in result.stdout
+    assert 'on CPU' not in result.stdout   # the default leaves every CPU to the nodes
 
 
 def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tmp_path):
-    script = subprocess.Popen(['bash', str(SCRIPT), '--log-dir', str(tmp_path)], env=ros_env,
+    script = subprocess.Popen(['bash', str(SCRIPT), '--log-dir', str(tmp_path), '--pin-cpu',
+                               'auto'], env=ros_env,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                               start_new_session=True)
     started = {}

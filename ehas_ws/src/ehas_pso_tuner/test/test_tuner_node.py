@@ -12,7 +12,7 @@ from std_msgs.msg import String
 
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.bag import BagReader
-from ehas_pso_tuner.graph_client import GraphClient
+from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.tuner_node import PROGRESS_QOS
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'tuner_node.yaml'

@@ -7,7 +7,8 @@ Ctrl-C (or SIGTERM) stops the controller first (it publishes 0 V), then the load
 the plant, each by its PID. ``--episode`` resets the graph, runs one episode, prints its result
 and exits (status 0 if it completed). ``--no-plant`` starts only the controller and the load
 profile (realtime mode), for a real actuator driver (docs/driver.md). ``--pin-cpu`` runs the
-plant and the controller on one CPU; ``auto`` does so in sim mode (docs/interfaces.md).
+plant and the controller on one CPU; ``auto`` does so in sim mode; the default, ``none``, pins
+nothing (faster on the events executor, docs/performance-log.md).
 """
 import argparse
 import os
@@ -43,7 +44,7 @@ def _parser():
     parser.add_argument('--namespace', default='')
     parser.add_argument('--episode', action='store_true', help='run one episode and exit')
     parser.add_argument('--no-plant', action='store_true', help='a driver replaces the plant')
-    parser.add_argument('--pin-cpu', default='auto', help='CPU, auto or none')
+    parser.add_argument('--pin-cpu', default='none', help='CPU, auto or none (default)')
     parser.add_argument('-p', dest='assignments', action='append', default=[],
                         metavar='NODE:NAME:=VALUE', help='a parameter of one node')
     return parser
@@ -94,7 +95,7 @@ def _follow(name, process, stop):
 
 def _run_episode(namespace, with_plant):
     import rclpy
-    from ehas_pso_tuner.graph_client import GraphClient
+    from ehas_pso_tuner.graph.client import GraphClient
     rclpy.init()
     node = rclpy.create_node('run_graph_episode')
     try:
@@ -133,8 +134,7 @@ def main(argv=None):
         if pin_cpu == 'auto':
             pin_cpu = launcher.lockstep_cpu() if args.mode == 'sim' else None
         if pin_cpu is not None:
-            print(f'{PROG}: plant and fuzzy_controller on CPU {pin_cpu} (--pin-cpu none: any '
-                  f'CPU)', flush=True)
+            print(f'{PROG}: plant and fuzzy_controller on CPU {pin_cpu}', flush=True)
         # The caller's ROS environment (domain, discovery range): the graph is for its user.
         env = {key: value for key, value in os.environ.items()
                if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}

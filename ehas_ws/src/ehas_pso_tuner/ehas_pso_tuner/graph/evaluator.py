@@ -9,13 +9,13 @@ received, with the same ITAE (eq 37) and the same fitness combination
 diverged episode, or gains the controller refuses, score ``+inf`` and the run goes on.
 
 Several namespaced copies of the graph are driven at once: one
-:class:`~ehas_pso_tuner.graph_client.GraphClient` per namespace, all sharing one rclpy node, the
+:class:`~ehas_pso_tuner.graph.client.GraphClient` per namespace, all sharing one rclpy node, the
 episodes of a swarm dealt out over them in waves (DDS carries the traffic, so a copy may run on
 another host of the same ROS domain). In sim mode the episodes of a wave run concurrently; in
 real-time mode, against a real actuator, each episode runs through a
-:class:`~ehas_pso_tuner.graph_client.GainRollback` (an episode that breaks the tracking-error or
-stroke limit is aborted at once and the last good gains go back on the controller), one copy
-after the other, so that only one rig moves on untried gains at a time.
+:class:`~ehas_pso_tuner.graph.episode_run.GainRollback` (an episode that breaks the tracking-
+error or stroke limit is aborted at once and the last good gains go back on the controller), one
+copy after the other, so that only one rig moves on untried gains at a time.
 
 :func:`verify_gains` re-runs one gain set through the graph and compares its fitness with the
 batch evaluator's (lockstep: relative difference <= 1e-6, see docs/demo.md for measured values).
@@ -29,14 +29,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
 from ehas_pso_tuner.bag.episode_log import write_run
 from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_integer,
                                    check_real)
 from ehas_pso_tuner.fitness import combine_fitness
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
-from ehas_pso_tuner.graph_client import EpisodeLimits, GainRollback, GraphClient, run_episodes
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.episode_run import GainRollback, run_episodes
+from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after
@@ -67,7 +69,7 @@ def _relative_difference(value, reference):
 
 
 def write_graph_episode(path, episode, metadata):
-    """Write a :class:`~ehas_pso_tuner.graph_client.GraphEpisode` as an MCAP log, atomically.
+    """Write a :class:`~ehas_pso_tuner.graph.episode_run.GraphEpisode` as an MCAP log, atomically.
 
     The log holds the contract topics of the graph copy's namespace (``actuator/state``,
     ``actuator/valve_command``, ``scenario/reference``, ``scenario/load``, ``/clock``) for the
@@ -78,7 +80,7 @@ def write_graph_episode(path, episode, metadata):
     ----------
     path : str or pathlib.Path
         Output ``.mcap`` (replaced if it exists).
-    episode : ehas_pso_tuner.graph_client.GraphEpisode
+    episode : ehas_pso_tuner.graph.episode_run.GraphEpisode
     metadata : dict
         The tuner's metadata (iteration, particle, gains, ITAE, ...), stored in the log's
         ``ehas`` metadata record together with the episode's status.
@@ -124,7 +126,7 @@ class GainsRun:
     fitness : float
         Fitness of the episodes (m s^2), ``+inf`` if one failed.
     episodes : list
-        One :class:`~ehas_pso_tuner.graph_client.GraphEpisode` per leakage opening, or None
+        One :class:`~ehas_pso_tuner.graph.episode_run.GraphEpisode` per leakage opening, or None
         where the episode failed before it produced one (refused gains, timeout).
     errors : list of str
         Per leakage opening the failure message, ``''`` when the episode produced a result.

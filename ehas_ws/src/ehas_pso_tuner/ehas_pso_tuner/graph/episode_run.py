@@ -1,0 +1,362 @@
+"""A running graph episode: its end, its limits, its record; several at once; gain rollback."""
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
+from ehas_graph.stamps import seconds_to_ns
+from ehas_pso_tuner.episode import itae_on_grid
+from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.graph.recording import RecordingIncomplete
+
+# Executor wait between recorder drains (s). Every executor pass costs tens of microseconds of
+# Python, so a shorter wait only burns the CPU the lockstep needs; the readers' depth holds
+# what arrives in between, and an episode's end is seen at most this late.
+POLL_S = 0.005
+#: Wall seconds to wait, after the plant announced the end, for samples still in flight.
+RECORDING_GRACE_S = 2.0
+#: Sim episodes re-run when samples were lost on the way to this recorder (they are
+#: deterministic, so a re-run records the same episode).
+RECORD_RETRIES = 2
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GraphEpisode:
+    """One episode recorded from the graph (SI units, one row per control period).
+
+    Attributes
+    ----------
+    namespace : str
+        Graph copy it ran on.
+    episode : int
+        Episode number announced by the plant (-1 without a plant node).
+    status : str
+        ``'completed'``, ``'aborted'`` (by the plant) or a limit name (``'error_limit'``,
+        ``'stroke_limit'``) when this client aborted it.
+    reason : str
+        Why it was aborted (``''`` when completed).
+    mode : str
+        ``'sim'`` or ``'realtime'``.
+    control_period : float
+        T (s).
+    time : numpy.ndarray
+        ``t_k = k T`` (s).
+    reference, reference_rate : numpy.ndarray
+        ``r_k`` (m), its rate (m/s).
+    position, velocity, hydraulic_force : numpy.ndarray
+        Feedback ``y_k`` (m), piston velocity (m/s), hydraulic force (N).
+    command : numpy.ndarray
+        Valve command answering the feedback of step k (V); NaN where none was recorded.
+    load : numpy.ndarray
+        Load force (N, positive opposes extension).
+    steps : int
+        Control periods with feedback recorded.
+    itae : float
+        ``sum_k t_k |r_k - y_k| T`` (m s^2); ``inf`` unless completed within the limits.
+    """
+
+    namespace: str
+    episode: int
+    status: str
+    reason: str
+    mode: str
+    control_period: float
+    time: np.ndarray
+    reference: np.ndarray
+    reference_rate: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    hydraulic_force: np.ndarray
+    command: np.ndarray
+    load: np.ndarray
+    steps: int
+    itae: float
+
+    @property
+    def ok(self):
+        """bool: completed and within the limits (the ITAE is finite)."""
+        return self.status == 'completed'
+
+
+def spin_until(clients, predicate, timeout, what):
+    """Spin the clients' shared executor and drain their recorders until ``predicate()``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        for client in clients:
+            client.poll_recorder()
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise GraphError(f'timed out after {timeout:g} s waiting for {what} (namespaces '
+                             f'{[client.namespace for client in clients]})')
+        clients[0].executor.spin_once(timeout_sec=POLL_S)
+
+
+class EpisodeRun:
+    """One running episode of a GraphClient: its announcement, recorder and abort monitor."""
+
+    def __init__(self, client, ready, duration, limits, fallback_gains, recorder):
+        self.client = client
+        self.recorder = recorder
+        self.limits = limits
+        self.fallback_gains = fallback_gains
+        self.episode = ready.get('episode', -1)
+        self.control_period = float(ready.get('control_period') or 0.0) or \
+            1.0 / client.get_parameters(CONTROLLER, ['control_rate'])['control_rate']
+        self.period_ns = seconds_to_ns(self.control_period)
+        self.duration = float(duration if duration is not None else ready['duration'])
+        self.steps_total = round(self.duration / self.control_period)
+        self.start_ns = ready.get('start_time_ns')
+        self.mode = ready.get('mode') or client.mode
+        self.abort_reason = ''
+        self.abort_status = ''
+        self.end_status = None
+        self.ended_at = None
+
+    def poll(self):
+        """Check new samples against the limits; return True once the episode has ended."""
+        if self.end_status is None:
+            self._check_limits()
+        client = self.client
+        if self.end_status is None and client.with_plant:
+            status = client.latest_status(self.episode, ('completed', 'aborted'))
+            if status is not None:
+                self.end_status = status
+                if self.start_ns is None:
+                    self.start_ns = status.get('start_time_ns')
+            elif self.start_ns is None:
+                started = client.latest_status(self.episode, ('started',))
+                self.start_ns = None if started is None else started.get('start_time_ns')
+        elif self.end_status is None and self.start_ns is not None:
+            now = client.node.get_clock().now().nanoseconds
+            if now >= self.start_ns + self.steps_total * self.period_ns + self.period_ns:
+                self.end_status = {'status': 'completed', 'reason': ''}
+        if self.end_status is None:
+            return False
+        # Every sample the result needs must have arrived before it is built; result() reports
+        # what is still missing after the grace period.
+        if self.abort_status or self.end_status.get('status') != 'completed':
+            return True
+        if self.mode == 'sim':
+            # A lockstep faster than this client completes before every sample was checked;
+            # the record must still end where the batch episode would have stopped.
+            self._check_limits()
+            if self.abort_status:
+                return True
+        if self.ended_at is None:
+            self.ended_at = time.monotonic()
+        if time.monotonic() - self.ended_at > RECORDING_GRACE_S:
+            return True
+        return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
+
+    def _realtime_covered(self):
+        last = self.start_ns + (self.steps_total - 1) * self.period_ns
+        recorder = self.recorder
+        return (recorder.state and max(recorder.state) >= last and recorder.reference
+                and recorder.latest_reference[0] >= last)
+
+    def _sim_complete(self):
+        steps = self.end_status.get('steps', self.steps_total)
+        window = range(self.start_ns, self.start_ns + steps * self.period_ns, self.period_ns)
+        tables = [self.recorder.state, self.recorder.reference]
+        if self.client.record_command_and_load:
+            tables += [self.recorder.command, self.recorder.load]
+        return all(s in table for table in tables for s in window)
+
+    def _check_limits(self):
+        if self.start_ns is None:
+            return
+        recorder = self.recorder
+        done = 0
+        for stamp in recorder.unchecked:
+            if stamp < self.start_ns:
+                done += 1
+                continue
+            reference = self._reference_at(stamp)
+            if reference is None:
+                break
+            done += 1
+            reason = self.limits.violation(reference, recorder.state[stamp][0])
+            if reason:
+                self._abort(reason)
+                break
+        del recorder.unchecked[:done]
+
+    def _reference_at(self, stamp):
+        if self.mode == 'sim':
+            sample = self.recorder.reference.get(stamp)
+            return None if sample is None else sample[0]
+        # Real time: the newest reference, the one the controller also acts on.
+        latest = self.recorder.latest_reference
+        return None if latest is None else latest[1]
+
+    def _abort(self, reason):
+        client = self.client
+        self.abort_status, self.abort_reason = reason.split(':', 1)[0], reason
+        if self.fallback_gains is not None:
+            client.set_gains(*self.fallback_gains)
+        # Hold the reference at the scenario start, and stop the plant's episode if it has one.
+        client.trigger(f'{LOAD_PROFILE}/reset')
+        if client.with_plant:
+            client.trigger(f'{PLANT}/reset')
+        self.end_status = {'status': self.abort_status, 'reason': reason}
+        client.node.get_logger().warning(
+            f'episode {self.episode} in namespace {client.namespace!r} aborted: {reason}')
+
+    def result(self):
+        """Build the GraphEpisode from the recorded samples."""
+        self.client.stop_recording()
+        n = self.steps_total
+        period = self.control_period
+        time_grid = np.arange(n) * period
+        status = self.abort_status or self.end_status.get('status', 'aborted')
+        reason = self.abort_reason or self.end_status.get('reason', '')
+        columns = self._sim_columns(n) if self.mode == 'sim' else self._realtime_columns(n)
+        steps = int(np.count_nonzero(np.isfinite(columns['position'])))
+        if status == 'completed' and self.mode == 'sim' and self.recorder.conflicts:
+            raise GraphError(f'episode {self.episode}: {self.recorder.conflicts} samples arrived '
+                             f'twice with the same stamp and different values; the lockstep is '
+                             f'broken')
+        itae = math.inf
+        if status == 'completed':
+            # Sim mode: every signal of every step exists; real time: the ITAE's two.
+            needed = ('position', 'reference', 'command', 'load') if (
+                self.mode == 'sim' and self.client.record_command_and_load) \
+                else ('position', 'reference')
+            missing = {name: int(np.count_nonzero(np.isnan(columns[name]))) for name in needed}
+            missing = {name: count for name, count in missing.items() if count}
+            if missing:
+                raise RecordingIncomplete(
+                    f'episode {self.episode} in namespace {self.client.namespace!r}: samples '
+                    f'{missing} of {n} control periods never reached this client (a reliable '
+                    f'writer drops what its history depth cannot hold while a reader lags); '
+                    f'the episode record would be wrong')
+            itae = itae_on_grid(np.ascontiguousarray(columns['reference'], dtype=float),
+                                np.ascontiguousarray(columns['position'], dtype=float), period)
+        return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
+                            status=status, reason=reason, mode=self.mode,
+                            control_period=period, time=time_grid, steps=steps, itae=itae,
+                            **columns)
+
+    def _sim_columns(self, n):
+        recorder = self.recorder
+        columns = {name: np.full(n, np.nan) for name in
+                   ('reference', 'reference_rate', 'position', 'velocity', 'hydraulic_force',
+                    'command', 'load')}
+        for table, names in ((recorder.state, ('position', 'velocity', 'hydraulic_force')),
+                             (recorder.reference, ('reference', 'reference_rate')),
+                             (recorder.command, ('command',)), (recorder.load, ('load',))):
+            for stamp, value in table.items():
+                offset = stamp - self.start_ns
+                k, rest = divmod(offset, self.period_ns)
+                if rest or not 0 <= k < n:
+                    continue
+                values = value if isinstance(value, tuple) else (value,)
+                for name, v in zip(names, values):
+                    columns[name][k] = v
+        # Reference and feedback of a step must both exist; a gap would bias the ITAE.
+        gaps = np.isnan(columns['reference']) & np.isfinite(columns['position'])
+        columns['position'][gaps] = np.nan
+        return columns
+
+    def _realtime_columns(self, n):
+        recorder = self.recorder
+        grid = self.start_ns + np.arange(n) * self.period_ns
+        columns = {}
+        for table, names in ((recorder.state, ('position', 'velocity', 'hydraulic_force')),
+                             (recorder.reference, ('reference', 'reference_rate')),
+                             (recorder.command, ('command',)), (recorder.load, ('load',))):
+            stamps = np.array(sorted(table), dtype=np.int64)
+            values = np.array([table[s] if isinstance(table[s], tuple) else (table[s],)
+                               for s in stamps], float).reshape(len(stamps), len(names))
+            for i, name in enumerate(names):
+                column = np.full(n, np.nan)
+                if stamps.size:
+                    inside = (grid >= stamps[0]) & (grid <= stamps[-1])
+                    column[inside] = np.interp(grid[inside], stamps, values[:, i])
+                columns[name] = column
+        gaps = np.isnan(columns['reference']) & np.isfinite(columns['position'])
+        columns['position'][gaps] = np.nan
+        return columns
+
+
+def run_episodes(clients, duration=None, timeout=None, limits=None):
+    """Run one episode on each graph copy at the same time.
+
+    Parameters
+    ----------
+    clients : sequence of GraphClient
+        One per namespace; they must share one node (one executor spins them all).
+    duration, timeout, limits
+        As for :meth:`GraphClient.run_episode`.
+
+    Returns
+    -------
+    list of GraphEpisode
+        In the order of ``clients``.
+    """
+    clients = list(clients)
+    if len({id(c.executor) for c in clients}) > 1:
+        raise GraphError('clients must share one node/executor to run episodes concurrently')
+    results = [None] * len(clients)
+    pending = list(range(len(clients)))
+    for attempt in range(RECORD_RETRIES + 1):
+        runs = [clients[i].start_episode(duration, limits) for i in pending]
+        deadline_s = max(run.client.episode_timeout(run, timeout) for run in runs)
+        # Every run is polled each round (no short-circuit): each one checks its own limits.
+        spin_until(clients, lambda: all([run.poll() for run in runs]), deadline_s,
+                    f'episodes {[run.episode for run in runs]} to end')
+        retry = []
+        for i, run in zip(pending, runs):
+            try:
+                results[i] = run.result()
+            except RecordingIncomplete as exc:
+                if run.mode != 'sim' or attempt == RECORD_RETRIES:
+                    raise
+                run.client.node.get_logger().warning(f'{exc}; re-running the episode')
+                retry.append(i)
+        if not retry:
+            break
+        pending = retry
+    return results
+
+
+class GainRollback:
+    """Evaluate gains on a live graph, putting the last good gains back after an abort.
+
+    The tuner's real-time evaluator: a particle whose episode breaks a limit (tracking error or
+    stroke) is aborted at once and the controller gets the last gains that completed an episode,
+    so a real actuator is never left running on gains known to be bad.
+
+    Parameters
+    ----------
+    client : GraphClient
+        The graph copy to use.
+    last_good : tuple of float, optional
+        Known-good (KI, KP, KU); default: the controller's current gains.
+    """
+
+    def __init__(self, client, last_good=None):
+        self.client = client
+        self.last_good = tuple(client.get_gains() if last_good is None else last_good)
+
+    def evaluate(self, gains, duration=None, timeout=None, limits=None):
+        """Run one episode with ``gains`` = (KI, KP, KU); return its :class:`GraphEpisode`.
+
+        A completed episode makes ``gains`` the new last good set; an aborted one (by a limit
+        or by the plant) or a failed one leaves the controller on the last good set. Refused
+        gains raise :class:`ParameterRefused` and change nothing.
+        """
+        try:
+            episode = self.client.run_episode(duration, timeout, limits, self.last_good, gains)
+        except GraphError:
+            self.client.set_gains(*self.last_good)
+            raise
+        if episode.ok:
+            self.last_good = tuple(float(g) for g in gains)
+        else:
+            self.client.set_gains(*self.last_good)
+        return episode
