@@ -1,4 +1,6 @@
 """Parameters of one graph node through rclpy's AsyncParameterClient (the standard services)."""
+import time
+
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -34,13 +36,23 @@ class NodeParameters:
         self._executor = executor
         self._client = AsyncParameterClient(node, remote_node)
 
-    def _answer(self, future, what):
-        self._executor.spin_until_future_complete(future, timeout_sec=self.timeout)
-        if not future.done():
+    def _answer(self, send, what):
+        # A request sent right after discovery can be lost: the server may not have matched
+        # the client's response reader yet and drops the answer. The parameter services are
+        # idempotent, so the request is sent again with a growing wait until the timeout.
+        deadline = time.monotonic() + self.timeout
+        wait = 1.0
+        while True:
+            future = send()
+            self._executor.spin_until_future_complete(
+                future, timeout_sec=max(min(wait, deadline - time.monotonic()), 0.0))
+            if future.done():
+                return future.result()
             future.cancel()
-            raise GraphError(f'{self.remote_node} did not answer {what} within '
-                             f'{self.timeout:g} s')
-        return future.result()
+            if time.monotonic() >= deadline:
+                raise GraphError(f'{self.remote_node} did not answer {what} within '
+                                 f'{self.timeout:g} s')
+            wait *= 2.0
 
     def _ready(self):
         if not self._client.wait_for_services(timeout_sec=self.timeout):
@@ -58,7 +70,7 @@ class NodeParameters:
         """
         self._ready()
         names = list(names)
-        values = self._answer(self._client.get_parameters(names), f'get {names}').values
+        values = self._answer(lambda: self._client.get_parameters(names), f'get {names}').values
         result = {}
         for name, value in zip(names, values):
             if value.type == ParameterType.PARAMETER_NOT_SET:
@@ -80,14 +92,14 @@ class NodeParameters:
         integers = [name for name, value in values.items()
                     if isinstance(value, int) and not isinstance(value, bool)]
         if integers:
-            types = self._answer(self._client.get_parameter_types(integers),
+            types = self._answer(lambda: self._client.get_parameter_types(integers),
                                  f'the types of {integers}').types
             doubles = {name for name, kind in zip(integers, types)
                        if kind == ParameterType.PARAMETER_DOUBLE}
             values = {name: float(value) if name in doubles else value
                       for name, value in values.items()}
-        result = self._answer(self._client.set_parameters_atomically(
-            [Parameter(name, value=value) for name, value in values.items()]),
-            f'set {sorted(values)}').result
+        parameters = [Parameter(name, value=value) for name, value in values.items()]
+        result = self._answer(lambda: self._client.set_parameters_atomically(parameters),
+                              f'set {sorted(values)}').result
         if not result.successful:
             raise ParameterRefused(f'{self.remote_node} refused {values}: {result.reason}')
