@@ -235,8 +235,12 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
     assert [list(m.message.position) for m in reference] == [[k * 1e-3] for k in range(100)]
     stamps = np.array([m.message.header.stamp.sec * 10**9 + m.message.header.stamp.nanosec
                        for m in reference])
-    assert np.all(stamps >= started)
-    assert np.all(np.abs(np.array([m.log_time_ns for m in reference]) - stamps) < 0.2e9)
+    assert np.all(stamps >= started) and np.all(np.diff(stamps) > 0)
+    # Restamped at publication, so received within the transport's latency; a sample that the
+    # reliable writer had to send again arrives late (seen once on an idle machine: > 0.2 s),
+    # which says nothing about the stamps, so only the typical latency is bounded.
+    latency = np.array([m.log_time_ns for m in reference]) - stamps
+    assert np.all(latency >= 0) and np.median(latency) < 0.2e9
 
 
 def test_replay_loop_until_interrupted(tmp_path, ros_env, ros_node, processes):
