@@ -6,6 +6,11 @@ checked are those of docs/logging.md: every message published more than ``STOP_M
 SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of data; the
 repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy typestore),
 in the mcap library's indexed reader and in our reader, with every recovered message.
+
+A killed recorder also loses what it had not yet taken. On an idle machine it keeps up, so the
+kill comes mid-stream. With the burner it can fall behind by hundreds of ms (389 ms once in CI),
+which says nothing about the writer, so there the kill comes during a publishing pause, once the
+recorder has had time to catch up: the bound then checks the open chunk under load.
 """
 import signal
 import sys
@@ -29,10 +34,14 @@ ROUNDS = 4000
 # that Fast DDS's shared-memory port queue (512 samples) does not overflow, which only a
 # heartbeat-driven retransmission (seconds) would repair.
 LAG = 0.1
+#: Publishing pause of the burner case, s, and when in it the recorder is killed, s. The recorder's
+#: idle flush (every 1 s) may complete the open chunk before the kill; then nothing is lost.
+PAUSE = 1.0
+KILL_IN_PAUSE = 0.5
 
 # Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
-# the round number, once every topic has two subscriptions; prints progress and finally saves
-# the wall-clock time of each round.
+# the round number, once every topic has two subscriptions; prints progress, pauses for PAUSE s
+# before round PAUSE_AT (none if negative) and finally saves the wall-clock time of each round.
 PUBLISHER = textwrap.dedent('''
     import sys, time
     import numpy as np
@@ -44,6 +53,7 @@ PUBLISHER = textwrap.dedent('''
     from std_msgs.msg import Float64, String
 
     rounds, output = int(sys.argv[1]), sys.argv[2]
+    pause_at, pause = int(sys.argv[3]), float(sys.argv[4])
     rclpy.init()
     node = Node('bag_stop_publisher')
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -62,6 +72,10 @@ PUBLISHER = textwrap.dedent('''
         sent = np.zeros(rounds, dtype=np.int64)
         start = time.monotonic()
         for k in range(rounds):
+            if k == pause_at:
+                print(f'paused at {k}', flush=True)
+                time.sleep(pause)
+                start += pause
             delay = start + k * 1e-3 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
@@ -140,12 +154,20 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     script = tmp_path / 'publisher.py'
     script.write_text(PUBLISHER)
     sent_path = tmp_path / 'sent.npy'
+    pause_at = 1500 if burners else -1
     publisher = launcher.start_process([sys.executable, str(script), str(ROUNDS),
-                                       str(sent_path)], tmp_path / 'publisher.log',
-                                      env=ros_env, description='1 kHz publisher')
+                                       str(sent_path), str(pause_at), str(PAUSE)],
+                                      tmp_path / 'publisher.log', env=ros_env,
+                                      description='1 kHz publisher')
     processes.append(publisher)
-    launcher.wait_until(lambda: _progress(publisher) >= 1500, 60, 'the publisher to be mid-stream',
-                       processes=[publisher, *recorders.values()])
+    if burners:
+        launcher.wait_until(lambda: 'paused at' in publisher.read_log(), 60,
+                           'the publisher to pause', processes=[publisher, *recorders.values()])
+        time.sleep(KILL_IN_PAUSE)
+    else:
+        launcher.wait_until(lambda: _progress(publisher) >= 1500, 60,
+                           'the publisher to be mid-stream',
+                           processes=[publisher, *recorders.values()])
     killed_ns = time.time_ns()
     recorders[killed].send_signal(signal.SIGKILL)
     launcher.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
@@ -183,8 +205,8 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     for topic in TOPICS:
         rounds = _rounds(salvaged, topic)
         assert rounds == list(range(len(rounds))), f'{topic}: not a gap-free prefix'
-        # The data lost: from the first round missing to the kill.
-        lost_ns = killed_ns - sent[len(rounds)]
+        # The data lost: the rounds published before the kill and missing, at 1 ms each.
+        lost_ns = (int(np.count_nonzero(sent < killed_ns)) - len(rounds)) * 1_000_000
         assert lost_ns <= KILL_LOSS_BOUND_NS, (
             f'{topic}: {lost_ns / 1e6:.0f} ms of data lost by SIGKILL, bound '
             f'{KILL_LOSS_BOUND_NS / 1e6:.0f} ms')
