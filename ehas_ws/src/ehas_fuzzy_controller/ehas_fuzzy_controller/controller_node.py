@@ -13,7 +13,6 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -24,7 +23,8 @@ from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, S
 from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
 from ehas_graph.messages import JointReader, JointStateLayout
-from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
+    use_sim_time
 from ehas_graph.runtime import run_node
 from ehas_graph.stamps import StampBuffer
 
@@ -60,11 +60,16 @@ PARAMETERS = (
 
 
 class FuzzyControllerNode(Node):
-    """Fuzzy PI position controller node (see the module docstring)."""
+    """Fuzzy PI position controller node (see the module docstring).
+
+    The node owns what both time modes share (parameters, the law, the command publisher, the
+    reset service); the mode object chosen once at start-up (:data:`CONTROL_MODES`) owns the
+    feedback subscriptions and decides when the law steps.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('fuzzy_controller', **kwargs)
-        self.time_mode = declare_time_mode(
+        time_mode = declare_time_mode(
             self, "'sim': lockstep with the plant on sim time; 'realtime': own timer on the wall "
                   "clock", FuzzyControllerError)
         defaults = ControllerSettings()
@@ -83,23 +88,18 @@ class FuzzyControllerNode(Node):
 
         # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
         # the fuzzy law (ehas_graph.messages).
-        self._command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
-        self._state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
-        self._reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
+        self.command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
+        self.state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
+        self.reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
         # Deep history: a recorder that falls behind catches up instead of losing commands.
-        self._command_publisher = self.create_publisher(
+        self.command_publisher = self.create_publisher(
             JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
-        if self.time_mode == 'sim':
-            self._setup_sim()
-        else:
-            self._setup_realtime()
+        self.mode = CONTROL_MODES[time_mode](self)
         self.get_logger().info(
-            f'fuzzy controller ready ({self.time_mode} mode, KI={self.settings.error_gain}, '
+            f'fuzzy controller ready ({time_mode} mode, KI={self.settings.error_gain}, '
             f'KP={self.settings.error_rate_gain}, KU={self.settings.output_gain}, '
             f'rule_table={self.settings.rule_table})')
-
-    # --- parameters -------------------------------------------------------------------------
 
     def _apply_settings(self, settings, changes):
         for name, value in changes.items():
@@ -108,151 +108,184 @@ class FuzzyControllerNode(Node):
         self.settings = settings
         self.law.settings = settings
 
-    # --- services ---------------------------------------------------------------------------
-
     def _on_reset(self, request, response):
         self.law.reset()
-        if self.time_mode == 'sim':
-            self._states.clear()
-            self._references.clear()
-            self._answer = b''
+        self.mode.reset()
         response.success = True
         response.message = 'controller state reset (previous error and command forgotten)'
         self.get_logger().info(response.message)
         return response
 
-    # --- publishing -------------------------------------------------------------------------
-
-    def _publish_command(self, stamp_ns, command):
-        self._command_publisher.publish(self._command_layout.encode(stamp_ns, command))
+    def publish_command(self, stamp_ns, command):
+        """Publish ``command`` (V) stamped ``stamp_ns``."""
+        self.command_publisher.publish(self.command_layout.encode(stamp_ns, command))
 
     def publish_safe_command(self):
         """Publish 0 V stamped now and wait (bounded) until reliable readers have it."""
-        self._publish_command(self.get_clock().now().nanoseconds, 0.0)
-        self._command_publisher.wait_for_all_acked(Duration(seconds=0.5))
+        self.publish_command(self.get_clock().now().nanoseconds, 0.0)
+        self.command_publisher.wait_for_all_acked(Duration(seconds=0.5))
 
-    # --- sim mode: lockstep -----------------------------------------------------------------
 
-    def _setup_sim(self):
-        if not self.get_parameter('use_sim_time').value:
-            self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
-            self.set_parameters([Parameter('use_sim_time', value=True)])
-        self._states = StampBuffer()
-        self._references = StampBuffer()
+class LockstepControl:
+    """Sim mode: exactly one step of the law per plant state, from the reference of its stamp.
+
+    Best effort readers (contract.QOS): a lost state or command makes the plant send the state
+    again, and a state answered before gets the same bytes again, never a second step of the
+    law (its integrator would count the error twice).
+    """
+
+    time_mode = 'sim'
+
+    def __init__(self, node):
+        self.node = node
+        use_sim_time(node, True, 'the plant owns time')
+        self.states = StampBuffer()
+        self.references = StampBuffer()
         #: CDR bytes of the last command computed; sent again for a re-sent state.
-        self._answer = b''
-        # Best effort (contract.QOS): a lost state or command makes the plant send the state
-        # again, and a state answered before gets the same bytes again, never a second step of
-        # the law (its integrator would count the error twice).
-        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state_sim,
+        self.answer = b''
+        node.create_subscription(JointState, contract.STATE_TOPIC, self.on_state,
                                  qos('lockstep'), raw=True)
-        self.create_subscription(JointState, contract.REFERENCE_TOPIC, self._on_reference_sim,
+        node.create_subscription(JointState, contract.REFERENCE_TOPIC, self.on_reference,
                                  qos('lookahead'), raw=True)
 
-    def _on_state_sim(self, data):
-        stamp, position = self._state_reader.read(data)
-        if stamp == self._states.last_served:
-            self._command_publisher.publish(self._answer)
+    def on_state(self, data):
+        """actuator/state (CDR bytes): answer it once its reference is there."""
+        stamp, position = self.node.state_reader.read(data)
+        if stamp == self.states.last_served:
+            self.node.command_publisher.publish(self.answer)
             return
-        if stamp in self._states:
+        if stamp in self.states:
             return   # re-sent while this state waits for its reference
-        problem = self._states.put(stamp, position)
+        problem = self.states.put(stamp, position)
         if problem:
-            self.get_logger().warning(f'actuator/state: {problem}; dropped',
-                                      throttle_duration_sec=THROTTLE)
+            self.node.get_logger().warning(f'actuator/state: {problem}; dropped',
+                                           throttle_duration_sec=THROTTLE)
         self._serve()
 
-    def _on_reference_sim(self, data):
-        problem = self._references.put(*self._reference_reader.read(data))
+    def on_reference(self, data):
+        """scenario/reference (CDR bytes): kept until the state of its stamp arrives."""
+        problem = self.references.put(*self.node.reference_reader.read(data))
         if problem:
-            self.get_logger().warning(f'scenario/reference: {problem}; dropped',
-                                      throttle_duration_sec=THROTTLE)
-        if len(self._states):
+            self.node.get_logger().warning(f'scenario/reference: {problem}; dropped',
+                                           throttle_duration_sec=THROTTLE)
+        if len(self.states):
             self._serve()
 
     def _serve(self):
-        # One command per state, from the reference with exactly the state's stamp.
+        node = self.node
         while True:
-            stamp = self._states.oldest()
+            stamp = self.states.oldest()
             if stamp is None:
                 return
-            reference = self._references.take(stamp)
+            reference = self.references.take(stamp)
             if reference is None:
                 return
-            position = self._states.take(stamp)
-            command, _, fault = self.law.step(reference, position)
+            position = self.states.take(stamp)
+            command, _, fault = node.law.step(reference, position)
             if fault is not None:
-                self.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
-            self._answer = self._command_layout.encode(stamp, command)
-            self._command_publisher.publish(self._answer)
+                node.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
+            self.answer = node.command_layout.encode(stamp, command)
+            node.command_publisher.publish(self.answer)
 
-    # --- realtime mode: own timer -----------------------------------------------------------
+    def reset(self):
+        """Forget the buffered samples and the last answer (a new episode follows)."""
+        self.states.clear()
+        self.references.clear()
+        self.answer = b''
 
-    def _setup_realtime(self):
-        self._feedback = None
-        self._reference = None
-        self._watchdog = FeedbackWatchdog()
-        self._fault = None
-        self._monitor = PeriodMonitor(self.settings.control_period)
+    def shutdown(self):
+        """Nothing to report in sim mode."""
+
+
+class RealtimeControl:
+    """Realtime mode: a steady timer steps the law with the newest feedback and reference.
+
+    A feedback watchdog gives 0 V while ``actuator/state`` is silent; the timer's jitter and
+    missed periods are logged every :data:`TIMING_REPORT_PERIOD` seconds.
+    """
+
+    time_mode = 'realtime'
+
+    def __init__(self, node):
+        self.node = node
+        self.feedback = None
+        self.reference = None
+        self.watchdog = FeedbackWatchdog()
+        #: Why the last command was 0 V, or None.
+        self.fault = None
+        self.monitor = PeriodMonitor(node.settings.control_period)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
-        self.create_subscription(JointState, contract.STATE_TOPIC, self._on_state_realtime,
+        node.create_subscription(JointState, contract.STATE_TOPIC, self.on_state,
                                  qos('realtime'), raw=True)
-        self.create_subscription(JointState, contract.REFERENCE_TOPIC,
-                                 self._on_reference_realtime, qos('realtime'), raw=True)
-        self.create_timer(self.settings.control_period, self.control_tick,
+        node.create_subscription(JointState, contract.REFERENCE_TOPIC, self.on_reference,
+                                 qos('realtime'), raw=True)
+        node.create_timer(node.settings.control_period, self.tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _on_state_realtime(self, data):
-        self._watchdog.feed(time.monotonic())
-        self._feedback = self._state_reader.read(data)
+    def on_state(self, data):
+        """actuator/state (CDR bytes): the newest feedback; feeds the watchdog."""
+        self.watchdog.feed(time.monotonic())
+        self.feedback = self.node.state_reader.read(data)
 
-    def _on_reference_realtime(self, data):
-        self._reference = self._reference_reader.read(data)[1]
+    def on_reference(self, data):
+        """scenario/reference (CDR bytes): the newest reference."""
+        self.reference = self.node.reference_reader.read(data)[1]
 
-    def control_tick(self):
-        """One realtime control period: newest feedback and reference -> one command."""
+    def tick(self):
+        """One control period: newest feedback and reference -> one command."""
+        node = self.node
         now = time.monotonic()
-        self._monitor.tick(time.monotonic_ns())
+        self.monitor.tick(time.monotonic_ns())
         if now >= self._next_report:
             self.report_timing()
             self._next_report = now + TIMING_REPORT_PERIOD
-        if self._watchdog.expired(now, self.settings.feedback_timeout):
-            silence = self._watchdog.silence(now)
+        if self.watchdog.expired(now, node.settings.feedback_timeout):
+            silence = self.watchdog.silence(now)
             fault = ('no feedback on actuator/state yet' if math.isinf(silence) else
                      f'no feedback on actuator/state for {silence:.3f} s '
-                     f'(feedback_timeout {self.settings.feedback_timeout} s)')
-            command = self.law.hold()
-            stamp = self.get_clock().now().nanoseconds
-        elif self._reference is None:
+                     f'(feedback_timeout {node.settings.feedback_timeout} s)')
+            command = node.law.hold()
+            stamp = node.get_clock().now().nanoseconds
+        elif self.reference is None:
             fault = 'no reference on scenario/reference yet'
-            command = self.law.hold()
-            stamp = self._feedback[0]
+            command = node.law.hold()
+            stamp = self.feedback[0]
         else:
-            stamp, position = self._feedback
-            command, _, fault = self.law.step(self._reference, position)
+            stamp, position = self.feedback
+            command, _, fault = node.law.step(self.reference, position)
         if fault is not None:
-            self.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
-        elif self._fault is not None:
-            self.get_logger().info(f'control resumed after: {self._fault}')
-        self._fault = fault
-        self._publish_command(stamp, command)
+            node.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
+        elif self.fault is not None:
+            node.get_logger().info(f'control resumed after: {self.fault}')
+        self.fault = fault
+        node.publish_command(stamp, command)
 
     def report_timing(self):
-        """Log the control timer's jitter and missed periods since the last report (realtime)."""
-        monitor = self._monitor
+        """Log the timer's jitter and missed periods since the last report."""
+        monitor = self.monitor
         if monitor.count:
-            self.get_logger().info(
+            self.node.get_logger().info(
                 f'timing: {monitor.count} periods, interval jitter p99 '
                 f'{monitor.jitter_us(0.99):.1f} us, max {monitor.jitter_us(1.0):.1f} us, '
                 f'missed periods {monitor.missed}')
         monitor.reset()
 
+    def reset(self):
+        """The newest samples stay: the law restarts from them."""
+
+    def shutdown(self):
+        """Report the timing of the last window."""
+        self.report_timing()
+
+
+#: time_mode -> the controller's behaviour in it.
+CONTROL_MODES = {mode.time_mode: mode for mode in (LockstepControl, RealtimeControl)}
+
 
 def _shutdown(node):
     node.publish_safe_command()
     node.get_logger().info('shutdown: 0 V published')
-    if node.time_mode == 'realtime':
-        node.report_timing()
+    node.mode.shutdown()
 
 
 def main(args=None):

@@ -112,6 +112,19 @@ def declare_time_mode(node, description, error_type):
     return time_mode
 
 
+def use_sim_time(node, value, reason):
+    """Set ``use_sim_time`` of a sim-mode ``node`` to ``value`` if it is not, logging ``reason``.
+
+    The plant publishes ``/clock`` and must run on its own clock (False); the controller and the
+    load profile stamp and wait on the plant's time (True).
+    """
+    from rclpy.parameter import Parameter
+    if node.get_parameter('use_sim_time').value != value:
+        node.get_logger().info(f"sim mode: switching use_sim_time {'on' if value else 'off'} "
+                               f'({reason})')
+        node.set_parameters([Parameter('use_sim_time', value=value)])
+
+
 class SettingsBinding:
     """Validate parameter changes in the on-set callback, apply them in the post-set callback.
 

@@ -16,7 +16,6 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -25,7 +24,8 @@ from std_srvs.srv import Trigger
 from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, qos
 from ehas_graph.messages import JointStateLayout, WrenchStampedLayout, decode_clock
-from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
+    use_sim_time
 from ehas_graph.runtime import run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_load_profile.errors import ScenarioError
@@ -97,12 +97,23 @@ class _Episode:
     published: int = 0
 
 
+def _samples(scenario, episode):
+    """Reference (m), reference rate (m/s) and load (N) of ``episode``'s control grid."""
+    time, reference, load = sample(scenario, episode.control_period, episode.duration)
+    return reference, scenario.reference_rate(time), load
+
+
 class LoadProfileNode(Node):
-    """Scenario publisher node (see the module docstring)."""
+    """Scenario publisher node (see the module docstring).
+
+    The node owns what both time modes share (the scenario parameters, the publishers, the
+    episode origin from ``episode/status``, the services); the mode object chosen once at
+    start-up (:data:`STREAM_MODES`) decides when samples are published.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('load_profile', **kwargs)
-        self.time_mode = declare_time_mode(
+        time_mode = declare_time_mode(
             self, "'sim': samples ahead on the plant's episode grid; 'realtime': wall timer",
             ScenarioError)
         defaults = dataclasses.asdict(ExcavatorScenario())
@@ -116,7 +127,6 @@ class LoadProfileNode(Node):
         self._scenario_name = values.pop('scenario')
         self._fields = values
         self.scenario = build_scenario(self._scenario_name, self._fields)
-        self.lookahead_steps = self.get_parameter('lookahead_steps').value
         self._binding = SettingsBinding(self, [spec.name for spec in SCENARIO_PARAMETERS],
                                         self._validate_scenario, self._apply_scenario,
                                         (ScenarioError, ParameterException))
@@ -135,16 +145,8 @@ class LoadProfileNode(Node):
         self.create_subscription(String, contract.STATUS_TOPIC, self._on_status, qos('status'))
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, contract.START_EPISODE_SERVICE, self._on_start_episode)
-        if self.time_mode == 'sim':
-            if not self.get_parameter('use_sim_time').value:
-                self.get_logger().info('sim mode: switching use_sim_time on (the plant owns time)')
-                self.set_parameters([Parameter('use_sim_time', value=True)])
-            self.create_subscription(ClockMsg, contract.CLOCK_TOPIC, self._on_clock,
-                                     qos('clock_reader'), raw=True)
-        else:
-            self.create_timer(1.0 / self.get_parameter('control_rate').value, self.realtime_tick,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'load profile ready ({self.time_mode} mode, scenario '
+        self.mode = STREAM_MODES[time_mode](self)
+        self.get_logger().info(f'load profile ready ({time_mode} mode, scenario '
                                f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
 
     # --- parameters -------------------------------------------------------------------------
@@ -153,10 +155,7 @@ class LoadProfileNode(Node):
         name = changes.get('scenario', self._scenario_name)
         fields = {**self._fields, **{k: v for k, v in changes.items() if k != 'scenario'}}
         scenario = build_scenario(name, fields)
-        arrays = None
-        if self.episode is not None and self.time_mode == 'sim':
-            arrays = self._samples(scenario, self.episode)
-        return name, fields, scenario, arrays
+        return name, fields, scenario, self.mode.samples_for(scenario)
 
     def _apply_scenario(self, configuration, changes):
         for name, value in changes.items():
@@ -168,11 +167,6 @@ class LoadProfileNode(Node):
             self.episode.reference, self.episode.reference_rate, self.episode.load = arrays
 
     # --- episodes ---------------------------------------------------------------------------
-
-    @staticmethod
-    def _samples(scenario, episode):
-        time, reference, load = sample(scenario, episode.control_period, episode.duration)
-        return reference, scenario.reference_rate(time), load
 
     def _on_status(self, msg):
         try:
@@ -189,21 +183,16 @@ class LoadProfileNode(Node):
         except (ValueError, KeyError, TypeError) as exc:
             self.get_logger().error(f'episode/status: cannot read {msg.data!r} ({exc})')
             return
-        self._arm(episode)
+        self.arm(episode)
 
-    def _arm(self, episode):
-        if self.time_mode == 'sim':
-            try:
-                episode.reference, episode.reference_rate, episode.load = self._samples(
-                    self.scenario, episode)
-            except (ScenarioError, ParameterException) as exc:
-                self.get_logger().error(f'episode {episode.number}: {exc}')
-                return
+    def arm(self, episode):
+        """Serve ``episode`` from now on (unless the mode cannot prepare it)."""
+        if not self.mode.prepare(episode):
+            return
         self.episode = episode
         self.get_logger().info(f'episode {episode.number}: scenario origin at '
                                f'{episode.start_time_ns} ns, {episode.duration} s')
-        if self.time_mode == 'sim':
-            self._publish_ahead(0)
+        self.mode.armed()
 
     def _on_reset(self, request, response):
         self.episode = None
@@ -212,61 +201,123 @@ class LoadProfileNode(Node):
         return response
 
     def _on_start_episode(self, request, response):
-        if self.time_mode == 'sim':
-            response.success = False
-            response.message = ('sim mode: episodes start from the plant (plant/start_episode); '
-                                'this service is for realtime graphs without a plant')
-            return response
-        number = 1 if self.episode is None else self.episode.number + 1
-        period = 1.0 / self.get_parameter('control_rate').value
-        self._arm(_Episode(number=number, start_time_ns=self.get_clock().now().nanoseconds,
-                           control_period=period, control_period_ns=seconds_to_ns(period),
-                           duration=self.scenario.duration))
-        response.success = True
-        response.message = f'scenario started now ({self.scenario.duration} s)'
+        response.success, response.message = self.mode.start()
         return response
 
-    # --- publishing -------------------------------------------------------------------------
-
-    def _publish(self, stamp_ns, reference, reference_rate, load):
+    def publish(self, stamp_ns, reference, reference_rate, load):
+        """Publish one reference (m, m/s) and load (N) sample stamped ``stamp_ns``."""
         self._reference_publisher.publish(self._reference_layout.encode(stamp_ns, reference,
                                                                         reference_rate))
         self._load_publisher.publish(self._load_layout.encode(stamp_ns, (load, 0.0, 0.0)))
 
+
+class LockstepStream:
+    """Sim mode: the episode's samples, precomputed on its control grid, published
+    ``lookahead_steps`` control periods ahead of the plant's latest ``/clock``."""
+
+    time_mode = 'sim'
+
+    def __init__(self, node):
+        self.node = node
+        use_sim_time(node, True, 'the plant owns time')
+        self.lookahead_steps = node.get_parameter('lookahead_steps').value
+        node.create_subscription(ClockMsg, contract.CLOCK_TOPIC, self.on_clock,
+                                 qos('clock_reader'), raw=True)
+
+    def samples_for(self, scenario):
+        """The current episode's samples of ``scenario`` (None without an episode)."""
+        episode = self.node.episode
+        return None if episode is None else _samples(scenario, episode)
+
+    def prepare(self, episode):
+        """Compute ``episode``'s samples; False (logged) if the scenario cannot give them."""
+        try:
+            episode.reference, episode.reference_rate, episode.load = _samples(
+                self.node.scenario, episode)
+        except (ScenarioError, ParameterException) as exc:
+            self.node.get_logger().error(f'episode {episode.number}: {exc}')
+            return False
+        return True
+
+    def armed(self):
+        """Publish the first window."""
+        self._publish_ahead(0)
+
+    def start(self):
+        """Refused: in sim mode the plant starts episodes."""
+        return False, ('sim mode: episodes start from the plant (plant/start_episode); this '
+                       'service is for realtime graphs without a plant')
+
     def _publish_ahead(self, current_step):
-        episode = self.episode
+        episode = self.node.episode
         end = min(episode.reference.size, current_step + self.lookahead_steps)
         # Refill only when half the window is used: fewer, larger bursts.
         if end - episode.published < self.lookahead_steps // 2 and end < episode.reference.size:
             return
         for k in range(episode.published, end):
-            self._publish(episode.start_time_ns + k * episode.control_period_ns,
-                          float(episode.reference[k]), float(episode.reference_rate[k]),
-                          float(episode.load[k]))
+            self.node.publish(episode.start_time_ns + k * episode.control_period_ns,
+                              float(episode.reference[k]), float(episode.reference_rate[k]),
+                              float(episode.load[k]))
         episode.published = max(episode.published, end)
 
-    def _has_samples_left(self):
-        episode = self.episode
-        return episode is not None and episode.published < episode.reference.size
-
-    def _on_clock(self, data):
-        if not self._has_samples_left():
+    def on_clock(self, data):
+        """/clock (CDR bytes): refill the window if it is half used."""
+        episode = self.node.episode
+        if episode is None or episode.published >= episode.reference.size:
             return
-        episode = self.episode
         now = decode_clock(data)
         self._publish_ahead(max(0, (now - episode.start_time_ns) // episode.control_period_ns))
 
-    def realtime_tick(self):
-        """Publish the scenario at the elapsed episode time, stamped now (realtime mode)."""
-        now = self.get_clock().now().nanoseconds
-        episode = self.episode
+
+class RealtimeStream:
+    """Realtime mode: a steady timer at ``control_rate`` publishes the scenario at the elapsed
+    episode time, stamped now."""
+
+    time_mode = 'realtime'
+
+    def __init__(self, node):
+        self.node = node
+        self.control_period = 1.0 / node.get_parameter('control_rate').value
+        node.create_timer(self.control_period, self.tick,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def samples_for(self, scenario):
+        """None: realtime samples are computed when published."""
+        return None
+
+    def prepare(self, episode):
+        """Nothing to precompute."""
+        return True
+
+    def armed(self):
+        """The next tick publishes the new episode's first sample."""
+
+    def start(self):
+        """Start the scenario now (a graph without the plant has nobody else to start it)."""
+        node = self.node
+        number = 1 if node.episode is None else node.episode.number + 1
+        node.arm(_Episode(number=number, start_time_ns=node.get_clock().now().nanoseconds,
+                          control_period=self.control_period,
+                          control_period_ns=seconds_to_ns(self.control_period),
+                          duration=node.scenario.duration))
+        return True, f'scenario started now ({node.scenario.duration} s)'
+
+    def tick(self):
+        """Publish the scenario at the elapsed episode time, stamped now."""
+        node = self.node
+        now = node.get_clock().now().nanoseconds
+        episode = node.episode
         scenario_time = 0.0
         if episode is not None:
             scenario_time = min(max(ns_to_seconds(now - episode.start_time_ns), 0.0),
                                 episode.duration)
-        scenario = self.scenario
-        self._publish(now, scenario.reference(scenario_time),
-                      scenario.reference_rate(scenario_time), scenario.load(scenario_time))
+        scenario = node.scenario
+        node.publish(now, scenario.reference(scenario_time),
+                     scenario.reference_rate(scenario_time), scenario.load(scenario_time))
+
+
+#: time_mode -> the load profile's behaviour in it.
+STREAM_MODES = {mode.time_mode: mode for mode in (LockstepStream, RealtimeStream)}
 
 
 def main(args=None):

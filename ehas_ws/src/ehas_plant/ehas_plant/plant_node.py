@@ -17,7 +17,6 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -27,7 +26,8 @@ from ehas_graph import contract
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
 from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
     read_force_x
-from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
+    use_sim_time
 from ehas_graph.runtime import run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_plant import model
@@ -69,12 +69,23 @@ SIMULATION_PARAMETERS = (
 _SIMULATION_NAMES = tuple(spec.name for spec in SIMULATION_PARAMETERS)
 
 
+def _is_finite(state):
+    # NaN and inf propagate through the sum: a third of np.all(np.isfinite()).
+    return math.isfinite(state.sum())
+
+
 class PlantNode(Node):
-    """Actuator simulation node (see the module docstring)."""
+    """Actuator simulation node (see the module docstring).
+
+    The node owns what both time modes share (parameters, the model state, the state,
+    diagnostics and status publishers, the reset and start services); the mode object chosen
+    once at start-up (:data:`SIMULATION_MODES`) owns the command and load subscriptions and
+    decides when the model advances.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
-        self.time_mode = declare_time_mode(
+        time_mode = declare_time_mode(
             self, "'sim': owns time, lockstep with the controller; 'realtime': integrates on the "
                   "wall clock", PlantError)
         self._specs = PlantParameters.specs()
@@ -97,8 +108,8 @@ class PlantNode(Node):
         self._warm_up()
         # Deep history: a recorder that falls behind (a bag, a tuner client) catches up instead of
         # losing samples; the lockstep itself never has more than one state in flight.
-        self._state_publisher = self.create_publisher(JointState, contract.STATE_TOPIC,
-                                                      qos('recorded'))
+        self.state_publisher = self.create_publisher(JointState, contract.STATE_TOPIC,
+                                                     qos('recorded'))
         self._diagnostics_publisher = self.create_publisher(
             JointState, contract.DIAGNOSTICS_TOPIC, qos('recorded'))
         self._status_publisher = self.create_publisher(String, contract.STATUS_TOPIC,
@@ -108,20 +119,16 @@ class PlantNode(Node):
         self._state_layout = JointStateLayout([STATE_JOINT], (1, 1, 1))
         self._diagnostics_layout = JointStateLayout([name for name, _, _ in DIAGNOSTICS],
                                                     (len(DIAGNOSTICS), 0, 0))
-        self._command_reader = JointReader(COMMAND_JOINT, 'effort', (0, 0, 1))
-        self._load_layout = WrenchStampedLayout(STATE_JOINT)
+        self.command_reader = JointReader(COMMAND_JOINT, 'effort', (0, 0, 1))
+        self.load_layout = WrenchStampedLayout(STATE_JOINT)
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, contract.START_EPISODE_SERVICE, self._on_start_episode)
         self.episode_number = 0
-        self.episode = None
         self.running = False
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        if self.time_mode == 'sim':
-            self._setup_sim()
-        else:
-            self._setup_realtime()
+        self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self.mode = SIMULATION_MODES[time_mode](self)
         self.get_logger().info(
-            f'plant ready ({self.time_mode} mode, X0 = {self.parameters.leakage_opening} m, '
+            f'plant ready ({time_mode} mode, X0 = {self.parameters.leakage_opening} m, '
             f'T = {self.settings.control_period} s, {self.settings.n_substeps} substeps)')
 
     def _warm_up(self):
@@ -149,190 +156,199 @@ class PlantNode(Node):
                                    f'(applies from {when})')
         self.parameters, self.settings, self.pvec = configuration
 
-    # --- publishing -------------------------------------------------------------------------
-
-    def _publish_status(self, status, reason=''):
-        episode = self.episode
-        if self.time_mode == 'sim':
-            steps = episode.step
-            episode_time = steps * episode.control_period
-            start = episode.start_time_ns
-            retransmissions, repeated = episode.retransmissions, episode.repeated_commands
-        else:
-            steps = self._realtime_steps
-            start = self._realtime_start_ns
-            episode_time = 0.0 if start is None else ns_to_seconds(self._realtime_now_ns - start)
-            retransmissions = repeated = 0
-        self._status_publisher.publish(String(data=contract.encode_status(
-            episode=self.episode_number, status=status, mode=self.time_mode, steps=steps,
-            steps_total=self.settings.steps if episode is None else episode.steps_total,
-            sim_time=episode_time, start_time_ns=start,
-            control_period=self.settings.control_period,
-            duration=self.settings.episode_duration if episode is None else episode.duration,
-            retransmissions=retransmissions, repeated_commands=repeated, reason=reason)))
-        text = f'episode {self.episode_number} {status}: {steps} steps'
-        if status == 'aborted':
-            self.get_logger().warning(f'{text} ({reason})')
-        else:
-            self.get_logger().info(text)
-
-    def _publish_state(self, stamp_ns, step, command, load):
-        state = self.state
-        outputs = self._outputs
-        model.outputs(state, self.pvec, command, load, outputs)
-        # Kept for a re-send: the repeat must be the same message, not a new measurement.
-        self._state_bytes = self._state_layout.encode(
-            stamp_ns, state[model.POSITION], state[model.VELOCITY],
-            outputs[model.HYDRAULIC_FORCE])
-        self._state_publisher.publish(self._state_bytes)
-        decimation = self.settings.diagnostics_decimation
-        if decimation and step % decimation == 0:
-            self._diagnostics_publisher.publish(self._diagnostics_layout.encode(
-                stamp_ns, *[(state if source == 'state' else outputs)[index]
-                            for _, source, index in DIAGNOSTICS]))
-
-    # --- sim mode ---------------------------------------------------------------------------
-
-    def _setup_sim(self):
-        if self.get_parameter('use_sim_time').value:
-            self.get_logger().info('sim mode: switching use_sim_time off (this node is the clock)')
-            self.set_parameters([Parameter('use_sim_time', value=False)])
-        self._next_start_ns = 0
-        self._progress_wall = 0.0
-        self._clock_publisher = self.create_publisher(ClockMsg, contract.CLOCK_TOPIC,
-                                                      qos('clock'))
-        # Best effort (contract.QOS): a lost state or command is recovered by re-sending the
-        # state (_check_lockstep). Transient local lookahead: samples the load profile sent
-        # before this reader matched still arrive.
-        command_sub = self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
-                                               self._on_command_sim, qos('lockstep'), raw=True)
-        load_sub = self.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self._on_load_sim,
-                                            qos('lookahead'), raw=True)
-        self._peers = (
-            (self._state_publisher.get_subscription_count, 'subscriber of actuator/state'),
-            (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
-            (load_sub.get_publisher_count, 'publisher of scenario/load'))
-        self._first_state_pending = False
-        self._state_bytes = b''
-        self._state_sent_wall = 0.0
-        self.create_timer(0.01, self._check_lockstep, clock=self._steady)
-        self._publish_clock(0)
-
-    def _publish_clock(self, stamp_ns):
-        self._clock_publisher.publish(encode_clock(stamp_ns))
+    # --- episodes ---------------------------------------------------------------------------
 
     def _on_reset(self, request, response):
         if self.running:
             self.abort('reset')
         self.episode_number += 1
         self.state = model.initial_state(self.pvec, self.settings.initial_position)
-        if self.time_mode == 'sim':
-            self.episode = LockstepEpisode(self.episode_number, self.state, self._next_start_ns,
-                                           self.settings)
-            self._publish_clock(self.episode.start_time_ns)
-        else:
-            self._realtime_start_ns = None
-            self._realtime_steps = 0
-        self._publish_status('ready')
+        self.mode.reset()
+        self.publish_status('ready')
         response.success = True
         response.message = (f'episode {self.episode_number} ready at position '
                             f'{self.settings.initial_position} m')
         return response
 
     def _on_start_episode(self, request, response):
-        if self.running:
-            response.success = False
-            response.message = f'episode {self.episode_number} is running; reset first'
-            return response
-        if self.time_mode == 'sim':
-            if self.episode is None or self.episode.step != 0:
-                response.success = False
-                response.message = 'no episode is ready; call reset first'
-                return response
-            self.running = True
-            self._progress_wall = time.monotonic()
-            self._first_state_pending = True
-            self._publish_status('started')
-            self._publish_first_state()
-        else:
-            if self._realtime_start_ns is not None:
-                response.success = False
-                response.message = 'this episode has already run; call reset first'
-                return response
-            self.running = True
-            self._realtime_start_ns = self.get_clock().now().nanoseconds
-            self._realtime_now_ns = self._realtime_start_ns
-            self._realtime_steps = 0
-            self._publish_status('started')
-        response.success = True
-        response.message = f'episode {self.episode_number} started'
+        problem = (f'episode {self.episode_number} is running; reset first' if self.running
+                   else self.mode.start())
+        response.success = problem is None
+        response.message = problem or f'episode {self.episode_number} started'
         return response
-
-    def _on_command_sim(self, data):
-        stamp_ns, command = self._command_reader.read(data)
-        if self.episode is None or not self.running:
-            if self.episode is not None and self.episode.repeats_applied_command(stamp_ns,
-                                                                                 command):
-                return   # the answer to a state re-sent just before the last step
-            # E.g. the controller's 0 V on shutdown: nothing to integrate between episodes.
-            self.get_logger().info('actuator/valve_command outside an episode; ignored',
-                                   throttle_duration_sec=THROTTLE)
-            return
-        if not math.isfinite(command):
-            self.abort(f'valve command {command!r} V (joint {COMMAND_JOINT!r} effort) is not '
-                        f'finite')
-            return
-        problem = self.episode.put_command(stamp_ns, command)
-        if problem:
-            self.get_logger().warning(f'actuator/valve_command: {problem}; dropped',
-                                      throttle_duration_sec=THROTTLE)
-        self._advance()
-
-    def _on_load_sim(self, data):
-        if self.episode is None or self.episode.done:
-            return
-        stamp_ns, load = read_force_x(data, self._load_layout)
-        if not math.isfinite(load):
-            self.get_logger().error(f'scenario/load: force.x = {load!r} N is not finite; dropped',
-                                    throttle_duration_sec=THROTTLE)
-            return
-        problem = self.episode.loads.put(stamp_ns, load)
-        if problem:
-            self.get_logger().warning(f'scenario/load: {problem}; dropped',
-                                      throttle_duration_sec=THROTTLE)
-        if self.running:
-            self._advance()
-
-    def _advance(self):
-        episode = self.episode
-        while episode.try_advance(self.pvec):
-            self._progress_wall = time.monotonic()
-            # NaN and inf propagate through the sum: a third of np.all(np.isfinite()).
-            if not math.isfinite(self.state.sum()):
-                self.abort(f'the plant state became non-finite at step {episode.step}')
-                return
-            if episode.done:
-                self.running = False
-                self._next_start_ns = episode.end_time_ns
-                self._publish_clock(episode.end_time_ns)
-                self._publish_status('completed')
-                return
-            if episode.step % self.settings.clock_decimation == 0:
-                self._publish_clock(episode.stamp)
-            self._publish_state(episode.stamp, episode.step, episode.last_command,
-                                episode.last_load)
 
     def abort(self, reason):
         """Stop the running episode and publish status ``aborted`` with ``reason``."""
         self.running = False
-        if self.time_mode == 'sim':
-            # Sim time jumps past every stamp this episode could have used, so nothing in flight
-            # can ever match a step of the next episode.
-            self._next_start_ns = self.episode.end_time_ns
-            self._publish_clock(self._next_start_ns)
-        self._publish_status('aborted', reason)
-        if self.time_mode == 'sim':
-            self.episode = None
+        progress = self.mode.progress()
+        self.mode.abort()
+        self.publish_status('aborted', reason, progress)
+
+    # --- publishing -------------------------------------------------------------------------
+
+    def publish_status(self, status, reason='', progress=None):
+        """Publish the episode status ``status`` (contract.encode_status) and log it.
+
+        ``progress``: the mode's progress fields, taken now if None.
+        """
+        progress = self.mode.progress() if progress is None else progress
+        self._status_publisher.publish(String(data=contract.encode_status(
+            episode=self.episode_number, status=status, mode=self.mode.time_mode,
+            control_period=self.settings.control_period, reason=reason, **progress)))
+        text = f'episode {self.episode_number} {status}: {progress["steps"]} steps'
+        if status == 'aborted':
+            self.get_logger().warning(f'{text} ({reason})')
+        else:
+            self.get_logger().info(text)
+
+    def publish_state(self, stamp_ns, step, command, load):
+        """Publish the state (and every ``diagnostics_decimation``-th step the diagnostics).
+
+        Returns
+        -------
+        bytes
+            The state message (CDR), for a re-send that must be the same message.
+        """
+        state = self.state
+        outputs = self._outputs
+        model.outputs(state, self.pvec, command, load, outputs)
+        data = self._state_layout.encode(stamp_ns, state[model.POSITION], state[model.VELOCITY],
+                                         outputs[model.HYDRAULIC_FORCE])
+        self.state_publisher.publish(data)
+        decimation = self.settings.diagnostics_decimation
+        if decimation and step % decimation == 0:
+            self._diagnostics_publisher.publish(self._diagnostics_layout.encode(
+                stamp_ns, *[(state if source == 'state' else outputs)[index]
+                            for _, source, index in DIAGNOSTICS]))
+        return data
+
+
+class LockstepSimulation:
+    """Sim mode: the node owns time and steps the model once per matching command and load.
+
+    Best effort readers (contract.QOS): a lost state or command is recovered by sending the
+    state again (:meth:`check_lockstep`). Transient local lookahead: load samples the load
+    profile sent before this reader matched still arrive.
+    """
+
+    time_mode = 'sim'
+
+    def __init__(self, node):
+        self.node = node
+        use_sim_time(node, False, 'this node is the clock')
+        self.episode = None
+        self._next_start_ns = 0
+        self._progress_wall = 0.0
+        self._first_state_pending = False
+        self._state_bytes = b''
+        self._state_sent_wall = 0.0
+        self._clock_publisher = node.create_publisher(ClockMsg, contract.CLOCK_TOPIC,
+                                                      qos('clock'))
+        command_sub = node.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
+                                               self.on_command, qos('lockstep'), raw=True)
+        load_sub = node.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self.on_load,
+                                            qos('lookahead'), raw=True)
+        self._peers = (
+            (node.state_publisher.get_subscription_count, 'subscriber of actuator/state'),
+            (command_sub.get_publisher_count, 'publisher of actuator/valve_command'),
+            (load_sub.get_publisher_count, 'publisher of scenario/load'))
+        node.create_timer(0.01, self.check_lockstep, clock=node.steady_clock)
+        self._publish_clock(0)
+
+    def _publish_clock(self, stamp_ns):
+        self._clock_publisher.publish(encode_clock(stamp_ns))
+
+    def progress(self):
+        """Status fields of the current episode."""
+        episode = self.episode
+        return dict(steps=episode.step, steps_total=episode.steps_total,
+                    sim_time=episode.step * episode.control_period,
+                    start_time_ns=episode.start_time_ns, duration=episode.duration,
+                    retransmissions=episode.retransmissions,
+                    repeated_commands=episode.repeated_commands)
+
+    def reset(self):
+        """Prepare the next episode at the node's reset state, after the last one in sim time."""
+        node = self.node
+        self.episode = LockstepEpisode(node.episode_number, node.state, self._next_start_ns,
+                                       node.settings)
+        self._publish_clock(self.episode.start_time_ns)
+
+    def start(self):
+        """Start the prepared episode; return None, or why it cannot start."""
+        if self.episode is None or self.episode.step != 0:
+            return 'no episode is ready; call reset first'
+        self.node.running = True
+        self._progress_wall = time.monotonic()
+        self._first_state_pending = True
+        self.node.publish_status('started')
+        self._publish_first_state()
+        return None
+
+    def abort(self):
+        """Sim time jumps past every stamp the episode could have used, so nothing in flight can
+        ever match a step of the next episode."""
+        self._next_start_ns = self.episode.end_time_ns
+        self._publish_clock(self._next_start_ns)
+        self.episode = None
+
+    def on_command(self, data):
+        """actuator/valve_command (CDR bytes): file it and advance as far as possible."""
+        node = self.node
+        stamp_ns, command = node.command_reader.read(data)
+        episode = self.episode
+        if episode is None or not node.running:
+            if episode is not None and episode.repeats_applied_command(stamp_ns, command):
+                return   # the answer to a state re-sent just before the last step
+            # E.g. the controller's 0 V on shutdown: nothing to integrate between episodes.
+            node.get_logger().info('actuator/valve_command outside an episode; ignored',
+                                   throttle_duration_sec=THROTTLE)
+            return
+        if not math.isfinite(command):
+            node.abort(f'valve command {command!r} V (joint {COMMAND_JOINT!r} effort) is not '
+                       f'finite')
+            return
+        problem = episode.put_command(stamp_ns, command)
+        if problem:
+            node.get_logger().warning(f'actuator/valve_command: {problem}; dropped',
+                                      throttle_duration_sec=THROTTLE)
+        self._advance()
+
+    def on_load(self, data):
+        """scenario/load (CDR bytes): file it and advance as far as possible."""
+        node = self.node
+        if self.episode is None or self.episode.done:
+            return
+        stamp_ns, load = read_force_x(data, node.load_layout)
+        if not math.isfinite(load):
+            node.get_logger().error(f'scenario/load: force.x = {load!r} N is not finite; '
+                                    f'dropped', throttle_duration_sec=THROTTLE)
+            return
+        problem = self.episode.loads.put(stamp_ns, load)
+        if problem:
+            node.get_logger().warning(f'scenario/load: {problem}; dropped',
+                                      throttle_duration_sec=THROTTLE)
+        if node.running:
+            self._advance()
+
+    def _advance(self):
+        node = self.node
+        episode = self.episode
+        while episode.try_advance(node.pvec):
+            self._progress_wall = time.monotonic()
+            if not _is_finite(node.state):
+                node.abort(f'the plant state became non-finite at step {episode.step}')
+                return
+            if episode.done:
+                node.running = False
+                self._next_start_ns = episode.end_time_ns
+                self._publish_clock(episode.end_time_ns)
+                node.publish_status('completed')
+                return
+            if episode.step % node.settings.clock_decimation == 0:
+                self._publish_clock(episode.stamp)
+            self._state_bytes = node.publish_state(episode.stamp, episode.step,
+                                                   episode.last_command, episode.last_load)
 
     def _absent_peers(self):
         return [what for count, what in self._peers if count() == 0]
@@ -344,89 +360,131 @@ class PlantNode(Node):
             return
         self._first_state_pending = False
         self._state_sent_wall = time.monotonic()
-        self._publish_state(self.episode.stamp, 0, 0.0, 0.0)
+        self._state_bytes = self.node.publish_state(self.episode.stamp, 0, 0.0, 0.0)
 
-    def _check_lockstep(self):
-        if not self.running:
+    def check_lockstep(self):
+        """Steady timer: first state once connected, lockstep timeout, state re-send."""
+        node = self.node
+        if not node.running:
             return
         if self._first_state_pending:
             self._publish_first_state()
         now = time.monotonic()
-        silence = now - self._progress_wall
-        if silence > self.settings.lockstep_timeout:
+        timeout = node.settings.lockstep_timeout
+        if now - self._progress_wall > timeout:
             if self._first_state_pending:
                 missing = 'connection: no ' + ', no '.join(self._absent_peers())
             else:
                 missing = self.episode.missing()
-            self.abort(f'no {missing} within lockstep_timeout = '
-                       f'{self.settings.lockstep_timeout} s')
+            node.abort(f'no {missing} within lockstep_timeout = {timeout} s')
             return
         episode = self.episode
-        interval = self.settings.state_retransmit_interval
+        interval = node.settings.state_retransmit_interval
         if (not self._first_state_pending and episode.stamp not in episode.commands
                 and now - max(self._progress_wall, self._state_sent_wall) >= interval):
             # Lost on the way (either direction) or just late: the controller answers a state it
             # has answered before with the same command, so a re-send is always safe.
-            self._state_publisher.publish(self._state_bytes)
+            node.state_publisher.publish(self._state_bytes)
             self._state_sent_wall = now
             episode.retransmissions += 1
-            self.get_logger().info(
+            node.get_logger().info(
                 f'no actuator/valve_command stamped {episode.stamp} ns (step {episode.step}) '
                 f'within state_retransmit_interval = {interval} s; state sent again '
                 f'({episode.retransmissions} this episode)', throttle_duration_sec=THROTTLE)
 
-    # --- realtime mode ----------------------------------------------------------------------
 
-    def _setup_realtime(self):
+class RealtimeSimulation:
+    """Realtime mode: a steady timer integrates the elapsed wall time with the newest command and
+    load and publishes the state; an episode is a time window on the wall clock."""
+
+    time_mode = 'realtime'
+
+    def __init__(self, node):
+        self.node = node
         self._command = 0.0
         self._load = 0.0
-        self._realtime_start_ns = None
-        self._realtime_now_ns = 0
-        self._realtime_steps = 0
+        self._start_ns = None
+        self._now_ns = 0
+        self._steps = 0
         self._last_tick = None
-        self.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC,
-                                 self._on_command_realtime, qos('realtime'), raw=True)
-        self.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self._on_load_realtime,
+        node.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC, self.on_command,
                                  qos('realtime'), raw=True)
-        self.create_timer(self.settings.control_period, self.realtime_tick, clock=self._steady)
+        node.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self.on_load,
+                                 qos('realtime'), raw=True)
+        node.create_timer(node.settings.control_period, self.tick, clock=node.steady_clock)
 
-    def _on_command_realtime(self, data):
-        _, command = self._command_reader.read(data)
+    def progress(self):
+        """Status fields of the current episode window."""
+        settings = self.node.settings
+        start = self._start_ns
+        return dict(steps=self._steps, steps_total=settings.steps,
+                    sim_time=0.0 if start is None else ns_to_seconds(self._now_ns - start),
+                    start_time_ns=start, duration=settings.episode_duration,
+                    retransmissions=0, repeated_commands=0)
+
+    def reset(self):
+        """Forget the last episode window."""
+        self._start_ns = None
+        self._steps = 0
+
+    def start(self):
+        """Start the episode window now; return None, or why it cannot start."""
+        if self._start_ns is not None:
+            return 'this episode has already run; call reset first'
+        self.node.running = True
+        self._start_ns = self._now_ns = self.node.get_clock().now().nanoseconds
+        self._steps = 0
+        self.node.publish_status('started')
+        return None
+
+    def abort(self):
+        """Nothing to undo: the window just ends."""
+
+    def on_command(self, data):
+        """actuator/valve_command (CDR bytes): the newest finite command is held."""
+        _, command = self.node.command_reader.read(data)
         if math.isfinite(command):
             self._command = command
         else:
-            self.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
-                                    f'holding {self._command} V', throttle_duration_sec=THROTTLE)
+            self.node.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
+                                         f'holding {self._command} V',
+                                         throttle_duration_sec=THROTTLE)
 
-    def _on_load_realtime(self, data):
-        _, load = read_force_x(data, self._load_layout)
+    def on_load(self, data):
+        """scenario/load (CDR bytes): the newest finite load is held."""
+        _, load = read_force_x(data, self.node.load_layout)
         if math.isfinite(load):
             self._load = load
 
-    def realtime_tick(self):
+    def tick(self):
         """Integrate the elapsed wall time with the newest command and load; publish the state."""
+        node = self.node
         tick = time.monotonic()
-        period = self.settings.control_period
+        period = node.settings.control_period
         if self._last_tick is not None:
             elapsed = min(tick - self._last_tick, MAX_REALTIME_GAP_PERIODS * period)
-            substeps = max(1, math.ceil(self.settings.n_substeps * elapsed / period - 1e-9))
-            model.advance(self.state, self.pvec, self._command, self._load, elapsed, substeps)
+            substeps = max(1, math.ceil(node.settings.n_substeps * elapsed / period - 1e-9))
+            model.advance(node.state, node.pvec, self._command, self._load, elapsed, substeps)
         self._last_tick = tick
-        now_ns = self.get_clock().now().nanoseconds
-        self._realtime_steps += 1
-        self._publish_state(now_ns, self._realtime_steps, self._command, self._load)
-        if not np.all(np.isfinite(self.state)):
-            self.get_logger().error('the plant state became non-finite; reset to the initial '
+        now_ns = node.get_clock().now().nanoseconds
+        self._steps += 1
+        node.publish_state(now_ns, self._steps, self._command, self._load)
+        if not _is_finite(node.state):
+            node.get_logger().error('the plant state became non-finite; reset to the initial '
                                     'state', throttle_duration_sec=THROTTLE)
-            self.state = model.initial_state(self.pvec, self.settings.initial_position)
-            if self.running:
-                self.abort('the plant state became non-finite')
+            node.state = model.initial_state(node.pvec, node.settings.initial_position)
+            if node.running:
+                node.abort('the plant state became non-finite')
             return
-        if self.running:
-            self._realtime_now_ns = now_ns
-            if now_ns - self._realtime_start_ns >= seconds_to_ns(self.settings.episode_duration):
-                self.running = False
-                self._publish_status('completed')
+        if node.running:
+            self._now_ns = now_ns
+            if now_ns - self._start_ns >= seconds_to_ns(node.settings.episode_duration):
+                node.running = False
+                node.publish_status('completed')
+
+
+#: time_mode -> the plant's behaviour in it.
+SIMULATION_MODES = {mode.time_mode: mode for mode in (LockstepSimulation, RealtimeSimulation)}
 
 
 def _shutdown(node):

@@ -25,11 +25,12 @@ from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from ehas_fuzzy_controller.control_law import FuzzyPIGains  # noqa: E402
-from ehas_fuzzy_controller.controller_node import FuzzyControllerNode  # noqa: E402
+from ehas_fuzzy_controller.controller_node import (  # noqa: E402
+    FuzzyControllerNode, LockstepControl)
 from ehas_load_profile.load_profile_node import LoadProfileNode  # noqa: E402
 from ehas_load_profile.scenario import ExcavatorScenario  # noqa: E402
 from ehas_plant.parameters import PlantParameters  # noqa: E402
-from ehas_plant.plant_node import PlantNode  # noqa: E402
+from ehas_plant.plant_node import LockstepSimulation, PlantNode  # noqa: E402
 from ehas_pso_tuner.episode import run_episode  # noqa: E402
 
 GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
@@ -161,9 +162,9 @@ def _lose_once(method, step):
 
 
 def test_lost_state_and_lost_command_are_recovered_exactly(context, monkeypatch):
-    monkeypatch.setattr(FuzzyControllerNode, '_on_state_sim',
-                        _lose_once(FuzzyControllerNode._on_state_sim, 5))
-    monkeypatch.setattr(PlantNode, '_on_command_sim', _lose_once(PlantNode._on_command_sim, 9))
+    monkeypatch.setattr(LockstepControl, 'on_state', _lose_once(LockstepControl.on_state, 5))
+    monkeypatch.setattr(LockstepSimulation, 'on_command',
+                        _lose_once(LockstepSimulation.on_command, 9))
     graph = Graph(context, plant_overrides=[Parameter('state_retransmit_interval', value=0.05)])
     try:
         status = graph.run_episode()
@@ -255,28 +256,29 @@ def test_realtime_controller_watchdog_bad_feedback_and_resume(context):
         Parameter('time_mode', value='realtime'), Parameter('feedback_timeout', value=0.5),
         *[Parameter(name, value=value) for name, value in GAINS.items()]])
     published = []
-    node._publish_command = lambda stamp, command: published.append((stamp, command))
+    node.publish_command = lambda stamp, command: published.append((stamp, command))
+    mode = node.mode
     try:
-        node.control_tick()                       # no feedback yet
-        assert published[-1][1] == 0.0 and node._fault == 'no feedback on actuator/state yet'
-        node._on_reference_realtime(_state(0.2))
-        node._on_state_realtime(_state(0.05, 7))
-        node.control_tick()
+        mode.tick()                       # no feedback yet
+        assert published[-1][1] == 0.0 and mode.fault == 'no feedback on actuator/state yet'
+        mode.on_reference(_state(0.2))
+        mode.on_state(_state(0.05, 7))
+        mode.tick()
         first = published[-1]
-        assert first[0] == 7 and first[1] > 0.0 and node._fault is None
-        node.control_tick()
+        assert first[0] == 7 and first[1] > 0.0 and mode.fault is None
+        mode.tick()
         assert published[-1][1] > first[1]       # integrating
         time.sleep(0.55)                          # feedback silent for longer than the timeout
-        node.control_tick()
-        assert published[-1][1] == 0.0 and 'feedback_timeout 0.5 s' in node._fault
-        node._on_state_realtime(_state(0.05, 9))  # feedback returns: restart from 0 V
-        node.control_tick()
+        mode.tick()
+        assert published[-1][1] == 0.0 and 'feedback_timeout 0.5 s' in mode.fault
+        mode.on_state(_state(0.05, 9))  # feedback returns: restart from 0 V
+        mode.tick()
         assert published[-1] == (9, first[1])
-        node._on_state_realtime(_state(math.nan, 10))
-        node.control_tick()
-        assert published[-1] == (10, 0.0) and 'not finite' in node._fault
-        node._on_state_realtime(_state(0.4, 11))  # beyond max_position + tolerance
-        node.control_tick()
-        assert published[-1] == (11, 0.0) and 'outside the stroke limits' in node._fault
+        mode.on_state(_state(math.nan, 10))
+        mode.tick()
+        assert published[-1] == (10, 0.0) and 'not finite' in mode.fault
+        mode.on_state(_state(0.4, 11))  # beyond max_position + tolerance
+        mode.tick()
+        assert published[-1] == (11, 0.0) and 'outside the stroke limits' in mode.fault
     finally:
         node.destroy_node()
