@@ -18,6 +18,7 @@ from ehas_load_profile.scenario import sample
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.episode import run_episode_batch
+from ehas_pso_tuner.graph.actuator import PlantActuator
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.episode_run import run_episodes
 from ehas_pso_tuner.graph.limits import EpisodeLimits
@@ -226,11 +227,21 @@ def test_episode_limits_validate_and_name_the_violation():
             EpisodeLimits(**bad)
 
 
+class _FinishedPlant(PlantActuator):
+    """A plant that already announced 'completed' (no status subscription)."""
+
+    def __init__(self, client):
+        self.client = client
+
+    def latest_status(self, episode=None, states=None):
+        return {'status': 'completed', 'episode': episode, 'steps': 4, 'reason': ''} \
+            if 'completed' in states else None
+
+
 class _FinishedSimClient:
     """What EpisodeRun needs of a GraphClient whose plant already announced 'completed'."""
 
     namespace = 'late'
-    with_plant = True
     record_command_and_load = True
     mode = 'sim'
 
@@ -238,13 +249,10 @@ class _FinishedSimClient:
         self.triggered = []
         self.gains = None
         self._recorder = None
+        self.actuator = _FinishedPlant(self)
         import rclpy.logging
         self.node = type('Node', (), {'get_logger': staticmethod(
             lambda: rclpy.logging.get_logger('late_client'))})()
-
-    def latest_status(self, episode, states):
-        return {'status': 'completed', 'episode': episode, 'steps': 4, 'reason': ''} \
-            if 'completed' in states else None
 
     def set_gains(self, *gains):
         self.gains = gains

@@ -20,7 +20,6 @@ several times faster than real time and this process stays off its critical path
 recording subscriptions live on a node of their own (not seen as a peer by
 :meth:`GraphClient.wait_for_graph`) on the same executor.
 """
-import collections
 import dataclasses
 import math
 import time
@@ -28,7 +27,6 @@ import time
 import rclpy
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
@@ -36,11 +34,11 @@ from ehas_graph import contract
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, VALVE_JOINT, qos
 from ehas_graph.messages import read_force_x
 from ehas_graph.runtime import make_executor
-from ehas_graph.stamps import seconds_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError, check_real
+from ehas_pso_tuner.graph.actuator import DriverActuator, PlantActuator
 from ehas_pso_tuner.graph.episode_run import RECORD_RETRIES, EpisodeRun, spin_until
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.parameters import NodeParameters
@@ -48,11 +46,6 @@ from ehas_pso_tuner.graph.recording import (COMMAND_LAYOUT, LOAD_LAYOUT, REFEREN
                                             STATE_LAYOUT, Recording, RecordingIncomplete,
                                             read_joint)
 from ehas_pso_tuner.tuning import GAIN_NAMES
-
-#: Without a plant: seconds the actuator must stay within settle_tolerance before a start.
-SETTLE_HOLD_S = 0.2
-#: Wall seconds given to the transient-local episode/status history after discovery.
-STATUS_SETTLE_S = 0.3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +95,9 @@ class GraphClient:
     with_plant : bool
         False when a real actuator driver replaces the plant node: there is then no
         ``plant/reset`` / ``episode/status``, and an episode is a window of wall time started
-        with ``load_profile/start_episode`` (real-time mode only).
+        with ``load_profile/start_episode`` (real-time mode only). Chooses :attr:`actuator`
+        (:class:`~ehas_pso_tuner.graph.actuator.PlantActuator` or
+        :class:`~ehas_pso_tuner.graph.actuator.DriverActuator`).
     settle_tolerance : float
         Without a plant node: distance to the scenario's start position (m) the actuator must
         reach before an episode starts.
@@ -118,23 +113,20 @@ class GraphClient:
         self.node = node
         self.namespace = namespace.strip('/')
         self.timeout = check_real('timeout', timeout, 0.0, min_inclusive=False, unit='s')
-        self.with_plant = bool(with_plant)
-        self.settle_tolerance = check_real('settle_tolerance', settle_tolerance, 0.0,
-                                           min_inclusive=False, unit='m')
+        settle_tolerance = check_real('settle_tolerance', settle_tolerance, 0.0,
+                                      min_inclusive=False, unit='m')
         executor = node.executor
         if executor is None:
             executor = make_executor(context=node.context)
             executor.add_node(node)
         # Held strongly: a node refers to its executor only weakly.
         self.executor = executor
-        self._params = {name: NodeParameters(node, self._full(name), self.timeout, executor)
+        self._params = {name: NodeParameters(node, self.full_name(name), self.timeout, executor)
                         for name in (PLANT, CONTROLLER, LOAD_PROFILE)}
         self._service_clients = {}
-        # Only the last few matter: a reset waits for the newest 'ready'.
-        self._statuses = collections.deque(maxlen=100)
-        self._status_sub = node.create_subscription(
-            String, self._full(contract.STATUS_TOPIC), self._on_status, qos('status')) \
-            if self.with_plant else None
+        #: The plant node or a driver in the actuator's place (graph.actuator).
+        self.actuator = (PlantActuator(self) if with_plant
+                         else DriverActuator(self, settle_tolerance))
         self._recorder_node = rclpy.create_node(
             f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
             if self.namespace else '/', context=node.context, start_parameter_services=False)
@@ -150,12 +142,14 @@ class GraphClient:
         # about 10 us through rclpy's message conversion), so that this recorder keeps up with
         # a lockstep graph several times faster than real time.
         for topic, msg_type, handler in topics:
-            self._recorder_node.create_subscription(
-                msg_type, self._full(topic), self._recording(handler), qos('recorded'), raw=True)
+            self._recorder_node.create_subscription(msg_type, self.full_name(topic),
+                                                    self._recording(handler), qos('recorded'),
+                                                    raw=True)
         self.executor.add_node(self._recorder_node)
         self._mode = None
 
-    def _full(self, name):
+    def full_name(self, name):
+        """Absolute name of the graph name ``name`` (relative) in this client's namespace."""
         return f'/{self.namespace}/{name}' if self.namespace else f'/{name}'
 
     def close(self):
@@ -163,8 +157,7 @@ class GraphClient:
         for client in self._service_clients.values():
             self.node.destroy_client(client)
         self._service_clients.clear()
-        if self._status_sub is not None:
-            self.node.destroy_subscription(self._status_sub)
+        self.actuator.close()
         self.executor.remove_node(self._recorder_node)
         self._recorder_node.destroy_node()
 
@@ -279,8 +272,9 @@ class GraphClient:
 
     # --- services and status ----------------------------------------------------------------
 
-    def _call(self, srv_type, service, request):
-        full = self._full(service)
+    def call(self, srv_type, service, request):
+        """Call ``service`` (relative) with ``request``; return the response or raise."""
+        full = self.full_name(service)
         client = self._service_clients.get(full)
         if client is None:
             client = self._service_clients[full] = self.node.create_client(srv_type, full)
@@ -297,30 +291,13 @@ class GraphClient:
 
     def trigger(self, service):
         """Call the Trigger service ``service`` (relative); return its message or raise."""
-        response = self._call(Trigger, service, Trigger.Request())
+        response = self.call(Trigger, service, Trigger.Request())
         if not response.success:
-            raise GraphError(f'{self._full(service)} failed: {response.message}')
+            raise GraphError(f'{self.full_name(service)} failed: {response.message}')
         return response.message
 
-    def _on_status(self, msg):
-        try:
-            status = contract.decode_status(msg.data)
-        except ValueError:
-            self.node.get_logger().error(
-                f'{self._full(contract.STATUS_TOPIC)}: not JSON: {msg.data!r}')
-            return
-        self._statuses.append(status)
-
-    def latest_status(self, episode=None, states=None):
-        """The newest episode/status of ``episode`` (any: None) in ``states``, or None."""
-        for status in reversed(self._statuses):
-            if episode is not None and status.get('episode') != episode:
-                continue
-            if states is None or status.get('status') in states:
-                return status
-        return None
-
-    def _spin_until(self, predicate, timeout, what):
+    def spin_until(self, predicate, timeout, what):
+        """Spin and drain the recorder until ``predicate()`` is true; return its value."""
         return spin_until([self], predicate, timeout, what)
 
     def wait_for_graph(self, timeout=30.0):
@@ -336,18 +313,16 @@ class GraphClient:
         GraphError
             Naming the services still missing after ``timeout``.
         """
-        names = [f'{CONTROLLER}/reset', f'{LOAD_PROFILE}/reset']
-        names += [f'{PLANT}/reset', f'{PLANT}/start_episode'] if self.with_plant else \
-            [f'{LOAD_PROFILE}/start_episode']
+        names = [f'{CONTROLLER}/reset', f'{LOAD_PROFILE}/reset', *self.actuator.services]
         clients = []
         for name in names:
-            full = self._full(name)
+            full = self.full_name(name)
             if full not in self._service_clients:
                 self._service_clients[full] = self.node.create_client(Trigger, full)
             clients.append(self._service_clients[full])
         deadline = time.monotonic() + timeout
         try:
-            self._spin_until(lambda: all(c.service_is_ready() for c in clients), timeout,
+            self.spin_until(lambda: all(c.service_is_ready() for c in clients), timeout,
                              'the graph services')
         except GraphError:
             missing = [c.srv_name for c in clients if not c.service_is_ready()]
@@ -357,23 +332,13 @@ class GraphClient:
         endpoints = [(contract.STATE_TOPIC, 'publisher'), (contract.STATE_TOPIC, 'subscription'),
                      (contract.VALVE_COMMAND_TOPIC, 'publisher'),
                      (contract.REFERENCE_TOPIC, 'publisher'),
-                     (contract.REFERENCE_TOPIC, 'subscription')]
-        if self.with_plant:
-            endpoints += [(contract.VALVE_COMMAND_TOPIC, 'subscription'),
-                          (contract.LOAD_TOPIC, 'publisher'),
-                          (contract.LOAD_TOPIC, 'subscription'),
-                          (contract.STATUS_TOPIC, 'publisher')]
+                     (contract.REFERENCE_TOPIC, 'subscription'), *self.actuator.endpoints]
         # Samples a reliable volatile writer sends before its reader is matched are lost, so
         # every lockstep endpoint must be in the graph before the first episode.
-        self._spin_until(lambda: not self._missing_endpoints(endpoints),
+        self.spin_until(lambda: not self._missing_endpoints(endpoints),
                          max(deadline - time.monotonic(), 0.1),
                          f'the graph endpoints {self._missing_endpoints(endpoints)}')
-        if self.with_plant:
-            # The transient-local history of episode/status arrives shortly after matching;
-            # reset() must know the plant's last episode number to recognise the new 'ready'.
-            settle = time.monotonic() + STATUS_SETTLE_S
-            self._spin_until(lambda: time.monotonic() > settle, STATUS_SETTLE_S + 1.0,
-                             'the episode/status history')
+        self.actuator.after_discovery()
         if self.mode == 'realtime':
             # A real-time loop runs all the time: wait until the controller answers feedback,
             # so that an episode does not start while nodes are still discovering each other.
@@ -384,7 +349,7 @@ class GraphClient:
                             if self.record_command_and_load else recorder.state)
                 return bool(answered) and bool(recorder.reference)
             try:
-                self._spin_until(flowing,
+                self.spin_until(flowing,
                                  max(deadline - time.monotonic(), 0.1),
                                  'the controller to answer feedback')
             finally:
@@ -396,8 +361,8 @@ class GraphClient:
         for topic, kind in endpoints:
             get = (self.node.get_publishers_info_by_topic if kind == 'publisher'
                    else self.node.get_subscriptions_info_by_topic)
-            if not any(info.node_name != own for info in get(self._full(topic))):
-                missing.append(f'{kind} of {self._full(topic)}')
+            if not any(info.node_name != own for info in get(self.full_name(topic))):
+                missing.append(f'{kind} of {self.full_name(topic)}')
         return missing
 
     @property
@@ -418,15 +383,7 @@ class GraphClient:
         """
         self.trigger(f'{CONTROLLER}/reset')
         self.trigger(f'{LOAD_PROFILE}/reset')
-        if not self.with_plant:
-            return {}
-        previous = self.latest_status()
-        after = -1 if previous is None else previous.get('episode', -1)
-        self.trigger(f'{PLANT}/reset')
-        return self._spin_until(
-            lambda: next((s for s in reversed(self._statuses) if s.get('status') == 'ready'
-                          and s.get('episode', -1) > after), None),
-            self.timeout, f'{self._full(PLANT)} to announce ready')
+        return self.actuator.reset()
 
     # --- episodes ---------------------------------------------------------------------------
 
@@ -464,70 +421,23 @@ class GraphClient:
             raise GraphError(f'limits={limits!r} is not allowed: use an EpisodeLimits')
         if duration is not None:
             duration = check_real('duration', duration, 0.0, min_inclusive=False, unit='s')
-            if self.with_plant:
-                self.set_parameters(PLANT, episode_duration=duration)
-        elif not self.with_plant:
-            duration = float(self.scenario().duration)
-        if not self.with_plant and self.mode != 'realtime':
-            raise GraphError(f'with_plant=False is not allowed in {self.mode!r} mode: a driver '
-                             f'graph runs in realtime mode (docs/driver.md)')
+        actuator = self.actuator
+        duration = actuator.episode_duration(duration)
+        actuator.before_reset(gains)
         # Record from before the reset: the load profile publishes its first samples the moment
         # the plant announces ready. Older leftovers fall outside the episode's stamp window.
         recorder = self._recorder = Recording()
-        if gains is not None and self.with_plant:
-            self.set_gains(*gains)
         reset_ns = self.node.get_clock().now().nanoseconds
         ready = self.reset()
-        if not self.with_plant:
-            self._settle(recorder, reset_ns)
-            if gains is not None:
-                self.set_gains(*gains)
+        actuator.after_reset(recorder, reset_ns, gains)
         run = EpisodeRun(self, ready, duration, limits, fallback_gains, recorder)
-        if self.with_plant:
-            self._start_plant_episode()
-        else:
-            self.trigger(f'{LOAD_PROFILE}/start_episode')
-            run.start_ns = self.node.get_clock().now().nanoseconds
+        actuator.start(run)
         return run
-
-    def _settle(self, recorder, since_ns):
-        hold_ns = seconds_to_ns(SETTLE_HOLD_S)
-
-        def settled():
-            latest = recorder.latest_reference
-            fresh = sorted(s for s in recorder.state if s >= since_ns)
-            if not fresh or latest is None or latest[0] < since_ns or \
-                    fresh[-1] - fresh[0] < hold_ns:
-                return False
-            # In tolerance for the whole hold window: there, not just passing through.
-            window = [s for s in fresh if s >= fresh[-1] - hold_ns]
-            return all(abs(latest[1] - recorder.state[s][0]) <= self.settle_tolerance
-                       for s in window)
-        self._spin_until(settled, self.timeout,
-                         f'the actuator to settle within {self.settle_tolerance} m of the '
-                         f'scenario start')
-        # The episode starts from a fresh law (u_{-1} = 0), as after a plant reset.
-        self.trigger(f'{CONTROLLER}/reset')
-
-    def _start_plant_episode(self):
-        service = self._full(f'{PLANT}/start_episode')
-        deadline = time.monotonic() + self.timeout
-        while True:
-            response = self._call(Trigger, f'{PLANT}/start_episode', Trigger.Request())
-            if response.success:
-                return
-            # The plant refuses while it does not yet see its lockstep peers (discovery of
-            # freshly started nodes); anything else is a real refusal.
-            if 'not connected' not in response.message or time.monotonic() > deadline:
-                raise GraphError(f'{service} failed: {response.message}')
-            end = time.monotonic() + 0.1
-            while time.monotonic() < end:
-                self.executor.spin_once(timeout_sec=0.02)
 
     def finish_episode(self, run, timeout=None):
         """Wait for the episode of ``run`` to end and return its :class:`GraphEpisode`."""
         timeout = self.episode_timeout(run, timeout)
-        self._spin_until(run.poll, timeout, f'episode {run.episode} to end')
+        self.spin_until(run.poll, timeout, f'episode {run.episode} to end')
         return run.result()
 
     def run_episode(self, duration=None, timeout=None, limits=None, fallback_gains=None,

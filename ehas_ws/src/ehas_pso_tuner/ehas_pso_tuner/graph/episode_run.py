@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_graph.stamps import seconds_to_ns
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.errors import GraphError
@@ -120,20 +120,8 @@ class EpisodeRun:
         """Check new samples against the limits; return True once the episode has ended."""
         if self.end_status is None:
             self._check_limits()
-        client = self.client
-        if self.end_status is None and client.with_plant:
-            status = client.latest_status(self.episode, ('completed', 'aborted'))
-            if status is not None:
-                self.end_status = status
-                if self.start_ns is None:
-                    self.start_ns = status.get('start_time_ns')
-            elif self.start_ns is None:
-                started = client.latest_status(self.episode, ('started',))
-                self.start_ns = None if started is None else started.get('start_time_ns')
-        elif self.end_status is None and self.start_ns is not None:
-            now = client.node.get_clock().now().nanoseconds
-            if now >= self.start_ns + self.steps_total * self.period_ns + self.period_ns:
-                self.end_status = {'status': 'completed', 'reason': ''}
+        if self.end_status is None:
+            self.client.actuator.poll_end(self)
         if self.end_status is None:
             return False
         # Every sample the result needs must have arrived before it is built; result() reports
@@ -200,8 +188,7 @@ class EpisodeRun:
             client.set_gains(*self.fallback_gains)
         # Hold the reference at the scenario start, and stop the plant's episode if it has one.
         client.trigger(f'{LOAD_PROFILE}/reset')
-        if client.with_plant:
-            client.trigger(f'{PLANT}/reset')
+        client.actuator.stop()
         self.end_status = {'status': self.abort_status, 'reason': reason}
         client.node.get_logger().warning(
             f'episode {self.episode} in namespace {client.namespace!r} aborted: {reason}')

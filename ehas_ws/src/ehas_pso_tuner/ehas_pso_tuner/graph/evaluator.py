@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
 from ehas_pso_tuner.bag.episode_log import write_run
@@ -38,7 +38,6 @@ from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_i
 from ehas_pso_tuner.fitness import combine_fitness
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.episode_run import GainRollback, run_episodes
-from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after
@@ -230,7 +229,8 @@ class GraphEvaluator:
         if self.mode == 'realtime':
             self._rollbacks = {c.namespace: GainRollback(c, settings.initial_gains)
                                for c in self.clients}
-        self.limits = {c.namespace: self._limits(c) for c in self.clients}
+        self.limits = {c.namespace: c.actuator.limits(self.settings.error_limit)
+                       for c in self.clients}
 
     # --- configuration ----------------------------------------------------------------------
 
@@ -244,15 +244,11 @@ class GraphEvaluator:
         """
         settings = self.settings
         for client in self.clients:
-            if not client.with_plant:
-                # A real actuator driver: no plant parameters, one physical X0.
-                if len(settings.leakage_openings) > 1:
-                    raise TunerError(f'leakage_openings={list(settings.leakage_openings)!r} '
-                                     'is not allowed without a plant node: a real actuator '
-                                     'has one leakage opening; give one value')
-                self._leakage[client.namespace] = settings.leakage_openings[0]
-            else:
-                self._check_plant(client)
+            actuator = client.actuator
+            actuator.check_fixed(settings.control_period, settings.n_substeps)
+            fixed_opening = actuator.fixed_leakage_opening(settings.leakage_openings)
+            if fixed_opening is not None:
+                self._leakage[client.namespace] = fixed_opening
             rate = client.get_parameters(CONTROLLER, ['control_rate'])['control_rate']
             if abs(rate * settings.control_period - 1.0) > 1e-9:
                 raise TunerError(f'control_period={settings.control_period!r} is not allowed: '
@@ -264,37 +260,10 @@ class GraphEvaluator:
                 Path(settings.scenario).resolve())
             if client.get_parameters(LOAD_PROFILE, ['scenario'])['scenario'] != scenario:
                 client.set_parameters(LOAD_PROFILE, scenario=scenario)
-            if client.with_plant:
-                client.set_plant_parameters(initial_position=self._initial_position())
-
-    def _check_plant(self, client):
-        settings = self.settings
-        fixed = client.get_parameters(PLANT, ['control_period', 'n_substeps'])
-        if fixed['control_period'] != settings.control_period:
-            raise TunerError(f'control_period={settings.control_period!r} is not allowed: '
-                             f'the plant in namespace {client.namespace!r} runs '
-                             f'control_period={fixed["control_period"]!r} s (read-only; '
-                             'use that value or restart the graph)')
-        if fixed['n_substeps'] != settings.n_substeps:
-            raise TunerError(f'n_substeps={settings.n_substeps!r} is not allowed: the plant '
-                             f'in namespace {client.namespace!r} runs n_substeps='
-                             f'{fixed["n_substeps"]!r} (read-only; use that value or '
-                             'restart the graph)')
+            actuator.set_initial_position(self._initial_position())
 
     def _initial_position(self):
         return float(load_scenario(self.settings.scenario).reference(0.0))
-
-    def _limits(self, client):
-        if not client.with_plant:
-            # A real cylinder: the controller's stroke limits are the safe range.
-            stroke = client.get_parameters(CONTROLLER, ['min_position', 'max_position'])
-            return EpisodeLimits(error_limit=self.settings.error_limit,
-                                 min_position=float(stroke['min_position']),
-                                 max_position=float(stroke['max_position']))
-        stroke = client.get_parameters(PLANT, ['stroke'])['stroke']
-        # The ROS-free episode's limits: position within [0, stroke], |error| <= error_limit.
-        return EpisodeLimits(error_limit=self.settings.error_limit, min_position=0.0,
-                             max_position=float(stroke))
 
     # --- evaluation -------------------------------------------------------------------------
 
