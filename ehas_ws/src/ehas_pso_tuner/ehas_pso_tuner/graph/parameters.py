@@ -8,6 +8,36 @@ from rclpy.parameter_client import AsyncParameterClient
 from ehas_pso_tuner.errors import GraphError
 
 
+def answer(executor, send, timeout):
+    """The response to an idempotent parameter request, or None if none came within ``timeout``.
+
+    A request sent right after discovery can be lost: the server may not have matched the
+    client's response reader yet and drops the answer. The parameter services are idempotent,
+    so the request is sent again with a growing wait until the timeout is used up.
+
+    Parameters
+    ----------
+    executor : rclpy.executors.Executor
+        Spins the node of the client while the answer is awaited.
+    send : callable
+        Sends the request; returns its future (an ``AsyncParameterClient`` method).
+    timeout : float
+        Longest wait for an answer, s.
+    """
+    deadline = time.monotonic() + timeout
+    wait = 1.0
+    while True:
+        future = send()
+        executor.spin_until_future_complete(
+            future, timeout_sec=max(min(wait, deadline - time.monotonic()), 0.0))
+        if future.done():
+            return future.result()
+        future.cancel()
+        if time.monotonic() >= deadline:
+            return None
+        wait *= 2.0
+
+
 class ParameterRefused(GraphError):
     """A graph node refused a SetParameters request (nothing changed); the message has why."""
 
@@ -37,22 +67,11 @@ class NodeParameters:
         self._client = AsyncParameterClient(node, remote_node)
 
     def _answer(self, send, what):
-        # A request sent right after discovery can be lost: the server may not have matched
-        # the client's response reader yet and drops the answer. The parameter services are
-        # idempotent, so the request is sent again with a growing wait until the timeout.
-        deadline = time.monotonic() + self.timeout
-        wait = 1.0
-        while True:
-            future = send()
-            self._executor.spin_until_future_complete(
-                future, timeout_sec=max(min(wait, deadline - time.monotonic()), 0.0))
-            if future.done():
-                return future.result()
-            future.cancel()
-            if time.monotonic() >= deadline:
-                raise GraphError(f'{self.remote_node} did not answer {what} within '
-                                 f'{self.timeout:g} s')
-            wait *= 2.0
+        response = answer(self._executor, send, self.timeout)
+        if response is None:
+            raise GraphError(f'{self.remote_node} did not answer {what} within '
+                             f'{self.timeout:g} s')
+        return response
 
     def _ready(self):
         if not self._client.wait_for_services(timeout_sec=self.timeout):

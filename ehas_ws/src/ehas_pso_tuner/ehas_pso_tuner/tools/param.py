@@ -20,18 +20,17 @@ import math
 import os
 import re
 import sys
-import time
 
 import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, GetParameters, GetParameterTypes
-from rcl_interfaces.srv import ListParameters, SetParameters
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 
 from ehas_graph.runtime import make_executor
+from ehas_pso_tuner.graph.parameters import answer
 from ehas_pso_tuner.tools import ToolError
 
 #: Exit codes of the tool.
@@ -175,16 +174,17 @@ def dump_yaml(node_name, names, values):
 
 
 class ParamClient:
-    """Synchronous parameter requests to one remote node.
+    """Synchronous parameter requests to one remote node through rclpy's AsyncParameterClient.
 
     Parameters
     ----------
     node : rclpy.node.Node
-        Local node that owns the service clients.
+        Local node that owns the service clients (they live as long as it does: rclpy's
+        AsyncParameterClient cannot destroy them).
     remote_node : str
         Name of the node to talk to (namespace + name).
     timeout : float
-        Seconds to wait for each service and for each answer, s.
+        Seconds to wait for the services and for each answer, s.
     executor : rclpy.executors.Executor, optional
         Executor that spins ``node`` while waiting (default: the node's executor, else a new
         events executor). Nobody else may spin ``node`` while a request runs.
@@ -194,7 +194,8 @@ class ParamClient:
         self.node = node
         self.remote_node = resolve_node_name(remote_node)
         self.timeout = float(timeout)
-        self._clients = {}
+        self._client = AsyncParameterClient(node, self.remote_node)
+        self._services_ready = False
         if executor is None:
             executor = node.executor
         if executor is None:
@@ -211,64 +212,43 @@ class ParamClient:
             f'not be running, or it runs on another ROS_DOMAIN_ID (here ROS_DOMAIN_ID={domain}, '
             f'ROS_AUTOMATIC_DISCOVERY_RANGE={discovery})', EXIT_UNREACHABLE)
 
-    def _call(self, srv_type, service, request):
-        if service not in self._clients:
-            self._clients[service] = self.node.create_client(
-                srv_type, f'{self.remote_node}/{service}')
-        client = self._clients[service]
-        if not client.wait_for_service(timeout_sec=self.timeout):
-            raise self._unreachable(f'on its {service} service')
-        # A request sent right after discovery can be lost: the server may not have matched the
-        # client's response reader yet and drops the answer ('failed to send response'). The
-        # parameter services are idempotent, so the request is re-sent with a growing wait
-        # until the timeout is used up.
-        deadline = time.monotonic() + self.timeout
-        wait = 1.0
-        while True:
-            future = client.call_async(request)
-            remaining = deadline - time.monotonic()
-            self.executor.spin_until_future_complete(future, timeout_sec=min(wait, remaining))
-            if future.done():
-                return future.result()
-            client.remove_pending_request(future)
-            if time.monotonic() >= deadline:
-                raise self._unreachable(f'a {service} request')
-            wait *= 2.0
-
-    def close(self):
-        """Destroy the service clients this object created on ``node``."""
-        for client in self._clients.values():
-            self.node.destroy_client(client)
-        self._clients.clear()
+    def _call(self, send, what):
+        if not self._services_ready:
+            if not self._client.wait_for_services(timeout_sec=self.timeout):
+                raise self._unreachable('on its parameter services')
+            self._services_ready = True
+        response = answer(self.executor, send, self.timeout)
+        if response is None:
+            raise self._unreachable(f'a {what} request')
+        return response
 
     def list(self):
         """Return the sorted parameter names of the remote node."""
-        result = self._call(ListParameters, 'list_parameters', ListParameters.Request())
-        return sorted(result.result.names)
+        return sorted(self._call(self._client.list_parameters, 'list_parameters').result.names)
 
-    def _per_name(self, srv_type, service, names, field, empty):
-        request = srv_type.Request(names=list(names))
-        items = list(getattr(self._call(srv_type, service, request), field))
+    def _per_name(self, request, what, names, field, empty):
+        items = list(getattr(self._call(lambda: request(list(names)), what), field))
         if len(items) == len(names):
             return items
         # rclpy answers with an empty list when any requested name is undeclared: ask one by one.
         if len(names) == 1:
             return [empty()]
-        return [self._per_name(srv_type, service, [name], field, empty)[0] for name in names]
+        return [self._per_name(request, what, [name], field, empty)[0] for name in names]
 
     def get(self, names):
         """Return the ``ParameterValue`` of each of ``names`` (type NOT_SET if undeclared)."""
-        return self._per_name(GetParameters, 'get_parameters', names, 'values', ParameterValue)
+        return self._per_name(self._client.get_parameters, 'get_parameters', names, 'values',
+                              ParameterValue)
 
     def types(self, names):
         """Return the ``ParameterType`` code of each of ``names`` (NOT_SET if undeclared)."""
-        return self._per_name(GetParameterTypes, 'get_parameter_types', names, 'types',
-                              lambda: ParameterType.PARAMETER_NOT_SET)
+        return self._per_name(self._client.get_parameter_types, 'get_parameter_types', names,
+                              'types', lambda: ParameterType.PARAMETER_NOT_SET)
 
     def describe(self, names):
         """Return the ``ParameterDescriptor`` of each of ``names`` (empty if undeclared)."""
-        return self._per_name(DescribeParameters, 'describe_parameters', names, 'descriptors',
-                              ParameterDescriptor)
+        return self._per_name(self._client.describe_parameters, 'describe_parameters', names,
+                              'descriptors', ParameterDescriptor)
 
     def set(self, values):
         """Set parameters through SetParameters; return one ``SetParametersResult`` per entry.
@@ -278,9 +258,9 @@ class ParamClient:
         values : mapping
             Name -> ``rcl_interfaces.msg.ParameterValue``.
         """
-        request = SetParameters.Request(
-            parameters=[ParameterMsg(name=name, value=value) for name, value in values.items()])
-        return list(self._call(SetParameters, 'set_parameters', request).results)
+        parameters = [ParameterMsg(name=name, value=value) for name, value in values.items()]
+        return list(self._call(lambda: self._client.set_parameters(parameters),
+                               'set_parameters').results)
 
 
 def build_parser():
