@@ -1,8 +1,10 @@
 """The executor of the graph nodes and run_node, every node's ``main()`` (one shutdown path)."""
 import gc
 import os
+import re
 import signal
 import sys
+import tempfile
 
 import yaml
 
@@ -22,6 +24,14 @@ def make_executor(context=None):
     return EventsExecutor(context=context)
 
 
+#: What a ``--params-file`` must look like (every refusal of one says it).
+PARAMS_FILE_FORM = 'use a YAML file "<node>: {ros__parameters: {name: value}}"'
+
+
+def _params_files(args):
+    return [path for flag, path in zip(args, args[1:]) if flag == '--params-file']
+
+
 def params_file_error(args):
     """Why a ``--params-file`` of ``args`` cannot be loaded, or None if every one can.
 
@@ -38,10 +48,8 @@ def params_file_error(args):
     str or None
         One-line message naming the file, what is wrong and what is allowed.
     """
-    for flag, path in zip(args, args[1:]):
-        if flag != '--params-file':
-            continue
-        allowed = 'use a YAML file "<node>: {ros__parameters: {name: value}}"'
+    allowed = PARAMS_FILE_FORM
+    for path in _params_files(args):
         if not os.path.isfile(path):
             problem = 'does not exist' if not os.path.exists(path) else 'is not a regular file'
             return f'--params-file {path!r} {problem}: {allowed}'
@@ -58,6 +66,104 @@ def params_file_error(args):
         if not isinstance(document, dict):
             return f'--params-file {path!r} holds a {type(document).__name__}: {allowed}'
     return None
+
+
+def _sections(document, prefix=''):
+    # (node name pattern, parameters) per section; rcl lets a node name be split over nested
+    # keys ("g1: {plant: {ros__parameters: ...}}" is /g1/plant).
+    for key, value in document.items():
+        if key == 'ros__parameters':
+            yield prefix or '/', value
+        elif isinstance(value, dict):
+            yield from _sections(value, f"{prefix}/{str(key).strip('/')}")
+
+
+def _section_applies(pattern, node_name):
+    # rcl's node-name wildcards: '*' is one name token, '**' any number of them.
+    regex = ''.join('(/[^/]+)*' if token == '**' else '/[^/]+' if token == '*'
+                    else '/' + re.escape(token) for token in pattern.split('/')[1:])
+    return re.fullmatch(regex, node_name) is not None
+
+
+def _flat_names(parameters, prefix=''):
+    # Nested mappings under ros__parameters are dotted names, as rcl reads them.
+    for key, value in parameters.items():
+        if isinstance(value, dict):
+            yield from _flat_names(value, f'{prefix}{key}.')
+        else:
+            yield f'{prefix}{key}'
+
+
+def undeclared_parameters_error(node, args):
+    """Why a ``--params-file`` of ``args`` does not fit ``node``, or None if every one does.
+
+    rcl silently ignores a name the node never declares (a misspelt parameter would leave its
+    default in place) and a file whose sections name other nodes; both are refused here. Wrong
+    types are refused by rclpy's ``declare_parameter`` (``ParameterException``).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node, once every parameter is declared.
+    args : list of str
+        Command line (files that rcl has accepted).
+
+    Returns
+    -------
+    str or None
+        One-line message naming the file, the names and what is allowed.
+    """
+    node_name = node.get_fully_qualified_name()
+    for path in _params_files(args):
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+        sections = list(_sections(document))
+        applying = [parameters for pattern, parameters in sections
+                    if _section_applies(pattern, node_name)]
+        if not applying:
+            return (f'--params-file {path!r} has no section for node {node_name} (it has '
+                    f'{[pattern for pattern, _ in sections]}): use "{node_name}:" or "/**:"')
+        names = {name for parameters in applying if isinstance(parameters, dict)
+                 for name in _flat_names(parameters)}
+        unknown = sorted(name for name in names if not node.has_parameter(name))
+        if unknown:
+            known = sorted(node.list_parameters([], 0).names)
+            return (f'--params-file {path!r} sets {unknown}, which node {node_name} does not '
+                    f'have; its parameters: {known}')
+    return None
+
+
+def _init_quietly(rclpy, args):
+    """``rclpy.init`` with rcl's own log of a refusal held back (it is reported in one line).
+
+    rcl logs "Failed to parse global arguments" on stderr before it raises; on success whatever
+    was held back is written to stderr after all.
+    """
+    from rclpy.signals import SignalHandlerOptions
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as held:
+        os.dup2(held.fileno(), 2)
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        held.seek(0)
+        sys.stderr.buffer.write(held.read())
+        sys.stderr.flush()
+
+
+def _init_error(error):
+    # rcl's message ends in source locations (", at /project/src/parse.c:806") a user cannot use.
+    text = re.sub(r'(, at \S+:\d+)+$', '', ' '.join(str(error).split()))
+    text = text.removeprefix('failed to initialize rcl: ')
+    refused_file = re.fullmatch(r"Couldn't parse params file: '--params-file (.*)'\. Error: (.*)",
+                                text)
+    if refused_file:
+        path, detail = refused_file.groups()
+        return f'--params-file {path!r} is refused by rcl ({detail}): {PARAMS_FILE_FORM}'
+    return f'ROS arguments refused: {text}'
 
 
 def run_node(name, make_node, errors, on_shutdown=None, args=None):
@@ -86,24 +192,34 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     Returns
     -------
     int
-        Exit status: 0, or 1 after a configuration error (also a ``--params-file`` that is
-        missing, not a regular file, not UTF-8 or not a YAML mapping: one line on stderr).
+        Exit status: 0, or 1 after a configuration error, one line on stderr (also a
+        ``--params-file`` that is missing, not a regular file, not UTF-8, not a YAML mapping,
+        refused by rcl, without a section for the node or with a name the node does not have,
+        and ROS arguments that rcl refuses).
     """
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.signals import SignalHandlerOptions
     stop_requests = []
-    problem = params_file_error(sys.argv if args is None else args)
+    argv = sys.argv if args is None else args
+    problem = params_file_error(argv)
     if problem is not None:
         print(f'{name}: {problem}', file=sys.stderr)
         return 1
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        _init_quietly(rclpy, args)
+    except RuntimeError as error:
+        print(f'{name}: {_init_error(error)}', file=sys.stderr)
+        return 1
     for signum in (signal.SIGTERM, signal.SIGINT):
         signal.signal(signum, lambda number, frame: stop_requests.append(number))
     node = executor = None
     status = 0
     try:
         node = make_node()
+        problem = undeclared_parameters_error(node, argv)
+        if problem is not None:
+            print(f'{name}: {problem}', file=sys.stderr)
+            return 1
         executor = make_executor()
         executor.add_node(node)
         # Full collections scan every object numba, numpy and rclpy created at start-up (tens of

@@ -46,3 +46,49 @@ def test_run_node_reports_a_configuration_error_with_status_1(ros_env):
                             text=True, timeout=60)
     assert result.returncode == 1
     assert 'probe: gain = -1 is not allowed' in result.stderr
+
+
+class _DeclaredNode:
+    """What undeclared_parameters_error asks of a node: its name and declared parameters."""
+
+    def __init__(self, name, parameters):
+        self._name = name
+        self._parameters = parameters
+
+    def get_fully_qualified_name(self):
+        return self._name
+
+    def has_parameter(self, name):
+        return name in self._parameters
+
+    def list_parameters(self, prefixes, depth):
+        return type('Listed', (), {'names': list(self._parameters)})()
+
+
+@pytest.mark.parametrize('text, fragment', [
+    ('/**:\n  ros__parameters: {gain: 1.0}\n', None),
+    ('/g1/plant:\n  ros__parameters: {gain: 1.0}\n', None),
+    ('g1:\n  plant:\n    ros__parameters: {gain: 1.0}\n', None),
+    ('/*/plant:\n  ros__parameters: {gain: 1.0}\n', None),
+    ('/**:\n  ros__parameters: {gian: 1.0}\n', "sets ['gian'], which node /g1/plant does not"),
+    ('/**:\n  ros__parameters: {gain: {inner: 1}}\n', "sets ['gain.inner']"),
+    ('plant_node:\n  ros__parameters: {gain: 1.0}\n',
+     "has no section for node /g1/plant (it has ['/plant_node']): use \"/g1/plant:\" or"),
+    ('/g2/plant:\n  ros__parameters: {gain: 1.0}\n', 'has no section for node /g1/plant'),
+    # As rcl reads it: a name without a namespace is /plant, not /g1/plant.
+    ('plant:\n  ros__parameters: {gain: 1.0}\n', "(it has ['/plant'])"),
+], ids=['wildcard', 'full name', 'nested namespace', 'one-token wildcard',
+        'misspelt', 'nested name', 'other node', 'other namespace',
+        'name without namespace'])
+def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fragment):
+    from ehas_graph.runtime import undeclared_parameters_error
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    node = _DeclaredNode('/g1/plant', ['gain', 'use_sim_time'])
+    message = undeclared_parameters_error(node, ['plant_node', '--ros-args', '--params-file',
+                                                 str(path)])
+    if fragment is None:
+        assert message is None
+    else:
+        assert message.startswith(f'--params-file {str(path)!r} ') and fragment in message
+        assert "its parameters: ['gain', 'use_sim_time']" in message or 'no section' in message
