@@ -9,7 +9,9 @@
 # The graph starts through the project's one launcher (ehas_pso_tuner.launcher.start_graph,
 # via the run_graph tool; `ros2 run ehas_pso_tuner run_graph` on an install, or
 # `ros2 launch ehas_pso_tuner sim_graph.launch.py`). Each node's log goes to
-# DIR/<node>_node.log and to the terminal, prefixed with the node name. Ctrl-C (or SIGTERM)
+# DIR/<node>_node.log (default: a new directory under ~/.local/state/ehas/run_graph, or
+# $XDG_STATE_HOME/ehas/run_graph; printed) and to the terminal, prefixed with the node name.
+# Bad options exit with status 2, also a value a node refuses at start. Ctrl-C (or SIGTERM)
 # stops the controller first (it publishes 0 V), then the load profile and the plant, each by
 # its PID; nothing is left behind. With --episode the graph is reset, runs one episode of
 # --duration seconds, prints its result and exits (status 0 if completed). --no-plant starts
@@ -19,9 +21,9 @@
 # none, the default, never pins.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-case "${1:-}" in -h|--help) sed -n '2,19p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
+case "${1:-}" in -h|--help) sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
 bash "$repo/scripts/setup.sh" >/dev/null
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 source "$repo/scripts/ros_env.sh"
 export PYTHONUNBUFFERED=1 RCUTILS_LOGGING_BUFFERED_STREAM=0
-exec "$repo/.venv/bin/python" -m ehas_pso_tuner.tools.run_graph --log-dir "$repo/out/run_sim/$(date +%Y%m%d-%H%M%S)" "$@"
+exec "$repo/.venv/bin/python" -m ehas_pso_tuner.tools.run_graph "$@"

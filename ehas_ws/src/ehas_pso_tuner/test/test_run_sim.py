@@ -1,4 +1,4 @@
-"""scripts/run_sim.sh (tools/run_graph): one episode, Ctrl-C, the lockstep CPU, bad options.
+"""scripts/run_sim.sh (tools/run_graph): one episode, Ctrl-C, the lockstep CPU, bad options, logs.
 
 Every run gets the test run's isolated ROS environment (its own domain id, localhost discovery);
 the nodes are found by the PIDs the script prints and checked to be gone afterwards.
@@ -90,3 +90,43 @@ def test_a_bad_pin_cpu_is_refused_naming_what_is_allowed(ros_env, tmp_path, valu
     assert result.returncode == 2
     assert f'--pin-cpu {value}: use auto, none or a CPU number' in result.stderr
     assert 'started' not in result.stdout
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--x0', 'abc'], "argument --x0: 'abc' is not allowed: use a finite number"),
+    (['--x0', 'nan'], "argument --x0: 'nan' is not allowed: use a finite number"),
+    (['--duration', '-5x'], 'argument --duration: expected one argument'),
+], ids=['x0 abc', 'x0 nan', 'duration -5x'])
+def test_a_bad_number_is_refused_before_anything_starts(ros_env, tmp_path, args, message):
+    result = _run(ros_env, tmp_path, *args, timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == f'run_graph: error: {message}'
+    assert 'started' not in result.stdout and 'Traceback' not in result.stderr
+
+
+def test_a_value_a_node_refuses_ends_the_run_with_its_line_in_the_default_log_dir(ros_env,
+                                                                                   tmp_path):
+    env = dict(ros_env, XDG_STATE_HOME=str(tmp_path / 'state'))
+    result = subprocess.run(['bash', str(SCRIPT), '--episode', '--duration', '-5'], env=env,
+                            capture_output=True, text=True, timeout=180)
+    started = dict(STARTED.findall(result.stdout))
+    assert not any(launcher.pid_running(int(pid)) for pid in started.values())
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-2000:]
+    # The plant's own refusal, as soon as the plant ended (not after the graph wait).
+    assert result.stderr.strip().splitlines() == [
+        'run_graph: ehas_plant.plant_node stopped (exit status 1) refusing its configuration: '
+        'plant: Invalid parameter value (-5.0) for parameter. Reason: Parameter episode_duration '
+        'out of range Min: 0.001, Max: 100000.0, value: -5.0: episode_duration']
+    log_dir = Path(re.search(r'run_graph: node logs in (\S+)', result.stdout).group(1))
+    assert log_dir.parent == tmp_path / 'state' / 'ehas' / 'run_graph'
+    assert 'episode_duration' in (log_dir / 'plant_node.log').read_text()
+
+
+def test_default_log_dir_follows_the_xdg_rules(monkeypatch, tmp_path):
+    from ehas_pso_tuner.tools.run_graph import default_log_dir
+    monkeypatch.setenv('XDG_STATE_HOME', str(tmp_path))
+    assert default_log_dir().parent == tmp_path / 'ehas' / 'run_graph'
+    # A relative XDG_STATE_HOME is to be ignored; the checkout is never the default.
+    monkeypatch.setenv('XDG_STATE_HOME', 'relative')
+    monkeypatch.setenv('HOME', str(tmp_path / 'home'))
+    assert default_log_dir().parent == tmp_path / 'home/.local/state/ehas/run_graph'

@@ -2,7 +2,8 @@
 
 The command behind ``scripts/run_sim.sh`` (``ros2 run ehas_pso_tuner run_graph``); it starts the
 graph through :func:`ehas_pso_tuner.launcher.start_graph`, as the tests and the demo do. Each
-node's log goes to ``DIR/<node>_node.log`` and to the terminal, prefixed with the node name.
+node's log goes to ``DIR/<node>_node.log`` (default :func:`default_log_dir`, printed) and to the
+terminal, prefixed with the node name.
 Ctrl-C (or SIGTERM) stops the controller first (it publishes 0 V), then the load profile and
 the plant, each by its PID. ``--episode`` resets the graph, runs one episode, prints its result
 and exits (status 0 if it completed). ``--no-plant`` starts only the controller and the load
@@ -11,6 +12,7 @@ plant and the controller on one CPU; ``auto`` does so in sim mode; the default, 
 nothing (faster on the events executor, docs/performance-log.md).
 """
 import argparse
+import math
 import os
 import signal
 import sys
@@ -24,6 +26,12 @@ from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError
 
 PROG = 'run_graph'
+EXIT_CODES = ('exit codes: 0 success, 1 the episode failed or a node stopped, 2 bad options (also '
+              'a value a node refuses at start), 128 + N after signal N')
+#: Exit code of a node that refused its configuration (ehas_graph.runtime.run_node).
+NODE_REFUSED = 1
+#: Longest wait for the graph's services and endpoints after the nodes started, s.
+STARTUP_TIMEOUT = 60.0
 #: Node names in start order (launcher.GRAPH_NODES).
 NODE_NAMES = ('fuzzy_controller', 'load_profile', 'plant')
 #: Shortcut options: option -> (node, parameter).
@@ -32,15 +40,39 @@ SHORTCUTS = {'x0': ('plant', 'leakage_opening'), 'ki': ('fuzzy_controller', 'err
              'ku': ('fuzzy_controller', 'output_gain')}
 
 
+def default_log_dir():
+    """A new per-user log directory, outside any checkout: ``<state>/ehas/run_graph/<time>-<pid>``.
+
+    ``<state>`` is ``$XDG_STATE_HOME`` if it is an absolute path, else ``~/.local/state`` (the
+    XDG base directory rules); the process id keeps two runs of one second apart.
+    """
+    state = os.environ.get('XDG_STATE_HOME', '')
+    if not os.path.isabs(state):
+        state = os.path.join(os.path.expanduser('~'), '.local', 'state')
+    return Path(state) / 'ehas' / 'run_graph' / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
+
+
+def _finite(text):
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: use a finite number')
+    return value
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
+                                     epilog=EXIT_CODES)
     parser.add_argument('--mode', choices=('sim', 'realtime'), default='sim')
     for option, (node, name) in SHORTCUTS.items():
-        parser.add_argument(f'--{option}', type=float, help=f'{node} {name}')
+        parser.add_argument(f'--{option}', type=_finite, help=f'{node} {name}')
     parser.add_argument('--scenario', help="'excavator' or a CSV/YAML duty cycle")
-    parser.add_argument('--duration', type=float, help='episode length (s)')
-    parser.add_argument('--log-dir', type=Path,
-                        default=Path('out/run_graph') / time.strftime('%Y%m%d-%H%M%S'))
+    parser.add_argument('--duration', type=_finite, help='episode length (s)')
+    parser.add_argument('--log-dir', type=Path, default=default_log_dir(),
+                        help='node logs (default: a new directory under $XDG_STATE_HOME/ehas/'
+                             'run_graph, ~/.local/state without it)')
     parser.add_argument('--namespace', default='')
     parser.add_argument('--episode', action='store_true', help='run one episode and exit')
     parser.add_argument('--no-plant', action='store_true', help='a driver replaces the plant')
@@ -93,14 +125,48 @@ def _follow(name, process, stop):
                 time.sleep(0.05)
 
 
-def _run_episode(namespace, with_plant):
+class NodeStopped(GraphError):
+    """A node of the graph ended while the graph should run; ``exit_code`` is run_graph's."""
+
+    def __init__(self, message, exit_code):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def _check_running(processes):
+    """Raise :class:`NodeStopped` for the first of ``processes`` that has ended."""
+    for process in processes:
+        if not process.is_running():
+            code = process.popen.returncode
+            lines = process.read_log().strip().splitlines()
+            refused = code == NODE_REFUSED
+            raise NodeStopped(
+                f'{process.description} stopped (exit status {code})'
+                + (' refusing its configuration' if refused else '')
+                + f': {lines[-1] if lines else "no output"}', 2 if refused else 1)
+
+
+def _wait_for_graph(client, processes, timeout):
+    # In short rounds, so that a node that refuses its configuration ends the wait at once.
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            client.wait_for_graph(timeout=max(min(2.0, deadline - time.monotonic()), 0.1))
+            return
+        except GraphError:
+            _check_running(processes)
+            if time.monotonic() >= deadline:
+                raise
+
+
+def _run_episode(namespace, with_plant, processes):
     import rclpy
     from ehas_pso_tuner.graph.client import GraphClient
     rclpy.init()
     node = rclpy.create_node('run_graph_episode')
     try:
         client = GraphClient(node, namespace=namespace, with_plant=with_plant)
-        client.wait_for_graph(timeout=60.0)
+        _wait_for_graph(client, processes, STARTUP_TIMEOUT)
         result = client.run_episode()
         print(f'{PROG}: episode {result.episode} {result.status}: {result.steps} steps, '
               f'ITAE {result.itae:.6g} m s^2' + (f' ({result.reason})' if result.reason else ''),
@@ -116,7 +182,7 @@ def _raise_interrupt(signum, frame):
 
 
 def main(argv=None):
-    """Start the graph; return 0, 1 (episode failed), 2 (bad options), 130/143 (signal)."""
+    """Start the graph; return the exit code (:data:`EXIT_CODES`)."""
     args = _parser().parse_args(argv)
     try:
         pin_cpu = _pin_cpu(args.pin_cpu)
@@ -138,6 +204,7 @@ def main(argv=None):
         # The caller's ROS environment (domain, discovery range): the graph is for its user.
         env = {key: value for key, value in os.environ.items()
                if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+        print(f'{PROG}: node logs in {args.log_dir}', flush=True)
         processes = launcher.start_graph(
             args.log_dir, args.namespace, env=env, time_mode=args.mode, pin_cpu=pin_cpu,
             with_plant=not args.no_plant, controller=overrides['fuzzy_controller'],
@@ -149,14 +216,18 @@ def main(argv=None):
                                               daemon=True))
             followers[-1].start()
         if args.episode:
-            status = _run_episode(args.namespace, not args.no_plant)
+            status = _run_episode(args.namespace, not args.no_plant, processes)
         else:
             print(f'{PROG}: graph running in {args.mode} mode; Ctrl-C stops it', flush=True)
             while all(process.is_running() for process in processes):
                 time.sleep(0.2)
+            _check_running(processes)
     except KeyboardInterrupt as interrupt:
         signum = interrupt.args[0] if interrupt.args else signal.SIGINT
         status = 128 + signum
+    except NodeStopped as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        status = exc.exit_code
     except GraphError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         status = 1
