@@ -17,6 +17,7 @@ node then
 """
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -33,6 +34,7 @@ from std_msgs.msg import String
 import yaml
 
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
+from ehas_pso_tuner.checkpoint import read_checkpoint
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import AGGREGATES
 from ehas_pso_tuner.tuning import (EVALUATORS, GAIN_NAMES, RECORD_MODES, RULE_TABLES,
@@ -236,15 +238,20 @@ class TunerNode(Node):
         self.progress_publisher.publish(String(data=progress_message(info, state)))
 
 
-def _checkpoint_iteration(path):
-    """Iterations already completed in the checkpoint at ``path`` (0 without one)."""
-    if not Path(path).exists():
+def _checkpoint_iteration(path, settings):
+    """Iterations already completed in the checkpoint at ``path`` (0 without one).
+
+    The file is validated (a regular file, the schema, the run's settings) before it is read:
+    opening a FIFO there would block the node.
+
+    Raises
+    ------
+    TunerError
+        If something other than a checkpoint of ``settings`` is at ``path``.
+    """
+    if not os.path.lexists(path):
         return 0
-    try:
-        return int(json.loads(Path(path).read_text())['optimizer']['iteration'])
-    except (OSError, ValueError, KeyError, TypeError) as error:
-        raise TunerError(f'checkpoint {str(path)!r} cannot be read ({error}); delete it or set '
-                         'resume false') from None
+    return read_checkpoint(path, settings)['optimizer']['iteration']
 
 
 class _Progress:
@@ -289,9 +296,9 @@ def run(node):
     logger = node.get_logger()
     output = Path(settings.output_dir)
     checkpoint = output / CHECKPOINT
-    if not node.get_parameter('resume').value:
-        checkpoint.unlink(missing_ok=True)
-    completed = _checkpoint_iteration(checkpoint)
+    if not node.get_parameter('resume').value and checkpoint.is_file():
+        checkpoint.unlink()
+    completed = _checkpoint_iteration(checkpoint, settings)
     batch = make_batch_evaluator(settings)
     verify = node.get_parameter('verify_best').value
     apply = node.get_parameter('apply_best').value

@@ -1,7 +1,9 @@
 """The tuner node as a process: refused configurations, outputs, progress topic, resume, graph."""
 import json
+import os
 import signal
 import socket
+import stat
 import sys
 import time
 from pathlib import Path
@@ -50,6 +52,21 @@ def test_bad_configuration_is_refused_before_anything_runs(tmp_path, ros_env, pa
     log = proc.read_log()
     assert 'configuration refused' in log and named in log, log
     assert not output.exists()
+
+
+@pytest.mark.parametrize('resume', ['true', 'false'])
+def test_a_checkpoint_that_is_a_fifo_is_refused_without_opening_it(tmp_path, ros_env, processes,
+                                                                   resume):
+    output = tmp_path / 'out'
+    output.mkdir()
+    os.mkfifo(output / 'checkpoint.json')
+    proc = _tuner(tmp_path, ros_env, 'tuner', f'output_dir:={output}', f'resume:={resume}')
+    processes.append(proc)
+    # Opening the FIFO would block the node until the wait runs out.
+    assert proc.popen.wait(60) == 2, proc.read_log()
+    assert "checkpoint.json' is not allowed: it is not a regular file" in proc.read_log()
+    assert stat.S_ISFIFO((output / 'checkpoint.json').lstat().st_mode)
+    assert not (output / 'results.yaml').exists()
 
 
 def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
