@@ -34,6 +34,7 @@ from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
+from ehas_pso_tuner.progress import EpisodeProgress
 from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
@@ -90,7 +91,7 @@ def _parse(argv):
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID of the graph (default: a free-running id in 1..101 '
                              'derived from the PID, isolated from other graphs)')
-    parser.add_argument('--quiet', action='store_true', help='no progress bar')
+    parser.add_argument('--quiet', action='store_true', help='no progress bar and no episode progress line')
     args = parser.parse_args(argv)
     if args.paper and (args.particles is not None or args.iterations is not None):
         parser.error('--paper fixes the budget; drop --particles/--iterations')
@@ -184,6 +185,18 @@ def _check_graph_run(verification, what):
                          'directory')
 
 
+def _verify(graph, batch, gains, path, label, quiet):
+    """verify_gains with a live progress line on stderr (none with ``quiet``)."""
+    progress = None if quiet else EpisodeProgress(f'demo: {label}: graph episode')
+    graph.progress = progress
+    try:
+        return verify_gains(graph, batch, gains, path, {'label': label})
+    finally:
+        graph.progress = None
+        if progress is not None:
+            progress.finish()
+
+
 def run(args):
     """Run the main job with parsed ``args``; return the exit code."""
     out = args.out = _output_dir(args)
@@ -244,8 +257,8 @@ def run(args):
               f'graph ({settings.duration:g} s lockstep episode, typically 7-40 s of wall time)',
               flush=True)
         t0 = time.perf_counter()
-        default = verify_gains(graph, batch, default_gains, out / DEFAULT_LOG,
-                               {'label': 'FLC (default gains)'})
+        default = _verify(graph, batch, default_gains, out / DEFAULT_LOG,
+                          'FLC (default gains)', args.quiet)
         _check_graph_run(default, 'the default gains')
         wall['default_graph_episode'] = time.perf_counter() - t0
         print(f"demo: FLC episode done in {wall['default_graph_episode']:.1f} s, ITAE "
@@ -271,8 +284,8 @@ def run(args):
               f"the graph (the FLC episode took {wall['default_graph_episode']:.0f} s)",
               flush=True)
         t0 = time.perf_counter()
-        best = verify_gains(graph, batch, result.best_gains, out / BEST_LOG,
-                            {'label': 'PSO-FLC (tuned gains)'})
+        best = _verify(graph, batch, result.best_gains, out / BEST_LOG,
+                       'PSO-FLC (tuned gains)', args.quiet)
         _check_graph_run(best, 'the tuned gains')
         wall['best_graph_episode'] = time.perf_counter() - t0
         print(f"demo: PSO-FLC episode done in {wall['best_graph_episode']:.1f} s, ITAE "

@@ -1,7 +1,8 @@
-"""Progress of a tuning run: what a progress callback receives, and the terminal bar."""
+"""Progress on the terminal: of a tuning run (its callback's data and bar) and of graph episodes."""
 import dataclasses
 import math
 import sys
+import time
 
 from ehas_pso_tuner.errors import check_integer
 
@@ -96,3 +97,59 @@ class ProgressBar:
             self._last_tenth = tenth
             self._stream.write(line + '\n')
         self._stream.flush()
+
+
+class EpisodeProgress:
+    """Live progress line of running graph episodes, for ``run_episodes(progress=...)``.
+
+    Called at every poll of the episodes (every few milliseconds), it writes a line at most
+    every ``interval`` seconds: the share of control periods recorded, the elapsed wall time and
+    the ETA at the rate so far. On a terminal the line redraws in place.
+
+    Parameters
+    ----------
+    label : str
+        Start of the line (e.g. ``'demo: FLC graph episode'``).
+    stream : file-like, optional
+        Default ``sys.stderr``.
+    interval : float
+        Least wall time between two lines, s.
+    clock : callable
+        Monotonic clock in seconds (a parameter for the tests).
+    """
+
+    def __init__(self, label, stream=None, interval=5.0, clock=time.monotonic):
+        self._label = label
+        self._stream = sys.stderr if stream is None else stream
+        self._interval = float(interval)
+        self._clock = clock
+        self._interactive = bool(getattr(self._stream, 'isatty', lambda: False)())
+        self._started = None
+        self._last = -math.inf
+        self._open_line = False
+
+    def format(self, done, total, elapsed):
+        """The progress line after ``elapsed`` s with ``done`` of ``total`` control periods."""
+        fraction = done / total if total else 0.0
+        eta = elapsed * (1.0 - fraction) / fraction if fraction > 0.0 else math.inf
+        return (f'{self._label}: {100.0 * fraction:3.0f} % ({done}/{total} control periods) '
+                f'elapsed {_format_duration(elapsed)} ETA {_format_duration(eta)}')
+
+    def __call__(self, done, total):
+        now = self._clock()
+        if self._started is None:
+            self._started = now
+        if now - self._last < self._interval:
+            return
+        self._last = now
+        line = self.format(done, total, now - self._started)
+        self._stream.write('\r' + line if self._interactive else line + '\n')
+        self._open_line = self._interactive
+        self._stream.flush()
+
+    def finish(self):
+        """End a line left open on a terminal (call once the episodes are over)."""
+        if self._open_line:
+            self._stream.write('\n')
+            self._stream.flush()
+            self._open_line = False

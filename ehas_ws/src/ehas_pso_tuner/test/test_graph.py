@@ -183,6 +183,16 @@ def test_param_tool_against_the_real_controller(graphs, ros_env, ros_node):
         client.set_gains(*before)
 
 
+def test_running_episodes_report_their_progress(graphs):
+    one, _ = graphs['g1']
+    calls = []
+    (episode,) = run_episodes([one], DURATION, progress=lambda *call: calls.append(call))
+    assert episode.ok
+    steps = round(DURATION / 1e-3)
+    assert calls and {total for _, total in calls} == {steps}
+    assert all(0 <= done <= steps for done, _ in calls) and calls[-1][0] == steps
+
+
 def test_two_copies_at_once_equal_the_batch_evaluator(graphs):
     one, _ = graphs['g1']
     two, _ = graphs['g2']

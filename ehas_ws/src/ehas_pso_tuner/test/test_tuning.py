@@ -11,6 +11,7 @@ import yaml
 from ehas_pso_tuner import tuning
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.checkpoint import atomic_write_text
+from ehas_pso_tuner.progress import EpisodeProgress
 from ehas_pso_tuner.tuning import (ProgressBar, ProgressInfo, TuningSettings,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
@@ -210,6 +211,36 @@ def test_progress_bar_lines():
     terminal = Terminal()
     ProgressBar(terminal)(ProgressInfo(1, 2, math.inf, None, math.inf, 25, 0.5, 0.5, 50.0))
     assert terminal.getvalue().startswith('\r[') and 'best inf' in terminal.getvalue()
+
+
+def test_episode_progress_is_throttled_and_gives_the_eta():
+    now = [100.0]
+    stream = io.StringIO()
+    progress = EpisodeProgress('demo: FLC: graph episode', stream, interval=5.0,
+                               clock=lambda: now[0])
+    # Polled every 10 ms for 40 s (a 20 s episode at half real-time speed): a line every 5 s.
+    for step in range(4001):
+        now[0] = 100.0 + step / 100
+        progress(5 * step, 20000)
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == 'demo: FLC: graph episode:   0 % (0/20000 control periods) elapsed 00:00 ' \
+                       'ETA --:--'
+    assert len(lines) == 9
+    assert lines[2] == 'demo: FLC: graph episode:  25 % (5000/20000 control periods) elapsed ' \
+                       '00:10 ETA 00:30'
+    assert lines[-1].endswith('100 % (20000/20000 control periods) elapsed 00:40 ETA 00:00')
+    progress.finish()
+    assert stream.getvalue().count('\n') == 9
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    terminal = Terminal()
+    progress = EpisodeProgress('x', terminal, clock=lambda: 0.0)
+    progress(1, 4)
+    progress.finish()
+    assert terminal.getvalue() == '\rx:  25 % (1/4 control periods) elapsed 00:00 ETA 00:00\n'
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):

@@ -116,6 +116,11 @@ class EpisodeRun:
         self.end_status = None
         self.ended_at = None
 
+    @property
+    def steps_recorded(self):
+        """int: control periods whose feedback this client has recorded so far (<= total)."""
+        return min(len(self.recorder.state), self.steps_total)
+
     def poll(self):
         """Check new samples against the limits; return True once the episode has ended."""
         if self.end_status is None:
@@ -270,7 +275,7 @@ class EpisodeRun:
         return columns
 
 
-def run_episodes(clients, duration=None, timeout=None, limits=None):
+def run_episodes(clients, duration=None, timeout=None, limits=None, progress=None):
     """Run one episode on each graph copy at the same time.
 
     Parameters
@@ -279,6 +284,9 @@ def run_episodes(clients, duration=None, timeout=None, limits=None):
         One per namespace; they must share one node (one executor spins them all).
     duration, timeout, limits
         As for :meth:`GraphClient.run_episode`.
+    progress : callable, optional
+        ``progress(done, total)`` at every poll (every few milliseconds: it must be cheap):
+        control periods recorded so far and in all, summed over the copies.
 
     Returns
     -------
@@ -293,9 +301,16 @@ def run_episodes(clients, duration=None, timeout=None, limits=None):
     for attempt in range(RECORD_RETRIES + 1):
         runs = [clients[i].start_episode(duration, limits) for i in pending]
         deadline_s = max(run.client.episode_timeout(run, timeout) for run in runs)
-        # Every run is polled each round (no short-circuit): each one checks its own limits.
-        spin_until(clients, lambda: all([run.poll() for run in runs]), deadline_s,
-                    f'episodes {[run.episode for run in runs]} to end')
+
+        def ended():
+            # Every run is polled each round (no short-circuit): each one checks its limits.
+            done = all([run.poll() for run in runs])
+            if progress is not None:
+                progress(sum(run.steps_recorded for run in runs),
+                         sum(run.steps_total for run in runs))
+            return done
+
+        spin_until(clients, ended, deadline_s, f'episodes {[run.episode for run in runs]} to end')
         retry = []
         for i, run in zip(pending, runs):
             try:

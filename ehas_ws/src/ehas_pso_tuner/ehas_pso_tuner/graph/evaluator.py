@@ -179,6 +179,9 @@ class GraphEvaluator:
         Best gain set evaluated so far and its episodes.
     episodes_run : int
         Episodes run so far.
+    progress : callable or None
+        ``progress(done, total)`` while sim episodes run (see ``episode_run.run_episodes``),
+        e.g. a :class:`~ehas_pso_tuner.progress.EpisodeProgress`; None (default): silent.
 
     Raises
     ------
@@ -215,6 +218,7 @@ class GraphEvaluator:
         self.logger = logger if logger is not None else self.clients[0].node.get_logger()
         self.iteration = 1
         self.best = None
+        self.progress = None
         self.episodes_run = 0
         self._consecutive_errors = 0
         self._initial_recorded = False
@@ -410,16 +414,12 @@ class GraphEvaluator:
         return results
 
     def _run_concurrently(self, clients):
-        if len(clients) == 1:
-            client = clients[0]
-            return [client.run_episode(self.settings.duration, self.timeout,
-                                       self.limits[client.namespace])]
-        # All copies share the default limits' shape; each copy's stroke is checked after.
-        limits = self.limits[clients[0].namespace]
-        if any(self.limits[c.namespace] != limits for c in clients):
-            return [c.run_episode(self.settings.duration, self.timeout, self.limits[c.namespace])
-                    for c in clients]
-        return run_episodes(clients, self.settings.duration, self.timeout, limits)
+        limits = [self.limits[c.namespace] for c in clients]
+        if any(other != limits[0] for other in limits):
+            return [run_episodes([c], self.settings.duration, self.timeout, own, self.progress)[0]
+                    for c, own in zip(clients, limits)]
+        return run_episodes(clients, self.settings.duration, self.timeout, limits[0],
+                            self.progress)
 
     def _run_wave_realtime(self, wave, gain_sets):
         openings = self.settings.leakage_openings
