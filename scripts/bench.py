@@ -17,12 +17,12 @@ FIGURES = {
     'graph_realtime': 'graph_bench:realtime_figures',
     'graph_startup': 'graph_bench:startup_figures',
     'graph_codec': 'graph_bench:codec_figures',
-    'plant_batch_speedup_vs_lsoda': 'ehas_plant.bench:plant_batch_speedup_vs_lsoda',
-    'plant_advance_ns_per_period': 'ehas_plant.bench:plant_advance_ns_per_period',
-    'bag': 'ehas_pso_tuner.bag.bench:bag_figures',
-    'pso_paper_scale_s': 'ehas_pso_tuner.bench:pso_paper_scale',
-    'flc_eval_ns': 'ehas_fuzzy_controller.bench:flc_eval_figures',
-    'episode_batch_s': 'ehas_pso_tuner.episode:benchmark',
+    'plant_batch_speedup_vs_lsoda': 'plant_bench:plant_batch_speedup_vs_lsoda',
+    'plant_advance_ns_per_period': 'plant_bench:plant_advance_ns_per_period',
+    'bag': 'bag_bench:bag_figures',
+    'pso_paper_scale_s': 'tuner_bench:pso_paper_scale',
+    'flc_eval_ns': 'fis_bench:flc_eval_figures',
+    'episode_batch_s': 'tuner_bench:episode_batch',
     'dask_local_efficiency': 'dask_bench:dask_local_efficiency',
 }
 

@@ -1,14 +1,21 @@
 """Fixed-step RK4 against Radau, batch against one at a time, and the Plant wrappers."""
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from numba import njit, prange
 
-from ehas_plant import bench, model
+from ehas_plant import model
 from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
 from ehas_plant.plant import Plant, PlantBatch
+
+# The Radau reference solution (the oracle, also behind the convergence table) sits beside the
+# tests; pytest's importlib mode does not put this folder on the path.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import radau_reference
 
 # Stated accuracy of the default step (docs/model.md, convergence table): on this 1 s closed-loop
 # episode the measured figures are ITAE rel. error <= 1e-7 and max position error <= 2e-8 m.
@@ -18,16 +25,18 @@ POSITION_TOLERANCE = 1e-7
 
 @pytest.mark.parametrize('leakage_opening', [8e-5, 235e-5])
 def test_default_step_matches_radau_on_a_closed_loop_episode(leakage_opening):
-    t, reference, load = bench.tracking_scenario(1.0)
+    t, reference, load = radau_reference.tracking_scenario(1.0)
     pvec = PlantParameters(leakage_opening=leakage_opening).to_vector()
     start = model.initial_state(pvec, reference[0] - 2e-3)
-    exact = bench.closed_loop_reference(start, pvec, reference, load, bench.TRACKING_GAIN,
-                                        rtol=1e-9)
-    approx = bench.closed_loop_rk4(start.copy(), pvec, reference, load, bench.TRACKING_GAIN,
-                                   bench.CONTROL_PERIOD, model.DEFAULT_SUBSTEPS)
-    exact_itae = bench.itae(t, reference, exact)
+    gain = radau_reference.TRACKING_GAIN
+    exact = radau_reference.closed_loop_reference(start, pvec, reference, load, gain, rtol=1e-9)
+    approx = radau_reference.closed_loop_rk4(start.copy(), pvec, reference, load, gain,
+                                             radau_reference.CONTROL_PERIOD,
+                                             model.DEFAULT_SUBSTEPS)
+    exact_itae = radau_reference.itae(t, reference, exact)
     assert exact_itae > 1e-6
-    assert abs(bench.itae(t, reference, approx) - exact_itae) <= ITAE_TOLERANCE * exact_itae
+    assert abs(radau_reference.itae(t, reference, approx) - exact_itae) <= \
+        ITAE_TOLERANCE * exact_itae
     assert np.max(np.abs(approx - exact)) <= POSITION_TOLERANCE
 
 

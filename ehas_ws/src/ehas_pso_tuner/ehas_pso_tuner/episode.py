@@ -22,7 +22,6 @@ so the batch equals one-at-a-time evaluation bit for bit.
 """
 import dataclasses
 import math
-from time import perf_counter, process_time
 
 import numba
 import numpy as np
@@ -30,7 +29,7 @@ from numba import njit, prange
 
 from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
-from ehas_load_profile.scenario import ExcavatorScenario, sample
+from ehas_load_profile.scenario import sample
 from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
                               N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY, advance,
                               set_initial_state)
@@ -474,58 +473,3 @@ def plant_vectors(plant_params, leakage_openings):
     if not openings:
         raise TunerError('leakage_openings=[] is not allowed: use at least one X0 value (m)')
     return np.array([plant_params.replace(leakage_opening=x0).to_vector() for x0 in openings])
-
-
-def benchmark(repeats=5):
-    """Benchmark figures of the episode (registered in scripts/bench.py as ``episode_batch_s``).
-
-    Times one 25-row batch of 20 s episodes of the default scenario at X0 = 8e-5 m (the paper's
-    swarm size; gains spread log-uniformly over a factor 2 around ``DEFAULT_GAINS``, seed 0) at
-    the default control period and substeps, after a warm-up call that compiles or loads the
-    numba cache (both kernels). The median of ``repeats`` runs is reported, since the machine
-    is shared.
-
-    Parameters
-    ----------
-    repeats : int
-        Timed batches, >= 1.
-
-    Returns
-    -------
-    list of (str, float, str)
-        ``episode_batch_s`` (wall s per 25-episode batch), ``episode_batch_cpu_s`` (CPU s of
-        all threads for it: less sensitive to other jobs), ``episode_batch_ms_per_episode`` (ms),
-        ``episode_paper_scale_estimate_s`` (500 batches, the paper's APSO budget, s),
-        ``episode_single_ms`` (one ``run_episode`` with traces, ms) and
-        ``closed_loop_itae_x0_8e-5`` (ITAE with ``DEFAULT_GAINS``, m s^2).
-    """
-    repeats = check_integer('repeats', repeats, 1)
-    scenario = ExcavatorScenario()
-    plant = PlantParameters(leakage_opening=8e-5)
-    _, reference, load = sample(scenario, DEFAULT_GAINS.control_period)
-    rng = np.random.default_rng(0)
-    centre = np.array([DEFAULT_GAINS.error_gain, DEFAULT_GAINS.error_rate_gain,
-                       DEFAULT_GAINS.output_gain])
-    gains = centre * 2.0 ** rng.uniform(-1.0, 1.0, size=(25, 3))
-    pvecs = np.tile(plant.to_vector(), (25, 1))
-    run_episode_batch(pvecs[:2], gains[:2], reference, load)
-    run_episode(plant, DEFAULT_GAINS, scenario, 0.01)
-    seconds = []
-    cpu_seconds = []
-    for _ in range(repeats):
-        start, cpu_start = perf_counter(), process_time()
-        run_episode_batch(pvecs, gains, reference, load)
-        seconds.append(perf_counter() - start)
-        cpu_seconds.append(process_time() - cpu_start)
-    batch = float(np.median(seconds))
-    start = perf_counter()
-    result = run_episode(plant, DEFAULT_GAINS, scenario)
-    single = perf_counter() - start
-    return [
-        ('episode_batch_s', round(batch, 4), 's'),
-        ('episode_batch_cpu_s', round(float(np.median(cpu_seconds)), 4), 's'),
-        ('episode_batch_ms_per_episode', round(1e3 * batch / 25, 3), 'ms'),
-        ('episode_paper_scale_estimate_s', round(500 * batch, 1), 's'),
-        ('episode_single_ms', round(1e3 * single, 2), 'ms'),
-        ('closed_loop_itae_x0_8e-5', float(f'{result.itae:.6g}'), 'm s^2'),
-    ]

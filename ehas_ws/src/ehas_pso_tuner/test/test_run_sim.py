@@ -93,14 +93,14 @@ def test_a_bad_pin_cpu_is_refused_naming_what_is_allowed(ros_env, tmp_path, valu
 
 
 @pytest.mark.parametrize('args, message', [
-    (['--x0', 'abc'], "argument --x0: 'abc' is not allowed: use a finite number"),
-    (['--x0', 'nan'], "argument --x0: 'nan' is not allowed: use a finite number"),
-    (['--duration', '-5x'], 'argument --duration: expected one argument'),
+    (['--x0', 'abc'], "run_graph: error: argument --x0: invalid float value: 'abc'"),
+    (['--x0', 'nan'], 'run_graph: --x0=nan is not allowed: use a finite number in (-inf, inf)'),
+    (['--duration', '-5x'], 'run_graph: error: argument --duration: expected one argument'),
 ], ids=['x0 abc', 'x0 nan', 'duration -5x'])
 def test_a_bad_number_is_refused_before_anything_starts(ros_env, tmp_path, args, message):
     result = _run(ros_env, tmp_path, *args, timeout=60)
     assert result.returncode == 2
-    assert result.stderr.strip().splitlines()[-1] == f'run_graph: error: {message}'
+    assert result.stderr.strip().splitlines()[-1] == message
     assert 'started' not in result.stdout and 'Traceback' not in result.stderr
 
 

@@ -158,6 +158,8 @@ def test_every_import_is_declared_in_package_xml():
         for path, role in python_sources(package):
             where = path.relative_to(SOURCE_SPACE)
             for module in sorted(imported_modules(path) - {package}):
+                if (path.parent / f'{module}.py').is_file():
+                    continue    # a module beside the file (a test's oracle), no dependency
                 if role == 'build':
                     if module not in implied:
                         missing.append(f'{where}: build-time import {module!r} is not covered '

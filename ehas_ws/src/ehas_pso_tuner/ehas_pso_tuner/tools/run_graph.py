@@ -12,7 +12,6 @@ plant and the controller on one CPU; ``auto`` does so in sim mode; the default, 
 nothing (faster on the events executor, docs/performance-log.md).
 """
 import argparse
-import math
 import os
 import signal
 import sys
@@ -23,7 +22,7 @@ from pathlib import Path
 import yaml
 
 from ehas_pso_tuner import launcher
-from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 
 PROG = 'run_graph'
 EXIT_CODES = ('exit codes: 0 success, 1 the episode failed or a node stopped, 2 bad options (also '
@@ -52,24 +51,14 @@ def default_log_dir():
     return Path(state) / 'ehas' / 'run_graph' / f"{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
 
 
-def _finite(text):
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f'{text!r} is not allowed: use a finite number')
-    return value
-
-
 def _parser():
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
                                      epilog=EXIT_CODES)
     parser.add_argument('--mode', choices=('sim', 'realtime'), default='sim')
     for option, (node, name) in SHORTCUTS.items():
-        parser.add_argument(f'--{option}', type=_finite, help=f'{node} {name}')
+        parser.add_argument(f'--{option}', type=float, help=f'{node} {name}')
     parser.add_argument('--scenario', help="'excavator' or a CSV/YAML duty cycle")
-    parser.add_argument('--duration', type=_finite, help='episode length (s)')
+    parser.add_argument('--duration', type=float, help='episode length (s)')
     parser.add_argument('--log-dir', type=Path, default=default_log_dir(),
                         help='node logs (default: a new directory under $XDG_STATE_HOME/ehas/'
                              'run_graph, ~/.local/state without it)')
@@ -93,14 +82,16 @@ def _pin_cpu(value):
 
 def _overrides(args):
     overrides = {node: {} for node in NODE_NAMES}
+    # A parameter file cannot hold a non-finite number; ranges are the nodes' to check.
     for option, (node, name) in SHORTCUTS.items():
         if getattr(args, option) is not None:
-            overrides[node][name] = getattr(args, option)
+            overrides[node][name] = check_real(f'--{option}', getattr(args, option))
     if args.scenario is not None:
         overrides['load_profile']['scenario'] = args.scenario
     if args.duration is not None:
         overrides['load_profile' if args.no_plant else 'plant'][
-            'duration' if args.no_plant else 'episode_duration'] = args.duration
+            'duration' if args.no_plant else 'episode_duration'] = check_real('--duration',
+                                                                              args.duration)
     for assignment in args.assignments:
         node, _, rest = assignment.partition(':')
         name, _, value = rest.partition(':=')
@@ -188,7 +179,7 @@ def main(argv=None):
         pin_cpu = _pin_cpu(args.pin_cpu)
         overrides = _overrides(args)
         launcher.check_time_mode(args.mode, not args.no_plant)
-    except GraphError as exc:
+    except TunerError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
     for signum in (signal.SIGINT, signal.SIGTERM):

@@ -1,4 +1,4 @@
-"""Benchmark figures of the MCAP tools and the analysis (registered in scripts/bench.py)."""
+"""Benchmark figures of the MCAP tools and the analysis: ``scripts/bench.sh bag``."""
 import os
 import tempfile
 import time

@@ -1,9 +1,9 @@
-"""Benchmark figures of the fuzzy inference (registered in scripts/bench.py)."""
+"""Benchmark figures of the fuzzy inference: ``scripts/bench.sh flc_eval_ns``."""
 import time
 
 import numpy as np
 
-from .fis import LITERAL_RULES, evaluate_batch, evaluate_reference, validate_rules
+from ehas_fuzzy_controller.fis import LITERAL_RULES, evaluate_batch, evaluate_reference, validate_rules
 
 FAST_BATCH = 1_000_000
 REFERENCE_BATCH = 20_000

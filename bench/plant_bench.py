@@ -1,16 +1,19 @@
-"""Plant benchmarks and the convergence study behind docs/model.md.
+"""Plant benchmarks and the convergence study behind docs/model.md (registered in scripts/bench.py).
 
-Figures (registered in scripts/bench.py):
+Figures:
 
 - ``plant_batch_speedup_vs_lsoda``: wall time of a 20 s episode of 25 plants stepped as a batch
   at the default step over scipy ``solve_ivp(LSODA, rtol=1e-6)`` on the same episode;
 - ``plant_advance_ns_per_period``: cost of one ``advance`` over one 1 ms control period.
 
-``python -m ehas_plant.bench --convergence`` prints the convergence table of docs/model.md.
+``python bench/plant_bench.py --convergence`` prints the convergence table of docs/model.md
+against the Radau reference solution (``ehas_plant/test/radau_reference.py``, the tests' oracle).
 """
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
@@ -19,118 +22,11 @@ from scipy.integrate import solve_ivp
 from ehas_plant import model
 from ehas_plant.parameters import PlantParameters
 
-CONTROL_PERIOD = 1e-3
-TRACKING_GAIN = 2000.0      # V/m: proportional position loop, about 11 rad/s at X0 = 8e-5 m
-# Absolute tolerances per state for the implicit reference (m, m/s, Pa, Pa, m, m, m/s).
-REFERENCE_ATOL = np.array([1e-13, 1e-12, 1e-4, 1e-4, 1e-15, 1e-15, 1e-12])
-
-
-def tracking_scenario(duration, control_period=CONTROL_PERIOD):
-    """Excavator-like reference and load on the control grid.
-
-    A smoothed 60 mm stroke out and back plus a 5 Hz ripple (what a closed loop sees when the
-    bucket digs), and a load rising to 500 N (the paper's maximum) with a step at mid-episode.
-
-    Returns
-    -------
-    tuple of ndarray
-        ``(t, reference, load)``: time (s), reference position (m), load force (N).
-    """
-    t = np.arange(int(round(duration / control_period))) * control_period
-    phase = np.clip(t / max(duration, 1e-9), 0.0, 1.0)
-    reference = 0.15 + 0.03 * (1.0 - np.cos(2.0 * np.pi * phase)) + 1e-3 * np.sin(
-        2.0 * np.pi * 5.0 * t)
-    load = 500.0 * np.minimum(1.0, 2.0 * phase) * (0.6 + 0.4 * (t >= 0.5 * duration))
-    return t, reference, load
-
-
-@njit(cache=True, error_model='numpy')
-def closed_loop_rk4(state, pvec, reference, load, gain, control_period, n_substeps):
-    """Proportional position loop around the RK4 plant.
-
-    Step order as in the tuner's episode: measure, command, advance.
-
-    Parameters
-    ----------
-    state : ndarray
-        Initial state (``N_STATES``), advanced in place.
-    pvec : ndarray
-        Parameter vector.
-    reference, load : ndarray
-        Reference position (m) and load (N) per control period.
-    gain : float
-        Proportional gain, V/m.
-    control_period : float
-        Period, s.
-    n_substeps : int
-        RK4 steps per period.
-
-    Returns
-    -------
-    ndarray
-        Measured positions y_k, m.
-    """
-    positions = np.empty(reference.shape[0])
-    for k in range(reference.shape[0]):
-        positions[k] = state[model.POSITION]
-        command = gain * (reference[k] - positions[k])
-        model.advance(state, pvec, command, load[k], control_period, n_substeps)
-    return positions
-
-
-def closed_loop_reference(state, pvec, reference, load, gain, control_period=CONTROL_PERIOD,
-                          method='Radau', rtol=1e-10, atol=REFERENCE_ATOL):
-    """Same loop as :func:`closed_loop_rk4` with solve_ivp restarted at every control period.
-
-    Restarting keeps each held command a smooth interval for the adaptive integrator.
-
-    Parameters
-    ----------
-    state, pvec, reference, load, gain, control_period
-        As for :func:`closed_loop_rk4` (``state`` is not modified).
-    method : str
-        solve_ivp method.
-    rtol : float
-        Relative tolerance.
-    atol : ndarray
-        Absolute tolerance per state (SI units of each state).
-
-    Returns
-    -------
-    ndarray
-        Measured positions, m.
-    """
-    y = np.array(state, dtype=float)
-    positions = np.empty(reference.shape[0])
-    for k in range(reference.shape[0]):
-        positions[k] = y[model.POSITION]
-        command = gain * (reference[k] - positions[k])
-        solution = solve_ivp(model.derivative, (0.0, control_period), y, method=method,
-                             rtol=rtol, atol=atol, args=(pvec, command, load[k]))
-        if not solution.success:
-            raise RuntimeError(f'{method} failed in period {k}: {solution.message}')
-        y = solution.y[:, -1]
-        if pvec[model.P_VALVE_MODE] == model.VALVE_STATIC:
-            y[model.SPOOL_POSITION] = model.spool_target(command, pvec)
-    return positions
-
-
-def itae(t, reference, positions, control_period=CONTROL_PERIOD):
-    """ITAE (eq 37) by the rectangle rule on the control grid.
-
-    Parameters
-    ----------
-    t, reference, positions : ndarray
-        Control-grid times (s), reference and measured positions (m).
-    control_period : float
-        Period, s.
-
-    Returns
-    -------
-    float
-        ``sum_k t_k |r_k - y_k| T``, m*s^2.
-    """
-    return float(np.sum(t * np.abs(reference - positions)) * control_period)
+# The reference solution is the plant tests' oracle and lives with them.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ehas_ws' / 'src' / 'ehas_plant'
+                       / 'test'))
+from radau_reference import (CONTROL_PERIOD, REFERENCE_ATOL, TRACKING_GAIN,
+                             closed_loop_reference, closed_loop_rk4, itae, tracking_scenario)
 
 
 def end_stop_run(pvec, n_substeps, duration=0.6, control_period=CONTROL_PERIOD, reference=False):
@@ -214,7 +110,9 @@ def _episode_commands(n_plants, steps, seed=1):
     return np.clip(commands, -10.0, 10.0)
 
 
-@njit(cache=True, error_model='numpy', parallel=True)
+# Not cached: setup.sh clears stale numba caches of the packages only, and a cached kernel
+# would not see a change of model.py. The warm-up calls compile it outside the timed runs.
+@njit(error_model='numpy', parallel=True)
 def _run_batch_episode(states, pvecs, commands, loads, control_period, n_substeps):
     # Rows are independent plants, so the batch is split across cores by plant (each thread runs
     # whole episodes, as the tuner's batch evaluator does) rather than by control period, which
@@ -280,7 +178,7 @@ def plant_batch_speedup_vs_lsoda(window=0.2, sampled_plants=(0, 8, 16, 24),
             ('plant_lsoda_episode_seconds_scaled', lsoda_episode_seconds, 's')]
 
 
-@njit(cache=True, error_model='numpy')
+@njit(error_model='numpy')
 def _advance_loop(state, pvec, commands, n_substeps):
     for k in range(commands.shape[0]):
         model.advance(state, pvec, commands[k], 250.0, CONTROL_PERIOD, n_substeps)
