@@ -1,4 +1,5 @@
-"""The executor of the graph nodes and run_node, every node's ``main()`` (one shutdown path)."""
+"""The executor of the graph nodes, run_node (every node's ``main()``) and the one signal helper."""
+import contextlib
 import gc
 import os
 import re
@@ -22,6 +23,47 @@ def make_executor(context=None):
     """
     from rclpy.experimental.events_executor import EventsExecutor
     return EventsExecutor(context=context)
+
+
+@contextlib.contextmanager
+def stop_signals(on_signal=None):
+    """Handle SIGINT and SIGTERM alike while the block runs; put the previous handlers back after.
+
+    Every program of the project that starts or talks to a graph stops on either signal the same
+    way. Without ``on_signal`` a signal raises ``KeyboardInterrupt(signum)`` in the main thread,
+    so the program's own cleanup runs (stop node processes by PID, keep the checkpoint).
+    rclpy's C++ code turns a KeyboardInterrupt raised while it calls back into Python (e.g.
+    deserialising a message) into pybind11's RuntimeError: an exception that leaves the block
+    after a signal is raised as that ``KeyboardInterrupt`` instead. With ``on_signal``,
+    ``on_signal(signum)`` is called and nothing is raised (a loop that checks a flag stops
+    itself, e.g. after finishing the callback that runs).
+
+    Yields
+    ------
+    list of int
+        The signals received so far.
+    """
+    received = []
+
+    def handler(signum, frame):
+        received.append(signum)
+        if on_signal is None:
+            raise KeyboardInterrupt(signum)
+        on_signal(signum)
+
+    previous = {signum: signal.signal(signum, handler)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    except KeyboardInterrupt:
+        raise
+    except Exception:
+        if received and on_signal is None:
+            raise KeyboardInterrupt(received[0]) from None
+        raise
+    finally:
+        for signum, earlier in previous.items():
+            signal.signal(signum, earlier)
 
 
 #: What a ``--params-file`` must look like (every refusal of one says it).
@@ -199,7 +241,6 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     """
     import rclpy
     from rclpy.exceptions import ParameterException
-    stop_requests = []
     argv = sys.argv if args is None else args
     problem = params_file_error(argv)
     if problem is not None:
@@ -210,35 +251,37 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     except RuntimeError as error:
         print(f'{name}: {_init_error(error)}', file=sys.stderr)
         return 1
-    for signum in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(signum, lambda number, frame: stop_requests.append(number))
-    node = executor = None
-    status = 0
-    try:
-        node = make_node()
-        problem = undeclared_parameters_error(node, argv)
-        if problem is not None:
-            print(f'{name}: {problem}', file=sys.stderr)
-            return 1
-        executor = make_executor()
-        executor.add_node(node)
-        # Full collections scan every object numba, numpy and rclpy created at start-up (tens of
-        # milliseconds each, a stalled control period); frozen objects are never scanned again.
-        gc.collect()
-        gc.freeze()
-        while executor.context.ok() and not stop_requests:
-            executor.spin_once(timeout_sec=SIGNAL_CHECK_INTERVAL)
-    except (*errors, ParameterException) as exc:
-        print(f'{name}: {exc}', file=sys.stderr)
-        status = 1
-    finally:
-        if node is not None:
-            try:
-                if on_shutdown is not None:
-                    on_shutdown(node)
-            finally:
-                if executor is not None:
-                    executor.remove_node(node)
-                node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+    # The loop checks the flag: the callback that runs when a signal comes finishes first.
+    stop_requests = []
+    with stop_signals(on_signal=stop_requests.append):
+        node = executor = None
+        status = 0
+        try:
+            node = make_node()
+            problem = undeclared_parameters_error(node, argv)
+            if problem is not None:
+                print(f'{name}: {problem}', file=sys.stderr)
+                return 1
+            executor = make_executor()
+            executor.add_node(node)
+            # Full collections scan every object numba, numpy and rclpy created at start-up (tens
+            # of milliseconds each, a stalled control period); frozen objects are never scanned
+            # again.
+            gc.collect()
+            gc.freeze()
+            while executor.context.ok() and not stop_requests:
+                executor.spin_once(timeout_sec=SIGNAL_CHECK_INTERVAL)
+        except (*errors, ParameterException) as exc:
+            print(f'{name}: {exc}', file=sys.stderr)
+            status = 1
+        finally:
+            if node is not None:
+                try:
+                    if on_shutdown is not None:
+                        on_shutdown(node)
+                finally:
+                    if executor is not None:
+                        executor.remove_node(node)
+                    node.destroy_node()
+            rclpy.try_shutdown()
+        return status

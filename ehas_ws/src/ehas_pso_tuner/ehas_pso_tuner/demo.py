@@ -18,7 +18,6 @@ import datetime
 import json
 import math
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from rclpy.context import Context
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
+from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
@@ -51,15 +51,6 @@ DEFAULT_LOG = 'flc_default.mcap'
 BEST_LOG = 'pso_flc_best.mcap'
 SUMMARY = 'summary.yaml'
 CHECKPOINT = 'checkpoint.json'
-
-
-#: Signals received; see main() for why a signal can surface as another exception.
-_SIGNALLED = []
-
-
-def _raise_interrupt(signum, frame):
-    _SIGNALLED.append(signum)
-    raise KeyboardInterrupt
 
 
 def _parse(argv):
@@ -91,7 +82,8 @@ def _parse(argv):
     parser.add_argument('--domain-id', type=int,
                         help='ROS_DOMAIN_ID of the graph (default: a free-running id in 1..101 '
                              'derived from the PID, isolated from other graphs)')
-    parser.add_argument('--quiet', action='store_true', help='no progress bar and no episode progress line')
+    parser.add_argument('--quiet', action='store_true',
+                        help='no progress bar and no episode progress line')
     args = parser.parse_args(argv)
     if args.paper and (args.particles is not None or args.iterations is not None):
         parser.error('--paper fixes the budget; drop --particles/--iterations')
@@ -386,17 +378,9 @@ def _plot(series, directory, history):
 def main(argv=None):
     """Entry point of ``scripts/run_demo.sh``; returns the exit code."""
     args = _parse(argv)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _raise_interrupt)
     try:
-        try:
+        with stop_signals():
             return run(args)
-        except Exception:
-            # A KeyboardInterrupt raised while rclpy's C++ code calls back into Python (e.g.
-            # deserialising a message in take_message) comes out as pybind11's RuntimeError.
-            if _SIGNALLED:
-                raise KeyboardInterrupt from None
-            raise
     except TunerError as error:
         print(f'demo: error: {error}', file=sys.stderr)
         return 2

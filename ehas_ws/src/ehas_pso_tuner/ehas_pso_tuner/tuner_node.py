@@ -18,7 +18,6 @@ node then
 import json
 import math
 import os
-import signal
 import sys
 import threading
 from pathlib import Path
@@ -33,6 +32,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 import yaml
 
+from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
 from ehas_pso_tuner.checkpoint import read_checkpoint
 from ehas_pso_tuner.errors import GraphError, TunerError
@@ -383,46 +383,29 @@ def run(node):
             evaluator.close()
 
 
-#: Signals received; see main() for why a signal can surface as another exception.
-_SIGNALLED = []
-
-
-def _raise_interrupt(signum, frame):
-    _SIGNALLED.append(signum)
-    raise KeyboardInterrupt
-
-
 def main(args=None):
     """Entry point ``tuner_node``: exit code 0 on success, 2 for a refused configuration."""
-    # Ctrl-C and SIGTERM raise KeyboardInterrupt in the main thread, where the tuning runs; the
-    # checkpoint then holds every completed iteration.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _raise_interrupt)
     node = None
     executor = None
     spinner = None
     code = 1
     try:
-        try:
-            node = TunerNode()
-        except TunerError as error:
-            print(f'tuner_node: configuration refused: {error}', file=sys.stderr)
-            code = 2
-            return code
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        # Parameter services and the progress topic stay live while the tuning runs.
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
-        try:
+        # Ctrl-C and SIGTERM interrupt the main thread, where the tuning runs; the checkpoint
+        # then holds every completed iteration.
+        with stop_signals():
+            try:
+                node = TunerNode()
+            except TunerError as error:
+                print(f'tuner_node: configuration refused: {error}', file=sys.stderr)
+                code = 2
+                return code
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            # Parameter services and the progress topic stay live while the tuning runs.
+            spinner = threading.Thread(target=executor.spin, daemon=True)
+            spinner.start()
             code = run(node)
-        except Exception:
-            # A KeyboardInterrupt raised while rclpy's C++ code calls back into Python comes
-            # out as pybind11's RuntimeError.
-            if _SIGNALLED:
-                raise KeyboardInterrupt from None
-            raise
     except TunerError as error:
         kind = 'graph error' if isinstance(error, GraphError) else 'error'
         print(f'tuner_node: {kind}: {error}', file=sys.stderr)

@@ -29,7 +29,7 @@ from rclpy.parameter import get_parameter_value, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 
-from ehas_graph.runtime import make_executor
+from ehas_graph.runtime import make_executor, stop_signals
 from ehas_pso_tuner.graph.parameters import answer
 from ehas_pso_tuner.tools import ToolError
 
@@ -358,8 +358,9 @@ def main(argv=None):
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = rclpy.create_node(f'param_tool_{os.getpid()}', start_parameter_services=False)
-        return execute(node, args)
+        with stop_signals():
+            node = rclpy.create_node(f'param_tool_{os.getpid()}', start_parameter_services=False)
+            return execute(node, args)
     except KeyboardInterrupt:
         return 130
     finally:

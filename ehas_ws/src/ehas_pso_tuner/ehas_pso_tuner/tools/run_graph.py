@@ -21,6 +21,7 @@ from pathlib import Path
 
 import yaml
 
+from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 
@@ -168,10 +169,6 @@ def _run_episode(namespace, with_plant, processes):
         rclpy.try_shutdown()
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(signum)
-
-
 def main(argv=None):
     """Start the graph; return the exit code (:data:`EXIT_CODES`)."""
     args = _parser().parse_args(argv)
@@ -182,37 +179,36 @@ def main(argv=None):
     except TunerError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _raise_interrupt)
     stop = threading.Event()
     processes, followers = [], []
     status = 0
     try:
-        if pin_cpu == 'auto':
-            pin_cpu = launcher.lockstep_cpu() if args.mode == 'sim' else None
-        if pin_cpu is not None:
-            print(f'{PROG}: plant and fuzzy_controller on CPU {pin_cpu}', flush=True)
-        # The caller's ROS environment (domain, discovery range): the graph is for its user.
-        env = {key: value for key, value in os.environ.items()
-               if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
-        print(f'{PROG}: node logs in {args.log_dir}', flush=True)
-        processes = launcher.start_graph(
-            args.log_dir, args.namespace, env=env, time_mode=args.mode, pin_cpu=pin_cpu,
-            with_plant=not args.no_plant, controller=overrides['fuzzy_controller'],
-            load_profile=overrides['load_profile'], plant=overrides['plant'])
-        for name, process in zip(NODE_NAMES, processes):
-            print(f'{PROG}: started {name} (pid {process.pid}, log {process.log_path})',
-                  flush=True)
-            followers.append(threading.Thread(target=_follow, args=(name, process, stop),
-                                              daemon=True))
-            followers[-1].start()
-        if args.episode:
-            status = _run_episode(args.namespace, not args.no_plant, processes)
-        else:
-            print(f'{PROG}: graph running in {args.mode} mode; Ctrl-C stops it', flush=True)
-            while all(process.is_running() for process in processes):
-                time.sleep(0.2)
-            _check_running(processes)
+        with stop_signals():
+            if pin_cpu == 'auto':
+                pin_cpu = launcher.lockstep_cpu() if args.mode == 'sim' else None
+            if pin_cpu is not None:
+                print(f'{PROG}: plant and fuzzy_controller on CPU {pin_cpu}', flush=True)
+            # The caller's ROS environment (domain, discovery range): the graph is for its user.
+            env = {key: value for key, value in os.environ.items()
+                   if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+            print(f'{PROG}: node logs in {args.log_dir}', flush=True)
+            processes = launcher.start_graph(
+                args.log_dir, args.namespace, env=env, time_mode=args.mode, pin_cpu=pin_cpu,
+                with_plant=not args.no_plant, controller=overrides['fuzzy_controller'],
+                load_profile=overrides['load_profile'], plant=overrides['plant'])
+            for name, process in zip(NODE_NAMES, processes):
+                print(f'{PROG}: started {name} (pid {process.pid}, log {process.log_path})',
+                      flush=True)
+                followers.append(threading.Thread(target=_follow, args=(name, process, stop),
+                                                  daemon=True))
+                followers[-1].start()
+            if args.episode:
+                status = _run_episode(args.namespace, not args.no_plant, processes)
+            else:
+                print(f'{PROG}: graph running in {args.mode} mode; Ctrl-C stops it', flush=True)
+                while all(process.is_running() for process in processes):
+                    time.sleep(0.2)
+                _check_running(processes)
     except KeyboardInterrupt as interrupt:
         signum = interrupt.args[0] if interrupt.args else signal.SIGINT
         status = 128 + signum
@@ -223,6 +219,7 @@ def main(argv=None):
         print(f'{PROG}: {exc}', file=sys.stderr)
         status = 1
     finally:
+        # The nodes are stopped in order: a second Ctrl-C must not cut that short.
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, signal.SIG_IGN)
         launcher.stop_all(processes)
