@@ -27,14 +27,18 @@ MAX_CONTROL_PERIOD = 1.0
 """Largest accepted control period (s); a servo-valve loop slower than 1 Hz is a setting error."""
 
 
-def _check_number(owner, name, value, unit, allowed, predicate):
+def _check_number(what, value, unit, allowed='', predicate=None):
+    """``value`` as float if it is a finite number (bool and strings refused) that ``predicate``
+    accepts, else raise FuzzyControllerError naming ``what`` and ``allowed``."""
+    condition = f' {allowed}' if allowed else ''
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise FuzzyControllerError(
-            f'{owner}.{name}: value {value!r} is not allowed; expected a number {allowed} ({unit})')
+            f'{what}: value {value!r} is not allowed; expected a number{condition} ({unit})')
     number = float(value)
-    if not (math.isfinite(number) and predicate(number)):
+    if not (math.isfinite(number) and (predicate is None or predicate(number))):
         raise FuzzyControllerError(
-            f'{owner}.{name}: value {value!r} is not allowed; expected a finite number {allowed} ({unit})')
+            f'{what}: value {value!r} is not allowed; expected a finite number{condition} '
+            f'({unit})')
     return number
 
 
@@ -78,7 +82,8 @@ class FuzzyPIGains:
              lambda v: 0.0 < v <= MAX_CONTROL_PERIOD),
         )
         for name, unit, allowed, predicate in checks:
-            number = _check_number(owner, name, getattr(self, name), unit, allowed, predicate)
+            number = _check_number(f'{owner}.{name}', getattr(self, name), unit, allowed,
+                                   predicate)
             object.__setattr__(self, name, number)
 
 
@@ -165,17 +170,6 @@ def _check_gains(gains, where):
     return gains
 
 
-def _finite_scalar(name, value, unit):
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if isinstance(value, bool) or not math.isfinite(number):
-        raise FuzzyControllerError(
-            f'{name}: value {value!r} is not allowed; expected a finite number ({unit})')
-    return number
-
-
 def _check_finite(name, value, unit):
     try:
         array = np.asarray(value, dtype=np.float64)
@@ -236,7 +230,7 @@ class FuzzyPIController:
         command : float
             u_{-1} (V) within the output limit; non-zero for a bumpless start from a held command.
         """
-        value = _finite_scalar('FuzzyPIController.reset command', command, 'V')
+        value = _check_number('FuzzyPIController.reset command', command, 'V')
         limit = self._gains.output_limit
         if abs(value) > limit:
             raise FuzzyControllerError(
@@ -260,8 +254,8 @@ class FuzzyPIController:
         float
             u_k (V).
         """
-        error = (_finite_scalar('FuzzyPIController.step reference', reference, 'm')
-                 - _finite_scalar('FuzzyPIController.step position', position, 'm'))
+        error = (_check_number('FuzzyPIController.step reference', reference, 'm')
+                 - _check_number('FuzzyPIController.step position', position, 'm'))
         previous_error = error if self._previous_error is None else self._previous_error
         g = self._gains
         self._command = fuzzy_pi_step(error, previous_error, self._command, g.error_gain,

@@ -8,8 +8,6 @@ applies the validated value in the post-set callback, the split rclpy's paramete
 rclpy is imported when these are called.
 """
 import dataclasses
-import math
-import numbers
 
 from ehas_graph.contract import TIME_MODES
 
@@ -31,19 +29,6 @@ class FieldSpec:
     read_only: bool = False
     choices: tuple = ()
     exclusive_minimum: bool = False
-
-
-def check_number(name, value, unit, error_type, integer=False):
-    """``value`` as float (int if ``integer``) if it is a finite number, else raise ``error_type``.
-
-    ``bool`` is refused (it is an int to Python, never a number to a user).
-    """
-    kinds = numbers.Integral if integer else numbers.Real
-    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value):
-        kind = 'an integer' if integer else 'a finite number'
-        raise error_type(f'{name} = {value!r} is not allowed; use {kind}'
-                         + (f' ({unit})' if unit else ''))
-    return int(value) if integer else float(value)
 
 
 def descriptor(spec, integer=False):

@@ -1,25 +1,11 @@
 """Parameters declared from field specs, validated on set, applied after set."""
-import math
-
 import pytest
 
-from ehas_graph.parameters import FieldSpec, check_number
+from ehas_graph.parameters import FieldSpec
 
 
 class SettingsError(ValueError):
     pass
-
-
-@pytest.mark.parametrize('value', [True, 'one', math.nan, math.inf, None])
-def test_check_number_refuses_what_is_not_a_finite_number(value):
-    with pytest.raises(SettingsError, match='is not allowed; use a finite number \\(s\\)'):
-        check_number('timeout', value, 's', SettingsError)
-
-
-def test_check_number_integers():
-    assert check_number('steps', 3, '', SettingsError, integer=True) == 3
-    with pytest.raises(SettingsError, match='use an integer'):
-        check_number('steps', 3.0, '', SettingsError, integer=True)
 
 
 def test_descriptor_has_unit_range_read_only_and_choices():

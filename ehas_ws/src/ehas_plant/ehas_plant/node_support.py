@@ -5,10 +5,9 @@ are in the ``ehas_graph`` package.
 """
 import dataclasses
 
-from ehas_graph.parameters import check_number
 from ehas_graph.stamps import StampBuffer, seconds_to_ns
 from ehas_plant import model
-from ehas_plant.errors import PlantError
+from ehas_plant.errors import PlantError, check_number
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,11 +58,10 @@ class SimulationSettings:
         for name, unit in (('control_period', 's'), ('initial_position', 'm'),
                            ('episode_duration', 's'), ('lockstep_timeout', 's'),
                            ('state_retransmit_interval', 's')):
-            object.__setattr__(self, name, check_number(name, getattr(self, name), unit,
-                                                           PlantError))
+            object.__setattr__(self, name, check_number(name, getattr(self, name), unit))
         for name in ('n_substeps', 'diagnostics_decimation', 'clock_decimation'):
             object.__setattr__(self, name, check_number(name, getattr(self, name), 'steps',
-                                                           PlantError, integer=True))
+                                                        integer=True))
         period_ns = self.control_period * 1e9
         if not (self.control_period > 0.0 and abs(period_ns - round(period_ns)) < 1e-6):
             raise PlantError(f'control_period = {self.control_period!r} s is not allowed; use a '

@@ -4,18 +4,18 @@ import math
 import numpy as np
 
 from ehas_plant import model
-from ehas_plant.errors import PlantError
+from ehas_plant.errors import PlantError, check_number
 from ehas_plant.parameters import PlantParameters
 
 
 def _check_stepping(control_period, n_substeps):
-    if not (isinstance(control_period, (int, float)) and math.isfinite(control_period)
-            and control_period > 0.0):
-        raise PlantError(f'control_period = {control_period!r} s must be a finite number > 0')
-    if isinstance(n_substeps, bool) or not isinstance(n_substeps, (int, np.integer)) \
-            or n_substeps < 1:
-        raise PlantError(f'n_substeps = {n_substeps!r} must be an integer >= 1')
-    return float(control_period), int(n_substeps)
+    control_period = check_number('control_period', control_period, 's')
+    n_substeps = check_number('n_substeps', n_substeps, 'RK4 steps per period', integer=True)
+    if control_period <= 0.0:
+        raise PlantError(f'control_period = {control_period!r} s is not allowed; use > 0 s')
+    if n_substeps < 1:
+        raise PlantError(f'n_substeps = {n_substeps!r} is not allowed; use an integer >= 1')
+    return control_period, n_substeps
 
 
 def _check_position(position, params):

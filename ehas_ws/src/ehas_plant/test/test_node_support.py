@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from ehas_plant import model
-from ehas_plant.errors import PlantError
+from ehas_plant.errors import PlantError, check_number
 from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
 from ehas_plant.parameters import PlantParameters
 
@@ -78,3 +78,15 @@ def test_lockstep_episode_drops_repeated_commands_and_refuses_conflicting_ones()
     assert not episode.repeats_applied_command(0, 2.0)
     assert 'stale' in episode.put_command(0, 7.0)   # older than the last applied stamp
     assert episode.repeated_commands == 2
+
+
+@pytest.mark.parametrize('value', [True, 'one', math.nan, math.inf, None])
+def test_check_number_refuses_what_is_not_a_finite_number(value):
+    with pytest.raises(PlantError, match='is not allowed; use a finite number \\(s\\)'):
+        check_number('timeout', value, 's')
+
+
+def test_check_number_integers():
+    assert check_number('steps', 3, '', integer=True) == 3
+    with pytest.raises(PlantError, match='use an integer'):
+        check_number('steps', 3.0, '', integer=True)
