@@ -19,10 +19,25 @@ def make_executor(context=None):
     The executor dispatches from C++: a lockstep message or a 1 kHz timer costs a few
     microseconds of executor time instead of the few hundred of
     ``rclpy.executors.SingleThreadedExecutor``, whose every pass rebuilds a wait set in Python
-    (benchmark ``graph_lockstep``). ``spin_once`` runs every callback that is ready.
+    (benchmark ``graph_lockstep``). Nodes run it with :func:`spin_slice`.
     """
     from rclpy.experimental.events_executor import EventsExecutor
     return EventsExecutor(context=context)
+
+
+def spin_slice(executor, seconds):
+    """Dispatch every event of ``executor`` (a :func:`make_executor`) for ``seconds`` (s).
+
+    The node runtime's fast path. ``spin_once`` returns to Python after each event, and a
+    lockstep step is several events per node (state or command, reference or load, /clock);
+    the events executor's ``spin_until_future_complete`` on a future that nobody completes runs
+    them all in C++ until the time is up: 30-50 us less CPU per step in the plant and the
+    controller each; ``lockstep_realtime_factor`` 2.1x against 0.8x in the median of four
+    interleaved pairs on a loaded machine (benchmark ``graph_lockstep``,
+    docs/performance-log.md).
+    """
+    from rclpy.task import Future
+    executor.spin_until_future_complete(Future(), timeout_sec=seconds)
 
 
 @contextlib.contextmanager
@@ -215,7 +230,8 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     publish its last message (the controller's 0 V, the plant's ``aborted``), so SIGINT and
     SIGTERM only ask the loop to stop: the callback that runs meanwhile finishes (an exception
     raised inside it would stop it halfway), and ``on_shutdown`` runs while the context is still
-    valid. A stop is seen at most :data:`SIGNAL_CHECK_INTERVAL` later.
+    valid. The executor runs in slices of :data:`SIGNAL_CHECK_INTERVAL` (:func:`spin_slice`),
+    so a stop is seen at most that much later.
 
     Parameters
     ----------
@@ -270,7 +286,7 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
             gc.collect()
             gc.freeze()
             while executor.context.ok() and not stop_requests:
-                executor.spin_once(timeout_sec=SIGNAL_CHECK_INTERVAL)
+                spin_slice(executor, SIGNAL_CHECK_INTERVAL)
         except (*errors, ParameterException) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             status = 1

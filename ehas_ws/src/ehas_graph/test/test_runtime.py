@@ -1,6 +1,8 @@
 """run_node (the main() of every node): frozen start-up objects, one shutdown path."""
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -92,3 +94,33 @@ def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fr
     else:
         assert message.startswith(f'--params-file {str(path)!r} ') and fragment in message
         assert "its parameters: ['gain', 'use_sim_time']" in message or 'no section' in message
+
+
+_IDLE_NODE_PROBE = '''
+import sys
+from ehas_graph.runtime import run_node
+import rclpy.node
+
+def make_node():
+    print('started', flush=True)
+    return rclpy.node.Node('idle_probe')   # no timer, no traffic: nothing runs Python
+
+sys.exit(run_node('probe', make_node, (), lambda node: print('shut down', flush=True)))
+'''
+
+
+def test_an_idle_node_stops_on_sigterm(ros_env):
+    # The executor dispatches in slices in C++; the stop must be seen without any callback.
+    probe = subprocess.Popen([sys.executable, '-c', _IDLE_NODE_PROBE], env=ros_env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert probe.stdout.readline().strip() == 'started'
+        time.sleep(0.5)
+        probe.send_signal(signal.SIGTERM)
+        out, err = probe.communicate(timeout=30)
+    finally:
+        if probe.poll() is None:
+            probe.kill()
+            probe.wait()
+    assert probe.returncode == 0, err
+    assert out.count('shut down') == 1, out
