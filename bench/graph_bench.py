@@ -12,8 +12,11 @@ process, and every process is stopped by its PID.
   ``graph_vs_batch_itae_rel_diff`` (a recorded episode of the same graph against
   ``episode.run_episode`` with the same settings; sim mode is deterministic, so all graph
   episodes are the same episode).
-* :func:`realtime_figures`: ``realtime_period_jitter_p99_us`` and
-  ``realtime_missed_periods`` of the controller's 1 kHz timer over 30 s in realtime mode.
+* :func:`realtime_figures`: ``realtime_period_jitter_p99_us``, ``realtime_missed_periods``
+  and ``realtime_missed_period_fraction`` of the controller's 1 kHz timer over 30 s in
+  realtime mode, then ``realtime_missed_period_fraction_loaded`` (and the loaded p99) over 30 s
+  more with one CPU burner; the controller runs with ``REALTIME_CONTROLLER`` (SCHED_FIFO and
+  mlockall where permitted).
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
   to the first valve command (the first control step).
 * :func:`codec_figures`: per-sample cost of the lockstep CDR codecs of
@@ -23,6 +26,7 @@ import os
 import re
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 import timeit
@@ -32,7 +36,7 @@ import rclpy
 from rclpy.context import Context
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
@@ -54,6 +58,9 @@ GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 EPISODE_DURATION = 20.0
 #: Realtime measurement window (s): three of the controller's 10 s timing reports.
 REALTIME_WINDOW = 30.0
+#: The realtime controller's process settings in the benchmark (ignored by a controller that
+#: does not declare them, so the same benchmark measures older code).
+REALTIME_CONTROLLER = dict(realtime_priority=80, lock_memory=True)
 REPO = Path(__file__).resolve().parents[1]
 _TIMING = re.compile(r'timing: (\d+) periods, interval jitter p99 ([0-9.]+) us, max ([0-9.]+) '
                      r'us, missed periods (\d+)')
@@ -111,10 +118,22 @@ class _Client:
         if not future.result().success:
             raise GraphError(f'{service}: {future.result().message}')
 
-    def episode(self, processes):
+    def arm(self, processes):
+        """Arm the controller if it has an arming service (realtime mode, docs/driver.md)."""
+        client = self.node.create_client(SetBool, 'fuzzy_controller/arm')
+        if not client.wait_for_service(timeout_sec=5.0):
+            return
+        future = client.call_async(SetBool.Request(data=True))
+        self.spin_until(future.done, 10.0, 'fuzzy_controller/arm to answer', processes)
+        if not future.result().success:
+            raise GraphError(f'fuzzy_controller/arm: {future.result().message}')
+
+    def episode(self, processes, arm=False):
         """Reset and run one episode; return (final status, wall seconds start -> end)."""
         for service in ('fuzzy_controller/reset', 'load_profile/reset', 'plant/reset'):
             self.trigger(service, processes)
+        if arm:
+            self.arm(processes)
         self.spin_until(lambda: self.statuses and self.statuses[-1]['status'] == 'ready', 10.0,
                         'the ready status', processes)
         number = self.statuses[-1]['episode']
@@ -135,8 +154,9 @@ class _Client:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(env, log_dir, mode, duration):
-    return launcher.start_graph(log_dir, env=env, time_mode=mode, controller=GAINS,
+def _start_graph(env, log_dir, mode, duration, controller=None):
+    return launcher.start_graph(log_dir, env=env, time_mode=mode,
+                                controller=dict(GAINS, **(controller or {})),
                                 plant={'episode_duration': duration})
 
 
@@ -205,27 +225,21 @@ def lockstep_figures():
             ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
 
 
-def realtime_figures():
-    """Jitter and missed periods of the controller's timer in realtime mode over 30 s.
-
-    The controller logs a timing report every 10 s; the first three are combined: periods and
-    missed periods are summed, the jitter maximum is the largest, and the p99 is the largest of
-    the three 10 s p99 values (an upper bound of the 30 s p99).
-
-    Returns
-    -------
-    list of (str, float, str)
-        ``realtime_period_jitter_p99_us`` (us), ``realtime_period_jitter_max_us`` (us),
-        ``realtime_missed_periods`` (periods in the window).
-    """
+def _realtime_window(burner):
     env = launcher.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_realtime_'))
-    processes = _start_graph(env, log_dir, 'realtime', REALTIME_WINDOW)
+    processes = _start_graph(env, log_dir, 'realtime', REALTIME_WINDOW, REALTIME_CONTROLLER)
     client = _Client(env)
+    burn = None
     try:
-        client.episode(processes)
+        if burner:
+            burn = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+        client.episode(processes, arm=True)
         time.sleep(1.0)   # the controller's third 10 s report has been written
     finally:
+        if burn is not None:
+            burn.kill()
+            burn.wait()
         client.close()
         launcher.stop_all(processes)
     windows = round(REALTIME_WINDOW / 10.0)
@@ -234,12 +248,37 @@ def realtime_figures():
         raise GraphError(f'{len(reports)} timing reports in {processes[0].log_path}, '
                          f'{windows} needed')
     periods = sum(int(r[0]) for r in reports)
-    p99 = max(float(r[1]) for r in reports)
-    worst = max(float(r[2]) for r in reports)
     missed = sum(int(r[3]) for r in reports)
+    return (periods, missed, max(float(r[1]) for r in reports),
+            max(float(r[2]) for r in reports))
+
+
+def realtime_figures():
+    """Jitter and missed periods of the controller's timer in realtime mode, 30 s idle and 30 s
+    with one CPU burner (a busy Python loop).
+
+    The controller logs a timing report every 10 s; the first three are combined: periods and
+    missed periods are summed, the jitter maximum is the largest, and the p99 is the largest of
+    the three 10 s p99 values (an upper bound of the 30 s p99). The missed fraction is missed
+    periods over the periods that were due (executed + missed).
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``realtime_period_jitter_p99_us`` (us), ``realtime_period_jitter_max_us`` (us),
+        ``realtime_missed_periods`` (periods in the window), ``realtime_missed_period_fraction``
+        (1), ``realtime_period_jitter_p99_us_loaded`` (us) and
+        ``realtime_missed_period_fraction_loaded`` (1).
+    """
+    periods, missed, p99, worst = _realtime_window(burner=False)
+    loaded_periods, loaded_missed, loaded_p99, _ = _realtime_window(burner=True)
     return [('realtime_period_jitter_p99_us', p99, 'us'),
             ('realtime_period_jitter_max_us', worst, 'us'),
-            ('realtime_missed_periods', float(missed), f'periods of {periods}')]
+            ('realtime_missed_periods', float(missed), f'periods of {periods + missed}'),
+            ('realtime_missed_period_fraction', missed / (periods + missed), '1'),
+            ('realtime_period_jitter_p99_us_loaded', loaded_p99, 'us'),
+            ('realtime_missed_period_fraction_loaded',
+             loaded_missed / (loaded_periods + loaded_missed), '1')]
 
 
 def startup_figures():

@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'plant_node = ehas_plant.plant_node:main',
             'plant_demo = ehas_plant.demo:main',
+            'reference_driver = ehas_plant.reference_driver:main',
         ],
     },
 )

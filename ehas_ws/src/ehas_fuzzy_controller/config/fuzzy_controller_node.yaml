@@ -26,5 +26,13 @@
     max_position: 0.3
     # feedback further than this outside the stroke limits gives 0 V [m]
     position_tolerance: 0.005
-    # realtime mode watchdog: no feedback for this long gives 0 V [s]
+    # realtime mode watchdog: no fresh feedback for this long disarms (0 V) [s]
     feedback_timeout: 0.05
+    # realtime mode: on arming, the reference moves from the measured position to the scenario
+    # at this speed [m/s] (bumpless start, docs/driver.md)
+    arming_ramp_rate: 0.01
+    # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted (0:
+    # normal scheduling) and mlockall; without the permission the node logs how to grant it
+    # and runs normally (docs/interfaces.md, "Realtime mode timers")
+    realtime_priority: 0
+    lock_memory: false

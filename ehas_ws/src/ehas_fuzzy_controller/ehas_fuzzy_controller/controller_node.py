@@ -14,24 +14,28 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
-from ehas_fuzzy_controller.node_support import PeriodMonitor
-from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
+from ehas_fuzzy_controller.realtime_loop import RealtimeLoop
+from ehas_fuzzy_controller.safety import ControllerSettings, SafeFuzzyPI
 from ehas_graph import contract
+from ehas_graph.accounting import PeriodMonitor, diagnostic_level
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
+from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
-from ehas_graph.runtime import run_node
+from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_graph.stamps import StampBuffer
 
 FEEDBACK_JOINT = PISTON_JOINT
 COMMAND_JOINT = VALVE_JOINT
 #: Seconds between repeated (throttled) error messages of the same kind.
 THROTTLE = 1.0
+#: Longest wait (s) for reliable readers to acknowledge the final 0 V before the node exits.
+FINAL_ACK_WAIT = 0.5
 #: Seconds between timing reports in realtime mode.
 TIMING_REPORT_PERIOD = 10.0
 
@@ -54,8 +58,10 @@ PARAMETERS = (
               'm', -10.0, 10.0),
     FieldSpec('position_tolerance', 'feedback outside the stroke limits by more than this gives '
               '0 V', 'm', 0.0, 1.0),
-    FieldSpec('feedback_timeout', 'watchdog (realtime mode): no feedback for this long gives 0 V',
-              's', 1e-4, 60.0),
+    FieldSpec('feedback_timeout', 'watchdog (realtime mode): no fresh feedback for this long '
+              'disarms (0 V)', 's', 1e-4, 60.0),
+    FieldSpec('arming_ramp_rate', 'realtime mode: speed of the reference from the position '
+              'measured at arming to the scenario', 'm/s', 1e-6, 10.0),
 )
 
 
@@ -63,8 +69,8 @@ class FuzzyControllerNode(Node):
     """Fuzzy PI position controller node (see the module docstring).
 
     The node owns what both time modes share (parameters, the law, the command publisher, the
-    reset service); the mode object chosen once at start-up (:data:`CONTROL_MODES`) owns the
-    feedback subscriptions and decides when the law steps.
+    reset and arm services); the mode object chosen once at start-up (:data:`CONTROL_MODES`)
+    owns the feedback subscriptions, the arming and decides when the law steps.
     """
 
     def __init__(self, **kwargs):
@@ -95,6 +101,8 @@ class FuzzyControllerNode(Node):
         self.command_publisher = self.create_publisher(
             JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
+        self.create_service(SetBool, contract.ARM_SERVICE, self._on_arm)
+        self.scheduling = declare_scheduling(self)
         self.mode = CONTROL_MODES[time_mode](self)
         self.get_logger().info(
             f'fuzzy controller ready ({time_mode} mode, KI={self.settings.error_gain}, '
@@ -109,21 +117,40 @@ class FuzzyControllerNode(Node):
         self.law.settings = settings
 
     def _on_reset(self, request, response):
-        self.law.reset()
-        self.mode.reset()
         response.success = True
-        response.message = 'controller state reset (previous error and command forgotten)'
+        response.message = f'controller state reset; {self.mode.reset()}'
         self.get_logger().info(response.message)
         return response
+
+    def _on_arm(self, request, response):
+        if request.data:
+            response.success, response.message = self.mode.arm()
+        else:
+            self.mode.disarm('disarmed on request')
+            response.success, response.message = True, 'disarmed: 0 V until armed again'
+        # Two call sites: rclpy refuses one call site logging at two severities.
+        if response.success:
+            self.get_logger().info(f'arm request: {response.message}')
+        else:
+            self.get_logger().warning(f'arm request: {response.message}')
+        return response
+
+    def report_disarm(self, reason):
+        """Log that ``reason`` disarmed the controller."""
+        self.get_logger().error(f'{reason}: disarmed, 0 V until armed again '
+                                f'(fuzzy_controller/arm)')
 
     def publish_command(self, stamp_ns, command):
         """Publish ``command`` (V) stamped ``stamp_ns``."""
         self.command_publisher.publish(self.command_layout.encode(stamp_ns, command))
 
     def publish_safe_command(self):
-        """Publish 0 V stamped now and wait (bounded) until reliable readers have it."""
+        """Disarm, publish 0 V stamped now and wait (bounded) until reliable readers have it."""
+        self.mode.disarm('stopped')
         self.publish_command(self.get_clock().now().nanoseconds, 0.0)
-        self.command_publisher.wait_for_all_acked(Duration(seconds=0.5))
+        # The wait also keeps the writer alive while the sample is still being sent (rmw
+        # publishes asynchronously): with 0.2 s a loaded reader lost the final 0 V once.
+        self.command_publisher.wait_for_all_acked(Duration(seconds=FINAL_ACK_WAIT))
 
 
 class LockstepControl:
@@ -131,7 +158,9 @@ class LockstepControl:
 
     Best effort readers (contract.QOS): a lost state or command makes the plant send the state
     again, and a state answered before gets the same bytes again, never a second step of the
-    law (its integrator would count the error twice).
+    law (its integrator would count the error twice). A reset arms (the plant's simulated
+    actuator needs no bumpless start, and the episode stays the ROS-free one bit for bit);
+    disarmed, every state is answered with 0 V and no law step.
     """
 
     time_mode = 'sim'
@@ -143,6 +172,8 @@ class LockstepControl:
         self.references = StampBuffer()
         #: CDR bytes of the last command computed; sent again for a re-sent state.
         self.answer = b''
+        #: Why the controller is disarmed ('' when armed).
+        self.disarm_reason = 'not armed since start-up'
         node.create_subscription(JointState, contract.STATE_TOPIC, self.on_state,
                                  qos('lockstep'), raw=True)
         node.create_subscription(JointState, contract.REFERENCE_TOPIC, self.on_reference,
@@ -181,39 +212,65 @@ class LockstepControl:
             if reference is None:
                 return
             position = self.states.take(stamp)
-            command, _, fault = node.law.step(reference, position)
-            if fault is not None:
-                node.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
+            if self.disarm_reason:
+                # No law step: the plant still gets its answer, so the lockstep goes on.
+                command = 0.0
+                node.get_logger().warning(
+                    f'disarmed ({self.disarm_reason}): 0 V; fuzzy_controller/reset or '
+                    f'fuzzy_controller/arm arms', throttle_duration_sec=THROTTLE)
+            else:
+                command, _, fault = node.law.step(reference, position)
+                if fault is not None:
+                    self.disarm(fault)
+                    node.report_disarm(fault)
             self.answer = node.command_layout.encode(stamp, command)
             node.command_publisher.publish(self.answer)
 
     def reset(self):
-        """Forget the buffered samples and the last answer (a new episode follows)."""
+        """Forget the law's state, the buffered samples and the last answer (a new episode
+        follows) and arm; return what was done."""
+        self.node.law.reset()
         self.states.clear()
         self.references.clear()
         self.answer = b''
+        self.disarm_reason = ''
+        return 'previous error and command forgotten; armed'
+
+    def arm(self):
+        """Arm from a fresh law; return (True, message)."""
+        self.node.law.reset()
+        self.disarm_reason = ''
+        return True, 'armed (sim mode: no reference ramp)'
+
+    def disarm(self, reason):
+        """0 V and no law step from now on until armed."""
+        self.disarm_reason = reason
+        self.node.law.reset()
 
     def shutdown(self):
         """Nothing to report in sim mode."""
 
 
 class RealtimeControl:
-    """Realtime mode: a steady timer steps the law with the newest feedback and reference.
+    """Realtime mode: a steady timer runs :class:`RealtimeLoop` (arming, one law step per fresh
+    sample, watchdog) on the newest feedback and reference.
 
-    A feedback watchdog gives 0 V while ``actuator/state`` is silent; the timer's jitter and
-    missed periods are logged every :data:`TIMING_REPORT_PERIOD` seconds.
+    The process goes on SCHED_FIFO / mlockall first where the parameters ask for it and it is
+    permitted; the timer's jitter and missed periods are logged every
+    :data:`TIMING_REPORT_PERIOD` seconds and the loop's counts go to ``/diagnostics``.
     """
 
     time_mode = 'realtime'
 
     def __init__(self, node):
         self.node = node
-        self.feedback = None
-        self.reference = None
-        self.watchdog = FeedbackWatchdog()
-        #: Why the last command was 0 V, or None.
-        self.fault = None
+        # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
+        apply_scheduling(node, node.scheduling)
+        self.loop = RealtimeLoop(node.settings)
+        node.law = self.loop.law
         self.monitor = PeriodMonitor(node.settings.control_period)
+        self.missed = 0
+        self._reported = (0, 0)
         self._next_report = time.monotonic() + TIMING_REPORT_PERIOD
         node.create_subscription(JointState, contract.STATE_TOPIC, self.on_state,
                                  qos('realtime'), raw=True)
@@ -221,44 +278,54 @@ class RealtimeControl:
                                  qos('realtime'), raw=True)
         node.create_timer(node.settings.control_period, self.tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diagnostics = DiagnosticsReporter(node, self.diagnostics)
 
     def on_state(self, data):
-        """actuator/state (CDR bytes): the newest feedback; feeds the watchdog."""
-        self.watchdog.feed(time.monotonic())
-        self.feedback = self.node.state_reader.read(data)
+        """actuator/state (CDR bytes): the newest feedback, with its receipt time."""
+        reader = self.node.state_reader
+        stamp, position = reader.read(data)
+        # Only a NaN can mean a missing joint or entry: then say which (slow path, a fault).
+        problem = reader.problem(data) if math.isnan(position) else None
+        self.loop.feedback(stamp, position, time.monotonic(), problem)
 
     def on_reference(self, data):
         """scenario/reference (CDR bytes): the newest reference."""
-        self.reference = self.node.reference_reader.read(data)[1]
+        self.loop.reference(self.node.reference_reader.read(data)[1])
 
     def tick(self):
-        """One control period: newest feedback and reference -> one command."""
+        """One control period: at most one law step, on a fresh sample only."""
         node = self.node
         now = time.monotonic()
-        self.monitor.tick(time.monotonic_ns())
+        self.missed += self.monitor.tick(time.monotonic_ns())
         if now >= self._next_report:
             self.report_timing()
             self._next_report = now + TIMING_REPORT_PERIOD
-        if self.watchdog.expired(now, node.settings.feedback_timeout):
-            silence = self.watchdog.silence(now)
-            fault = ('no feedback on actuator/state yet' if math.isinf(silence) else
-                     f'no feedback on actuator/state for {silence:.3f} s '
-                     f'(feedback_timeout {node.settings.feedback_timeout} s)')
-            command = node.law.hold()
-            stamp = node.get_clock().now().nanoseconds
-        elif self.reference is None:
-            fault = 'no reference on scenario/reference yet'
-            command = node.law.hold()
-            stamp = self.feedback[0]
+        output = self.loop.tick(now)
+        if output.fault is not None:
+            node.report_disarm(output.fault)
+        stamp = node.get_clock().now().nanoseconds if output.stamp_ns is None \
+            else output.stamp_ns
+        node.publish_command(stamp, output.command)
+
+    def diagnostics(self):
+        """Level, message and counts of the loop for ``/diagnostics``."""
+        loop, counts = self.loop, self.loop.counts
+        periods, missed = counts.periods, self.missed
+        window = diagnostic_level(periods - self._reported[0], missed - self._reported[1])
+        self._reported = (periods, missed)
+        if not loop.armed:
+            level = 'ERROR' if loop.faulted else 'WARN'
+            message = f'disarmed: {loop.disarm_reason}'
         else:
-            stamp, position = self.feedback
-            command, _, fault = node.law.step(self.reference, position)
-        if fault is not None:
-            node.get_logger().error(f'{fault}: 0 V', throttle_duration_sec=THROTTLE)
-        elif self.fault is not None:
-            node.get_logger().info(f'control resumed after: {self.fault}')
-        self.fault = fault
-        node.publish_command(stamp, command)
+            level = window
+            message = 'armed' + (', reference ramping' if loop.ramping else '')
+            if level != 'OK':
+                message += ': missed periods above the degraded threshold'
+        return level, message, {
+            'armed': loop.armed, 'periods': periods, 'missed_periods': missed,
+            'law_steps': counts.law_steps, 'late_samples': counts.late_samples,
+            'stale_samples': counts.stale_samples, 'disarmed_periods': counts.disarmed_periods,
+            'faults': counts.faults}
 
     def report_timing(self):
         """Log the timer's jitter and missed periods since the last report."""
@@ -271,7 +338,25 @@ class RealtimeControl:
         monitor.reset()
 
     def reset(self):
-        """The newest samples stay: the law restarts from them."""
+        """Re-arm an armed loop bumplessly from the newest sample (a disarmed one stays
+        disarmed); return what was done."""
+        loop = self.loop
+        if not loop.armed:
+            # Disarming reset the law already.
+            return f'still disarmed ({loop.disarm_reason}): call fuzzy_controller/arm'
+        armed, message = loop.arm(time.monotonic())
+        if not armed:
+            loop.disarm(message)
+            self.node.report_disarm(message)
+        return message
+
+    def arm(self):
+        """Arm bumplessly from the newest sample; return (armed, message)."""
+        return self.loop.arm(time.monotonic())
+
+    def disarm(self, reason):
+        """0 V from the next period on until armed."""
+        self.loop.disarm(reason)
 
     def shutdown(self):
         """Report the timing of the last window."""

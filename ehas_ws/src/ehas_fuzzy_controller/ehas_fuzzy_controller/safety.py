@@ -53,7 +53,10 @@ class ControllerSettings:
         How far feedback may lie outside the stroke limits before it is refused (m), >= 0
         (a sensor at an end stop reads slightly beyond it).
     feedback_timeout : float
-        Feedback watchdog (s, realtime mode), > 0: no feedback for this long gives 0 V.
+        Feedback watchdog (s, realtime mode), > 0: no fresh feedback for this long disarms.
+    arming_ramp_rate : float
+        Realtime mode: speed (m/s), > 0, at which the reference moves from the position
+        measured when the controller is armed to the scenario's reference (bumpless start).
 
     Raises
     ------
@@ -72,17 +75,19 @@ class ControllerSettings:
     max_position: float = 0.3
     position_tolerance: float = 0.005
     feedback_timeout: float = 0.05
+    arming_ramp_rate: float = 0.01
 
     def __post_init__(self):
         units = {'error_gain': '1/m', 'error_rate_gain': 's/m', 'output_gain': 'V',
                  'output_limit': 'V', 'control_rate': 'Hz', 'min_position': 'm',
-                 'max_position': 'm', 'position_tolerance': 'm', 'feedback_timeout': 's'}
+                 'max_position': 'm', 'position_tolerance': 'm', 'feedback_timeout': 's',
+                 'arming_ramp_rate': 'm/s'}
         for name, unit in units.items():
             object.__setattr__(self, name, _real(name, getattr(self, name), unit))
         if self.rule_table not in RULE_TABLES:
             raise FuzzyControllerError(f'rule_table = {self.rule_table!r} is not allowed; use one '
                                        f'of {sorted(RULE_TABLES)}')
-        for name in ('control_rate', 'feedback_timeout'):
+        for name in ('control_rate', 'feedback_timeout', 'arming_ramp_rate'):
             if getattr(self, name) <= 0.0:
                 raise FuzzyControllerError(f'{name} = {getattr(self, name)!r} {units[name]} is '
                                            f'not allowed; use a value > 0')
@@ -150,7 +155,11 @@ class SafeFuzzyPI:
                     f'{s.position_tolerance!r} m)')
         return None
 
-    def step(self, reference, position):
+    def clamp(self, reference):
+        """``reference`` (m) clamped to the stroke limits."""
+        return min(max(reference, self.settings.min_position), self.settings.max_position)
+
+    def step(self, reference, position, period=None):
         """One control period.
 
         Parameters
@@ -159,6 +168,12 @@ class SafeFuzzyPI:
             Reference position (m); clamped to the stroke limits, a non-finite one is a fault.
         position : float
             Measured position (m).
+        period : float or None
+            Time since the previous step's sample (s); None: the control period (sim mode and
+            the ROS-free episode). The law is discretised on it: de = (e_k - e_{k-1}) / period
+            and the increment is ``KU * period / T * dU``, since KU is the increment of one
+            control period T (docs/controller.md), so the loop acts the same per second
+            whatever the feedback rate.
 
         Returns
         -------
@@ -175,15 +190,20 @@ class SafeFuzzyPI:
         if fault is not None:
             return self.hold(), math.nan, fault
         s = self.settings
-        error = min(max(reference, s.min_position), s.max_position) - position
+        error = self.clamp(reference) - position
         if self._first_step:
             # Same first-step convention as the ROS-free episode: no derivative kick.
             self._previous_error = error
             self._first_step = False
         gains = s.gains
+        output_gain = gains.output_gain
+        if period is None:
+            period = gains.control_period
+        else:
+            output_gain *= period / gains.control_period
         command = fuzzy_pi_step(error, self._previous_error, self._previous_command,
-                                gains.error_gain, gains.error_rate_gain, gains.output_gain,
-                                gains.output_limit, gains.control_period, s.rules)
+                                gains.error_gain, gains.error_rate_gain, output_gain,
+                                gains.output_limit, period, s.rules)
         self._previous_error = error
         self._previous_command = command
         return command, error, None

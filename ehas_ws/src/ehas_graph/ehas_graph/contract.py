@@ -23,8 +23,13 @@ DIAGNOSTICS_TOPIC = 'actuator/diagnostics'
 REFERENCE_TOPIC = 'scenario/reference'
 LOAD_TOPIC = 'scenario/load'
 STATUS_TOPIC = 'episode/status'
+#: The ROS convention's diagnostics topic (diagnostic_msgs/DiagnosticArray), global: every node
+#: of every graph copy reports its loop there, under its fully qualified name.
+ROS_DIAGNOSTICS_TOPIC = '/diagnostics'
 #: Private services of the nodes (``<node>/reset``, ``<node>/start_episode`` seen from outside).
 RESET_SERVICE = '~/reset'
+#: The controller's arming service (std_srvs/SetBool: true arms, false disarms; docs/driver.md).
+ARM_SERVICE = '~/arm'
 START_EPISODE_SERVICE = '~/start_episode'
 
 #: Joint names: the rod on actuator/state, scenario/reference and scenario/load (frame_id), the
@@ -57,6 +62,7 @@ QOS = {
     'realtime': (1, 'best_effort', 'volatile'),
     'status': (10, 'reliable', 'transient_local'),
     'clock': (10, 'reliable', 'volatile'),
+    'diagnostics': (10, 'reliable', 'volatile'),
     # The load profile's /clock reader: a late tick is superseded by the next one.
     'clock_reader': (10, 'best_effort', 'volatile'),
 }
@@ -89,7 +95,7 @@ EPISODE_STATES = ('ready', 'started', 'completed', 'aborted')
 #: integer ns for ``start_time_ns``; docs/interfaces.md).
 STATUS_FIELDS = ('episode', 'status', 'mode', 'steps', 'steps_total', 'sim_time',
                  'start_time_ns', 'control_period', 'duration', 'retransmissions',
-                 'repeated_commands', 'reason')
+                 'repeated_commands', 'missed_periods', 'late_samples', 'reason')
 
 
 def encode_status(**fields):

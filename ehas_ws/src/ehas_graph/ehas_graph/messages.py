@@ -211,6 +211,24 @@ class JointReader:
                 joint_value(msg.name, getattr(msg, self.field), self.joint))
 
 
+    def problem(self, data):
+        """Why serialized JointState ``data`` has no value for the joint (a missing joint or a
+        field shorter than the names), or None if it has one (possibly non-finite)."""
+        if self._layout.decode(data) is not None:
+            return None
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        msg = deserialize_message(data, JointState)
+        names = list(msg.name)
+        if self.joint not in names:
+            return f'no joint {self.joint!r} (joints {names})'
+        values = getattr(msg, self.field)
+        if names.index(self.joint) >= len(values):
+            return (f'no {self.field} entry for joint {self.joint!r} ({len(values)} entries '
+                    f'for joints {names})')
+        return None
+
+
 def read_force_x(data, layout):
     """``(header.stamp in ns, wrench.force.x in N)`` of serialized WrenchStamped ``data``;
     ``layout`` (a :class:`WrenchStampedLayout`) is the fast path."""

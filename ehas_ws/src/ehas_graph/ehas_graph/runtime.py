@@ -1,5 +1,7 @@
-"""The executor of the graph nodes, run_node (every node's ``main()``) and the one signal helper."""
+"""The executor of the graph nodes, run_node (every node's ``main()``), the one signal helper
+and realtime scheduling."""
 import contextlib
+import ctypes
 import gc
 import os
 import re
@@ -8,6 +10,8 @@ import sys
 import tempfile
 
 import yaml
+
+from ehas_graph.parameters import FieldSpec, declare
 
 #: Longest executor wait (s): bounds how late SIGINT/SIGTERM is seen while nothing arrives.
 SIGNAL_CHECK_INTERVAL = 0.1
@@ -79,6 +83,84 @@ def stop_signals(on_signal=None):
     finally:
         for signum, earlier in previous.items():
             signal.signal(signum, earlier)
+
+
+#: mlockall flags (sys/mman.h): lock what is mapped now and what will be.
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: How to grant what realtime_scheduling asks for, for its messages.
+_GRANT = ('run as root, give the interpreter CAP_SYS_NICE (and CAP_IPC_LOCK) with setcap, or set '
+          'rtprio/memlock in /etc/security/limits.conf (containers: --cap-add SYS_NICE '
+          '--ulimit rtprio=99 --ulimit memlock=-1)')
+
+
+#: Process settings of a realtime loop (read-only: they apply at start-up), shared by the nodes
+#: that run a 1 kHz loop in realtime mode (controller, plant, reference driver).
+SCHEDULING_PARAMETERS = (
+    FieldSpec('realtime_priority', 'realtime mode: SCHED_FIFO priority of the process (1..99) '
+              'where permitted; 0: normal scheduling', '', 0, 99, read_only=True),
+    FieldSpec('lock_memory', 'realtime mode: lock the process memory (mlockall) where permitted',
+              read_only=True),
+)
+#: Off by default: on a development machine shared with other work, several SCHED_FIFO node
+#: processes (about a quarter of a core each at 1 kHz) starved the normal processes of a test
+#: run; a rig turns it on in its parameter file (docs/interfaces.md).
+DEFAULT_SCHEDULING = {'realtime_priority': 0, 'lock_memory': False}
+
+
+def declare_scheduling(node):
+    """Declare :data:`SCHEDULING_PARAMETERS` on ``node``; return ``{name: value}``."""
+    return declare(node, SCHEDULING_PARAMETERS, DEFAULT_SCHEDULING)
+
+
+def apply_scheduling(node, scheduling):
+    """:func:`realtime_scheduling` with the values of :func:`declare_scheduling`; what is not
+    permitted is logged as one warning each, and the node runs without it."""
+    for problem in realtime_scheduling(scheduling['realtime_priority'],
+                                       scheduling['lock_memory']):
+        node.get_logger().warning(f'{problem}; running without it')
+
+
+def realtime_scheduling(priority, lock_memory):
+    """Run this process's threads on ``SCHED_FIFO`` and lock its memory, where permitted.
+
+    Call it from the main thread before the executor exists: the threads made later (the
+    executor's timer thread, DDS threads) inherit the main thread's policy; the threads that
+    exist already are switched one by one. A 1 kHz loop under SCHED_FIFO runs before every
+    normal process on its CPU, so a loaded machine no longer delays it (the kernel's realtime
+    throttling still leaves 5 % of each CPU to normal processes); ``mlockall`` keeps its pages
+    in memory, so no period waits for a page fault.
+
+    Parameters
+    ----------
+    priority : int
+        SCHED_FIFO priority 1..99; 0 leaves the scheduling as it is.
+    lock_memory : bool
+        Lock current and future memory (``mlockall``).
+
+    Returns
+    -------
+    list of str
+        What was not permitted and how to grant it; empty when everything took effect. The
+        process then simply runs at normal priority (no error).
+    """
+    problems = []
+    if priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            for task in os.listdir('/proc/self/task'):
+                try:
+                    os.sched_setscheduler(int(task), os.SCHED_FIFO, os.sched_param(priority))
+                except ProcessLookupError:
+                    pass   # the thread ended meanwhile
+        except OSError as exc:
+            problems.append(f'SCHED_FIFO priority {priority} is not permitted ({exc.strerror}): '
+                            f'{_GRANT}')
+    if lock_memory:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            problems.append(f'mlockall is not permitted ({os.strerror(ctypes.get_errno())}): '
+                            f'{_GRANT}')
+    return problems
 
 
 #: What a ``--params-file`` must look like (every refusal of one says it).
@@ -243,7 +325,9 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
         Configuration errors of the package: printed on stderr, exit status 1 (rclpy's
         ParameterException is always included).
     on_shutdown : callable or None
-        ``on_shutdown(node)`` before the node is destroyed.
+        ``on_shutdown(node)``, once, while the context is valid: after SIGINT/SIGTERM (also
+        one received during start-up), after an exception in a callback (which then
+        propagates), or when code in the process shuts the context down.
     args : list of str or None
         Command line for ``rclpy.init``.
 
@@ -257,23 +341,28 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     """
     import rclpy
     from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException
     argv = sys.argv if args is None else args
     problem = params_file_error(argv)
     if problem is not None:
         print(f'{name}: {problem}', file=sys.stderr)
         return 1
-    try:
-        _init_quietly(rclpy, args)
-    except RuntimeError as error:
-        print(f'{name}: {_init_error(error)}', file=sys.stderr)
-        return 1
-    # The loop checks the flag: the callback that runs when a signal comes finishes first.
+    # The loop checks the flag: the callback that runs when a signal comes finishes first. From
+    # before rclpy.init: a signal during start-up also ends in on_shutdown, not a traceback.
     stop_requests = []
     with stop_signals(on_signal=stop_requests.append):
+        try:
+            _init_quietly(rclpy, args)
+        except RuntimeError as error:
+            print(f'{name}: {_init_error(error)}', file=sys.stderr)
+            return 1
         node = executor = None
         status = 0
+        last_words = _LastWords(on_shutdown)
         try:
             node = make_node()
+            last_words.node = node
+            last_words.guard(rclpy.get_default_context())
             problem = undeclared_parameters_error(node, argv)
             if problem is not None:
                 print(f'{name}: {problem}', file=sys.stderr)
@@ -287,17 +376,52 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
             gc.freeze()
             while executor.context.ok() and not stop_requests:
                 spin_slice(executor, SIGNAL_CHECK_INTERVAL)
+        except ExternalShutdownException:
+            pass   # the context was shut down in this process: the node said its last words
         except (*errors, ParameterException) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             status = 1
         finally:
             if node is not None:
                 try:
-                    if on_shutdown is not None:
-                        on_shutdown(node)
+                    last_words()
                 finally:
                     if executor is not None:
                         executor.remove_node(node)
                     node.destroy_node()
             rclpy.try_shutdown()
         return status
+
+
+class _LastWords:
+    """Runs ``on_shutdown(node)`` once: at the end of run_node, or before the context shuts down.
+
+    rclpy calls its own on-shutdown callbacks after the context is invalid, when nothing can be
+    published any more; so the context's ``shutdown`` and ``try_shutdown`` are wrapped, and
+    code in the process that shuts the context down (an embedding program, a callback calling
+    ``rclpy.shutdown()``) lets the node say its last words (the controller's 0 V) first.
+    """
+
+    def __init__(self, on_shutdown):
+        self.on_shutdown = on_shutdown
+        self.node = None
+        self.done = False
+
+    def __call__(self):
+        if self.done or self.node is None or self.on_shutdown is None:
+            return
+        self.done = True
+        self.on_shutdown(self.node)
+
+    def guard(self, context):
+        """Run first whenever ``context`` is shut down."""
+        for method in ('shutdown', 'try_shutdown'):
+            original = getattr(context, method)
+
+            def wrapped(*args, original=original, **kwargs):
+                try:
+                    if context.ok():
+                        self()
+                finally:
+                    original(*args, **kwargs)
+            setattr(context, method, wrapped)

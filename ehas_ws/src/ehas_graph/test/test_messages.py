@@ -81,3 +81,16 @@ def test_joint_value():
     assert joint_value(['rod', 'piston'], [1.0, 0.2], 'piston') == 0.2
     assert math.isnan(joint_value(['rod'], [1.0], 'piston'))
     assert math.isnan(joint_value(['piston'], [], 'piston'))
+
+
+@pytest.mark.parametrize('names, positions, problem', [
+    (['piston'], [0.1], None), (['piston'], [math.nan], None),
+    (['rod', 'piston'], [1.0, 2.0], None),
+    (['rod'], [0.1], "no joint 'piston' (joints ['rod'])"),
+    (['piston'], [], "no position entry for joint 'piston' (0 entries for joints ['piston'])")])
+def test_joint_reader_says_what_is_missing(names, positions, problem):
+    reader = JointReader('piston', 'position', (1, 1, 1))
+    data = serialize_message(JointState(name=names, position=positions))
+    assert reader.problem(data) == problem
+    if problem is not None:
+        assert math.isnan(reader.read(data)[1])

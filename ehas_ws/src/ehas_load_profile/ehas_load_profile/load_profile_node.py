@@ -11,6 +11,7 @@ The protocol is in docs/interfaces.md. Run with::
 """
 import dataclasses
 import sys
+import time
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
@@ -22,7 +23,9 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_graph import contract
+from ehas_graph.accounting import LoopAccount
 from ehas_graph.contract import PISTON_JOINT, qos
+from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointStateLayout, WrenchStampedLayout, decode_clock
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
@@ -278,8 +281,18 @@ class RealtimeStream:
     def __init__(self, node):
         self.node = node
         self.control_period = 1.0 / node.get_parameter('control_rate').value
+        #: Periods published and missed (no inputs, so no late samples).
+        self.account = LoopAccount(self.control_period)
         node.create_timer(self.control_period, self.tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diagnostics = DiagnosticsReporter(node, self.diagnostics)
+
+    def diagnostics(self):
+        """Level, message and counts since start-up for ``/diagnostics``."""
+        level = self.account.level()
+        message = 'publishing' + ('' if level == 'OK' else
+                                  ': missed periods above the degraded threshold')
+        return level, message, self.account.total.fields()
 
     def samples_for(self, scenario):
         """None: realtime samples are computed when published."""
@@ -305,6 +318,7 @@ class RealtimeStream:
     def tick(self):
         """Publish the scenario at the elapsed episode time, stamped now."""
         node = self.node
+        self.account.tick(time.monotonic_ns(), late=False)
         now = node.get_clock().now().nanoseconds
         episode = node.episode
         scenario_time = 0.0

@@ -88,3 +88,8 @@
     # sim mode: wall seconds without the current step's command after which the plant sends
     # that step's state again (lost or late; the lockstep readers are best effort)
     state_retransmit_interval: 0.1
+    # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted (0:
+    # normal scheduling) and mlockall; without the permission the node logs how to grant it
+    # and runs normally (docs/interfaces.md, "Realtime mode timers")
+    realtime_priority: 0
+    lock_memory: false

@@ -23,12 +23,14 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_graph import contract
+from ehas_graph.accounting import LoopAccount
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
+from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
     read_force_x
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
-from ehas_graph.runtime import run_node
+from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_plant import model
 from ehas_plant.errors import PlantError
@@ -265,7 +267,9 @@ class LockstepSimulation:
                     sim_time=episode.step * episode.control_period,
                     start_time_ns=episode.start_time_ns, duration=episode.duration,
                     retransmissions=episode.retransmissions,
-                    repeated_commands=episode.repeated_commands)
+                    repeated_commands=episode.repeated_commands,
+                    # One step per command by construction: nothing is missed or late.
+                    missed_periods=0, late_samples=0)
 
     def reset(self):
         """Prepare the next episode at the node's reset state, after the last one in sim time."""
@@ -401,26 +405,41 @@ class RealtimeSimulation:
 
     def __init__(self, node):
         self.node = node
+        # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
+        apply_scheduling(node, declare_scheduling(node))
         self._command = 0.0
         self._load = 0.0
         self._start_ns = None
         self._now_ns = 0
         self._steps = 0
         self._last_tick = None
+        #: Periods, missed periods and periods without a new command (late samples).
+        self.account = LoopAccount(node.settings.control_period)
+        self._new_command = False
         node.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC, self.on_command,
                                  qos('realtime'), raw=True)
         node.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self.on_load,
                                  qos('realtime'), raw=True)
         node.create_timer(node.settings.control_period, self.tick, clock=node.steady_clock)
+        self._diagnostics = DiagnosticsReporter(node, self.diagnostics)
 
     def progress(self):
-        """Status fields of the current episode window."""
+        """Status fields of the current episode window: the periods really integrated."""
         settings = self.node.settings
         start = self._start_ns
+        count = self.account.episode
         return dict(steps=self._steps, steps_total=settings.steps,
                     sim_time=0.0 if start is None else ns_to_seconds(self._now_ns - start),
                     start_time_ns=start, duration=settings.episode_duration,
-                    retransmissions=0, repeated_commands=0)
+                    retransmissions=0, repeated_commands=0,
+                    missed_periods=count.missed_periods, late_samples=count.late_samples)
+
+    def diagnostics(self):
+        """Level, message and counts since start-up for ``/diagnostics``."""
+        level = self.account.level()
+        message = 'integrating' + ('' if level == 'OK' else
+                                   ': missed periods above the degraded threshold')
+        return level, message, self.account.total.fields()
 
     def reset(self):
         """Forget the last episode window."""
@@ -434,6 +453,7 @@ class RealtimeSimulation:
         self.node.running = True
         self._start_ns = self._now_ns = self.node.get_clock().now().nanoseconds
         self._steps = 0
+        self.account.episode.restart()
         self.node.publish_status('started')
         return None
 
@@ -445,6 +465,7 @@ class RealtimeSimulation:
         _, command = self.node.command_reader.read(data)
         if math.isfinite(command):
             self._command = command
+            self._new_command = True
         else:
             self.node.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
                                          f'holding {self._command} V',
@@ -466,6 +487,8 @@ class RealtimeSimulation:
             substeps = max(1, math.ceil(node.settings.n_substeps * elapsed / period - 1e-9))
             model.advance(node.state, node.pvec, self._command, self._load, elapsed, substeps)
         self._last_tick = tick
+        self.account.tick(time.monotonic_ns(), late=not self._new_command)
+        self._new_command = False
         now_ns = node.get_clock().now().nanoseconds
         self._steps += 1
         node.publish_state(now_ns, self._steps, self._command, self._load)

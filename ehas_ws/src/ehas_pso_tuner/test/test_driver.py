@@ -1,17 +1,12 @@
-"""Driver swap: the unchanged controller node against an actuator emulator process (real time).
+"""Driver swap: the unchanged controller node against the reference driver (real time).
 
-The emulator stands in for a real cylinder driver as docs/driver.md describes it: it subscribes
-to ``actuator/valve_command`` (effort[0] in V), integrates a second-order position actuator
-
-    tau dv/dt = velocity_gain u - v,    dx/dt = v
-
-on the wall clock, and publishes ``actuator/state`` (name ``piston``, position m, velocity m/s,
-effort N) stamped with the measurement time at 500 Hz (the controller runs at 1 kHz on the
-latest sample; the load profile publishes at 250 Hz: both keep this test's CPU share small).
-No plant node runs, so the episode is a window of wall time started with
-``load_profile/start_episode``. Its ``~/mute`` service (std_srvs/SetBool) stops the feedback to
-exercise the controller's watchdog; ``~/corrupt`` makes it publish NaN positions (a failed
-sensor).
+The reference driver (``ehas_plant.reference_driver``) stands in for a real cylinder driver as
+docs/driver.md describes it: it subscribes to ``actuator/valve_command`` (effort[0] in V),
+integrates an emulated valve-cylinder (``ehas_plant.driver_support.EmulatedCylinder``, a
+velocity lag) on the wall clock, and publishes ``actuator/state`` stamped with the sampling time
+at 500 Hz (the controller runs at 1 kHz; the load profile publishes at 250 Hz: both keep this
+test's CPU share small). No plant node runs, so the episode is a window of wall time started
+with ``load_profile/start_episode``. Its ``fault`` parameter injects the feedback faults.
 
 Gains and bound: velocity_gain 5 mm/s per V and tau 20 ms are a small valve-cylinder (the
 project's plant at 10 V moves about 47 mm/s unloaded). KI=30 1/m, KP=3 s/m, KU=0.2 V were chosen
@@ -21,11 +16,12 @@ with 50 ms. On this shared 2-core machine the controller's 1 kHz timer was measu
 up to half of its periods with gaps of 0.1 s, so the real-time bound is 5 mm (10 % of the
 travel) peak and 2 mm over the last 0.5 s: loose for jitter, yet a controller that does not
 track (KU = 1e-4 below) misses it by an order of magnitude.
+
+The driver starts at 0.20 m, 0.15 m from the scenario's start (0.05 m): the first test arms
+the controller there (the issue's bumpless-start case) before any episode.
 """
 import math
 import signal
-import sys
-import textwrap
 import time
 
 import numpy as np
@@ -33,97 +29,31 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
+from ehas_plant.driver_support import FAULTS
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.episode_run import GainRollback
 from ehas_pso_tuner.graph.limits import EpisodeLimits
+from ehas_pso_tuner.graph.parameters import NodeParameters
 
 GAINS = (30.0, 3.0, 0.2)
 TRACKING_BOUND = 5e-3
 FINAL_BOUND = 2e-3
 DURATION = 5.5
 START_POSITION = 0.05
-
-EMULATOR = textwrap.dedent('''
-    import math
-    import time
-    import rclpy
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_srvs.srv import SetBool
-
-    VELOCITY_GAIN = 0.005   # m/s per V
-    TIME_CONSTANT = 0.02    # s
-    START = %r              # m
-    COMMAND_TIMEOUT = 0.1   # s: a driver holds the valve closed without commands
-
-
-    class Emulator(Node):
-        def __init__(self):
-            super().__init__('actuator_emulator')
-            self.position, self.velocity, self.command = START, 0.0, 0.0
-            self.last_command = time.monotonic()
-            self.muted = False
-            self.corrupt = False
-            self.last = time.monotonic()
-            self.state = self.create_publisher(
-                JointState, 'actuator/state', QoSProfile(depth=10,
-                reliability=ReliabilityPolicy.RELIABLE))
-            self.create_subscription(JointState, 'actuator/valve_command', self.on_command,
-                                     QoSProfile(depth=1,
-                                                reliability=ReliabilityPolicy.BEST_EFFORT))
-            self.create_service(SetBool, '~/mute', self.on_mute)
-            self.create_service(SetBool, '~/corrupt', self.on_corrupt)
-            # No pressure sensors: effort stays empty, as docs/driver.md allows.
-            self.msg = JointState(name=['piston'], position=[START], velocity=[0.0])
-            self.create_timer(0.002, self.tick)
-
-        def on_command(self, msg):
-            if msg.effort and math.isfinite(msg.effort[0]):
-                self.command = msg.effort[0]
-                self.last_command = time.monotonic()
-
-        def on_mute(self, request, response):
-            self.muted = request.data
-            response.success = True
-            return response
-
-        def on_corrupt(self, request, response):
-            self.corrupt = request.data
-            response.success = True
-            return response
-
-        def tick(self):
-            now = time.monotonic()
-            dt, self.last = now - self.last, now
-            command = self.command if now - self.last_command < COMMAND_TIMEOUT else 0.0
-            # Exact zero-order-hold step of the velocity lag: right for any dt, so a late timer
-            # (a loaded machine) does not slow the emulated actuator down.
-            decay = math.exp(-dt / TIME_CONSTANT)
-            target = VELOCITY_GAIN * command
-            self.position += target * dt + (self.velocity - target) * TIME_CONSTANT * (1 - decay)
-            self.velocity = target + (self.velocity - target) * decay
-            if self.muted:
-                return
-            self.msg.header.stamp = self.get_clock().now().to_msg()
-            self.msg.position[0] = math.nan if self.corrupt else self.position
-            self.msg.velocity[0] = self.velocity
-            self.state.publish(self.msg)
-
-
-    rclpy.init()
-    node = Emulator()
-    try:
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-''' % START_POSITION)
+#: Where the driver starts: 0.15 m from the scenario's start.
+ARMING_POSITION = 0.20
+#: |u| bound in the first 100 ms after arming 0.15 m away (V): following the 0.01 m/s ramp
+#: takes 2 V on this cylinder (test_realtime_loop.ARMING_BOUND), plus margin for the real-time
+#: loop's latency.
+ARMING_BOUND = 3.0
+#: The controller's feedback_timeout here (s): this shared machine stalls processes for a
+#: quarter of a second at times, which must not disarm the controller in the tracking tests.
+WATCHDOG = 0.5
+#: Faults that must disarm the controller (the others are handled without disarming).
+DISARMING_FAULTS = ('silence', 'nan', 'out_of_range', 'stale_stamps')
 
 # A dig cycle scaled to the test's window: 50 mm out in 4 s, starting after 0.5 s.
 SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=START_POSITION,
@@ -133,18 +63,17 @@ SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=STA
 
 @pytest.fixture(scope='module')
 def driver_graph(ros_env, ros_node, tmp_path_factory):
-    """Controller + load profile (real time) + emulator in namespace /rig."""
+    """Controller + load profile (real time) + reference driver in namespace /rig."""
     folder = tmp_path_factory.mktemp('driver')
-    script = folder / 'emulator.py'
-    script.write_text(EMULATOR)
-    procs = [launcher.start_process([sys.executable, str(script), '--ros-args', '-r',
-                                    '__ns:=/rig'], folder / 'emulator.log', env=ros_env,
-                                   description='actuator emulator')]
+    procs = [launcher.start_node('ehas_plant.reference_driver', namespace='rig', env=ros_env,
+                                 log_path=folder / 'driver.log',
+                                 params=dict(initial_position=ARMING_POSITION,
+                                             publish_rate=500.0))]
     procs.append(launcher.start_node(
         'ehas_fuzzy_controller.controller_node', namespace='rig', env=ros_env,
         log_path=folder / 'controller.log',
         params=dict(time_mode='realtime', error_gain=GAINS[0], error_rate_gain=GAINS[1],
-                    output_gain=GAINS[2], feedback_timeout=0.25)))
+                    output_gain=GAINS[2], feedback_timeout=WATCHDOG)))
     procs.append(launcher.start_node('ehas_load_profile.load_profile_node', namespace='rig',
                                     env=ros_env, log_path=folder / 'load_profile.log',
                                     params=SCENARIO))
@@ -156,6 +85,72 @@ def driver_graph(ros_env, ros_node, tmp_path_factory):
         client.close()
         for proc in reversed(procs):
             proc.stop(timeout=5.0)
+
+
+class CommandLog:
+    """The controller's commands: (stamp s, value V).
+
+    By stamp (system time, the driver's sampling time or the controller's publishing time),
+    not by receipt: a loaded test process takes queued commands late.
+    """
+
+    def __init__(self, client):
+        self.client = client
+        self.commands = []
+        self._sub = client.node.create_subscription(
+            JointState, '/rig/actuator/valve_command',
+            lambda msg: self.commands.append(
+                (msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9, msg.effort[0])), 100)
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.client.executor.spin_once(timeout_sec=0.01)
+
+    def since(self, start):
+        return np.array([u for t, u in self.commands if t >= start])
+
+    def close(self):
+        self.client.node.destroy_subscription(self._sub)
+
+
+def _arm(client, on=True):
+    client_ = client.node.create_client(SetBool, '/rig/fuzzy_controller/arm')
+    try:
+        assert client_.wait_for_service(timeout_sec=10.0)
+        future = client_.call_async(SetBool.Request(data=on))
+        client.executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done()
+        return future.result()
+    finally:
+        client.node.destroy_client(client_)
+
+
+def test_disarmed_until_armed_then_bumpless_from_015_m(driver_graph):
+    # Runs first, on the fresh graph: the driver sits at 0.20 m, the reference at 0.05 m.
+    client, procs = driver_graph
+    log = CommandLog(client)
+    try:
+        log.spin_for(1.0)
+        disarmed = log.since(0.0)
+        assert disarmed.size > 100 and np.all(disarmed == 0.0)
+        armed_at = time.time()
+        response = _arm(client)
+        assert response.success, response.message
+        assert 'armed at position 0.2' in response.message
+        log.spin_for(1.0)
+        # Without the ramp the first period asks for -10 V (the issue's full-speed start).
+        first = log.since(armed_at)
+        early = np.array([u for t, u in log.commands if armed_at <= t < armed_at + 0.1])
+        assert early.size and np.max(np.abs(early)) <= ARMING_BOUND, np.max(np.abs(early))
+        # ... and then it moves toward the reference (retracting: negative volts).
+        assert np.min(first) < -0.5
+    finally:
+        log.close()
+    # Faster from here on, so that the next tests find the actuator at the scenario's start.
+    client.set_parameters('fuzzy_controller', arming_ramp_rate=0.05)
+    client.trigger('fuzzy_controller/reset')
+    assert 'armed' in procs[1].read_log()
 
 
 def test_controller_tracks_emulated_actuator(driver_graph):
@@ -176,6 +171,10 @@ def test_controller_tracks_emulated_actuator(driver_graph):
                             episode.control_period)
     assert 0.0 < episode.itae < 0.1 * standing
     assert np.nanmax(np.abs(episode.command)) > 1.0
+    # Honest accounting: the 500 Hz driver's samples, not the 1 kHz grid's points.
+    assert 0 < episode.steps == episode.executed_steps['actuator/state'] < 0.75 * DURATION / 1e-3
+    assert 0 < episode.executed_steps['fuzzy_controller'] <= DURATION / 1e-3 + 1
+    assert episode.degraded == (episode.missed_fraction > 1e-2)
     assert all(p.is_running() for p in procs)
 
 
@@ -200,52 +199,43 @@ def test_tracking_abort_rolls_gains_back(driver_graph):
     assert client.get_gains() == GAINS and guard.last_good == GAINS
 
 
-def test_watchdog_and_bad_feedback_give_zero_volts_then_resume(driver_graph):
+@pytest.mark.parametrize('fault', FAULTS)
+def test_feedback_faults_give_no_unsafe_command(driver_graph, fault):
     client, procs = driver_graph
-    node = client.node
-    commands = []
-    sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
-                                   lambda msg: commands.append((time.monotonic(), msg.effort[0])),
-                                   10)
-    switches = {name: node.create_client(SetBool, f'/rig/actuator_emulator/{name}')
-                for name in ('mute', 'corrupt')}
-
-    def spin_for(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            client.executor.spin_once(timeout_sec=0.01)
-
-    def switch(name, on):
-        future = switches[name].call_async(SetBool.Request(data=on))
-        client.executor.spin_until_future_complete(future, timeout_sec=5.0)
-        assert future.done()
-        return time.monotonic()
-
-    client.set_parameters('fuzzy_controller', feedback_timeout=0.1)
+    driver = NodeParameters(client.node, '/rig/reference_driver', 10.0, client.executor)
+    log = CommandLog(client)
+    timeout = 0.1
     try:
         # An episode window longer than the test: only the live commands matter here.
         client.start_episode(duration=30.0)
-        launcher.wait_until(lambda: all(c.service_is_ready() for c in switches.values()), 10.0,
-                           'the emulator services')
-        spin_for(1.5)
-        assert any(abs(u) > 0.1 for _, u in commands), 'the controller never moved the valve'
-        for fault, message in (('mute', 'no feedback on actuator/state'),
-                               ('corrupt', 'is not finite')):
-            since = switch(fault, True)
-            spin_for(0.8)
-            # feedback_timeout is 0.1 s; allow scheduling delay, then every command is 0 V.
-            late = [u for t, u in commands if t > since + 0.3]
-            assert late and all(u == 0.0 for u in late), fault
-            assert message in procs[1].read_log()
-            resumed = switch(fault, False)
-            spin_for(1.0)
-            assert any(u != 0.0 for t, u in commands if t > resumed + 0.2), fault
-        assert procs[1].read_log().count('control resumed') >= 2
+        log.spin_for(1.2)   # the extension starts 0.5 s into the scenario
+        assert any(abs(u) > 0.1 for u in log.since(0.0)), 'the controller never moved the valve'
+        if fault in DISARMING_FAULTS:
+            client.set_parameters('fuzzy_controller', feedback_timeout=timeout)
+        driver.set_atomically({'fault': fault})
+        since = time.time()
+        log.spin_for(0.6)
+        during = log.since(since)
+        assert during.size and np.all(np.isfinite(during))
+        assert np.max(np.abs(during)) <= 10.0
+        driver.set_atomically({'fault': 'none'})
+        cleared = time.time()
+        log.spin_for(0.6)
+        if fault in DISARMING_FAULTS:
+            # feedback_timeout is 0.1 s; allow scheduling delay, then every command is 0 V,
+            # also after the feedback is good again: re-arming is explicit.
+            assert np.all(log.since(since + timeout + 0.3) == 0.0), fault
+            assert 'disarmed, 0 V until armed again' in procs[1].read_log()
+            armed = time.time()
+            assert _arm(client).success
+            log.spin_for(0.5)
+            assert np.any(log.since(armed) != 0.0), fault
+        else:
+            assert np.any(log.since(cleared) != 0.0), fault
     finally:
-        client.set_parameters('fuzzy_controller', feedback_timeout=0.25)
-        node.destroy_subscription(sub)
-        for c in switches.values():
-            node.destroy_client(c)
+        driver.set_atomically({'fault': 'none'})
+        client.set_parameters('fuzzy_controller', feedback_timeout=WATCHDOG)
+        log.close()
 
 
 def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):
@@ -256,8 +246,9 @@ def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):
     sub = node.create_subscription(JointState, '/rig/actuator/valve_command',
                                    lambda msg: commands.append(msg.effort[0]), 10)
     try:
-        # An episode window longer than the test: only the live commands matter here.
-        client.start_episode(duration=30.0)
+        # Armed, with the scenario started now: the extension 0.5 s in moves the valve.
+        assert _arm(client).success
+        client.trigger('load_profile/start_episode')
         end = time.monotonic() + 2.0
         while time.monotonic() < end:
             client.executor.spin_once(timeout_sec=0.01)

@@ -238,13 +238,14 @@ def test_episode_limits_validate_and_name_the_violation():
 
 
 class _FinishedPlant(PlantActuator):
-    """A plant that already announced 'completed' (no status subscription)."""
+    """A plant that already announced 'completed' after ``steps`` steps (no subscription)."""
 
-    def __init__(self, client):
+    def __init__(self, client, steps=4):
         self.client = client
+        self.steps = steps
 
     def latest_status(self, episode=None, states=None):
-        return {'status': 'completed', 'episode': episode, 'steps': 4, 'reason': ''} \
+        return {'status': 'completed', 'episode': episode, 'steps': self.steps, 'reason': ''} \
             if 'completed' in states else None
 
 
@@ -335,6 +336,31 @@ def test_repeated_samples_are_recorded_once_and_conflicting_ones_abort_the_recor
             np.testing.assert_array_equal(episode.command, [1.0] * 4)
             assert episode.itae == pytest.approx(sum(
                 k * 1e-3 * 0.001 * k * 1e-3 for k in range(4)))
+
+
+def test_a_starved_realtime_episode_reports_the_steps_that_ran_and_is_degraded():
+    # The issue's bug: "completed: 10000 steps" while the plant integrated 2195.
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
+    client = _FinishedSimClient()
+    client.mode = 'realtime'
+    client.actuator = _FinishedPlant(client, steps=3)   # a realtime plant starved of CPU
+    recorder = Recording()
+    run = EpisodeRun(client, {'episode': 5, 'control_period': 1e-3, 'start_time_ns': 0,
+                              'mode': 'realtime'}, 10e-3, EpisodeLimits(), None, recorder)
+    for stamp in (0, 4_000_000, 9_000_000):
+        recorder.put(recorder.state, stamp, (0.05, 0.0, 0.0))
+        recorder.put(recorder.reference, stamp, (0.05, 0.0))
+        recorder.latest_reference = (stamp, 0.05)
+    recorder.command_stamps += [0, 0, 4_000_000, 4_000_000, 9_000_000, 9_000_000]
+    assert run.poll() is True
+    episode = run.result()
+    assert episode.status == 'completed' and episode.steps == 3 and episode.time.size == 10
+    assert episode.executed_steps == {'plant': 3, 'fuzzy_controller': 6, 'actuator/state': 3}
+    assert episode.missed_fraction == pytest.approx(0.7) and episode.degraded
+    assert episode.summary().startswith(
+        'episode 5 completed: 3 of 10 steps (plant 3, fuzzy_controller 6, actuator/state 3); '
+        'DEGRADED: 70.0% of the periods missed (more than 1%), ITAE')
 
 
 @pytest.mark.parametrize('pin_cpu', [True, 1.0, 'last', 4096, -1])

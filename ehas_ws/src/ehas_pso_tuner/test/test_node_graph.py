@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
+from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
 from ehas_fuzzy_controller.control_law import FuzzyPIGains  # noqa: E402
 from ehas_fuzzy_controller.controller_node import (  # noqa: E402
@@ -145,6 +145,27 @@ def test_graph_episode_equals_the_ros_free_episode_and_repeats(graph):
     assert graph_itae(graph, second) == expected.itae
 
 
+def test_disarmed_sim_controller_answers_zero_volts_until_reset(graph):
+    expected = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), ExcavatorScenario(),
+                           duration=DURATION)
+    client = graph.client.create_client(SetBool, 'fuzzy_controller/arm')
+    graph.spin_until(client.service_is_ready)
+    future = client.call_async(SetBool.Request(data=False))
+    graph.spin_until(future.done)
+    graph.client.destroy_client(client)
+    for service in ('load_profile/reset', 'plant/reset'):   # no fuzzy_controller/reset
+        assert graph.trigger(service).success
+    episode = graph.statuses[-1]['episode']
+    assert graph.trigger('plant/start_episode').success
+    graph.spin_until(lambda: graph.statuses[-1]['episode'] == episode
+                     and graph.statuses[-1]['status'] == 'completed')
+    start = graph.statuses[-1]['start_time_ns']
+    graph.spin_until(lambda: all(start + k * PERIOD_NS in graph.commands for k in range(300)))
+    assert [graph.commands[start + k * PERIOD_NS] for k in range(300)] == [0.0] * 300
+    # The reset arms again, and the next episode is the ROS-free one bit for bit.
+    assert graph_itae(graph, graph.run_episode()) == expected.itae
+
+
 def _lose_once(method, step):
     """``method`` (a lockstep callback taking CDR bytes) that loses the first message of
     ``step`` (counted from the first stamp it sees), as a best-effort reader may."""
@@ -251,34 +272,53 @@ def _state(position, stamp_ns=0):
     return serialize_message(msg)
 
 
-def test_realtime_controller_watchdog_bad_feedback_and_resume(context):
+def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
     node = FuzzyControllerNode(context=context, parameter_overrides=[
         Parameter('time_mode', value='realtime'), Parameter('feedback_timeout', value=0.5),
+        # In this test process: no SCHED_FIFO for pytest and everything it runs after this.
+        Parameter('realtime_priority', value=0), Parameter('lock_memory', value=False),
         *[Parameter(name, value=value) for name, value in GAINS.items()]])
     published = []
     node.publish_command = lambda stamp, command: published.append((stamp, command))
     mode = node.mode
+    now = node.get_clock().now().nanoseconds
     try:
-        mode.tick()                       # no feedback yet
-        assert published[-1][1] == 0.0 and mode.fault == 'no feedback on actuator/state yet'
+        mode.tick()                       # no feedback yet: disarmed, 0 V stamped now
+        assert published[-1][1] == 0.0 and published[-1][0] >= now
+        assert mode.arm() == (False, 'not armed: no feedback on actuator/state yet')
         mode.on_reference(_state(0.2))
         mode.on_state(_state(0.05, 7))
+        mode.tick()                       # disarmed: 0 V answering the usable sample
+        assert published[-1] == (7, 0.0) and not mode.loop.armed
+        armed, message = mode.arm()
+        assert armed and 'armed at position 0.05 m' in message
+        mode.tick()
+        mode.on_state(_state(0.05, 8))
         mode.tick()
         first = published[-1]
-        assert first[0] == 7 and first[1] > 0.0 and mode.fault is None
+        assert first[0] == 8 and first[1] > 0.0
+        mode.tick()                       # no fresh sample: the command is held, no law step
+        assert published[-1] == first and mode.loop.counts.late_samples == 1
+        mode.on_state(_state(0.05, 8))    # the same stamp again: ignored
         mode.tick()
-        assert published[-1][1] > first[1]       # integrating
-        time.sleep(0.55)                          # feedback silent for longer than the timeout
+        assert published[-1] == first and mode.loop.counts.stale_samples == 1
+        time.sleep(0.55)                  # feedback silent for longer than the timeout
         mode.tick()
-        assert published[-1][1] == 0.0 and 'feedback_timeout 0.5 s' in mode.fault
-        mode.on_state(_state(0.05, 9))  # feedback returns: restart from 0 V
+        assert published[-1][1] == 0.0 and published[-1][0] > 8 and not mode.loop.armed
+        assert 'feedback_timeout 0.5 s' in mode.loop.disarm_reason
+        mode.on_state(_state(0.05, 9))    # feedback returns: still disarmed until armed
         mode.tick()
-        assert published[-1] == (9, first[1])
+        assert published[-1] == (9, 0.0)
+        assert 'still disarmed' in mode.reset()
+        assert mode.arm()[0]
         mode.on_state(_state(math.nan, 10))
         mode.tick()
-        assert published[-1] == (10, 0.0) and 'not finite' in mode.fault
-        mode.on_state(_state(0.4, 11))  # beyond max_position + tolerance
-        mode.tick()
-        assert published[-1] == (11, 0.0) and 'outside the stroke limits' in mode.fault
+        assert published[-1][1] == 0.0 and published[-1][0] != 10
+        assert 'not finite' in mode.loop.disarm_reason and mode.loop.faulted
+        level, text, values = mode.diagnostics()
+        assert level == 'ERROR' and 'not finite' in text and values['faults'] == 2
+        mode.on_state(_state(0.4, 11))    # beyond max_position + tolerance
+        assert mode.arm() == (False, 'not armed: feedback position 0.4 m is outside the stroke '
+                                     'limits [0.0, 0.3] m (tolerance 0.005 m)')
     finally:
         node.destroy_node()

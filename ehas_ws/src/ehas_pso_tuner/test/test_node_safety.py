@@ -9,7 +9,7 @@ import yaml
 from ehas_fuzzy_controller import fis
 from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
 from ehas_fuzzy_controller.errors import FuzzyControllerError
-from ehas_fuzzy_controller.node_support import PeriodMonitor
+from ehas_graph.accounting import PeriodMonitor
 from ehas_fuzzy_controller.safety import ControllerSettings, FeedbackWatchdog, SafeFuzzyPI
 
 SOURCE = Path(__file__).resolve().parents[2]

@@ -35,7 +35,8 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     result = _run(ros_env, tmp_path, '--episode', '--duration', '0.5', '--ki', '20',
                   '--kp', '0.5', '--ku', '2')
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
-    assert re.search(r'episode \d+ completed: 500 steps, ITAE [0-9.e+-]+ m s\^2', result.stdout)
+    assert re.search(r'episode \d+ completed: 500 of 500 steps \(plant 500\), '
+                     r'ITAE [0-9.e+-]+ m s\^2', result.stdout)
     started = dict(STARTED.findall(result.stdout))
     assert set(started) == {'fuzzy_controller', 'load_profile', 'plant'}
     assert not any(launcher.pid_running(int(pid)) for pid in started.values())

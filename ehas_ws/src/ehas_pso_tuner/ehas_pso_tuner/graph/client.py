@@ -27,7 +27,7 @@ import time
 import rclpy
 from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
@@ -296,6 +296,29 @@ class GraphClient:
             raise GraphError(f'{self.full_name(service)} failed: {response.message}')
         return response.message
 
+    def arm(self):
+        """Arm the controller (``fuzzy_controller/arm``); return its message.
+
+        Realtime mode: bumpless from the measured position (docs/driver.md, "Arming"); a
+        refusal for stale feedback (a loaded machine) is asked again until ``timeout``.
+
+        Raises
+        ------
+        GraphError
+            If the controller still refuses after ``timeout`` (the message says why).
+        """
+        deadline = time.monotonic() + self.timeout
+        while True:
+            response = self.call(SetBool, f'{CONTROLLER}/arm', SetBool.Request(data=True))
+            if response.success:
+                return response.message
+            if 'fresh feedback' not in response.message or time.monotonic() > deadline:
+                raise GraphError(f'{self.full_name(CONTROLLER)}/arm refused: '
+                                 f'{response.message}')
+            end = time.monotonic() + 0.05
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.01)
+
     def spin_until(self, predicate, timeout, what):
         """Spin and drain the recorder until ``predicate()`` is true; return its value."""
         return spin_until([self], predicate, timeout, what)
@@ -429,6 +452,10 @@ class GraphClient:
         recorder = self._recorder = Recording()
         reset_ns = self.node.get_clock().now().nanoseconds
         ready = self.reset()
+        if self.mode == 'realtime':
+            # Realtime controllers start disarmed and stay so after a fault (docs/driver.md);
+            # in sim mode the reset armed it.
+            self.arm()
         actuator.after_reset(recorder, reset_ns, gains)
         run = EpisodeRun(self, ready, duration, limits, fallback_gains, recorder)
         actuator.start(run)
@@ -521,6 +548,7 @@ class GraphClient:
 
     def _on_command(self, data):
         stamp, (command,) = read_joint(data, COMMAND_LAYOUT, VALVE_JOINT)
+        self._recorder.command_stamps.append(stamp)
         if not math.isnan(command):
             self._recorder.put(self._recorder.command, stamp, command)
 

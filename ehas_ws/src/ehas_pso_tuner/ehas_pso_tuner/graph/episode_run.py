@@ -5,7 +5,8 @@ import time
 
 import numpy as np
 
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
+from ehas_graph.accounting import DEGRADED_MISSED_FRACTION
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, STATE_TOPIC
 from ehas_graph.stamps import seconds_to_ns
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.errors import GraphError
@@ -52,9 +53,23 @@ class GraphEpisode:
     load : numpy.ndarray
         Load force (N, positive opposes extension).
     steps : int
-        Control periods with feedback recorded.
+        Sim mode: control periods with feedback recorded. Realtime mode: ``actuator/state``
+        samples received in the episode window (the grid columns interpolate between them, so
+        their length says nothing about what ran).
     itae : float
         ``sum_k t_k |r_k - y_k| T`` (m s^2); ``inf`` unless completed within the limits.
+    executed_steps : dict
+        What really happened in the episode window, by source: ``'plant'`` the periods the
+        plant integrated (its own count in episode/status), ``'fuzzy_controller'`` the
+        commands this client received (realtime, when commands are recorded),
+        ``'actuator/state'`` the feedback samples it received (realtime).
+    missed_fraction : float
+        Largest ``1 - executed / steps_total`` of the plant's and the controller's entries of
+        ``executed_steps`` (0 in sim mode; a driver's sample rate is its own choice).
+    degraded : bool
+        A completed realtime episode whose ``missed_fraction`` exceeds
+        ``ehas_graph.accounting.DEGRADED_MISSED_FRACTION`` (1e-2): its ITAE measures the
+        machine as much as the gains.
     """
 
     namespace: str
@@ -73,11 +88,26 @@ class GraphEpisode:
     load: np.ndarray
     steps: int
     itae: float
+    executed_steps: dict
+    missed_fraction: float
+    degraded: bool
 
     @property
     def ok(self):
         """bool: completed and within the limits (the ITAE is finite)."""
         return self.status == 'completed'
+
+    def summary(self):
+        """One line: status, the steps that really ran out of those due, degraded, ITAE."""
+        due = self.time.size
+        executed = ', '.join(f'{name} {count}' for name, count in self.executed_steps.items())
+        text = (f'episode {self.episode} {self.status}: {self.steps} of {due} steps'
+                + (f' ({executed})' if executed else ''))
+        if self.degraded:
+            text += (f'; DEGRADED: {self.missed_fraction:.1%} of the periods missed (more '
+                     f'than {DEGRADED_MISSED_FRACTION:.0%})')
+        text += f', ITAE {self.itae:.6g} m s^2'
+        return text + (f' ({self.reason})' if self.reason else '')
 
 
 def spin_until(clients, predicate, timeout, what):
@@ -207,7 +237,13 @@ class EpisodeRun:
         status = self.abort_status or self.end_status.get('status', 'aborted')
         reason = self.abort_reason or self.end_status.get('reason', '')
         columns = self._sim_columns(n) if self.mode == 'sim' else self._realtime_columns(n)
-        steps = int(np.count_nonzero(np.isfinite(columns['position'])))
+        executed = self._executed_steps(n)
+        steps = (int(np.count_nonzero(np.isfinite(columns['position']))) if self.mode == 'sim'
+                 else executed[STATE_TOPIC])
+        # The loops' own periods; a driver's sample rate is its own (docs/driver.md).
+        missed = 0.0 if self.mode == 'sim' else max(
+            [max(0.0, 1.0 - count / n) for name, count in executed.items()
+             if name in (PLANT, CONTROLLER)], default=0.0)
         if status == 'completed' and self.mode == 'sim' and self.recorder.conflicts:
             raise GraphError(f'episode {self.episode}: {self.recorder.conflicts} samples arrived '
                              f'twice with the same stamp and different values; the lockstep is '
@@ -231,7 +267,23 @@ class EpisodeRun:
         return GraphEpisode(namespace=self.client.namespace, episode=self.episode,
                             status=status, reason=reason, mode=self.mode,
                             control_period=period, time=time_grid, steps=steps, itae=itae,
+                            executed_steps=executed, missed_fraction=missed,
+                            degraded=status == 'completed' and missed > DEGRADED_MISSED_FRACTION,
                             **columns)
+
+    def _executed_steps(self, n):
+        executed = {}
+        if self.end_status.get('steps') is not None:
+            executed[PLANT] = int(self.end_status['steps'])
+        if self.mode == 'sim':
+            return executed
+        end_ns = self.start_ns + n * self.period_ns
+        if self.client.record_command_and_load:
+            executed[CONTROLLER] = sum(1 for stamp in self.recorder.command_stamps
+                                       if self.start_ns <= stamp < end_ns)
+        executed[STATE_TOPIC] = sum(1 for stamp in self.recorder.state
+                                    if self.start_ns <= stamp < end_ns)
+        return executed
 
     def _sim_columns(self, n):
         recorder = self.recorder

@@ -25,6 +25,9 @@ class Recording:
         self.state = {}
         self.reference = {}
         self.command = {}
+        #: Stamp of every command received, repeats included (realtime: held commands repeat
+        #: their sample's stamp), to count the controller's periods.
+        self.command_stamps = []
         self.load = {}
         self.conflicts = 0
         # Feedback stamps in arrival order not yet checked against the limits.

@@ -160,9 +160,7 @@ def _run_episode(namespace, with_plant, processes):
         client = GraphClient(node, namespace=namespace, with_plant=with_plant)
         _wait_for_graph(client, processes, STARTUP_TIMEOUT)
         result = client.run_episode()
-        print(f'{PROG}: episode {result.episode} {result.status}: {result.steps} steps, '
-              f'ITAE {result.itae:.6g} m s^2' + (f' ({result.reason})' if result.reason else ''),
-              flush=True)
+        print(f'{PROG}: {result.summary()}', flush=True)
         return 0 if result.ok else 1
     finally:
         node.destroy_node()

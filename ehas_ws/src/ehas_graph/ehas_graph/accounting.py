@@ -1,0 +1,152 @@
+"""Honest accounting of a realtime loop (ROS-free): periods, missed periods, late samples.
+
+Every node of a realtime graph counts what its own loop really did, so that an episode result
+can state the steps that happened instead of the steps that were due (docs/interfaces.md,
+"Realtime accounting"). :func:`diagnostic_level` maps the counts to the OK/WARN/ERROR level of
+``/diagnostics``.
+"""
+import dataclasses
+import math
+
+import numpy as np
+
+from ehas_graph.stamps import seconds_to_ns
+
+#: Missed fraction of a loop's periods above which a realtime episode result is degraded and
+#: the node's diagnostics say WARN (the 1 kHz loop's goal under one CPU burner, issue 12).
+DEGRADED_MISSED_FRACTION = 1e-2
+#: Missed fraction above which the diagnostics say ERROR (the loop runs at a fraction of its
+#: rate; tracking cannot be trusted).
+ERROR_MISSED_FRACTION = 0.1
+
+
+def missed_fraction(periods, missed):
+    """Missed periods over the periods that were due (``periods + missed``); 0 when none."""
+    due = periods + missed
+    return missed / due if due else 0.0
+
+
+def periods_missed(interval_ns, period_ns):
+    """Activations of a loop of period ``period_ns`` that an interval of ``interval_ns`` between
+    two activations shows missed (an interval of about n periods: n - 1)."""
+    return max(0, int(round(interval_ns / period_ns)) - 1)
+
+
+def diagnostic_level(periods, missed):
+    """``'OK'``, ``'WARN'`` or ``'ERROR'`` for a loop that ran ``periods`` and missed ``missed``."""
+    fraction = missed_fraction(periods, missed)
+    if fraction > ERROR_MISSED_FRACTION:
+        return 'ERROR'
+    return 'WARN' if fraction > DEGRADED_MISSED_FRACTION else 'OK'
+
+
+@dataclasses.dataclass
+class LoopCount:
+    """Cumulative counts of one loop (since start-up, or since :meth:`restart`).
+
+    Attributes
+    ----------
+    periods : int
+        Periods the loop executed.
+    missed_periods : int
+        Periods that were due but never ran (a late timer skips them).
+    late_samples : int
+        Executed periods without a new input sample (the sample was late or lost).
+    """
+
+    periods: int = 0
+    missed_periods: int = 0
+    late_samples: int = 0
+
+    def add(self, missed, late):
+        """Count one executed period that found ``missed`` periods skipped before it and (if
+        ``late``) no new input sample."""
+        self.periods += 1
+        self.missed_periods += missed
+        self.late_samples += bool(late)
+
+    def restart(self):
+        """Count from zero (a new episode)."""
+        self.periods = self.missed_periods = self.late_samples = 0
+
+    def fields(self):
+        """``{'periods', 'missed_periods', 'late_samples', 'missed_fraction'}``."""
+        return {'periods': self.periods, 'missed_periods': self.missed_periods,
+                'late_samples': self.late_samples,
+                'missed_fraction': missed_fraction(self.periods, self.missed_periods)}
+
+
+class PeriodMonitor:
+    """Statistics of a periodic loop's activation times (jitter, missed periods).
+
+    Parameters
+    ----------
+    period : float
+        Nominal period T (s), > 0.
+    """
+
+    def __init__(self, period):
+        self.period_ns = seconds_to_ns(period)
+        self.reset()
+
+    def reset(self):
+        """Start a new statistics window."""
+        self._last = None
+        self._intervals = []
+        self.missed = 0
+
+    def tick(self, now_ns):
+        """Record an activation at ``now_ns`` (monotonic clock, ns); return the periods it
+        shows were missed since the previous one."""
+        missed = 0
+        if self._last is not None:
+            interval = now_ns - self._last
+            self._intervals.append(interval)
+            missed = periods_missed(interval, self.period_ns)
+            self.missed += missed
+        self._last = now_ns
+        return missed
+
+    @property
+    def count(self):
+        """Intervals recorded in this window."""
+        return len(self._intervals)
+
+    def jitter_us(self, quantile):
+        """``quantile`` (0..1) of ``|interval - T|`` in microseconds; NaN without intervals."""
+        if not self._intervals:
+            return math.nan
+        deviation = np.abs(np.asarray(self._intervals, dtype=np.float64) - self.period_ns)
+        return float(np.quantile(deviation, quantile)) * 1e-3
+
+
+class LoopAccount:
+    """What a realtime loop did: counts since start-up (:attr:`total`) and in the current
+    episode (:attr:`episode`), and the level of the window since the last :meth:`level`.
+
+    Parameters
+    ----------
+    period : float
+        Nominal period T (s), > 0.
+    """
+
+    def __init__(self, period):
+        self._period_ns = seconds_to_ns(period)
+        self._last = None
+        self.total = LoopCount()
+        self.episode = LoopCount()
+        self._window = LoopCount()
+
+    def tick(self, now_ns, late):
+        """Count one executed period at ``now_ns`` (monotonic, ns); ``late``: it found no new
+        input sample."""
+        missed = 0 if self._last is None else periods_missed(now_ns - self._last, self._period_ns)
+        self._last = now_ns
+        for count in (self.total, self.episode, self._window):
+            count.add(missed, late)
+
+    def level(self):
+        """:func:`diagnostic_level` of the periods since the previous call."""
+        level = diagnostic_level(self._window.periods, self._window.missed_periods)
+        self._window.restart()
+        return level
