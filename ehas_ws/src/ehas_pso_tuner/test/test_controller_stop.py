@@ -43,7 +43,9 @@ HARNESS = textwrap.dedent('''
         if value == -1.0:
             raise RuntimeError('injected failure in a callback')
         if value == -2.0:
-            rclpy.shutdown()
+            # Once: the executor may still dispatch queued copies after the shutdown.
+            if rclpy.ok():
+                rclpy.shutdown()
             return
         original(self, data)
 
