@@ -128,6 +128,8 @@ class PlantNode(Node):
         self.episode_number = 0
         self.running = False
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        # Declared in both modes (one parameter file for both); applied in realtime mode.
+        self.scheduling = declare_scheduling(self)
         self.mode = SIMULATION_MODES[time_mode](self)
         self.get_logger().info(
             f'plant ready ({time_mode} mode, X0 = {self.parameters.leakage_opening} m, '
@@ -406,7 +408,7 @@ class RealtimeSimulation:
     def __init__(self, node):
         self.node = node
         # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
-        apply_scheduling(node, declare_scheduling(node))
+        apply_scheduling(node, node.scheduling)
         self._command = 0.0
         self._load = 0.0
         self._start_ns = None
