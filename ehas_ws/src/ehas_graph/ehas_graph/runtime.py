@@ -14,7 +14,10 @@ import yaml
 from ehas_graph.parameters import FieldSpec, declare
 
 #: Longest executor wait (s): bounds how late SIGINT/SIGTERM is seen while nothing arrives.
-SIGNAL_CHECK_INTERVAL = 0.1
+#: The controller's final 0 V must follow a stop within 0.1 s (docs/driver.md); with 0.1 s
+#: slices the measured latency reached 97 ms. A return to Python every 50 ms costs nothing
+#: measurable next to the thousands of events per second a slice dispatches.
+SIGNAL_CHECK_INTERVAL = 0.05
 
 
 def make_executor(context=None):
