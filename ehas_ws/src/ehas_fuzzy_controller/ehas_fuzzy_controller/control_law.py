@@ -27,9 +27,29 @@ MAX_CONTROL_PERIOD = 1.0
 """Largest accepted control period (s); a servo-valve loop slower than 1 Hz is a setting error."""
 
 
-def _check_number(what, value, unit, allowed='', predicate=None):
+def check_number(what, value, unit, allowed='', predicate=None):
     """``value`` as float if it is a finite number (bool and strings refused) that ``predicate``
-    accepts, else raise FuzzyControllerError naming ``what`` and ``allowed``."""
+    accepts, else raise FuzzyControllerError naming ``what`` and ``allowed``.
+
+    The package's one number check (control law, gains and the node's settings).
+
+    Parameters
+    ----------
+    what : str
+        Name of the quantity, for the message.
+    value : object
+        Value to check.
+    unit : str
+        SI unit of the quantity, for the message.
+    allowed : str, optional
+        What is allowed besides being finite, e.g. ``'> 0'``.
+    predicate : callable, optional
+        ``predicate(number)`` true if the number is allowed.
+
+    Returns
+    -------
+    float
+    """
     condition = f' {allowed}' if allowed else ''
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise FuzzyControllerError(
@@ -82,7 +102,7 @@ class FuzzyPIGains:
              lambda v: 0.0 < v <= MAX_CONTROL_PERIOD),
         )
         for name, unit, allowed, predicate in checks:
-            number = _check_number(f'{owner}.{name}', getattr(self, name), unit, allowed,
+            number = check_number(f'{owner}.{name}', getattr(self, name), unit, allowed,
                                    predicate)
             object.__setattr__(self, name, number)
 
@@ -230,7 +250,7 @@ class FuzzyPIController:
         command : float
             u_{-1} (V) within the output limit; non-zero for a bumpless start from a held command.
         """
-        value = _check_number('FuzzyPIController.reset command', command, 'V')
+        value = check_number('FuzzyPIController.reset command', command, 'V')
         limit = self._gains.output_limit
         if abs(value) > limit:
             raise FuzzyControllerError(
@@ -254,8 +274,8 @@ class FuzzyPIController:
         float
             u_k (V).
         """
-        error = (_check_number('FuzzyPIController.step reference', reference, 'm')
-                 - _check_number('FuzzyPIController.step position', position, 'm'))
+        error = (check_number('FuzzyPIController.step reference', reference, 'm')
+                 - check_number('FuzzyPIController.step position', position, 'm'))
         previous_error = error if self._previous_error is None else self._previous_error
         g = self._gains
         self._command = fuzzy_pi_step(error, previous_error, self._command, g.error_gain,

@@ -15,18 +15,11 @@ episode uses, with the same first-step convention) with the checks of docs/drive
 """
 import dataclasses
 import math
-import numbers
 
-from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy_pi_step
+from ehas_fuzzy_controller.control_law import (DEFAULT_GAINS, FuzzyPIGains, check_number,
+                                                fuzzy_pi_step)
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
-
-
-def _real(name, value, unit):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise FuzzyControllerError(f'{name} = {value!r} is not allowed; use a finite number '
-                                   f'({unit})')
-    return float(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +76,7 @@ class ControllerSettings:
                  'max_position': 'm', 'position_tolerance': 'm', 'feedback_timeout': 's',
                  'arming_ramp_rate': 'm/s'}
         for name, unit in units.items():
-            object.__setattr__(self, name, _real(name, getattr(self, name), unit))
+            object.__setattr__(self, name, check_number(name, getattr(self, name), unit))
         if self.rule_table not in RULE_TABLES:
             raise FuzzyControllerError(f'rule_table = {self.rule_table!r} is not allowed; use one '
                                        f'of {sorted(RULE_TABLES)}')

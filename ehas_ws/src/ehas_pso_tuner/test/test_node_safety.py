@@ -102,8 +102,8 @@ def test_settings_change_applies_at_the_next_step():
     ({'rule_table': 'table1'}, "rule_table = 'table1'"),
     ({'max_position': -0.1}, 'max_position = -0.1 m'),
     ({'position_tolerance': -1e-3}, 'position_tolerance'),
-    ({'feedback_timeout': math.nan}, 'feedback_timeout = nan'),
-    ({'error_rate_gain': 'high'}, "error_rate_gain = 'high'"),
+    ({'feedback_timeout': math.nan}, 'feedback_timeout: value nan'),
+    ({'error_rate_gain': 'high'}, "error_rate_gain: value 'high'"),
     ({'kp': 1.0}, "unknown controller setting(s) ['kp']"),
 ])
 def test_invalid_controller_settings_are_refused_with_their_name(change, words):
