@@ -24,8 +24,31 @@ find_python() {
   return 1
 }
 
-inputs_hash() {
-  cat "$repo/requirements.txt" "$repo"/ehas_ws/src/*/setup.py "$repo"/ehas_ws/src/*/setup.cfg | sha256sum | cut -d' ' -f1
+inputs_hash() {  # what the installation depends on: pins, setup files, the installed file names
+  { cat "$repo/requirements.txt" "$repo"/ehas_ws/src/*/setup.py "$repo"/ehas_ws/src/*/setup.cfg \
+      "$repo"/ehas_ws/src/*/package.xml
+    ls "$repo"/ehas_ws/src/*/config "$repo"/ehas_ws/src/*/launch "$repo"/ehas_ws/src/*/resource
+  } 2>/dev/null | sha256sum | cut -d' ' -f1
+}
+
+# What colcon would install besides the Python code, so that the real `ros2 run`, `ros2 pkg` and
+# `ros2 launch` find the packages with AMENT_PREFIX_PATH at the venv: the ament index marker,
+# share/<pkg>/package.xml, config/ and launch/ (links into the source tree, so edits apply as with
+# the editable install). The executables are already in lib/<pkg>/: pip follows the script_dir
+# of each setup.cfg.
+install_ament_layout() {
+  local pkg src index="$venv/share/ament_index/resource_index/packages"
+  mkdir -p "$index"
+  for pkg in "${packages[@]}"; do
+    src="$repo/ehas_ws/src/$pkg"
+    cp "$src/resource/$pkg" "$index/$pkg"
+    rm -rf "$venv/share/$pkg"
+    mkdir -p "$venv/share/$pkg"
+    ln -s "$src/package.xml" "$venv/share/$pkg/package.xml"
+    for dir in config launch; do
+      if [ -d "$src/$dir" ]; then ln -s "$src/$dir" "$venv/share/$pkg/$dir"; fi
+    done
+  done
 }
 
 # numba's cache=True only checks the timestamp of the file that defines a kernel, not of the
@@ -41,9 +64,11 @@ if [ ! -f "$numba_stamp" ] || [ "$(cat "$numba_stamp")" != "$sources" ]; then
   echo "$sources" > "$numba_stamp"
 fi
 
+packages=(ehas_graph ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner)
 want="$(inputs_hash)"
-if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] \
-   && "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' 2>/dev/null; then
+# Fast path (every wrapper in scripts/ runs this first): the stamp is written only after the
+# environment imported, and the hash covers everything installed, so no interpreter is started.
+if [ -x "$venv/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
   exit 0
 fi
 
@@ -66,9 +91,10 @@ if ! "${pip[@]}" install -q -r "$repo/requirements.txt"; then
   exit 1
 fi
 echo "setup.sh: installing the five packages in editable mode"
-for pkg in ehas_graph ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner; do
+for pkg in "${packages[@]}"; do
   "${pip[@]}" install -q --no-deps --no-build-isolation -e "$repo/ehas_ws/src/$pkg"
 done
+install_ament_layout
 "$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
 echo "$want" > "$stamp"
 echo "setup.sh: done ($venv)"

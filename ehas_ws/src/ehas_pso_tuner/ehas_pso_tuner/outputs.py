@@ -63,7 +63,7 @@ def results_document(result):
     }
 
 
-def controller_parameters_document(gains, node_name='fuzzy_controller'):
+def controller_parameters_document(gains, node_name='/**'):
     """A ROS parameter file mapping that sets the controller's gains.
 
     Parameters
@@ -71,7 +71,10 @@ def controller_parameters_document(gains, node_name='fuzzy_controller'):
     gains : sequence of float
         ``(KI, KP, KU)``.
     node_name : str
-        Node the file addresses (``'/**'`` addresses every node).
+        Node the file addresses: the default wildcard ``/**`` (as the packages' config files)
+        applies to a controller in any namespace and under any name; the rcl parser matches a
+        bare ``fuzzy_controller`` key only to a node of that name in the root namespace, and a
+        namespaced controller would keep its defaults without a warning.
 
     Returns
     -------
@@ -108,7 +111,8 @@ def write_outputs(result, output_dir=None):
         paths['parameters'] = directory / 'best_gains.yaml'
         header = (f'# Fuzzy PI gains found by ehas_pso_tuner ({result.settings.algorithm}, '
                   f'seed {result.settings.seed}), fitness {result.best_fitness!r}.\n'
-                  '# Use: controller_node --ros-args --params-file best_gains.yaml\n')
+                  '# Use: fuzzy_controller_node --ros-args [-r __ns:=/NS] --params-file '
+                  'best_gains.yaml\n')
         atomic_write_text(paths['parameters'], header + yaml.safe_dump(
             controller_parameters_document(result.best_gains), sort_keys=False))
     return paths

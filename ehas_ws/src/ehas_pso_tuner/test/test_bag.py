@@ -131,7 +131,8 @@ def _expected_definition(*parts):
     return '\n'.join(texts)
 
 
-def test_messages_written_from_objects_have_the_exact_cdr_length(tmp_path):
+def test_messages_written_from_objects_have_the_exact_cdr_length(tmp_path,
+                                                                 decode_independently):
     # rclpy's serialize_message returns the estimated length: stray bytes follow an empty
     # float64 sequence (velocity, effort), which rosbags rejects. What DDS would send is kept.
     from rclpy.serialization import deserialize_message, serialize_message
@@ -162,12 +163,19 @@ def test_messages_written_from_objects_have_the_exact_cdr_length(tmp_path):
         # uninitialised, so only lengths compare).
         assert len(store.serialize_cdr(store.deserialize_cdr(stored.data, stored.type),
                                        stored.type)) == len(stored.data), stored.topic
-    # Episode logs (JointState without efforts) open in rosbags too.
+    assert decode_independently(path) == BagReader(path).message_counts
+    # Episode logs (JointState without efforts) open in rosbags and mcap_ros2 too, written
+    # under a temporary name they name their final one.
     time = np.arange(0.0, 0.01, 1e-3)
     episode = tmp_path / 'episode.mcap'
-    write_run(episode, time, time, time, time, load=time)
-    for stored in BagReader(episode).messages(decoder=None):
-        store.deserialize_cdr(stored.data, stored.type)
+    write_run(tmp_path / '.episode.mcap.part', time, time, time, time, load=time,
+              final_name=episode.name)
+    os.replace(tmp_path / '.episode.mcap.part', episode)
+    reader = BagReader(episode)
+    assert decode_independently(episode) == reader.message_counts
+    assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == ['episode.mcap']
+    with pytest.raises(BagError, match='final_name'):
+        BagWriter(tmp_path / 'x.mcap', final_name='a/x.mcap')
 
 
 def test_schema_channel_and_metadata_follow_the_rosbag2_profile(tmp_path):

@@ -80,7 +80,8 @@ def _sent(proc):
     return [json.loads(line) for line in proc.read_log().splitlines() if line.startswith('{')]
 
 
-def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, processes):
+def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, processes,
+                                                         decode_independently):
     output = tmp_path / 'live.mcap'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a', '--metadata',
                                'seed=11', '--metadata', 'scenario=excavator')
@@ -94,6 +95,7 @@ def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, proc
     reader = BagReader(output)
     assert reader.finalised and not reader.damage
     assert reader.settings['seed'] == 11 and reader.settings['scenario'] == 'excavator'
+    assert decode_independently(output) == reader.message_counts
     topics = reader.topics
     assert topics['/actuator/state'].type == 'sensor_msgs/msg/JointState'
     assert 'transient_local' in topics['/latched'].offered_qos_profiles

@@ -9,6 +9,8 @@ import yaml
 
 from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.bag import BagReader
+from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.tuning import GAIN_NAMES
 
 # Two iterations of three particles on 2 s episodes: every step of the job, in well under a
 # minute. The domain id comes from the test run, so the job's graph stays isolated.
@@ -26,7 +28,7 @@ def _pids(text):
     return [int(pid) for pid in re.findall(r'^demo: started .* pid (\d+) ', text, re.M)]
 
 
-def test_demo_writes_every_output(ros_env, tmp_path):
+def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode_independently):
     out = tmp_path / 'demo'
     proc = _demo(ros_env, out)
     text, _ = proc.communicate(timeout=240)
@@ -43,12 +45,27 @@ def test_demo_writes_every_output(ros_env, tmp_path):
     results = yaml.safe_load((out / 'results.yaml').read_text())
     assert results['iterations'] == 2 and len(results['best_fitness_per_iteration']) == 2
     params = yaml.safe_load((out / 'best_gains.yaml').read_text())
-    assert params['fuzzy_controller']['ros__parameters'] == results['best_gains']
+    assert params['/**']['ros__parameters'] == results['best_gains']
+    # The file applies to a controller in a namespace too (a bare node-name key would not).
+    controller = launcher.GRAPH_NODES[0]
+    processes.append(launcher.start_node(
+        controller.module, namespace='rig1', env=ros_env, log_path=tmp_path / 'rig1.log',
+        params_files=[launcher.config_file(controller.package, controller.config),
+                      out / 'best_gains.yaml']))
+    client = GraphClient(ros_node, 'rig1', timeout=30.0)
+    try:
+        assert dict(zip(GAIN_NAMES, client.get_gains())) == results['best_gains']
+    finally:
+        client.close()
     for name in ('flc_default.mcap', 'pso_flc_best.mcap'):
         reader = BagReader(out / name)
         assert reader.finalised and not reader.damage
         series = analysis.load_log(out / name)
         assert series.position.size == 2000
+        # rosbags (strict) and mcap_ros2 decode every message; the embedded rosbag2
+        # metadata names the file, not the temporary it was written to.
+        assert decode_independently(out / name) == reader.message_counts
+        assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == [name]
     assert BagReader(out / 'pso_flc_best.mcap').settings['gains'] == results['best_gains']
     for figure in ('position', 'error', 'error_zoom', 'valve_command', 'load', 'convergence'):
         assert (out / 'figures' / f'{figure}.png').stat().st_size > 0

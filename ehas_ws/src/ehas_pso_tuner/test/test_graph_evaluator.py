@@ -4,8 +4,10 @@ import os
 
 import numpy as np
 import pytest
+import yaml
 
 from ehas_pso_tuner import analysis, launcher
+from ehas_pso_tuner.bag import BagReader
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
@@ -50,7 +52,8 @@ def batch():
     return make_batch_evaluator(SETTINGS)
 
 
-def test_one_particle_equals_the_batch_evaluator_and_is_recorded(clients, batch, tmp_path):
+def test_one_particle_equals_the_batch_evaluator_and_is_recorded(clients, batch, tmp_path,
+                                                                 decode_independently):
     evaluator = GraphEvaluator(clients[:1], SETTINGS, record_dir=tmp_path, record='all')
     particle = np.array([GOOD[0]])
     fitness = evaluator.evaluate(particle)
@@ -65,6 +68,8 @@ def test_one_particle_equals_the_batch_evaluator_and_is_recorded(clients, batch,
                                                  'output_gain'), GOOD[0]))
     assert series.settings['itae'] == fitness[0]
     assert series.position.size == round(DURATION / SETTINGS.control_period)
+    assert decode_independently(log) == BagReader(log).message_counts
+    assert yaml.safe_load(BagReader(log).rosbag2_metadata)['relative_file_paths'] == [log.name]
     assert evaluator.iteration == 2 and evaluator.best.gains == GOOD[0]
 
     check = verify_gains(evaluator, batch, GOOD[1], tmp_path / 'verify.mcap')

@@ -103,7 +103,7 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
     assert [record['iteration'] for record in results['history']] == list(range(20))
     assert results['iterations'] == 20
     params = yaml.safe_load((output / 'best_gains.yaml').read_text())
-    assert params['fuzzy_controller']['ros__parameters'] == results['best_gains']
+    assert params['/**']['ros__parameters'] == results['best_gains']
     deadline = time.monotonic() + 10
     while not any(r['state'] == 'done' for r in received) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
@@ -112,7 +112,7 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
 
 
 def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_node,
-                                                         processes):
+                                                         processes, decode_independently):
     processes += launcher.start_graph(tmp_path / 'logs', 'tuned', ros_env,
                                      plant={'leakage_opening': 235e-5})
     output = tmp_path / 'out'
@@ -131,6 +131,8 @@ def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_
         reader = BagReader(output / 'episodes' / f'{log}.mcap')
         assert reader.finalised
         assert set(reader.settings) >= {'iteration', 'particle', 'gains', 'itae'}
+        assert decode_independently(reader.path) == reader.message_counts
+        assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == [f'{log}.mcap']
     client = GraphClient(ros_node, 'tuned')
     assert client.get_gains() == tuple(results['best_gains'][name] for name in (
         'error_gain', 'error_rate_gain', 'output_gain'))

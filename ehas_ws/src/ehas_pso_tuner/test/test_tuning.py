@@ -129,8 +129,7 @@ def test_outputs_results_and_controller_parameter_file(tmp_path):
     assert TuningSettings.from_dict(document['settings']) == settings
     assert {'python', 'numpy', 'scipy', 'numba', 'ehas_pso_tuner'} <= set(document['software'])
     # The parameter file is what `--params-file` reads; rclpy's own parser must accept it.
-    parameters = parameter_dict_from_yaml_file(str(paths['parameters']),
-                                               target_nodes=['fuzzy_controller'])
+    parameters = parameter_dict_from_yaml_file(str(paths['parameters']), use_wildcard=True)
     values = {name: parameters[name].value.double_value for name in tuning.GAIN_NAMES}
     assert values == dict(zip(tuning.GAIN_NAMES, result.best_gains))
 

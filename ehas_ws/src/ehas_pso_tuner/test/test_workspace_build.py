@@ -260,11 +260,25 @@ def colcon_build(tmp_path_factory):
 @requires_colcon
 @pytest.mark.parametrize('mode', BUILD_MODES)
 def test_install_has_the_ros2_run_layout(colcon_build, mode, monkeypatch):
-    from ament_index_python.packages import get_package_prefix
     workspace, install, env = colcon_build(mode)
     monkeypatch.setenv('AMENT_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
-    for package in PACKAGES:
-        prefix = install / package
+    check_ros2_run_layout({package: install / package for package in PACKAGES})
+
+
+def test_setup_sh_gives_the_venv_the_ros2_run_layout(monkeypatch):
+    # scripts/setup.sh installs the markers, package.xml, config and launch files into the venv
+    # prefix (links into the source tree), so `ros2 run` works with AMENT_PREFIX_PATH there.
+    prefix = Path(sys.prefix)
+    if not (prefix / '.setup-stamp').is_file():
+        pytest.skip(f'not running in a venv made by scripts/setup.sh ({prefix})')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    check_ros2_run_layout(dict.fromkeys(PACKAGES, prefix))
+
+
+def check_ros2_run_layout(prefixes):
+    """Assert the layout ``ros2 run`` / ``ros2 launch`` need, for package -> install prefix."""
+    from ament_index_python.packages import get_package_prefix
+    for package, prefix in prefixes.items():
         share = prefix / 'share' / package
         assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages'
                 / package).is_file(), package

@@ -34,7 +34,8 @@ def _array(name, values, length):
 
 def write_run(path, time, reference, position, command, load=None, velocity=None,
               diagnostics=None, metadata=None, namespace='', start_time_ns=0,
-              compression='zstd', overwrite=False, chunk_size=DEFAULT_CHUNK_SIZE):
+              compression='zstd', overwrite=False, chunk_size=DEFAULT_CHUNK_SIZE,
+              final_name=None):
     """Write one run to ``path`` as contract-topic messages.
 
     Parameters
@@ -60,6 +61,9 @@ def write_run(path, time, reference, position, command, load=None, velocity=None
     overwrite : bool
     chunk_size : int
         Uncompressed chunk size, B.
+    final_name : str, optional
+        File name the embedded rosbag2 metadata gives when ``path`` is a temporary name
+        (see :class:`BagWriter`).
 
     Returns
     -------
@@ -91,7 +95,7 @@ def write_run(path, time, reference, position, command, load=None, velocity=None
         topics['diagnostics'] = (f'{prefix}/actuator/diagnostics', 'sensor_msgs/msg/JointState')
     stamps = int(start_time_ns) + np.round(t * _NS_PER_S).astype(np.int64)
     with BagWriter(path, metadata, compression=compression, overwrite=overwrite,
-                   chunk_size=chunk_size) as bag:
+                   chunk_size=chunk_size, final_name=final_name) as bag:
         for name, type_name in topics.values():
             bag.add_topic(name, type_name, _RELIABLE_DEPTH_10)
         for k in range(n):

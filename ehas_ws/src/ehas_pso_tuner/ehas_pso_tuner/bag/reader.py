@@ -387,6 +387,11 @@ class BagReader:
                 for key, value in self._scan.metadata.get(EHAS_METADATA_NAME, {}).items()}
 
     @property
+    def message_counts(self):
+        """Dict of topic name to message count (the summary's, or what a scan found)."""
+        return dict(self._scan.counts)
+
+    @property
     def rosbag2_metadata(self):
         """rosbag2's ``serialized_metadata`` YAML text ('' if absent)."""
         return self._scan.metadata.get(ROSBAG2_METADATA_NAME, {}).get('serialized_metadata', '')

@@ -158,6 +158,10 @@ class BagWriter:
         Complete the open chunk before a message whose log time is this far (ns) or further
         from the chunk's first message, so no chunk spans more log time: a process killed with
         SIGKILL loses less than this much data. None: chunks are completed by size only.
+    final_name : str, optional
+        File name the embedded rosbag2 metadata gives (``relative_file_paths``, ``files``) when
+        the file is written under a temporary name and renamed afterwards; default the base
+        name of ``path``.
 
     Examples
     --------
@@ -167,8 +171,13 @@ class BagWriter:
     """
 
     def __init__(self, path, metadata=None, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 overwrite=False, max_chunk_duration_ns=None):
+                 overwrite=False, max_chunk_duration_ns=None, final_name=None):
         self.path = os.fspath(path)
+        if final_name is not None and (not isinstance(final_name, str) or not final_name
+                                       or os.path.basename(final_name) != final_name):
+            raise BagError(f'final_name {final_name!r} is not allowed; use a file name without '
+                           'a directory')
+        self.final_name = final_name or os.path.basename(self.path)
         if compression not in COMPRESSIONS:
             raise BagError(f'compression {compression!r} is not supported; allowed: '
                            f'{sorted(COMPRESSIONS)}')
@@ -449,7 +458,7 @@ class BagWriter:
         start = self._first_log_time or 0
         duration = (self._last_log_time - start) if self._last_log_time is not None else 0
         count = sum(topic.count for topic in self._topics.values())
-        file_name = os.path.basename(self.path)
+        file_name = self.final_name
         topics = []
         for topic in self._topics.values():
             topics.append({

@@ -106,7 +106,7 @@ def write_graph_episode(path, episode, metadata):
                   episode.position[:rows], episode.command[:rows],
                   load=load if np.all(np.isfinite(load)) else None,
                   velocity=episode.velocity[:rows], metadata=settings,
-                  namespace=episode.namespace, overwrite=True)
+                  namespace=episode.namespace, overwrite=True, final_name=path.name)
         os.replace(temporary, path)
     except BaseException:
         temporary.unlink(missing_ok=True)
