@@ -24,6 +24,7 @@ setup(
         'console_scripts': [
             'fuzzy_controller_node = ehas_fuzzy_controller.controller_node:main',
             'draw_surface = ehas_fuzzy_controller.surface_plot:main',
+            'fis = ehas_fuzzy_controller.fis_cli:main',
         ],
     },
 )

@@ -172,6 +172,44 @@ OUTPUT_MEMBERSHIP = np.ascontiguousarray(membership_grades(OUTPUT_POINTS).T)
 """(7, 101) grade of each output term at each output point."""
 
 
+def aggregated_output(error_input, error_rate_input, rules=LITERAL_RULES,
+                      points=OUTPUT_POINTS):
+    """Aggregated output membership (min implication, max aggregation) of all 49 rules.
+
+    For comparing defuzzifiers of other engines on their own output points; the controller
+    uses :func:`evaluate_reference` / :func:`evaluate`.
+
+    Parameters
+    ----------
+    error_input, error_rate_input : array_like of float, shape (n,)
+        Scaled inputs E and dE (dimensionless); clipped to [-1, 1].
+    rules : array_like of int, shape (7, 7)
+        Rule table (see ``validate_rules``).
+    points : array_like of float, shape (m,)
+        Output points (dimensionless).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, m)
+        Grade of the aggregated output set at each point.
+    """
+    table = validate_rules(rules)
+    grade_e = membership_grades(np.clip(np.asarray(error_input, dtype=np.float64), -1.0, 1.0))
+    grade_de = membership_grades(np.clip(np.asarray(error_rate_input, dtype=np.float64),
+                                         -1.0, 1.0))
+    output_membership = membership_grades(np.asarray(points, dtype=np.float64)).T
+    aggregated = np.zeros((grade_e.shape[0], output_membership.shape[1]))
+    for i in range(N_TERMS):
+        for j in range(N_TERMS):
+            term = table[i, j]
+            if term == NO_RULE:
+                continue
+            strength = np.minimum(grade_e[:, i], grade_de[:, j])
+            np.maximum(aggregated, np.minimum(strength[:, None], output_membership[term]),
+                       out=aggregated)
+    return aggregated
+
+
 def evaluate_reference(error_input, error_rate_input, rules=LITERAL_RULES):
     """Brute-force Mamdani inference over all 49 rules on the 101-point output grid.
 
@@ -192,23 +230,13 @@ def evaluate_reference(error_input, error_rate_input, rules=LITERAL_RULES):
     e_in, de_in = np.broadcast_arrays(np.asarray(error_input, dtype=np.float64),
                                       np.asarray(error_rate_input, dtype=np.float64))
     shape = e_in.shape
-    e_flat = np.clip(e_in.ravel(), -1.0, 1.0)
-    de_flat = np.clip(de_in.ravel(), -1.0, 1.0)
-    grade_e = membership_grades(e_flat)
-    grade_de = membership_grades(de_flat)
+    e_flat = e_in.ravel()
+    de_flat = de_in.ravel()
     result = np.empty(e_flat.size)
     chunk = 2048
     for start in range(0, e_flat.size, chunk):
         stop = min(start + chunk, e_flat.size)
-        aggregated = np.zeros((stop - start, N_OUTPUT_POINTS))
-        for i in range(N_TERMS):
-            for j in range(N_TERMS):
-                term = table[i, j]
-                if term == NO_RULE:
-                    continue
-                strength = np.minimum(grade_e[start:stop, i], grade_de[start:stop, j])
-                np.maximum(aggregated, np.minimum(strength[:, None], OUTPUT_MEMBERSHIP[term]),
-                           out=aggregated)
+        aggregated = aggregated_output(e_flat[start:stop], de_flat[start:stop], table)
         area = aggregated.sum(axis=1)
         moment = aggregated @ OUTPUT_POINTS
         fired = area > 0.0

@@ -5,9 +5,13 @@ MATLAB's Mamdani defaults) with a given rule table; ``parse_fis`` / ``read_fis``
 back and return its rule table. Parameters are written with the shortest digits that round-trip
 exactly (MATLAB reads any precision); on import, trimf parameters within ``MF_TOLERANCE`` of the
 design are accepted because MATLAB's own ``writefis`` rounds to 4 significant digits
-(``[-1.333 -1 -0.6667]``). Anything this package cannot evaluate identically (other methods,
-membership functions, ranges, rule weights, OR / NOT / don't-care antecedents) is rejected with
-the line number, instead of being evaluated differently from MATLAB.
+(``[-1.333 -1 -0.6667]``). Files written by fuzzylite 6 (a ``#`` comment line, ``Version=6.0``,
+parameters with 3 decimals, rule indices and weights as ``1.000``) and by Octave's
+fuzzy-logic-toolkit read as well: full-line ``#`` / ``%`` comments are skipped, any numeric
+Version is accepted (the format did not change), and integral numbers stand for term indices.
+Anything this package cannot evaluate identically (other methods, membership functions, ranges,
+rule weights, hedges, OR / NOT / don't-care antecedents) is rejected with the line number,
+instead of being evaluated differently from MATLAB.
 """
 import re
 from dataclasses import dataclass
@@ -42,7 +46,11 @@ _VARIABLE_KEYS = ('Name', 'Range', 'NumMFs') + tuple(f'MF{k + 1}' for k in range
 _SECTIONS = ('System',) + _VARIABLE_SECTIONS + ('Rules',)
 _QUOTED = re.compile(r"^'([^']*)'$")
 _MF = re.compile(r"^'([^']*)'\s*:\s*'([^']*)'\s*,\s*\[([^\]]*)\]$")
-_RULE = re.compile(r'^(-?\d+)\s+(-?\d+)\s*,\s*(-?\d+)\s*\(\s*([^)]*?)\s*\)\s*:\s*(-?\d+)$')
+# Term indices as MATLAB writes them (``1``) or fuzzylite (``1.000``; a fraction is a hedge).
+_INDEX = r'(-?\d+(?:\.\d*)?)'
+_RULE = re.compile(rf'^{_INDEX}\s+{_INDEX}\s*,\s*{_INDEX}\s*\(\s*([^)]*?)\s*\)\s*:\s*{_INDEX}$')
+_VERSION = re.compile(r'^\d+(\.\d+)*$')
+_COMMENT = ('#', '%')
 _NAME = re.compile(r"^[^'\n]+$")
 
 
@@ -136,7 +144,7 @@ def _split_sections(text, source):
     current = None
     for line_number, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
-        if not line:
+        if not line or line.startswith(_COMMENT):
             continue
         header = re.match(r'^\[(.*)\]$', line)
         if header:
@@ -233,7 +241,15 @@ def _parse_rules(lines, declared, source):
             _fail(source, line_number,
                   f"rule {line!r} is not allowed; expected 'E dE, dU (weight) : connection' "
                   f"such as '1 1, 1 (1) : 1'")
-        error_term, rate_term, output_term, weight, connection = match.groups()
+        *indices, weight, connection = match.groups()
+        indices.append(connection)
+        for label, value in zip(('Input1', 'Input2', 'Output1', 'connection'), indices):
+            if not float(value).is_integer():
+                _fail(source, line_number,
+                      f'rule {line!r}: {label} {value} is not allowed; expected an integer '
+                      '(fuzzylite writes hedges such as "very" as fractions: not supported)')
+        error_term, rate_term, output_term, connection = (str(int(float(value)))
+                                                           for value in indices)
         for label, value in (('Input1', error_term), ('Input2', rate_term)):
             if not 1 <= int(value) <= N_TERMS:
                 _fail(source, line_number,
@@ -291,7 +307,11 @@ def parse_fis(text, source='<string>'):
     name = _quoted('System', 'Name', system['Name'], source)
     for key, expected in _SYSTEM_VALUES.items():
         line_number, value = system[key]
-        if value != expected and not (key == 'Version' and value in ('2', '2.0')):
+        if key == 'Version':
+            if not _VERSION.match(value):
+                _fail(source, line_number, f'[System] Version={value} is not allowed; expected a '
+                      'version number such as 2.0 (MATLAB) or 6.0 (fuzzylite)')
+        elif value != expected:
             _fail(source, line_number, f'[System] {key}={value} is not allowed; expected {expected}')
     line_number, value = system['NumRules']
     if not re.fullmatch(r'\d+', value):

@@ -219,3 +219,32 @@ def test_bad_rule_tables_raise(rules, fragment):
 def test_control_surface_rejects_bad_grid():
     with pytest.raises(FuzzyControllerError, match='points_per_axis'):
         fis.control_surface(fis.LITERAL_RULES, 1)
+
+
+# Largest |dU difference| to our (MATLAB's) centroid on a 201 x 201 grid of (E, dE) in [-1, 1]^2,
+# measured; docs/controller.md quotes them.
+OTHER_CENTROIDS = {'literal': (0.0111036912, 0.0099923493),
+                   'odd_symmetric': (0.0080924773, 0.0076247049)}
+
+
+@pytest.mark.parametrize('table_name', sorted(OTHER_CENTROIDS))
+def test_centroids_of_fuzzylite_and_octave_differ_from_matlab_by_the_documented_amount(
+        table_name):
+    table = fis.RULE_TABLES[table_name]
+    grid = np.linspace(-1.0, 1.0, 201)
+    error, rate = (axis.ravel() for axis in np.meshgrid(grid, grid, indexing='ij'))
+    matlab = fis.evaluate_reference(error, rate, table)
+    # aggregated_output on MATLAB's 101 points is what evaluate_reference sums.
+    points = fis.OUTPUT_POINTS
+    grades = fis.aggregated_output(error, rate, table, points)
+    np.testing.assert_allclose(matlab, grades @ points / grades.sum(axis=1), rtol=0, atol=1e-15)
+    # fuzzylite 6 Centroid: midpoint rule with resolution 100.
+    midpoints = -1.0 + (np.arange(100) + 0.5) * 0.02
+    grades = fis.aggregated_output(error, rate, table, midpoints)
+    fuzzylite = grades @ midpoints / grades.sum(axis=1)
+    # Octave fuzzy-logic-toolkit defuzz 'centroid': trapz over evalfis' 101 points.
+    grades = fis.aggregated_output(error, rate, table, points)
+    octave = (np.trapezoid(grades * points, points, axis=1)
+              / np.trapezoid(grades, points, axis=1))
+    measured = (np.max(np.abs(fuzzylite - matlab)), np.max(np.abs(octave - matlab)))
+    assert measured == pytest.approx(OTHER_CENTROIDS[table_name], abs=1e-9)

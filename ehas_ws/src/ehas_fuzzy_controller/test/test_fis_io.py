@@ -68,6 +68,44 @@ def test_import_accepts_matlab_four_digit_parameters_and_no_output_rules():
     assert np.array_equal(rules, expected)
 
 
+def fuzzylite6(text):
+    """The same file as fuzzylite 6's FisExporter writes it: a comment line, Version=6.0, every
+    number with 3 decimals, rule indices and weights included (``1.000 1.000 , 1.000 (1.000) : 1``)."""
+    def three_decimals(match):
+        return '[' + ' '.join(f'{float(v):.3f}' for v in match.group(1).split()) + ']'
+    def rule(match):
+        e, de, du, weight, connection = match.groups()
+        return f'{int(e):.3f} {int(de):.3f} , {int(du):.3f} ({float(weight):.3f}) : {connection}'
+    text = re.sub(r"\[([-0-9. ]+)\]$", three_decimals, text, flags=re.MULTILINE)
+    text = re.sub(r'^(\d+) (\d+), (\d+) \((\d+)\) : (\d+)$', rule, text, flags=re.MULTILINE)
+    return ('#Code automatically generated with fuzzylite 6.0.\n\n'
+            + text.replace('Version=2.0', 'Version=6.0'))
+
+
+def octave(text):
+    """The same file as Octave's fuzzy-logic-toolkit writefis prints it (15 significant digits,
+    a % comment)."""
+    def digits(match):
+        return '[' + ' '.join(f'{float(v):.15g}' for v in match.group(1).split()) + ']'
+    return '% written by writefis\n' + re.sub(r"\[([-0-9. ]+)\]$", digits, text, flags=re.MULTILINE)
+
+
+@pytest.mark.parametrize('table_name', sorted(fis.RULE_TABLES))
+def test_import_accepts_fuzzylite6_and_octave_files(table_name):
+    table = fis.RULE_TABLES[table_name]
+    text = fuzzylite6(fis_io.format_fis(table))
+    assert "MF1='NB':'trimf',[-1.333 -1.000 -0.667]" in text
+    assert '1.000 1.000 , 1.000 (1.000) : 1' in text and 'Version=6.0' in text
+    assert np.array_equal(fis_io.parse_fis(text).rules, table)
+    assert np.array_equal(fis_io.parse_fis(octave(fis_io.format_fis(table))).rules, table)
+    # A hedge ("very" NB is 1.2 in fuzzylite's files) cannot be evaluated here: named by line.
+    hedged = text.replace('1.000 1.000 , 1.000', '1.200 1.000 , 1.000', 1)
+    with pytest.raises(FuzzyControllerError) as raised:
+        fis_io.parse_fis(hedged, source='fl.fis')
+    assert str(raised.value).startswith(f'fl.fis:{line_of(hedged, "1.200 1.000")}: ')
+    assert 'Input1 1.200 is not allowed; expected an integer' in str(raised.value)
+
+
 def line_of(text, fragment):
     return next(n for n, line in enumerate(text.splitlines(), start=1) if fragment in line)
 
@@ -83,6 +121,7 @@ GOOD = fis_io.format_fis()
     ('NumRules=49', 'NumRules=48', 'NumRules', 'does not match the 49 rule lines'),
     ('NumRules=49', 'NumRules=many', 'NumRules', 'expected an integer'),
     ("Version=2.0", "Colour=2.0", 'Colour', "key 'Colour' is not allowed"),
+    ("Version=2.0", "Version=two", 'Version=two', "Version=two is not allowed; expected a version number"),
     ("Name='error'", "Name=error", "Name=error", 'expected a non-empty quoted string'),
     ('Range=[-1 1]', 'Range=[0 10]', 'Range=[0 10]', 'expected [-1 1]'),
     ('NumMFs=7', 'NumMFs=5', 'NumMFs=5', 'expected 7'),
@@ -132,3 +171,22 @@ def test_read_and_write_errors(tmp_path):
         fis_io.format_fis(input_names=('only_one',))
     with pytest.raises(FuzzyControllerError, match='rules'):
         fis_io.format_fis(np.zeros((7, 7)))
+
+
+def test_fis_command_exports_and_imports(tmp_path, capsys):
+    from ehas_fuzzy_controller import fis_cli
+
+    path = tmp_path / 'odd.fis'
+    assert fis_cli.main(['export', str(path), '--rule-table', 'odd_symmetric']) == 0
+    assert np.array_equal(fis_io.read_fis(path).rules, fis.ODD_SYMMETRIC_RULES)
+    foreign = tmp_path / 'fuzzylite.fis'
+    foreign.write_text(fuzzylite6(fis_io.format_fis(fis.LITERAL_RULES)))
+    capsys.readouterr()
+    assert fis_cli.main(['import', str(foreign)]) == 0
+    out = capsys.readouterr().out
+    assert 'equals the literal table' in out and '49 rules' in out
+    assert out.splitlines()[2].split() == ['NB'] + [fis.TERMS[k] for k in fis.LITERAL_RULES[0]]
+    foreign.write_text(fuzzylite6(fis_io.format_fis()).replace('Version=6.0', 'Version=x'))
+    assert fis_cli.main(['import', str(foreign)]) == 2
+    assert capsys.readouterr().err.startswith(
+        f'fis: {foreign}:6: [System] Version=x is not allowed; expected a version number')
