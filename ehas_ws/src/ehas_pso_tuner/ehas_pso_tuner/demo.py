@@ -80,8 +80,8 @@ def _parse(argv):
     parser.add_argument('--resume', action='store_true',
                         help='continue the interrupted run in --out from its checkpoint')
     parser.add_argument('--domain-id', type=int,
-                        help='ROS_DOMAIN_ID of the graph (default: a free-running id in 1..101 '
-                             'derived from the PID, isolated from other graphs)')
+                        help='ROS_DOMAIN_ID of the graph, 0..232 (default: the exported '
+                             'ROS_DOMAIN_ID, else a free id, printed)')
     parser.add_argument('--quiet', action='store_true',
                         help='no progress bar and no episode progress line')
     args = parser.parse_args(argv)

@@ -29,7 +29,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from std_msgs.msg import Float64, String
 import yaml
 
 from ehas_graph.runtime import stop_signals
@@ -45,6 +46,10 @@ from ehas_pso_tuner.uncertainty import SAMPLERS
 
 CHECKPOINT = 'checkpoint.json'
 PROGRESS_TOPIC = 'tuner/progress'
+#: The same progress typed, for plotting tools (PlotJuggler, Foxglove): the best fitness so far
+#: (m s^2, inf before a finite one) and a DiagnosticStatus whose values are the JSON fields.
+BEST_FITNESS_TOPIC = 'tuner/best_fitness'
+STATUS_TOPIC = 'tuner/status'
 #: Late subscribers (a monitoring tool started mid-run) get the latest progress at once.
 PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -148,6 +153,24 @@ def _parameter_default(value):
     return value
 
 
+def progress_status(info, state='running'):
+    """DiagnosticStatus of one progress report (``tuner/status``).
+
+    Level OK, or WARN while no particle has a finite fitness; ``message`` says the iteration;
+    ``values`` hold every field of :func:`progress_message` (numbers as text, ``null`` as
+    ``inf``, the gains as ``error_gain``, ``error_rate_gain``, ``output_gain``).
+    """
+    fields = json.loads(progress_message(info, state))
+    gains = fields.pop('best_gains') or dict.fromkeys(GAIN_NAMES)
+    fields.update(gains)
+    level = DiagnosticStatus.OK if math.isfinite(info.best_fitness) else DiagnosticStatus.WARN
+    return DiagnosticStatus(
+        level=level, name='tuner', hardware_id='',
+        message=f'{state}: iteration {info.iteration} of {info.total}',
+        values=[KeyValue(key=key, value='inf' if value is None else str(value))
+                for key, value in fields.items()])
+
+
 def progress_message(info, state='running'):
     """JSON text of one progress report (``tuner/progress``).
 
@@ -207,6 +230,10 @@ class TunerNode(Node):
             raise TunerError(f'graph_timeout={timeout!r} is not allowed: use a finite number '
                              'in (0, 3600] s')
         self.progress_publisher = self.create_publisher(String, PROGRESS_TOPIC, PROGRESS_QOS)
+        self.best_fitness_publisher = self.create_publisher(Float64, BEST_FITNESS_TOPIC,
+                                                            PROGRESS_QOS)
+        self.status_publisher = self.create_publisher(DiagnosticStatus, STATUS_TOPIC,
+                                                      PROGRESS_QOS)
 
     def _declare(self, name, default, descriptor):
         try:
@@ -234,8 +261,10 @@ class TunerNode(Node):
         return SetParametersResult(successful=True)
 
     def publish_progress(self, info, state='running'):
-        """Publish ``info`` (a ProgressInfo) on ``tuner/progress``."""
+        """Publish ``info`` (a ProgressInfo) on ``tuner/progress``, ``best_fitness``, ``status``."""
         self.progress_publisher.publish(String(data=progress_message(info, state)))
+        self.best_fitness_publisher.publish(Float64(data=float(info.best_fitness)))
+        self.status_publisher.publish(progress_status(info, state))
 
 
 def _checkpoint_iteration(path, settings):

@@ -126,3 +126,36 @@ def test_plot_reports_an_unusable_output_directory_in_one_line(tmp_path, capsys)
         code, captured = _run(capsys, 'plot', [str(source), '-o', output])
         lines = captured.err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and 'cannot create the output directory' in lines[0]
+
+
+def test_replay_skips_messages_that_do_not_decode_and_refuses_an_offset_past_the_end(
+        tmp_path, capsys, ros_env):
+    from ehas_pso_tuner.bag import BagWriter
+    from std_msgs.msg import String
+    forged = tmp_path / 'forged.mcap'
+    with BagWriter(forged) as bag:
+        bag.add_topic('/actuator/state', 'sensor_msgs/msg/JointState')
+        bag.add_topic('/text', 'std_msgs/msg/String')
+        for k in range(10):
+            bag.write('/text', String(data=f'm{k}'), 1_000_000 * k)
+            # Five valid CDR headers followed by bytes that are no JointState.
+            if k % 2:
+                bag.write('/actuator/state', b'\x00\x01\x00\x00' + b'\xff' * 40, 1_000_000 * k)
+    code, captured = _run(capsys, 'replay', [str(forged), '-r', '50'])
+    assert code == 0, captured.err
+    assert ("skipped 5 message(s) whose CDR does not decode as their type: "
+            "{'/actuator/state': 5}") in captured.err
+    assert 'playing 10 messages' in captured.err and 'published 10 messages' in captured.err
+    code, captured = _run(capsys, 'replay', [str(forged), '--start-offset', '50'])
+    assert code == 2
+    assert captured.err.strip().endswith('--start-offset 50 s is beyond the end of '
+                                         f'{forged}, which spans 0.009 s')
+
+
+def test_plot_episode_of_a_log_without_episodes_is_refused(tmp_path, capsys):
+    time = np.arange(0.0, 0.1, 1e-3)
+    path = tmp_path / 'run.mcap'
+    write_run(path, time, time, time, time)
+    code, captured = _run(capsys, 'plot', [str(path), '--episode', '7', '-o',
+                                           str(tmp_path / 'figures')])
+    assert code == 2 and "episode 7 asked for, but the log has no episode/status" in captured.err

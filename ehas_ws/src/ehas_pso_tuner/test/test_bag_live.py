@@ -1,5 +1,6 @@
 """Live recording and replay: recorder and publisher processes on an isolated ROS domain."""
 import json
+import os
 import signal
 import sys
 import textwrap
@@ -115,12 +116,13 @@ def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, proc
 
 
 def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env, ros_node,
-                                                               processes):
+                                                               processes, decode_independently):
     # The lockstep publishes four lockstep topics at several thousand messages a second each;
     # a recorder that dispatched them through the executor lost a third of them.
     from ehas_pso_tuner import analysis
     from ehas_pso_tuner.graph.client import GraphClient
-    output = tmp_path / 'episode.mcap'
+    # The default output: a rosbag2 bag directory, as `ros2 bag record -s mcap -o episode`.
+    output = tmp_path / 'episode'
     recorder = _start_recorder(tmp_path, ros_env, processes, output, '-a')
     processes.extend(launcher.start_graph(tmp_path / 'graph', 'rec', ros_env))
     client = GraphClient(ros_node, 'rec', timeout=20.0)
@@ -142,6 +144,12 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
     np.testing.assert_array_equal(series.command, episode.command)
     np.testing.assert_array_equal(series.reference, episode.reference)
     assert series.metrics()['itae'] == pytest.approx(episode.itae, rel=1e-9)
+    from rosbags.rosbag2 import Reader
+    assert sorted(os.listdir(output)) == ['episode_0.mcap', 'metadata.yaml']
+    counts = BagReader(output).message_counts
+    with Reader(output) as bag:
+        assert {connection.topic: connection.msgcount for connection in bag.connections} == counts
+    assert decode_independently(output) == counts
 
 
 def test_sigkill_keeps_every_completed_chunk(tmp_path, ros_env, processes):

@@ -204,10 +204,12 @@ def test_echo_csv_with_explicit_type(knob, ros_env):
                for row in rows)
 
 
-def test_echo_errors(ros_env):
+def test_echo_errors(knob, ros_env):
     code, _, err = tool(ros_env, 'ehas_pso_tuner.tools.topic_echo', '/no/such/topic',
-                        '--timeout', '0.5')
+                        '--timeout', '2')
     assert code == topic_echo.EXIT_NOT_FOUND and '/no/such/topic' in err
+    # The topics that do exist are listed, so a typo is found at once.
+    assert 'Topics with publishers: ' in err and f'/{NAMESPACE}/chatter' in err, err
     code, _, err = tool(ros_env, 'ehas_pso_tuner.tools.topic_echo', '/no/such/topic',
                         '--type', 'std_msgs/msg/String', '--max-wait', '0.5')
     assert code == topic_echo.EXIT_NOT_FOUND and 'no message on /no/such/topic' in err
@@ -215,3 +217,31 @@ def test_echo_errors(ros_env):
         topic_echo.import_message_type('no_such_pkg/msg/Thing')
     with pytest.raises(topic_echo.TopicEchoError, match='field path'):
         topic_echo.parse_fields('position[x]')
+
+
+def test_options_after_the_verb_and_load_of_a_parameter_file(knob, ros_node, tmp_path):
+    args = param.build_parser().parse_args(['dump', NODE, '--timeout', '20'])
+    assert (args.verb, args.timeout) == ('dump', 20.0)
+    assert param.build_parser().parse_args(['--timeout', '3', 'get', NODE, 'gain']).timeout == 3.0
+    good = tmp_path / 'good.yaml'
+    # The wildcard entry and the node's own (which wins), as rcl applies a --params-file.
+    good.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'gain': 1.0, 'count': 9}},
+                                    NODE: {'ros__parameters': {'gain': 4.5}},
+                                    '/other': {'ros__parameters': {'gain': 99.0}}}))
+    code, out, err = param_in_process(ros_node, 'load', NODE, str(good))
+    assert code == 0, err
+    assert sorted(out.splitlines()) == ['Set parameter count successful',
+                                        'Set parameter gain successful']
+    assert param_in_process(ros_node, 'get', NODE, 'gain')[1].strip() == 'Double value is: 4.5'
+    refused = tmp_path / 'refused.yaml'
+    refused.write_text(yaml.safe_dump({NODE.lstrip('/'): {'ros__parameters': {
+        'gain': 13.0, 'count': 4}}}))
+    code, out, err = param_in_process(ros_node, 'load', NODE, str(refused))
+    assert code == 1 and err.strip() == 'Set parameter gain failed: gain=13.0 is unlucky'
+    assert out.strip() == 'Set parameter count successful'
+    for text, message in (('/nobody: {ros__parameters: {gain: 1.0}}', 'no entry for'),
+                          ('/**: [1, 2]', 'has no ros__parameters mapping'),
+                          ('{[', 'cannot be read as a parameter file')):
+        refused.write_text(text)
+        code, _, err = param_in_process(ros_node, 'load', NODE, str(refused))
+        assert code == param.EXIT_USAGE and message in err, err

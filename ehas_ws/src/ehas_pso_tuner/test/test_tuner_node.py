@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-from std_msgs.msg import String
+from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import Float64, String
 
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.bag import BagReader
@@ -71,10 +72,15 @@ def test_a_checkpoint_that_is_a_fifo_is_refused_without_opening_it(tmp_path, ros
 
 def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
         tmp_path, ros_env, ros_node, processes):
-    received = []
+    received, best, status = [], [], []
     subscription = ros_node.create_subscription(
         String, '/tuner/progress', lambda msg: received.append(json.loads(msg.data)),
         PROGRESS_QOS)
+    # The same progress typed, for plotting tools.
+    typed = [ros_node.create_subscription(Float64, '/tuner/best_fitness',
+                                          lambda msg: best.append(msg.data), PROGRESS_QOS),
+             ros_node.create_subscription(DiagnosticStatus, '/tuner/status', status.append,
+                                          PROGRESS_QOS)]
     executor = _executor(ros_node)
     output = tmp_path / 'out'
     # 25 particles of 20 s episodes: about half a second per iteration here, time to interrupt.
@@ -108,7 +114,16 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
     while not any(r['state'] == 'done' for r in received) and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
     assert received[-1]['state'] == 'done' and received[-1]['iteration'] == 20
-    ros_node.destroy_subscription(subscription)
+    deadline = time.monotonic() + 10
+    while not (status and status[-1].message.startswith('done')) and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.1)
+    assert best[-1] == received[-1]['best_fitness']
+    values = {item.key: item.value for item in status[-1].values}
+    assert status[-1].message == 'done: iteration 20 of 20'
+    assert status[-1].level == DiagnosticStatus.OK and float(values['best_fitness']) == best[-1]
+    assert float(values['error_gain']) == received[-1]['best_gains']['error_gain']
+    for item in [subscription] + typed:
+        ros_node.destroy_subscription(item)
 
 
 def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_node,

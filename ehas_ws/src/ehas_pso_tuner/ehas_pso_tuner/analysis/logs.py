@@ -143,6 +143,10 @@ def _episode_window(path, status_messages, episode):
     started = [s for s in statuses if s.get('status') in ('started', 'completed')
                and s.get('start_time_ns') is not None]
     if not started:
+        if episode is not None:
+            raise AnalysisError(f'{path}: episode {episode!r} asked for, but the log has no '
+                                'episode/status messages of a started episode; omit the episode '
+                                'to use the whole log')
         return None
     numbers = sorted({s['episode'] for s in started})
     chosen = numbers[-1] if episode is None else episode
@@ -156,14 +160,21 @@ def _episode_window(path, status_messages, episode):
     return start, end, status
 
 
+def _default_label(reader):
+    # A bag directory's name, a bare file's name without .mcap.
+    if reader.source != reader.path:
+        return os.path.basename(os.path.normpath(reader.source))
+    return os.path.splitext(os.path.basename(reader.path))[0]
+
+
 def load_log(path, namespace='', episode=None, label=None, recover=False):
     """Load a recorded run into time-aligned arrays.
 
     Parameters
     ----------
     path : str or os.PathLike
-        MCAP file with at least ``actuator/state`` (and for metrics ``scenario/reference`` and
-        ``actuator/valve_command``).
+        MCAP file or rosbag2 bag directory with at least ``actuator/state`` (and for metrics
+        ``scenario/reference`` and ``actuator/valve_command``).
     namespace : str
         Graph namespace; '' finds the contract topics in whatever namespace they are (error if
         in several).
@@ -252,7 +263,7 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
         late = np.flatnonzero(steps > GAP_FACTOR * np.median(steps))
         gaps = tuple((float(time[k]), float(time[k + 1])) for k in late)
     return LogSeries(
-        label=label or os.path.splitext(os.path.basename(reader.path))[0],
+        label=label or _default_label(reader),
         time=time, stamp_ns=state_stamps, reference=reference, position=position,
         velocity=velocity, error=reference - position, command=command, load=load,
         diagnostics=diagnostics, settings=settings, gaps=gaps)

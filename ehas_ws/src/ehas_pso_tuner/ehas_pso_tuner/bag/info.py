@@ -1,6 +1,7 @@
 """Print what an MCAP log holds, like ``ros2 bag info``.
 
-Usage: ``scripts/info FILE [FILE ...] [--recover]``: file size, header profile and library,
+Usage: ``scripts/info LOG [LOG ...] [--recover]`` (.mcap files or rosbag2 bag directories): file
+size, header profile and library,
 duration, start and end, message count, chunk count and compression, per topic type, count and
 QoS reliability/durability of the recorded publishers, and the metadata records (the run's
 settings). A damaged file is reported with what can be recovered.
@@ -43,7 +44,8 @@ def _qos_text(text):
 
 def describe(reader):
     """Return the info text of an open :class:`BagReader`."""
-    lines = [
+    lines = [f'Bag directory:     {reader.source}'] if reader.source != reader.path else []
+    lines += [
         f'Files:             {reader.path}',
         f'Bag size:          {os.path.getsize(reader.path)} B',
         f'Storage id:        mcap (profile {reader.profile!r}, library {reader.library!r})',
@@ -78,7 +80,7 @@ def describe(reader):
 def main(argv=None):
     """Entry point of ``scripts/info``; returns the exit code (1 if a file could not be read)."""
     parser = argparse.ArgumentParser(prog='info', description='Describe MCAP logs.')
-    parser.add_argument('files', nargs='+', help='.mcap files')
+    parser.add_argument('files', nargs='+', help='.mcap files or rosbag2 bag directories')
     parser.add_argument('--recover', action='store_true',
                         help='describe what can be read from damaged files')
     args = parser.parse_args(argv)

@@ -122,7 +122,8 @@ def plot_runs(runs, output_dir, dpi=120, shade_chattering=True, zoom_window=1.0)
 def main(argv=None):
     """Entry point of ``scripts/plot``; returns the exit code."""
     parser = argparse.ArgumentParser(prog='plot', description=__doc__.splitlines()[0])
-    parser.add_argument('files', nargs='+', help='.mcap logs to overlay')
+    parser.add_argument('files', nargs='+', help='logs to overlay (.mcap files or rosbag2 bag '
+                        'directories)')
     parser.add_argument('-o', '--output-dir', default='.', help='directory for the PNGs')
     parser.add_argument('--labels', nargs='+', help='legend label per file')
     parser.add_argument('--namespace', default='', help='graph namespace of the topics')

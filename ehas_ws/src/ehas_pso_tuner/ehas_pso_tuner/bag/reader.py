@@ -32,7 +32,7 @@ from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 from rclpy.serialization import deserialize_message
 from zstandard import ZstdError
 
-from . import msgdefs
+from . import msgdefs, rosbag2
 from .errors import BagDamagedError, BagError, BagFormatError, BagSchemaError, BagTopicError
 from .writer import EHAS_METADATA_NAME, MESSAGE_ENCODING, ROSBAG2_METADATA_NAME, absolute_topic
 
@@ -109,6 +109,22 @@ class _PositionFile:
         self._file.close()
 
 
+def log_file(path):
+    """The MCAP file of a log given as a file or as a rosbag2 bag directory.
+
+    Raises
+    ------
+    BagError
+        ``path`` does not exist, is not a regular file or bag directory, or the directory
+        is not one MCAP bag (see :func:`rosbag2.storage_file`).
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        path = rosbag2.storage_file(path)
+    check_regular_file(path)
+    return path
+
+
 def check_regular_file(path):
     """Raise :class:`BagError` unless ``path`` is an existing regular file.
 
@@ -120,15 +136,12 @@ def check_regular_file(path):
         raise BagError(f'{path}: file does not exist') from None
     except OSError as error:
         raise BagError(f'{path}: cannot be read ({error.strerror})') from None
-    if stat.S_ISDIR(mode):
-        raise BagError(f'{path}: is a directory; give the .mcap file inside it')
     if not stat.S_ISREG(mode):
         raise BagFormatError(f'{path}: not a regular file (a FIFO, socket or device); an MCAP '
                              'log must be a regular file')
 
 
 def _check_magic(path):
-    check_regular_file(path)
     try:
         with open(path, 'rb') as stream:
             magic = stream.read(MAGIC_SIZE)
@@ -294,7 +307,9 @@ class BagReader:
     Parameters
     ----------
     path : str or os.PathLike
-        The ``.mcap`` file.
+        The ``.mcap`` file or a rosbag2 bag directory holding one (``metadata.yaml`` and
+        ``<name>_0.mcap``, or only the ``.mcap`` of a recording killed before it finished).
+        :attr:`path` is the ``.mcap`` file, :attr:`source` what was given.
     recover : bool
         Accept a damaged file and read what can be read (see the module docstring); the damage is
         listed in :attr:`damage`. Without it damage raises :class:`BagDamagedError`.
@@ -308,7 +323,8 @@ class BagReader:
     """
 
     def __init__(self, path, recover=False):
-        self.path = os.fspath(path)
+        self.source = os.fspath(path)
+        self.path = log_file(self.source)
         self._recover = bool(recover)
         self._decoders = {}
         _check_magic(self.path)

@@ -1,6 +1,10 @@
 """Record topics of a live ROS graph to MCAP, like ``ros2 bag record -s mcap``.
 
-Usage: ``scripts/record [TOPIC ...] [-a] [-o FILE] [--compression zstd|lz4|none] ...``
+Usage: ``scripts/record [TOPIC ...] [-a] [-o NAME] [--compression zstd|lz4|none] ...``
+
+Output: a rosbag2 bag directory ``NAME/`` (``metadata.yaml`` written when the file is finalised,
+beside ``NAME_0.mcap``), as ``ros2 bag record -s mcap -o NAME`` writes it; a name ending in
+``.mcap`` asks for a bare MCAP file instead.
 
 The graph is polled every ``--discovery-interval`` seconds: with ``-a`` every topic that appears
 is subscribed, otherwise the listed topics are subscribed as soon as a publisher shows their type.
@@ -286,8 +290,10 @@ def build_parser():
     parser.add_argument('topics', nargs='*', help='topics to record (or -a)')
     parser.add_argument('-a', '--all', action='store_true', help='record every topic')
     parser.add_argument('-x', '--exclude', help='regular expression of topics not to record')
-    parser.add_argument('-o', '--output', help='output .mcap file (default: '
-                        'rosbag2_YYYY_MM_DD-HH_MM_SS.mcap); must not exist')
+    parser.add_argument('-o', '--output', help='output bag directory (metadata.yaml and '
+                        'NAME_0.mcap, as ros2 bag record -s mcap; default '
+                        'rosbag2_YYYY_MM_DD-HH_MM_SS) or, ending in .mcap, a bare MCAP file; '
+                        'must not exist')
     parser.add_argument('--compression', choices=sorted(COMPRESSIONS), default='zstd',
                         help='chunk compression (default zstd)')
     parser.add_argument('--chunk-size', type=chunk_size_argument, default=DEFAULT_CHUNK_SIZE,
@@ -318,9 +324,7 @@ def main(argv=None):
     args = parser.parse_args(tool_args)
     if not args.all and not args.topics:
         parser.error('give topics to record or -a/--all')
-    output = args.output or datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S.mcap')
-    if not output.endswith('.mcap'):
-        output += '.mcap'
+    output = args.output or datetime.datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
     try:
         settings = _metadata_pairs(args.metadata)
         exclude_pattern(args.exclude)
@@ -345,7 +349,8 @@ def main(argv=None):
         try:
             writer = BagWriter(output, settings, compression=args.compression,
                                chunk_size=args.chunk_size,
-                               max_chunk_duration_ns=int(args.max_chunk_interval * _NS_PER_S))
+                               max_chunk_duration_ns=int(args.max_chunk_interval * _NS_PER_S),
+                               directory=not output.endswith('.mcap'))
         except BagError as error:
             return _start_error(error)
         try:

@@ -2,6 +2,9 @@
 
 Usage: ``scripts/repair IN OUT [--compression zstd|lz4|none] [--chunk-size BYTES]``
 
+``IN`` is an .mcap file or a rosbag2 bag directory (a killed recording's has no
+``metadata.yaml``); ``OUT`` is a new bag directory, or a bare file if it ends in ``.mcap``.
+
 A recording killed with SIGKILL (or a copy cut off) has no summary, statistics, chunk indexes or
 footer, so only streaming readers open it; rosbags, mcap's indexed reader, Foxglove and
 PlotJuggler need the indexed file this tool writes. Every intact message is copied in file order
@@ -56,9 +59,10 @@ def repair(source, output, compression=None, chunk_size=DEFAULT_CHUNK_SIZE):
     Parameters
     ----------
     source : str or os.PathLike
-        The damaged or unfinished ``.mcap`` file (not modified).
+        The damaged or unfinished ``.mcap`` file or bag directory (not modified).
     output : str or os.PathLike
-        The new file; must not exist (it is removed again if the repair fails).
+        The new file (a name ending in ``.mcap``) or bag directory; must not exist (it is
+        removed again if the repair fails).
     compression : {'zstd', 'lz4', 'none'}, optional
         Chunk compression of the output (default: the source's, else zstd).
     chunk_size : int
@@ -78,6 +82,7 @@ def repair(source, output, compression=None, chunk_size=DEFAULT_CHUNK_SIZE):
             os.path.exists(output) and os.path.samefile(source, output)):
         raise BagError(f'repair output {output!r} is the input; give a new file')
     reader = BagReader(source, recover=True)
+    source = reader.path
     # A full read counts the damaged chunks and lost channels even of a finalised file.
     reader.verify()
     if compression is None:
@@ -85,7 +90,7 @@ def repair(source, output, compression=None, chunk_size=DEFAULT_CHUNK_SIZE):
         compression = found[0] if found else 'zstd'
     metadata = reader.metadata
     writer = BagWriter(output, metadata.get(EHAS_METADATA_NAME, {}), compression=compression,
-                       chunk_size=chunk_size)
+                       chunk_size=chunk_size, directory=not output.endswith('.mcap'))
     try:
         for name, values in metadata.items():
             if name not in (EHAS_METADATA_NAME, ROSBAG2_METADATA_NAME):
@@ -116,8 +121,10 @@ def repair(source, output, compression=None, chunk_size=DEFAULT_CHUNK_SIZE):
 def main(argv=None):
     """Entry point of ``scripts/repair``; returns the exit code (2 if nothing was written)."""
     parser = argparse.ArgumentParser(prog='repair', description=__doc__.splitlines()[0])
-    parser.add_argument('input', help='damaged or unfinished .mcap file (left as it is)')
-    parser.add_argument('output', help='new .mcap file (must not exist)')
+    parser.add_argument('input', help='damaged or unfinished .mcap file or bag directory (left '
+                        'as it is)')
+    parser.add_argument('output', help='new bag directory, or .mcap file if the name ends in '
+                        '.mcap (must not exist)')
     parser.add_argument('--compression', choices=sorted(COMPRESSIONS),
                         help="chunk compression of the output (default: the input's)")
     parser.add_argument('--chunk-size', type=chunk_size_argument, default=DEFAULT_CHUNK_SIZE,

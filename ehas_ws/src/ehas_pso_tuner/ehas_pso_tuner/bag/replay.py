@@ -101,6 +101,8 @@ class Player(Node):
                                  if clock_rate is not None else None)
         self._players = {}
         self._classes = {}
+        #: Topic -> messages skipped because their CDR does not decode as the topic's type.
+        self.undecodable = {}
         for name in sorted(selected):
             info = reader.topics[name]
             message_class = msgdefs.message_class(info.type)
@@ -110,10 +112,23 @@ class Player(Node):
                 message_class, remaps.get(name, name), offered)
             self._classes[name] = message_class
         begin = reader.start_time_ns or 0
+        if start_offset > 0 and start_offset * _NS_PER_S > reader.duration_ns:
+            raise BagError(f'--start-offset {start_offset:g} s is beyond the end of '
+                           f'{reader.path}, which spans {reader.duration_ns / _NS_PER_S:.3f} s')
         self._first_ns = begin + int(round(start_offset * _NS_PER_S))
-        self._messages = list(reader.messages(sorted(selected), start_time_ns=self._first_ns,
-                                              decoder=None, log_time_order=True))
+        messages = reader.messages(sorted(selected), start_time_ns=self._first_ns, decoder=None,
+                                   log_time_order=True)
+        # Nothing that does not decode as its type reaches the graph (a damaged or forged log).
+        self._messages = [m for m in messages if self._decodes(m)]
         self.published = 0
+
+    def _decodes(self, message):
+        try:
+            deserialize_message(message.data, self._classes[message.topic])
+        except (RuntimeError, UnicodeDecodeError, ValueError):  # rclpy's RMWError is a RuntimeError
+            self.undecodable[message.topic] = self.undecodable.get(message.topic, 0) + 1
+            return False
+        return True
 
     @property
     def message_count(self):
@@ -178,7 +193,7 @@ class Player(Node):
 def build_parser():
     """Command-line interface of ``scripts/replay``."""
     parser = argparse.ArgumentParser(prog='replay', description='Play an MCAP log onto the graph.')
-    parser.add_argument('file', help='.mcap file')
+    parser.add_argument('file', help='.mcap file or rosbag2 bag directory')
     parser.add_argument('-r', '--rate', type=float, default=1.0, help='speed factor (default 1)')
     parser.add_argument('-l', '--loop', action='store_true', help='repeat until interrupted')
     parser.add_argument('--topics', nargs='+', help='topics to play (default all)')
@@ -239,6 +254,10 @@ def main(argv=None):
             print(f'replay: {args.file}: {len(reader.damage)} damaged part(s) skipped '
                   f'({reader.skipped_chunks} chunk(s), {reader.orphan_messages} message(s) '
                   f'without channel), first: {reader.damage[0]}', file=sys.stderr, flush=True)
+        if player.undecodable:
+            print(f'replay: {args.file}: skipped {sum(player.undecodable.values())} message(s) '
+                  f'whose CDR does not decode as their type: {player.undecodable}',
+                  file=sys.stderr, flush=True)
         print(f'replay: playing {player.message_count} messages of {args.file} at rate '
               f'{args.rate}', file=sys.stderr, flush=True)
         while player.play_once(stop) and args.loop:

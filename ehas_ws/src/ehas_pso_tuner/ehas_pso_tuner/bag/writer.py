@@ -26,7 +26,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import serialize_message
 import yaml
 
-from . import msgdefs, qos
+from . import msgdefs, qos, rosbag2
 from .cdr import UnsupportedType, serialized_size
 from .errors import BagError
 
@@ -144,7 +144,8 @@ class BagWriter:
     Parameters
     ----------
     path : str or os.PathLike
-        Output ``.mcap`` file. Its directory must exist.
+        Output ``.mcap`` file, or with ``directory`` the rosbag2 bag directory to create. Its
+        parent directory must exist.
     metadata : dict, optional
         The run's settings (gains, X0, scenario, seed, ...), stored as the ``ehas`` metadata
         record; non-string values are JSON-encoded. ``software_version`` is added if absent.
@@ -161,7 +162,12 @@ class BagWriter:
     final_name : str, optional
         File name the embedded rosbag2 metadata gives (``relative_file_paths``, ``files``) when
         the file is written under a temporary name and renamed afterwards; default the base
-        name of ``path``.
+        name of ``path``. Not with ``directory``.
+    directory : bool
+        Write a rosbag2 bag directory (what ``ros2 bag record -s mcap`` writes): ``path`` is
+        created (it must not exist) and holds ``<name>_0.mcap`` and, once closed,
+        ``metadata.yaml``. :attr:`path` is then the ``.mcap`` file, :attr:`bag_directory`
+        the directory.
 
     Examples
     --------
@@ -171,8 +177,14 @@ class BagWriter:
     """
 
     def __init__(self, path, metadata=None, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 overwrite=False, max_chunk_duration_ns=None, final_name=None):
-        self.path = os.fspath(path)
+                 overwrite=False, max_chunk_duration_ns=None, final_name=None,
+                 directory=False):
+        self.bag_directory = os.fspath(path) if directory else None
+        self.path = (os.path.join(self.bag_directory, rosbag2.storage_file_name(path))
+                     if directory else os.fspath(path))
+        if directory and (final_name is not None or overwrite):
+            raise BagError('final_name and overwrite are for a bare .mcap file; a bag '
+                           'directory is always new and names its file itself')
         if final_name is not None and (not isinstance(final_name, str) or not final_name
                                        or os.path.basename(final_name) != final_name):
             raise BagError(f'final_name {final_name!r} is not allowed; use a file name without '
@@ -196,17 +208,21 @@ class BagWriter:
         settings.setdefault('software_version', software_version())
         encoded_settings = {str(key): encode_metadata_value(value)
                             for key, value in settings.items()}
-        directory = os.path.dirname(os.path.abspath(self.path))
-        if not os.path.isdir(directory):
-            raise BagError(f'output directory {directory!r} does not exist')
+        if directory:
+            rosbag2.create_directory(self.bag_directory)
+        else:
+            parent = os.path.dirname(os.path.abspath(self.path))
+            if not os.path.isdir(parent):
+                raise BagError(f'output directory {parent!r} does not exist')
         if overwrite and os.path.isfile(self.path):
             os.unlink(self.path)
         try:
             self._stream = _UnbufferedFile(self.path)
-        except FileExistsError:
-            raise BagError(f'output {self.path!r} already exists; choose another path or pass '
-                           'overwrite=True') from None
         except OSError as error:
+            self._remove_bag_directory()
+            if isinstance(error, FileExistsError):
+                raise BagError(f'output {self.path!r} already exists; choose another path or '
+                               'pass overwrite=True') from None
             raise BagError(f'output {self.path!r} cannot be created ({error.strerror}); choose '
                            'a writable path') from None
         self.compression = compression
@@ -263,6 +279,14 @@ class BagWriter:
                 os.unlink(self.path)
             except FileNotFoundError:
                 pass
+            self._remove_bag_directory()
+
+    def _remove_bag_directory(self):
+        if self.bag_directory is not None:
+            try:
+                os.rmdir(self.bag_directory)
+            except OSError:
+                pass  # not empty: something else was put there, which stays
 
     def add_topic(self, topic, msg_type, qos_profiles=None):
         """Register a topic (a channel) and, once per type, its schema.
@@ -494,9 +518,12 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
+            serialized = self._rosbag2_metadata()
             try:
                 self._writer.add_metadata(ROSBAG2_METADATA_NAME,
-                                          {'serialized_metadata': self._rosbag2_metadata()})
+                                          {'serialized_metadata': serialized})
                 self._writer.finish()
             finally:
                 self._stream.close()
+            if self.bag_directory is not None:
+                rosbag2.write_metadata_file(self.bag_directory, serialized)

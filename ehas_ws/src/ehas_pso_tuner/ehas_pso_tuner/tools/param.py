@@ -1,6 +1,6 @@
-"""``param``: get, set, list, describe and dump the parameters of any running ROS 2 node.
+"""``param``: get, set, list, describe, dump and load the parameters of any running ROS 2 node.
 
-Same semantics as ``ros2 param get/set/list/describe/dump`` for machines without the ros2 CLI,
+Same semantics as ``ros2 param get/set/list/describe/dump/load`` for machines without the ros2 CLI,
 over the standard rcl_interfaces services every node offers (``<node>/list_parameters``,
 ``get_parameters``, ``set_parameters``, ``describe_parameters``, ``get_parameter_types``).
 Values given to ``set`` are parsed as YAML exactly as ``ros2 param set`` parses them (``1`` is an
@@ -13,7 +13,12 @@ Examples::
     param get /fuzzy_controller error_gain
     param set /fuzzy_controller error_gain 12.5
     param describe /plant leakage_opening
-    param dump /copy1/plant > plant.yaml
+    param dump /copy1/plant --timeout 20 > plant.yaml
+    param load /copy1/fuzzy_controller best_gains.yaml
+
+Options may come before or after the verb. ``load`` sets the parameters a ``--params-file`` YAML
+gives the node (its ``/**`` entry, then its own, as ``ros2 param load``) one by one and reports
+each; it exits 1 if the node refused any.
 """
 import argparse
 import math
@@ -25,7 +30,7 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, ParameterValue
-from rclpy.parameter import get_parameter_value, parameter_value_to_python
+from rclpy.parameter import Parameter, get_parameter_value, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.signals import SignalHandlerOptions
 
@@ -269,9 +274,13 @@ def build_parser():
         prog='param', description=__doc__.split('\n\n')[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog='Exit codes: 0 success, 1 refused or failed, 2 usage error, 3 node not reachable.')
-    parser.add_argument('--timeout', type=float, default=5.0,
-                        help='seconds to wait for the node and each answer (default 5)')
-    sub = parser.add_subparsers(dest='verb', required=True)
+    timeout_help = 'seconds to wait for the node and each answer (default 5)'
+    parser.add_argument('--timeout', type=float, default=5.0, help=timeout_help)
+    # The same option after the verb (`param dump NODE --timeout 20`); SUPPRESS keeps the value
+    # given before the verb when it is not repeated.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument('--timeout', type=float, default=argparse.SUPPRESS, help=timeout_help)
+    sub = parser.add_subparsers(dest='verb', required=True, parser_class=_subparser(common))
     p = sub.add_parser('list', help='list the parameter names of a node')
     p.add_argument('node_name')
     p.add_argument('--param-type', action='store_true', help='print each parameter type')
@@ -289,7 +298,63 @@ def build_parser():
     p.add_argument('parameter_names', nargs='+')
     p = sub.add_parser('dump', help='print all parameters as a --params-file YAML document')
     p.add_argument('node_name')
+    p = sub.add_parser('load', help='set the parameters a --params-file YAML gives the node')
+    p.add_argument('node_name')
+    p.add_argument('parameter_file')
     return parser
+
+
+def _subparser(common):
+    def make(**kwargs):
+        return argparse.ArgumentParser(parents=[common], **kwargs)
+    return make
+
+
+def file_parameters(path, node_name):
+    """Name -> ParameterValue that a ``--params-file`` YAML gives ``node_name``.
+
+    The ``/**`` entry first, then the node's own (fully qualified, with or without the leading
+    slash), which wins, as rcl applies them.
+
+    Raises
+    ------
+    ParamToolError
+        Unreadable or malformed file, or no entry for the node (exit code 2).
+    """
+    try:
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ParamToolError(f'{path}: cannot be read as a parameter file ({exc})',
+                             EXIT_USAGE) from None
+    keys = [key for key in ('/**', node_name.lstrip('/'), node_name)
+            if isinstance(document, dict) and key in document]
+    if not keys:
+        found = sorted(document) if isinstance(document, dict) else []
+        raise ParamToolError(f'{path}: no entry for {node_name} (nor /**); entries: {found}',
+                             EXIT_USAGE)
+    values = {}
+    for key in keys:
+        entry = document[key]
+        if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
+            raise ParamToolError(f'{path}: entry {key!r} has no ros__parameters mapping',
+                                 EXIT_USAGE)
+        values.update(_flatten(entry['ros__parameters']))
+    try:
+        return {name: Parameter(name, value=value).get_parameter_value()
+                for name, value in values.items()}
+    except (TypeError, ValueError) as exc:
+        raise ParamToolError(f'{path}: {exc}', EXIT_USAGE) from None
+
+
+def _flatten(mapping, prefix=''):
+    flat = {}
+    for key, value in mapping.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{prefix}{key}.'))
+        else:
+            flat[f'{prefix}{key}'] = value
+    return flat
 
 
 def run(args, client, out=sys.stdout, err=sys.stderr):
@@ -331,6 +396,17 @@ def run(args, client, out=sys.stdout, err=sys.stderr):
                 status = EXIT_FAILED
                 continue
             print(format_describe(descriptor), file=out)
+        return status
+    if args.verb == 'load':
+        status = EXIT_OK
+        for name, value in file_parameters(args.parameter_file, client.remote_node).items():
+            (result,) = client.set({name: value})
+            reason = f': {result.reason}' if result.reason else ''
+            if result.successful:
+                print(f'Set parameter {name} successful{reason}', file=out)
+            else:
+                print(f'Set parameter {name} failed{reason}', file=err)
+                status = EXIT_FAILED
         return status
     names = client.list()
     print(dump_yaml(client.remote_node, names, client.get(names)), end='', file=out)

@@ -169,11 +169,14 @@ def discover_type(node, topic, timeout):
                                      f'--type')
             return types[0]
         if time.monotonic() > deadline:
+            published = sorted(name for name, _ in node.get_topic_names_and_types()
+                               if node.count_publishers(name))
             raise TopicEchoError(
                 f'topic {topic} has no publisher after {timeout:g} s: the node may not be running '
                 f'or runs on another ROS_DOMAIN_ID (here '
                 f'{os.environ.get("ROS_DOMAIN_ID", "0 (unset)")}); give --type to wait for it '
-                f'anyway', EXIT_NOT_FOUND)
+                f'anyway. Topics with publishers: {", ".join(published) or "none"}',
+                EXIT_NOT_FOUND)
         rclpy.spin_once(node, timeout_sec=0.05)
 
 
