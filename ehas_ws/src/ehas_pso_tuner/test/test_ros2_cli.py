@@ -26,6 +26,8 @@ BUILD_TIMEOUT = 900.0  # s; about 90 s on an idle machine
 COMMAND_TIMEOUT = 60.0  # s; a ros2 command takes 1-3 s here, much longer under load
 NAMESPACE = 'cli'
 CONTROLLER = f'/{NAMESPACE}/fuzzy_controller'
+#: ros2 param waits 1 s for the node by default; a loaded machine needs longer.
+WAIT = ('--timeout', '10')
 
 
 def _ros2cli_dir():
@@ -66,9 +68,15 @@ def ros2(ros_env, tmp_path_factory):
 
 @pytest.fixture(scope='module')
 def graph(ros2, ros_env, tmp_path_factory):
-    """A realtime graph in /cli (its plant publishes the state continuously, for hz and echo)."""
+    """A realtime graph in /cli (its plant publishes the state continuously, for hz and echo).
+
+    At 100 Hz instead of 1 kHz: three Python loops at 1 kHz on a loaded machine starve the
+    parameter services the checks call.
+    """
     processes = launcher.start_graph(tmp_path_factory.mktemp('cli_graph'), NAMESPACE, ros_env,
-                                     time_mode='realtime')
+                                     time_mode='realtime', controller={'control_rate': 100.0},
+                                     load_profile={'control_rate': 100.0},
+                                     plant={'control_period': 0.01})
     try:
         launcher.wait_until(
             lambda: {f'/{NAMESPACE}/{name}' for name in ('fuzzy_controller', 'plant',
@@ -125,35 +133,39 @@ def test_topic_list_info_echo_and_hz(ros2, graph):
         proc.kill()
         proc.wait()
     rate = float(re.search(r'average rate: ([0-9.]+)', line).group(1))
-    # 1 kHz nominal; a loaded machine stretches the plant's wall timer, never speeds it up.
-    assert 100.0 < rate < 1100.0, line
+    # 100 Hz nominal; a loaded machine stretches the plant's wall timer, never speeds it up.
+    assert 10.0 < rate < 110.0, line
 
 
 def test_param_list_get_describe_set_dump_load(ros2, graph, tmp_path):
-    names = _ok(ros2('param', 'list', CONTROLLER)).split()
+    def param(verb, *args):
+        # list has no --timeout (it waits for the node itself).
+        return ros2('param', verb, *(WAIT if verb != 'list' else ()), *args)
+
+    names = _ok(param('list', CONTROLLER)).split()
     assert {'error_gain', 'error_rate_gain', 'output_gain', 'time_mode'} <= set(names)
-    assert 'Double value is: 2000.0' in _ok(ros2('param', 'get', CONTROLLER, 'error_gain'))
-    text = _ok(ros2('param', 'describe', CONTROLLER, 'error_gain'))
+    assert 'Double value is: 2000.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    text = _ok(param('describe', CONTROLLER, 'error_gain'))
     assert 'Type: double' in text and 'Description:' in text and 'Min value:' in text
-    assert 'Read only: true' in _ok(ros2('param', 'describe', CONTROLLER, 'time_mode'))
-    assert 'Set parameter successful' in _ok(ros2('param', 'set', CONTROLLER, 'error_gain',
+    assert 'Read only: true' in _ok(param('describe', CONTROLLER, 'time_mode'))
+    assert 'Set parameter successful' in _ok(param('set', CONTROLLER, 'error_gain',
                                                   '2500.0'))
     # Refused values: the tool still exits 0 and prints the node's reason.
     for name, value in (('error_gain', '-1.0'), ('error_gain', 'nan'), ('time_mode', 'sim')):
-        text = _refused(ros2('param', 'set', CONTROLLER, name, value))
+        text = _refused(param('set', CONTROLLER, name, value))
         assert text.startswith('Setting parameter failed'), (name, value, text)
-    assert 'Double value is: 2500.0' in _ok(ros2('param', 'get', CONTROLLER, 'error_gain'))
-    dump = yaml.safe_load(_ok(ros2('param', 'dump', CONTROLLER)))
+    assert 'Double value is: 2500.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    dump = yaml.safe_load(_ok(param('dump', CONTROLLER)))
     assert dump[CONTROLLER]['ros__parameters']['error_gain'] == 2500.0
     good, bad = tmp_path / 'good.yaml', tmp_path / 'bad.yaml'
     good.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'error_gain': 1800.0}}}))
     bad.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'output_gain': -3.0}}}))
-    assert 'Set parameter error_gain successful' in _ok(ros2('param', 'load', CONTROLLER,
+    assert 'Set parameter error_gain successful' in _ok(param('load', CONTROLLER,
                                                              str(good)))
-    assert 'Set parameter output_gain failed' in _refused(ros2('param', 'load', CONTROLLER,
+    assert 'Set parameter output_gain failed' in _refused(param('load', CONTROLLER,
                                                                str(bad)))
-    assert 'Double value is: 1800.0' in _ok(ros2('param', 'get', CONTROLLER, 'error_gain'))
-    assert 'Double value is: 0.5' in _ok(ros2('param', 'get', CONTROLLER, 'output_gain'))
+    assert 'Double value is: 1800.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    assert 'Double value is: 0.5' in _ok(param('get', CONTROLLER, 'output_gain'))
 
 
 def test_service_calls_run_an_episode(ros2, graph):
