@@ -148,7 +148,9 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
     assert sorted(os.listdir(output)) == ['episode_0.mcap', 'metadata.yaml']
     counts = BagReader(output).message_counts
     with Reader(output) as bag:
-        assert {connection.topic: connection.msgcount for connection in bag.connections} == counts
+        # Topics recorded without a message (parameter events) count 0 there, not here.
+        assert {connection.topic: connection.msgcount for connection in bag.connections
+                if connection.msgcount} == counts
     assert decode_independently(output) == counts
 
 
