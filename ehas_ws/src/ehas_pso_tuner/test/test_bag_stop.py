@@ -1,16 +1,16 @@
 """What a recording keeps when it is stopped (SIGINT), killed (SIGKILL) and then repaired.
 
 One publisher sends four topics at 1 kHz to two recorders; one is stopped with SIGINT and one
-killed with SIGKILL mid-stream, on an idle machine and with one CPU burner. The guarantees
+killed with SIGKILL during a publishing pause, on an idle machine and with one CPU burner. The guarantees
 checked are those of docs/logging.md: every message published more than ``STOP_MARGIN`` before
 SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of data; the
 repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy typestore),
 in the mcap library's indexed reader and in our reader, with every recovered message.
 
-A killed recorder also loses what it had not yet taken. On an idle machine it keeps up, so the
-kill comes mid-stream. With the burner it can fall behind by hundreds of ms (389 ms once in CI),
-which says nothing about the writer, so there the kill comes during a publishing pause, once the
-recorder has had time to catch up: the bound then checks the open chunk under load.
+A killed recorder also loses what it had not yet taken. On a loaded machine it can fall behind
+by hundreds of ms (389 ms once in CI with the burner, 258 ms once without it while other test
+suites ran), which says nothing about the writer, so the kill comes during a publishing pause,
+once the recorder has had time to catch up: the bound then checks the open chunk.
 """
 import signal
 import sys
@@ -34,14 +34,15 @@ ROUNDS = 4000
 # that Fast DDS's shared-memory port queue (512 samples) does not overflow, which only a
 # heartbeat-driven retransmission (seconds) would repair.
 LAG = 0.1
-#: Publishing pause of the burner case, s, and when in it the recorder is killed, s. The recorder's
+#: Publishing pause, s, and when in it the recorder is killed, s. The recorder's
 #: idle flush (every 1 s) may complete the open chunk before the kill; then nothing is lost.
+PAUSE_AT = 1500
 PAUSE = 1.0
 KILL_IN_PAUSE = 0.5
 
 # Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
 # the round number, once every topic has two subscriptions; prints progress, pauses for PAUSE s
-# before round PAUSE_AT (none if negative) and finally saves the wall-clock time of each round.
+# before round PAUSE_AT and finally saves the wall-clock time of each round.
 PUBLISHER = textwrap.dedent('''
     import sys, time
     import numpy as np
@@ -154,20 +155,14 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     script = tmp_path / 'publisher.py'
     script.write_text(PUBLISHER)
     sent_path = tmp_path / 'sent.npy'
-    pause_at = 1500 if burners else -1
     publisher = launcher.start_process([sys.executable, str(script), str(ROUNDS),
-                                       str(sent_path), str(pause_at), str(PAUSE)],
+                                       str(sent_path), str(PAUSE_AT), str(PAUSE)],
                                       tmp_path / 'publisher.log', env=ros_env,
                                       description='1 kHz publisher')
     processes.append(publisher)
-    if burners:
-        launcher.wait_until(lambda: 'paused at' in publisher.read_log(), 60,
-                           'the publisher to pause', processes=[publisher, *recorders.values()])
-        time.sleep(KILL_IN_PAUSE)
-    else:
-        launcher.wait_until(lambda: _progress(publisher) >= 1500, 60,
-                           'the publisher to be mid-stream',
-                           processes=[publisher, *recorders.values()])
+    launcher.wait_until(lambda: 'paused at' in publisher.read_log(), 60,
+                       'the publisher to pause', processes=[publisher, *recorders.values()])
+    time.sleep(KILL_IN_PAUSE)
     killed_ns = time.time_ns()
     recorders[killed].send_signal(signal.SIGKILL)
     launcher.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
