@@ -1,8 +1,8 @@
 """What a recording keeps when it is stopped (SIGINT), killed (SIGKILL) and then repaired.
 
 One publisher sends four topics at 1 kHz to two recorders; one is stopped with SIGINT and one
-killed with SIGKILL during a publishing pause, on an idle machine and with one CPU burner. The guarantees
-checked are those of docs/logging.md: every message published more than ``STOP_MARGIN`` before
+killed with SIGKILL during a publishing pause, on an idle machine and with one CPU burner. The
+guarantees checked are those of docs/logging.md: every message published more than ``STOP_MARGIN`` before
 SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of data; the
 repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy typestore),
 in the mcap library's indexed reader and in our reader, with every recovered message.
