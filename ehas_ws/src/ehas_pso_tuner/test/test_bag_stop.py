@@ -2,10 +2,10 @@
 
 One publisher sends four topics at 1 kHz to two recorders; one is stopped with SIGINT and one
 killed with SIGKILL during a publishing pause, on an idle machine and with one CPU burner. The
-guarantees checked are those of docs/logging.md: every message published more than ``STOP_MARGIN`` before
-SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of data; the
-repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy typestore),
-in the mcap library's indexed reader and in our reader, with every recovered message.
+guarantees checked are those of docs/logging.md: every message published more than ``STOP_MARGIN``
+before SIGINT is in the finalised file; a killed recording lost at most ``KILL_LOSS_BOUND`` of
+data; the repaired killed recording opens in rosbags (strict: type hashes checked, ROS 2 Jazzy
+typestore), in the mcap library's indexed reader and in our reader, with every recovered message.
 
 A killed recorder also loses what it had not yet taken. On a loaded machine it can fall behind
 by hundreds of ms (389 ms once in CI with the burner, 258 ms once without it while other test
