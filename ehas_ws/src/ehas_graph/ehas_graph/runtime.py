@@ -381,6 +381,12 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
                 spin_slice(executor, SIGNAL_CHECK_INTERVAL)
         except ExternalShutdownException:
             pass   # the context was shut down in this process: the node said its last words
+        except RuntimeError:
+            # rclpy's RCLError (a RuntimeError): a callback of the same slice, e.g. a timer,
+            # published after code in this process shut the context down. That is the shutdown
+            # (the node said its last words), not a fault of the node.
+            if executor is None or executor.context.ok():
+                raise
         except (*errors, ParameterException) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             status = 1
