@@ -174,6 +174,24 @@ def _params_files(args):
     return [path for flag, path in zip(args, args[1:]) if flag == '--params-file']
 
 
+def _parameter_overrides(args):
+    """Names set with ``-p NAME:=VALUE`` (or ``--param``) among the ROS arguments of ``args``.
+
+    A rule for a named node (``NODE:NAME:=VALUE``) is left to rcl: it may be for another node.
+    """
+    names, in_ros_args = [], False
+    for flag, rule in zip(args, args[1:] + ['']):
+        if flag == '--ros-args':
+            in_ros_args = True
+        elif flag == '--':
+            in_ros_args = False
+        elif in_ros_args and flag in ('-p', '--param') and ':=' in rule:
+            name = rule.split(':=', 1)[0]
+            if ':' not in name:
+                names.append(name)
+    return names
+
+
 def params_file_error(args):
     """Why a ``--params-file`` of ``args`` cannot be loaded, or None if every one can.
 
@@ -237,7 +255,7 @@ def _flat_names(parameters, prefix=''):
 
 
 def undeclared_parameters_error(node, args):
-    """Why a ``--params-file`` of ``args`` does not fit ``node``, or None if every one does.
+    """Why a ``--params-file`` or ``-p`` of ``args`` does not fit ``node``, or None if all do.
 
     rcl silently ignores a name the node never declares (a misspelt parameter would leave its
     default in place) and a file whose sections name other nodes; both are refused here. Wrong
@@ -272,6 +290,10 @@ def undeclared_parameters_error(node, args):
             known = sorted(node.list_parameters([], 0).names)
             return (f'--params-file {path!r} sets {unknown}, which node {node_name} does not '
                     f'have; its parameters: {known}')
+    unknown = sorted({name for name in _parameter_overrides(args) if not node.has_parameter(name)})
+    if unknown:
+        known = sorted(node.list_parameters([], 0).names)
+        return f'-p sets {unknown}, which node {node_name} does not have; its parameters: {known}'
     return None
 
 

@@ -96,6 +96,25 @@ def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fr
         assert "its parameters: ['gain', 'use_sim_time']" in message or 'no section' in message
 
 
+
+@pytest.mark.parametrize('args, fragment', [
+    (['--ros-args', '-p', 'gain:=2.0', '--param', 'use_sim_time:=true'], None),
+    (['--ros-args', '-p', 'gian:=2.0'], "-p sets ['gian'], which node /g1/plant does not have"),
+    (['--ros-args', '--param', 'gian:=2.0'], "-p sets ['gian']"),
+    # A rule for a named node may be for another one; rcl applies it or not.
+    (['--ros-args', '-p', 'other:gian:=2.0'], None),
+    # After the ROS arguments end, -p belongs to the program.
+    (['--ros-args', '-r', '__ns:=/g1', '--', '-p', 'gian:=2.0'], None),
+], ids=['declared', 'misspelt', 'long form', 'other node', 'program argument'])
+def test_parameter_overrides_the_node_does_not_have_are_named(args, fragment):
+    from ehas_graph.runtime import undeclared_parameters_error
+    node = _DeclaredNode('/g1/plant', ['gain', 'use_sim_time'])
+    message = undeclared_parameters_error(node, ['plant_node', *args])
+    if fragment is None:
+        assert message is None
+    else:
+        assert fragment in message and "its parameters: ['gain', 'use_sim_time']" in message
+
 _IDLE_NODE_PROBE = '''
 import sys
 from ehas_graph.runtime import run_node
