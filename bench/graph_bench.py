@@ -49,6 +49,7 @@ from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.graph.client import arm_may_succeed_later
 
 import pingpong
 
@@ -123,10 +124,17 @@ class _Client:
         client = self.node.create_client(SetBool, 'fuzzy_controller/arm')
         if not client.wait_for_service(timeout_sec=5.0):
             return
-        future = client.call_async(SetBool.Request(data=True))
-        self.spin_until(future.done, 10.0, 'fuzzy_controller/arm to answer', processes)
-        if not future.result().success:
-            raise GraphError(f'fuzzy_controller/arm: {future.result().message}')
+        deadline = time.monotonic() + 10.0
+        while True:
+            future = client.call_async(SetBool.Request(data=True))
+            self.spin_until(future.done, 10.0, 'fuzzy_controller/arm to answer', processes)
+            message = future.result().message
+            if future.result().success:
+                return
+            if not arm_may_succeed_later(message) or time.monotonic() > deadline:
+                raise GraphError(f'fuzzy_controller/arm: {message}')
+            retry = time.monotonic() + 0.05
+            self.spin_until(lambda: time.monotonic() > retry, 1.0, 'an arming retry', processes)
 
     def episode(self, processes, arm=False):
         """Reset and run one episode; return (final status, wall seconds start -> end)."""

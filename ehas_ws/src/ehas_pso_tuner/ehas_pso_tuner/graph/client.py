@@ -79,6 +79,16 @@ class GraphSettings:
                            n_substeps=self.n_substeps, rules=self.controller.rules)
 
 
+#: Refusals of ``fuzzy_controller/arm`` that end once samples arrive (the controller's
+#: ``RealtimeLoop.arm`` messages); any other refusal (a bad sample or reference) is final.
+ARM_WAITING_FOR = ('no feedback on', 'no fresh feedback', 'no reference on')
+
+
+def arm_may_succeed_later(message):
+    """True if an arming refusal ``message`` only waits for feedback or a reference."""
+    return any(reason in message for reason in ARM_WAITING_FOR)
+
+
 class GraphClient:
     """Drive one copy of the node graph (plant or driver, fuzzy controller, load profile).
 
@@ -300,7 +310,8 @@ class GraphClient:
         """Arm the controller (``fuzzy_controller/arm``); return its message.
 
         Realtime mode: bumpless from the measured position (docs/driver.md, "Arming"); a
-        refusal for stale feedback (a loaded machine) is asked again until ``timeout``.
+        refusal for missing or stale feedback or a missing reference (a node just started or
+        reset, a loaded machine) is asked again until ``timeout``.
 
         Raises
         ------
@@ -312,7 +323,7 @@ class GraphClient:
             response = self.call(SetBool, f'{CONTROLLER}/arm', SetBool.Request(data=True))
             if response.success:
                 return response.message
-            if 'fresh feedback' not in response.message or time.monotonic() > deadline:
+            if not arm_may_succeed_later(response.message) or time.monotonic() > deadline:
                 raise GraphError(f'{self.full_name(CONTROLLER)}/arm refused: '
                                  f'{response.message}')
             end = time.monotonic() + 0.05
