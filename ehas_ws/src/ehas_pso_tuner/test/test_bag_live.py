@@ -131,13 +131,20 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
         for topic in ('state', 'valve_command', 'reference', 'load'):
             launcher.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
                                f'the recorder to subscribe to {topic}', processes=[recorder])
+        # A recorder's subscription is matched by each writer at its own pace (DDS discovery);
+        # a volatile sample sent before that is not delivered, as with `ros2 bag record`. One
+        # sample of the warm-up on each topic proves the match before the measured episode.
+        warm_up = client.run_episode(0.2)
         duration = 10.0
         episode = client.run_episode(duration)
     finally:
         client.close()
     recorder.send_signal(signal.SIGINT)
     assert recorder.popen.wait(30) == 0, recorder.read_log()
-    series = analysis.load_log(output, namespace='rec')
+    warm = analysis.load_log(output, namespace='rec', episode=warm_up.episode)
+    assert warm.time.size and np.isfinite(warm.command).any(), \
+        'the recorder had not matched the writers during the warm-up episode'
+    series = analysis.load_log(output, namespace='rec', episode=episode.episode)
     steps = round(duration / 1e-3)
     assert series.time.size == steps and not series.gaps
     np.testing.assert_array_equal(series.position, episode.position)
