@@ -8,9 +8,10 @@ data; the repaired killed recording opens in rosbags (strict: type hashes checke
 typestore), in the mcap library's indexed reader and in our reader, with every recovered message.
 
 A killed recorder also loses what it had not yet taken. On a loaded machine it can fall behind
-by hundreds of ms (389 ms once in CI with the burner, 258 ms once without it while other test
-suites ran), which says nothing about the writer, so the kill comes during a publishing pause,
-once the recorder has had time to catch up: the bound then checks the open chunk.
+by hundreds of ms (389 ms once in CI with the burner, 469 ms once 0.5 s into a pause while other
+test suites ran), which says nothing about the writer, so the kill comes during a publishing
+pause, once the recorder has caught up (it sleeps and uses no CPU): the bound then checks the
+open chunk.
 """
 import signal
 import sys
@@ -34,17 +35,18 @@ ROUNDS = 4000
 # that Fast DDS's shared-memory port queue (512 samples) does not overflow, which only a
 # heartbeat-driven retransmission (seconds) would repair.
 LAG = 0.1
-#: Publishing pause, s, and when in it the recorder is killed, s. The recorder's
+#: Round before which the publisher pauses until the test has killed a recorder. The recorder's
 #: idle flush (every 1 s) may complete the open chunk before the kill; then nothing is lost.
 PAUSE_AT = 1500
-PAUSE = 1.0
-KILL_IN_PAUSE = 0.5
+#: How long a caught-up recorder stays asleep without using CPU before it is killed, s.
+QUIET = 0.3
 
 # Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
-# the round number, once every topic has two subscriptions; prints progress, pauses for PAUSE s
-# before round PAUSE_AT and finally saves the wall-clock time of each round.
+# the round number, once every topic has two subscriptions; prints progress, pauses before round
+# PAUSE_AT until the file given as resume exists and finally saves the wall-clock time of each
+# round.
 PUBLISHER = textwrap.dedent('''
-    import sys, time
+    import os, sys, time
     import numpy as np
     import rclpy
     from rclpy.duration import Duration
@@ -54,7 +56,7 @@ PUBLISHER = textwrap.dedent('''
     from std_msgs.msg import Float64, String
 
     rounds, output = int(sys.argv[1]), sys.argv[2]
-    pause_at, pause = int(sys.argv[3]), float(sys.argv[4])
+    pause_at, resume = int(sys.argv[3]), sys.argv[4]
     rclpy.init()
     node = Node('bag_stop_publisher')
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -75,8 +77,10 @@ PUBLISHER = textwrap.dedent('''
         for k in range(rounds):
             if k == pause_at:
                 print(f'paused at {k}', flush=True)
-                time.sleep(pause)
-                start += pause
+                paused = time.monotonic()
+                while not os.path.exists(resume) and time.monotonic() < paused + 60.0:
+                    time.sleep(0.01)
+                start += time.monotonic() - paused
             delay = start + k * 1e-3 - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
@@ -106,6 +110,29 @@ def _rounds(reader, topic):
     if topic.endswith('/text'):
         return [int(m.message.data) for m in reader.messages(topic)]
     return [abs(int(m.message.data)) for m in reader.messages(topic)]
+
+
+def _cpu_and_state(pid):
+    """(user + system CPU time in clock ticks, state letter of the main thread) of ``pid``."""
+    with open(f'/proc/{pid}/stat') as stream:
+        fields = stream.read().rsplit(')', 1)[1].split()
+    return int(fields[11]) + int(fields[12]), fields[0]
+
+
+def _wait_caught_up(proc, timeout=30.0):
+    """Wait until ``proc`` has slept for QUIET s using at most one clock tick of CPU: with
+    nothing more arriving, it has taken everything (a starved process would be runnable)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        cpu, _ = _cpu_and_state(proc.pid)
+        quiet_until = time.monotonic() + QUIET
+        asleep = True
+        while asleep and time.monotonic() < quiet_until:
+            time.sleep(0.02)
+            asleep = _cpu_and_state(proc.pid)[1] == 'S'
+        if asleep and _cpu_and_state(proc.pid)[0] - cpu <= 1:
+            return
+    raise AssertionError(f'{proc.description} did not catch up within {timeout} s')
 
 
 def _progress(proc):
@@ -154,17 +181,18 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
             description='CPU burner'))
     script = tmp_path / 'publisher.py'
     script.write_text(PUBLISHER)
-    sent_path = tmp_path / 'sent.npy'
+    sent_path, resume = tmp_path / 'sent.npy', tmp_path / 'resume'
     publisher = launcher.start_process([sys.executable, str(script), str(ROUNDS),
-                                       str(sent_path), str(PAUSE_AT), str(PAUSE)],
+                                       str(sent_path), str(PAUSE_AT), str(resume)],
                                       tmp_path / 'publisher.log', env=ros_env,
                                       description='1 kHz publisher')
     processes.append(publisher)
     launcher.wait_until(lambda: 'paused at' in publisher.read_log(), 60,
                        'the publisher to pause', processes=[publisher, *recorders.values()])
-    time.sleep(KILL_IN_PAUSE)
+    _wait_caught_up(recorders[killed])
     killed_ns = time.time_ns()
     recorders[killed].send_signal(signal.SIGKILL)
+    resume.touch()
     launcher.wait_until(lambda: _progress(publisher) >= 2500, 60, 'more rounds',
                        processes=[publisher])
     # Frozen for a moment, the recorder lags behind as a Python process starved of CPU does: the
@@ -200,8 +228,12 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     for topic in TOPICS:
         rounds = _rounds(salvaged, topic)
         assert rounds == list(range(len(rounds))), f'{topic}: not a gap-free prefix'
-        # The data lost: the rounds published before the kill and missing, at 1 ms each.
-        lost_ns = (int(np.count_nonzero(sent < killed_ns)) - len(rounds)) * 1_000_000
+        # The data lost: the time span over which the missing rounds published before the kill
+        # were sent. Not 1 ms per round: a publisher starved of CPU catches up on its schedule
+        # in a burst (488 rounds sent within one 50 ms chunk once, with the burner).
+        published = int(np.count_nonzero(sent < killed_ns))
+        lost_ns = int(sent[published - 1] - sent[len(rounds)]) + 1_000_000 \
+            if published > len(rounds) else 0
         assert lost_ns <= KILL_LOSS_BOUND_NS, (
             f'{topic}: {lost_ns / 1e6:.0f} ms of data lost by SIGKILL, bound '
             f'{KILL_LOSS_BOUND_NS / 1e6:.0f} ms')

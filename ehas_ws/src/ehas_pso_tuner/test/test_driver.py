@@ -226,6 +226,10 @@ def test_feedback_faults_give_no_unsafe_command(driver_graph, fault):
             # also after the feedback is good again: re-arming is explicit.
             assert np.all(log.since(since + timeout + 0.3) == 0.0), fault
             assert 'disarmed, 0 V until armed again' in procs[1].read_log()
+            # Back to the tolerant watchdog before re-arming: a stall of this loaded machine
+            # longer than 0.1 s would disarm the controller again, and the next test's
+            # episode would wait for an actuator that cannot settle.
+            client.set_parameters('fuzzy_controller', feedback_timeout=WATCHDOG)
             armed = time.time()
             assert _arm(client).success
             log.spin_for(0.5)

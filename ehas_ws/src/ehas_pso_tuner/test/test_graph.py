@@ -363,6 +363,34 @@ def test_a_starved_realtime_episode_reports_the_steps_that_ran_and_is_degraded()
         'DEGRADED: 70.0% of the periods missed (more than 1%), ITAE')
 
 
+def test_realtime_limits_compare_each_sample_with_the_reference_of_its_stamp():
+    # A client that falls behind takes a burst of samples at once: the newest reference is then
+    # 9 ms ahead of the oldest sample, 9 mm on this 1 m/s ramp, and would abort a perfect track.
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
+    period_ns = 1_000_000
+    for offset, expected in ((0.0, ''), (2e-3, 'error_limit')):
+        client = _FinishedSimClient()
+        client.mode = 'realtime'
+        recorder = Recording()
+        run = EpisodeRun(client, {'episode': 4, 'control_period': 1e-3, 'start_time_ns': 0,
+                                  'mode': 'realtime'}, 10e-3, EpisodeLimits(error_limit=1e-3),
+                         None, recorder)
+        for k in range(10):
+            recorder.put(recorder.reference, k * period_ns, (k * 1e-3, 1.0))
+            recorder.latest_reference = (k * period_ns, k * 1e-3)
+        for k in range(10):
+            # Measured half a period after the reference sample, off the ramp by ``offset``.
+            stamp = k * period_ns + period_ns // 2
+            recorder.put(recorder.state, stamp, (k * 1e-3 + (offset if k == 3 else 0.0),
+                                                 0.0, 0.0))
+            recorder.unchecked.append(stamp)
+        run.poll()
+        assert run.abort_status == expected, run.abort_reason
+        # Every sample was checked, or the check stopped at the bad one.
+        assert len(recorder.unchecked) == (0 if not expected else 10 - 4)
+
+
 @pytest.mark.parametrize('pin_cpu', [True, 1.0, 'last', 4096, -1])
 def test_start_graph_refuses_a_bad_pin_cpu_before_starting_anything(tmp_path, pin_cpu):
     with pytest.raises(GraphError, match="pin_cpu=.* is not allowed: use 'auto', None or one of"):

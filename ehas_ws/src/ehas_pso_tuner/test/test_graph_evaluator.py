@@ -104,14 +104,19 @@ def test_bad_configuration_is_refused_naming_the_setting(clients):
         GraphEvaluator([clients[0], clients[0]], SETTINGS)
 
 
-# In real time the limit compares a measurement with the newest reference, tens of ms apart on
-# a loaded machine: 1 cm of error limit, and 3 s so the open-loop particle breaks it.
+# 1 cm of error limit, and 3 s so the open-loop particle breaks it (12 mm of reference travel).
 REALTIME_SETTINGS = TuningSettings(duration=3.0, error_limit=1e-2)
+# The simulated actuator is a process on a loaded machine: one 54 ms stall of the plant tripped
+# the 50 ms feedback watchdog at load 5, and the disarmed actuator then broke the error limit.
+# The watchdog has its own tests (test_realtime_loop, test_driver); this one is about the
+# evaluator.
+STALL_TOLERANT = {'feedback_timeout': 0.5}
 
 
 def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path):
     processes = launcher.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',
-                                    plant={'leakage_opening': 235e-5})
+                                    plant={'leakage_opening': 235e-5},
+                                    controller=STALL_TOLERANT)
     try:
         client = GraphClient(ros_node, 'rig')
         client.wait_for_graph(120.0)

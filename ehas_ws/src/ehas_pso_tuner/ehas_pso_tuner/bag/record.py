@@ -23,7 +23,6 @@ after SIGKILL less than that much data is lost, plus what was not yet taken. A s
 import argparse
 import datetime
 import re
-import signal
 import sys
 import threading
 import time
@@ -35,6 +34,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 import yaml
+
+from ehas_graph.runtime import stop_signals
 
 from . import msgdefs, qos
 from .cli import chunk_size_argument, split_ros_args
@@ -333,61 +334,63 @@ def main(argv=None):
     stop = threading.Event()
     signals = []
 
-    def request_stop(signum, frame):
+    def request_stop(signum):
         signals.append(time.time_ns())
         stop.set()
 
-    # Own handlers, installed before the file exists: rclpy's would shut the context down while
-    # a message may be half written, and a default SIGINT would skip the drain and finalisation.
-    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    writer = recorder = None
-    try:
+    # Installed before the file exists: rclpy's handlers would shut the context down while a
+    # message may be half written, and a default SIGINT would skip the drain and finalisation.
+    with stop_signals(on_signal=request_stop):
+        writer = recorder = None
         try:
-            rclpy.init(args=['record'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-        except RuntimeError as error:
-            return _start_error(f'ROS arguments {ros_args} rejected: {str(error).splitlines()[0]}')
-        try:
-            writer = BagWriter(output, settings, compression=args.compression,
-                               chunk_size=args.chunk_size,
-                               max_chunk_duration_ns=int(args.max_chunk_interval * _NS_PER_S),
-                               directory=not output.endswith('.mcap'))
-        except BagError as error:
-            return _start_error(error)
-        try:
-            recorder = Recorder(writer, args.topics, args.all, args.exclude,
-                                args.discovery_interval, args.max_chunk_interval,
-                                args.use_sim_time)
-        except (BagError, RuntimeError, ValueError) as error:
-            # Nothing was recorded yet: leave no file that would block the same command.
-            writer.discard()
-            return _start_error(f'could not start: {error}')
-        print(f'record: recording to {output} (chunk size {args.chunk_size} B, at most '
-              f'{args.max_chunk_interval} s of log time per chunk, {args.compression})',
-              file=sys.stderr, flush=True)
-        executor = SingleThreadedExecutor()
-        executor.add_node(recorder)
-        next_service = 0.0
-        while not stop.is_set():
-            took = recorder.drain()
-            now = time.monotonic()
-            if not took or now >= next_service:
-                # Idle: block until something arrives (the wait also serves the timers).
-                executor.spin_once(timeout_sec=0.0 if took else 0.1)
-                next_service = now + SERVICE_INTERVAL
-        recorder.stop_discovery()
-        before = sum(writer.message_counts.values())
-        started = time.monotonic()
-        behind = recorder.catch_up(signals[0], abort=lambda: len(signals) > 1)
-        print(f'record: stop requested; took {sum(writer.message_counts.values()) - before} '
-              f'waiting messages in {1e3 * (time.monotonic() - started):.0f} ms'
-              + (f'; not caught up on {behind}' if behind else ''), file=sys.stderr, flush=True)
-    finally:
-        if recorder is not None:
-            writer.close()
-            recorder.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            try:
+                rclpy.init(args=['record'] + ros_args,
+                           signal_handler_options=SignalHandlerOptions.NO)
+            except RuntimeError as error:
+                return _start_error(f'ROS arguments {ros_args} rejected: '
+                                    f'{str(error).splitlines()[0]}')
+            try:
+                writer = BagWriter(
+                    output, settings, compression=args.compression, chunk_size=args.chunk_size,
+                    max_chunk_duration_ns=int(args.max_chunk_interval * _NS_PER_S),
+                    directory=not output.endswith('.mcap'))
+            except BagError as error:
+                return _start_error(error)
+            try:
+                recorder = Recorder(writer, args.topics, args.all, args.exclude,
+                                    args.discovery_interval, args.max_chunk_interval,
+                                    args.use_sim_time)
+            except (BagError, RuntimeError, ValueError) as error:
+                # Nothing was recorded yet: leave no file that would block the same command.
+                writer.discard()
+                return _start_error(f'could not start: {error}')
+            print(f'record: recording to {output} (chunk size {args.chunk_size} B, at most '
+                  f'{args.max_chunk_interval} s of log time per chunk, {args.compression})',
+                  file=sys.stderr, flush=True)
+            executor = SingleThreadedExecutor()
+            executor.add_node(recorder)
+            next_service = 0.0
+            while not stop.is_set():
+                took = recorder.drain()
+                now = time.monotonic()
+                if not took or now >= next_service:
+                    # Idle: block until something arrives (the wait also serves the timers).
+                    executor.spin_once(timeout_sec=0.0 if took else 0.1)
+                    next_service = now + SERVICE_INTERVAL
+            recorder.stop_discovery()
+            before = sum(writer.message_counts.values())
+            started = time.monotonic()
+            behind = recorder.catch_up(signals[0], abort=lambda: len(signals) > 1)
+            print(f'record: stop requested; took '
+                  f'{sum(writer.message_counts.values()) - before} waiting messages in '
+                  f'{1e3 * (time.monotonic() - started):.0f} ms'
+                  + (f'; not caught up on {behind}' if behind else ''), file=sys.stderr,
+                  flush=True)
+        finally:
+            if recorder is not None:
+                writer.close()
+                recorder.destroy_node()
+            rclpy.try_shutdown()
     counts = writer.message_counts
     print(f'record: wrote {sum(counts.values())} messages on {len(counts)} topics to {output}: '
           f'{counts}', file=sys.stderr, flush=True)

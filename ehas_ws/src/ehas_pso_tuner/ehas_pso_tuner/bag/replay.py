@@ -12,7 +12,6 @@ namespace) with their stamps rewritten to the player's clock, so a recorded duty
 new closed-loop run of a realtime graph.
 """
 import argparse
-import signal
 import sys
 import threading
 import time
@@ -23,6 +22,8 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
+
+from ehas_graph.runtime import stop_signals
 
 from . import msgdefs, qos
 from .cli import split_ros_args
@@ -239,40 +240,40 @@ def main(argv=None):
         return 2
     stop = threading.Event()
     rclpy.init(args=['replay'] + ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
     player = None
-    try:
-        player = Player(reader, topics, remaps, args.rate, args.start_offset, args.clock,
-                        restamp=args.restamp or args.scenario_only)
-        deadline = time.monotonic() + args.delay
-        while not stop.is_set() and (
-                time.monotonic() < deadline or args.wait_for_subscribers and min(
-                    player.publishers_matched().values(), default=0) < args.wait_for_subscribers):
-            stop.wait(0.05)
-        if reader.damage:
-            print(f'replay: {args.file}: {len(reader.damage)} damaged part(s) skipped '
-                  f'({reader.skipped_chunks} chunk(s), {reader.orphan_messages} message(s) '
-                  f'without channel), first: {reader.damage[0]}', file=sys.stderr, flush=True)
-        if player.undecodable:
-            print(f'replay: {args.file}: skipped {sum(player.undecodable.values())} message(s) '
-                  f'whose CDR does not decode as their type: {player.undecodable}',
-                  file=sys.stderr, flush=True)
-        print(f'replay: playing {player.message_count} messages of {args.file} at rate '
-              f'{args.rate}', file=sys.stderr, flush=True)
-        while player.play_once(stop) and args.loop:
-            pass
-        player.wait_for_acknowledgements()
-    except BagError as error:
-        print(f'replay: {error}', file=sys.stderr)
-        return 2
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if player is not None:
-            print(f'replay: published {player.published} messages', file=sys.stderr, flush=True)
-            player.destroy_node()
-        rclpy.try_shutdown()
+    with stop_signals(on_signal=lambda signum: stop.set()):
+        try:
+            player = Player(reader, topics, remaps, args.rate, args.start_offset, args.clock,
+                            restamp=args.restamp or args.scenario_only)
+            deadline = time.monotonic() + args.delay
+            while not stop.is_set() and (
+                    time.monotonic() < deadline or args.wait_for_subscribers and min(
+                        player.publishers_matched().values(), default=0)
+                    < args.wait_for_subscribers):
+                stop.wait(0.05)
+            if reader.damage:
+                print(f'replay: {args.file}: {len(reader.damage)} damaged part(s) skipped '
+                      f'({reader.skipped_chunks} chunk(s), {reader.orphan_messages} message(s) '
+                      f'without channel), first: {reader.damage[0]}', file=sys.stderr,
+                      flush=True)
+            if player.undecodable:
+                print(f'replay: {args.file}: skipped {sum(player.undecodable.values())} '
+                      f'message(s) whose CDR does not decode as their type: {player.undecodable}',
+                      file=sys.stderr, flush=True)
+            print(f'replay: playing {player.message_count} messages of {args.file} at rate '
+                  f'{args.rate}', file=sys.stderr, flush=True)
+            while player.play_once(stop) and args.loop:
+                pass
+            player.wait_for_acknowledgements()
+        except BagError as error:
+            print(f'replay: {error}', file=sys.stderr)
+            return 2
+        finally:
+            if player is not None:
+                print(f'replay: published {player.published} messages', file=sys.stderr,
+                      flush=True)
+                player.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

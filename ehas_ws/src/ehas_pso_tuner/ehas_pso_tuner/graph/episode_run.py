@@ -212,9 +212,10 @@ class EpisodeRun:
         if self.mode == 'sim':
             sample = self.recorder.reference.get(stamp)
             return None if sample is None else sample[0]
-        # Real time: the newest reference, the one the controller also acts on.
-        latest = self.recorder.latest_reference
-        return None if latest is None else latest[1]
+        # Real time: the reference in effect when the sample was measured. The newest one
+        # received would charge this client's own lag (a burst of late samples checked at once)
+        # times the reference rate to the controller.
+        return self.recorder.reference_held(stamp)
 
     def _abort(self, reason):
         client = self.client

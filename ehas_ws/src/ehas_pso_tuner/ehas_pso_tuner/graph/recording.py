@@ -1,4 +1,6 @@
 """What a graph client records: stamped samples of one episode, decoded by the CDR fast path."""
+import bisect
+
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
@@ -33,12 +35,25 @@ class Recording:
         # Feedback stamps in arrival order not yet checked against the limits.
         self.unchecked = []
         self.latest_reference = None
+        #: Stamps of ``reference``, sorted.
+        self.reference_stamps = []
 
     def put(self, table, stamp, value):
         """File ``value`` under ``stamp`` (ns) in ``table``; a different repeat is a conflict."""
+        if table is self.reference and stamp not in table:
+            bisect.insort(self.reference_stamps, stamp)
         if table.get(stamp, value) != value:
             self.conflicts += 1
         table[stamp] = value
+
+    def reference_held(self, stamp):
+        """Reference position (m) in effect at ``stamp`` (ns): the newest stamped at or before it
+        (the first one for an earlier stamp); None before any reference."""
+        stamps = self.reference_stamps
+        if not stamps:
+            return None
+        index = max(bisect.bisect_right(stamps, stamp) - 1, 0)
+        return self.reference[stamps[index]][0]
 
 
 #: Layouts the graph's publishers use (docs/architecture.md topic contract): the fast path.
