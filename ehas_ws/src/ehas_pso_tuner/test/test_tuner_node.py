@@ -110,13 +110,16 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
     assert results['iterations'] == 20
     params = yaml.safe_load((output / 'best_gains.yaml').read_text())
     assert params['/**']['ros__parameters'] == results['best_gains']
-    deadline = time.monotonic() + 10
-    while not any(r['state'] == 'done' for r in received) and time.monotonic() < deadline:
+    # Three topics, each delivered at its own pace: wait for the last message of each.
+
+    def final_of_each_arrived():
+        return (received and received[-1]['state'] == 'done' and status
+                and status[-1].message.startswith('done') and best
+                and best[-1] == received[-1]['best_fitness'])
+    deadline = time.monotonic() + 20
+    while not final_of_each_arrived() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
     assert received[-1]['state'] == 'done' and received[-1]['iteration'] == 20
-    deadline = time.monotonic() + 10
-    while not (status and status[-1].message.startswith('done')) and time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.1)
     assert best[-1] == received[-1]['best_fitness']
     values = {item.key: item.value for item in status[-1].values}
     assert status[-1].message == 'done: iteration 20 of 20'
