@@ -21,6 +21,11 @@
     control_rate: 1000.0
     # 'literal' (Table 1 as printed) or 'odd_symmetric' (ehas_fuzzy_controller.fis.RULE_TABLES)
     rule_table: literal
+    # '' (default): the rule_table above. Else the path of a .fis file (MATLAB, Octave or
+    # fuzzylite; `scripts/fis export` writes one) whose 7x7 rule table replaces it (rule_table
+    # must then stay literal). Read-only: read once at start-up; a file that cannot be read or
+    # does not fit the 7x7 controller stops the node with one line (docs/controller.md, 4).
+    rules_file: ''
     # stroke limits [m]: the reference is clamped to them
     min_position: 0.0
     max_position: 0.3

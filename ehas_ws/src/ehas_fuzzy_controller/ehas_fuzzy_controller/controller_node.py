@@ -39,7 +39,7 @@ FINAL_ACK_WAIT = 0.5
 #: Seconds between timing reports in realtime mode.
 TIMING_REPORT_PERIOD = 10.0
 
-#: Every ControllerSettings field is a parameter.
+#: Every ControllerSettings field is a parameter (file_rules is read from rules_file).
 PARAMETERS = (
     FieldSpec('error_gain', 'KI: scales the position error into the FIS input E', '1/m',
               0.0, 1e6),
@@ -50,8 +50,13 @@ PARAMETERS = (
     FieldSpec('output_limit', 'valve command saturation |u| <= output_limit', 'V', 0.0, 1e3),
     FieldSpec('control_rate', 'control rate; the law uses the period 1/control_rate', 'Hz',
               1.0, 1e5, read_only=True),
-    FieldSpec('rule_table', "rule base: 'literal' (Table 1 as printed) or 'odd_symmetric'",
-              choices=tuple(RULE_TABLES)),
+    FieldSpec('rule_table', "rule base: 'literal' (Table 1 as printed) or 'odd_symmetric'; "
+              "must stay 'literal' when rules_file is set", choices=tuple(RULE_TABLES)),
+    FieldSpec('rules_file', "path of a .fis file (MATLAB, Octave or fuzzylite) whose rule table "
+              "replaces rule_table; '' (default): the built-in rule_table. Read-only: read once "
+              "at start-up, so the table cannot change under a running cylinder and the start-up "
+              "log and /diagnostics name the table every command came from; restart the node to "
+              "run another file", read_only=True),
     FieldSpec('min_position', 'stroke limit: lowest position; the reference is clamped to it',
               'm', -10.0, 10.0),
     FieldSpec('max_position', 'stroke limit: highest position; the reference is clamped to it',
@@ -82,11 +87,13 @@ class FuzzyControllerNode(Node):
         self.settings = ControllerSettings(**declare(self, PARAMETERS, {
             spec.name: getattr(defaults, spec.name) for spec in PARAMETERS}))
         self.law = SafeFuzzyPI(self.settings)
-        # The first call of the numba kernel with each rule table compiles or loads it (up to a
-        # second); do it now, not in the first control period.
+        # The first call of the numba kernel compiles or loads it (up to a second); do it now,
+        # not in the first control period. Every table is a read-only int64 array (one
+        # specialisation), the built-in ones because rule_table may change at run time.
+        position = self.settings.min_position
+        SafeFuzzyPI(self.settings).step(position, position)
         for rule_table in RULE_TABLES:
-            position = self.settings.min_position
-            SafeFuzzyPI(self.settings.replace(rule_table=rule_table)).step(position, position)
+            SafeFuzzyPI(ControllerSettings(rule_table=rule_table)).step(0.0, 0.0)
         self._binding = SettingsBinding(self, [spec.name for spec in PARAMETERS],
                                         lambda changes: self.settings.replace(**changes),
                                         self._apply_settings,
@@ -107,12 +114,14 @@ class FuzzyControllerNode(Node):
         self.get_logger().info(
             f'fuzzy controller ready ({time_mode} mode, KI={self.settings.error_gain}, '
             f'KP={self.settings.error_rate_gain}, KU={self.settings.output_gain}, '
-            f'rule_table={self.settings.rule_table})')
+            f'rules: {self.settings.rule_base})')
 
     def _apply_settings(self, settings, changes):
         for name, value in changes.items():
             self.get_logger().info(f'parameter {name}: {getattr(self.settings, name)!r} -> '
                                    f'{value!r} (applies from the next control step)')
+        if settings.rule_base != self.settings.rule_base:
+            self.get_logger().info(f'rules: {settings.rule_base} from the next control step')
         self.settings = settings
         self.law.settings = settings
 
@@ -322,7 +331,8 @@ class RealtimeControl:
             if level != 'OK':
                 message += ': missed periods above the degraded threshold'
         return level, message, {
-            'armed': loop.armed, 'periods': periods, 'missed_periods': missed,
+            'armed': loop.armed, 'rules': self.node.settings.rule_base,
+            'periods': periods, 'missed_periods': missed,
             'law_steps': counts.law_steps, 'late_samples': counts.late_samples,
             'stale_samples': counts.stale_samples, 'disarmed_periods': counts.disarmed_periods,
             'faults': counts.faults}

@@ -18,6 +18,7 @@ are read from prefix tables instead of being summed point by point (see docs/con
 The kernels use numba's numpy error model: their divisors are non-zero constants, and a raise
 check per division would only cost time in the control loop.
 """
+import hashlib
 import math
 
 import numpy as np
@@ -77,6 +78,37 @@ ODD_SYMMETRIC_RULES.setflags(write=False)
 #: Rule tables by name: the controller node's ``rule_table`` parameter, the tuner's settings and
 #: ``draw_surface --rules`` all select from this one mapping.
 RULE_TABLES = {'literal': LITERAL_RULES, 'odd_symmetric': ODD_SYMMETRIC_RULES}
+
+
+def builtin_table_name(rules):
+    """Name of the built-in table (:data:`RULE_TABLES`) equal to ``rules``, or None."""
+    for name, table in RULE_TABLES.items():
+        if np.array_equal(table, rules):
+            return name
+    return None
+
+
+def describe_rules(rules):
+    """One phrase that identifies a rule table in logs, diagnostics and recordings.
+
+    Parameters
+    ----------
+    rules : array_like of int, shape (7, 7)
+        Rule table (``validate_rules`` is applied).
+
+    Returns
+    -------
+    str
+        Rule count, the built-in table it equals (or ``not a built-in table``) and the first 12
+        hex digits of the SHA-256 of its 49 entries as int64 (row-major), so two recordings can
+        be told apart by the table they ran even when the file names agree, e.g.
+        ``49 rules, the literal table, sha256 1c2d...``.
+    """
+    table = validate_rules(rules)
+    name = builtin_table_name(table)
+    digest = hashlib.sha256(table.astype('<i8').tobytes()).hexdigest()[:12]
+    return (f'{int(np.sum(table != NO_RULE))} rules, '
+            f'{"not a built-in table" if name is None else f"the {name} table"}, sha256 {digest}')
 
 
 def validate_rules(rules):

@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from .errors import FuzzyControllerError
-from .fis import NO_RULE, RULE_TABLES, TERMS
+from .fis import NO_RULE, RULE_TABLES, TERMS, builtin_table_name
 from .fis_io import DEFAULT_NAME, read_fis, write_fis
 
 
@@ -56,11 +56,11 @@ def main(argv=None):
     except (FuzzyControllerError, OSError) as error:
         print(f'fis: {error}', file=sys.stderr)
         return 2
-    same = [name for name, table in RULE_TABLES.items() if np.array_equal(table, model.rules)]
+    same = builtin_table_name(model.rules)
     print(f"{args.input}: FIS '{model.name}', inputs {model.input_names[0]!r} and "
           f"{model.input_names[1]!r}, output {model.output_name!r}, "
           f'{int(np.sum(model.rules != NO_RULE))} rules; '
-          + (f'equals the {same[0]} table' if same else 'not a built-in table'))
+          + (f'equals the {same} table' if same else 'not a built-in table'))
     print(format_table(model.rules))
     return 0
 

@@ -16,10 +16,18 @@ episode uses, with the same first-step convention) with the checks of docs/drive
 import dataclasses
 import math
 
+import numpy as np
+
 from ehas_fuzzy_controller.control_law import (DEFAULT_GAINS, FuzzyPIGains, check_number,
                                                 fuzzy_pi_step)
 from ehas_fuzzy_controller.errors import FuzzyControllerError
-from ehas_fuzzy_controller.fis import RULE_TABLES
+from ehas_fuzzy_controller.fis import RULE_TABLES, describe_rules, validate_rules
+from ehas_fuzzy_controller.fis_io import read_fis
+
+#: What ``rules_file`` accepts, for the refusals.
+RULES_FILE_ALLOWED = ("use a readable .fis file of this controller's FIS (2 inputs and 1 output "
+                      "on [-1 1], 7 trimf terms each, Mamdani min/max/centroid; `scripts/fis "
+                      "export` writes one) or '' for the built-in rule_table")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +47,18 @@ class ControllerSettings:
     control_rate : float
         Control rate (Hz), > 0; the law's period is ``1 / control_rate``.
     rule_table : str
-        ``'literal'`` (Table 1 as printed) or ``'odd_symmetric'``.
+        ``'literal'`` (Table 1 as printed) or ``'odd_symmetric'``; used when ``rules_file`` is
+        empty (with a ``rules_file`` it must stay ``'literal'``, so no setting is silently
+        ignored).
+    rules_file : str
+        Path of a .fis file whose rule table replaces the built-in one (read with
+        ``fis_io.read_fis``: MATLAB, Octave and fuzzylite files); ``''`` (default): the
+        ``rule_table``.
+    file_rules : tuple or None
+        The table read from ``rules_file`` (7 tuples of 7 term indices, ``NO_RULE`` for a
+        cell without a rule). None on construction reads the file; :meth:`replace` carries it
+        over, so a gain change does not read the file again (and cannot pick up an edited
+        file). Not a node parameter (see :meth:`parameter_names`).
     min_position, max_position : float
         Stroke limits (m), ``min_position < max_position``; the reference is clamped to them.
     position_tolerance : float
@@ -64,11 +83,13 @@ class ControllerSettings:
     output_limit: float = DEFAULT_GAINS.output_limit
     control_rate: float = 1000.0
     rule_table: str = 'literal'
+    rules_file: str = ''
     min_position: float = 0.0
     max_position: float = 0.3
     position_tolerance: float = 0.005
     feedback_timeout: float = 0.05
     arming_ramp_rate: float = 0.01
+    file_rules: tuple = dataclasses.field(default=None, repr=False)
 
     def __post_init__(self):
         units = {'error_gain': '1/m', 'error_rate_gain': 's/m', 'output_gain': 'V',
@@ -80,6 +101,7 @@ class ControllerSettings:
         if self.rule_table not in RULE_TABLES:
             raise FuzzyControllerError(f'rule_table = {self.rule_table!r} is not allowed; use one '
                                        f'of {sorted(RULE_TABLES)}')
+        object.__setattr__(self, '_rules', self._rule_table())
         for name in ('control_rate', 'feedback_timeout', 'arming_ramp_rate'):
             if getattr(self, name) <= 0.0:
                 raise FuzzyControllerError(f'{name} = {getattr(self, name)!r} {units[name]} is '
@@ -102,17 +124,62 @@ class ControllerSettings:
         """Control period ``1 / control_rate`` (s)."""
         return 1.0 / self.control_rate
 
+    def _rule_table(self):
+        if not isinstance(self.rules_file, str):
+            raise FuzzyControllerError(f'rules_file = {self.rules_file!r} is not allowed; '
+                                       f'{RULES_FILE_ALLOWED}')
+        if not self.rules_file:
+            if self.file_rules is not None:
+                raise FuzzyControllerError("file_rules is only allowed with a rules_file; use "
+                                           "None with rules_file = ''")
+            return RULE_TABLES[self.rule_table]
+        if self.rule_table != 'literal':
+            raise FuzzyControllerError(
+                f'rule_table = {self.rule_table!r} is not allowed with rules_file = '
+                f"{self.rules_file!r}: the file's table replaces the built-in one; use "
+                f"rule_table 'literal' (the default) or rules_file ''")
+        if self.file_rules is None:
+            try:
+                table = read_fis(self.rules_file).rules
+            except FuzzyControllerError as error:
+                raise FuzzyControllerError(f'rules_file = {self.rules_file!r} is not allowed: '
+                                           f'{error}; {RULES_FILE_ALLOWED}') from None
+            object.__setattr__(self, 'file_rules', tuple(map(tuple, table.tolist())))
+        table = validate_rules(np.array(self.file_rules))
+        object.__setattr__(self, 'file_rules', tuple(map(tuple, table.tolist())))
+        # Read-only like the built-in tables: the same numba specialisation of the kernels.
+        table.setflags(write=False)
+        return table
+
     @property
     def rules(self):
-        """The selected (7, 7) rule table (int64)."""
-        return RULE_TABLES[self.rule_table]
+        """The (7, 7) rule table the law runs (int64, read-only): the ``rules_file``'s table,
+        or the built-in ``rule_table``."""
+        return self._rules
+
+    @property
+    def rule_base(self):
+        """Which rule table the law runs, as one phrase for logs, diagnostics and recordings
+        (e.g. ``rules_file '/x.fis' (48 rules, not a built-in table, sha256 ...)``)."""
+        source = (f'rules_file {self.rules_file!r}' if self.rules_file
+                  else f'rule_table {self.rule_table!r}')
+        return f'{source} ({describe_rules(self.rules)})'
+
+    @classmethod
+    def parameter_names(cls):
+        """Names of the settings that are controller-node parameters (all but ``file_rules``,
+        which the node reads from ``rules_file``)."""
+        return [f.name for f in dataclasses.fields(cls) if f.name != 'file_rules']
 
     def replace(self, **changes):
-        """Validated copy with ``changes`` applied (raises FuzzyControllerError)."""
+        """Validated copy with ``changes`` applied (raises FuzzyControllerError); a changed
+        ``rules_file`` is read again."""
         names = [f.name for f in dataclasses.fields(self)]
         unknown = sorted(set(changes) - set(names))
         if unknown:
             raise FuzzyControllerError(f'unknown controller setting(s) {unknown}; known: {names}')
+        if changes.get('rules_file', self.rules_file) != self.rules_file:
+            changes.setdefault('file_rules', None)
         return dataclasses.replace(self, **changes)
 
 

@@ -56,6 +56,9 @@
     n_substeps: 4
     # 'literal' (Table 1 as printed) or 'odd_symmetric'
     rule_table: literal
+    # '' or the path of a .fis file whose rule table replaces rule_table (as the controller's
+    # rules_file; evaluator graph: the controllers must run the same table)
+    rules_file: ''
     # command saturation [V]
     output_limit: 10.0
     # episode abort threshold on the tracking error [m]

@@ -97,6 +97,8 @@ _SETTINGS = {
     'n_substeps': ('plant RK4 substeps per control period (must match the graph)', '', 1,
                    1000),
     'rule_table': ("FIS rule table: 'literal' (Table 1) or 'odd_symmetric'", '', None, None),
+    'rules_file': ("path of a .fis file whose rule table replaces rule_table ('' = rule_table); "
+                   'a graph controller must run the same table', '', None, None),
     'output_limit': ('controller command saturation', 'V', 0.0, 1000.0),
     'error_limit': ('episode abort threshold on the tracking error', 'm', 0.0, _UNBOUNDED),
     'evaluator': ("'batch' (ROS-free episodes), 'dask' (the same on a Dask cluster) or 'graph' "

@@ -21,7 +21,9 @@ from pathlib import Path
 
 import yaml
 
+from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
+from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES, load_scenario
 from ehas_plant.model import DEFAULT_SUBSTEPS
@@ -113,6 +115,11 @@ class TuningSettings:
         Plant RK4 substeps per control period.
     rule_table : str
         ``'literal'`` (Table 1 as printed) or ``'odd_symmetric'``.
+    rules_file : str
+        Path of a .fis file whose rule table the episodes run instead (``''``: the
+        ``rule_table``); read on construction by the controller's own
+        ``ControllerSettings``, so the batch runs exactly the table a controller node started
+        with the same file runs (:attr:`rules`, :attr:`rule_base`).
     output_limit : float
         Controller command saturation (V).
     error_limit : float
@@ -164,6 +171,7 @@ class TuningSettings:
     control_period: float = 1e-3
     n_substeps: int = DEFAULT_SUBSTEPS
     rule_table: str = 'literal'
+    rules_file: str = ''
     output_limit: float = 10.0
     error_limit: float = episode.DEFAULT_ERROR_LIMIT
     evaluator: str = 'batch'
@@ -227,6 +235,13 @@ class TuningSettings:
                              f'{self.control_period!r}: the episode needs at least one period')
         set_('n_substeps', check_integer('n_substeps', self.n_substeps, 1, 1000))
         check_choice('rule_table', self.rule_table, tuple(RULE_TABLES))
+        try:
+            # The table travels with the settings (also pickled to Dask workers, which may not
+            # have the file).
+            set_('_rule_settings', ControllerSettings(rule_table=self.rule_table,
+                                                      rules_file=self.rules_file))
+        except FuzzyControllerError as error:
+            raise TunerError(str(error)) from None
         set_('output_limit', check_real('output_limit', self.output_limit, 0.0, 1000.0,
                                         min_inclusive=False, unit='V'))
         set_('error_limit', check_real('error_limit', self.error_limit, 0.0,
@@ -276,6 +291,16 @@ class TuningSettings:
         return UncertaintySet(tuple(UncertainParameter.parse(e) for e in entries),
                               n_variants=self.n_variants, sampler=self.variant_sampler,
                               seed=self.variant_seed)
+
+    @property
+    def rules(self):
+        """The (7, 7) rule table the episodes run (int64, read-only)."""
+        return self._rule_settings.rules
+
+    @property
+    def rule_base(self):
+        """Which rule table the episodes run, as the controller node names it."""
+        return self._rule_settings.rule_base
 
     @property
     def bounds(self):
@@ -395,7 +420,7 @@ def make_batch_evaluator(settings, plant_params=None):
         raise TunerError(f'scenario={settings.scenario!r} is not allowed: {error}') from None
     return BatchEvaluator(plant_params, None, None, settings.fitness_settings(),
                           control_period=settings.control_period,
-                          n_substeps=settings.n_substeps, rules=RULE_TABLES[settings.rule_table],
+                          n_substeps=settings.n_substeps, rules=settings.rules,
                           output_limit=settings.output_limit, error_limit=settings.error_limit,
                           variants=variants)
 

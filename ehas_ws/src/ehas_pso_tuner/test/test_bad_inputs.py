@@ -235,3 +235,19 @@ def test_node_with_a_malformed_params_file_exits_1_with_one_line(tmp_path, ros_e
     assert done.returncode == 1
     assert done.stderr.splitlines() == [done.stderr.strip()]
     assert done.stderr.startswith(f"plant: --params-file '{tmp_path / 'params.yaml'}' is not valid")
+
+
+def test_controller_with_a_rules_file_it_cannot_run_exits_1_with_one_line(tmp_path, ros_env):
+    (tmp_path / 'rules.fis').write_text("[System]\nName='half'\n")
+    done = subprocess.run([sys.executable, '-m', 'ehas_fuzzy_controller.controller_node',
+                           '--ros-args', '-p', f'rules_file:={tmp_path / "rules.fis"}'],
+                          env={k: v for k, v in ros_env.items()
+                               if k != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'},
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 1
+    path = str(tmp_path / 'rules.fis')
+    assert done.stderr.splitlines() == [
+        f'fuzzy_controller: rules_file = {path!r} is not allowed: {path}:2: section [Input1] is '
+        "missing; use a readable .fis file of this controller's FIS (2 inputs and 1 output on "
+        "[-1 1], 7 trimf terms each, Mamdani min/max/centroid; `scripts/fis export` writes one) "
+        "or '' for the built-in rule_table"]

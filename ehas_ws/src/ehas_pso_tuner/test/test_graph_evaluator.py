@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import yaml
 
+from ehas_fuzzy_controller import fis, fis_io
 from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.bag import BagReader
 from ehas_pso_tuner.errors import TunerError
@@ -97,11 +98,27 @@ def test_two_copies_share_the_swarm_and_failed_particles_score_inf(clients, batc
     assert abs(again[0] - expected[1]) <= 1e-6 * expected[1]
 
 
-def test_bad_configuration_is_refused_naming_the_setting(clients):
+def test_bad_configuration_is_refused_naming_the_setting(clients, tmp_path):
     with pytest.raises(TunerError, match='n_substeps=7'):
         GraphEvaluator(clients[:1], SETTINGS.replace(n_substeps=7))
     with pytest.raises(TunerError, match='clients'):
         GraphEvaluator([clients[0], clients[0]], SETTINGS)
+    # The controllers run without rules_file (read-only): a batch table that is no built-in
+    # table cannot be put on them, so graph and batch fitness would not be comparable.
+    fis_io.write_fis(tmp_path / 'full_rate.fis',
+                     np.clip(np.add.outer(np.arange(7), np.arange(7)) - 3, 0, 6))
+    with pytest.raises(TunerError, match="namespace 'copy1' runs rule_table .* the batch "
+                                         "evaluation rules_file .*not a built-in table.*cannot "
+                                         'be compared'):
+        GraphEvaluator(clients[:1], SETTINGS.replace(rules_file=str(tmp_path / 'full_rate.fis')))
+    # A file of a built-in table selects that table on the controller.
+    fis_io.write_fis(tmp_path / 'odd.fis', fis.ODD_SYMMETRIC_RULES)
+    try:
+        GraphEvaluator(clients[:1], SETTINGS.replace(rules_file=str(tmp_path / 'odd.fis')))
+        assert clients[0].settings().controller.rules is fis.ODD_SYMMETRIC_RULES
+    finally:
+        GraphEvaluator(clients[:1], SETTINGS)
+    assert clients[0].settings().controller.rules is fis.LITERAL_RULES
 
 
 # 1 cm of error limit, and 3 s so the open-loop particle breaks it (12 mm of reference travel).

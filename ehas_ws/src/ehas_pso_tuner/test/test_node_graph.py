@@ -24,7 +24,9 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import SetBool, Trigger  # noqa: E402
 
+from ehas_fuzzy_controller import fis, fis_cli, fis_io  # noqa: E402
 from ehas_fuzzy_controller.control_law import FuzzyPIGains  # noqa: E402
+from ehas_fuzzy_controller.errors import FuzzyControllerError  # noqa: E402
 from ehas_fuzzy_controller.controller_node import (  # noqa: E402
     FuzzyControllerNode, LockstepControl)
 from ehas_load_profile.load_profile_node import LoadProfileNode  # noqa: E402
@@ -49,12 +51,15 @@ def context(ros_env):
 class Graph:
     """Plant, controller and load profile in sim mode plus a client, on one executor."""
 
-    def __init__(self, context, plant_overrides=()):
+    def __init__(self, context, plant_overrides=(), controller_overrides=(),
+                 load_profile_overrides=()):
         overrides = [Parameter(name, value=value) for name, value in GAINS.items()]
         self.plant = PlantNode(context=context, parameter_overrides=[
             Parameter('episode_duration', value=DURATION), *plant_overrides])
-        self.controller = FuzzyControllerNode(context=context, parameter_overrides=overrides)
-        self.load_profile = LoadProfileNode(context=context)
+        self.controller = FuzzyControllerNode(
+            context=context, parameter_overrides=[*overrides, *controller_overrides])
+        self.load_profile = LoadProfileNode(context=context,
+                                            parameter_overrides=list(load_profile_overrides))
         self.client = rclpy.create_node('graph_test_client', context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.nodes = [self.plant, self.controller, self.load_profile, self.client]
@@ -143,6 +148,100 @@ def test_graph_episode_equals_the_ros_free_episode_and_repeats(graph):
     assert second['episode'] == first['episode'] + 1
     assert second['start_time_ns'] == first['start_time_ns'] + 300 * PERIOD_NS
     assert graph_itae(graph, second) == expected.itae
+
+
+#: A rule table unlike Table 1: the full-rate PI table dU = E + dE (clipped), where Table 1 is
+#: the half-rate one; near the origin it doubles the increments of the (PS, PS) cells.
+FULL_RATE_RULES = np.clip(np.add.outer(np.arange(7), np.arange(7)) - 3, 0, 6)
+#: The reference moves from t = 0 on, so the 0.3 s episode leaves the origin of the table.
+MOVING = dict(extend_start_time=0.0, extend_end_time=1.0)
+
+
+@pytest.mark.parametrize('table', ['exported literal', 'full rate'])
+def test_controller_with_a_rules_file_runs_the_ros_free_episode_of_that_table(context, tmp_path,
+                                                                              table):
+    path = tmp_path / 'rules.fis'
+    if table == 'full rate':
+        rules = fis.validate_rules(FULL_RATE_RULES)
+        fis_io.write_fis(path, rules)
+    else:
+        # Round trip: the file `scripts/fis export` writes gives the default controller.
+        assert fis_cli.main(['export', str(path)]) == 0
+        rules = fis.LITERAL_RULES
+    graph = Graph(context, controller_overrides=[Parameter('rules_file', value=str(path))],
+                  load_profile_overrides=[Parameter(n, value=v) for n, v in MOVING.items()])
+    try:
+        np.testing.assert_array_equal(graph.controller.law.settings.rules, rules)
+        assert graph.controller.settings.rule_base == (f'rules_file {str(path)!r} '
+                                                       f'({fis.describe_rules(rules)})')
+        status = graph.run_episode()
+    finally:
+        graph.close()
+    scenario = ExcavatorScenario(**MOVING)
+    expected = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), scenario,
+                           duration=DURATION, rules=rules)
+    literal = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), scenario, duration=DURATION)
+    assert status['status'] == 'completed', status
+    stamps = [status['start_time_ns'] + k * PERIOD_NS for k in range(300)]
+    commands = [graph.commands[s] for s in stamps]
+    np.testing.assert_array_equal([graph.states[s] for s in stamps], expected.position)
+    np.testing.assert_array_equal(commands, expected.command)
+    assert graph_itae(graph, status) == expected.itae
+    # The file's table is what ran: the full-rate table commands differ from Table 1's.
+    assert (commands == list(literal.command)) == (table == 'exported literal')
+
+
+def test_controller_refuses_a_rules_file_it_cannot_run(context, tmp_path):
+    fis_io.write_fis(tmp_path / 'good.fis', fis.LITERAL_RULES)
+    good = (tmp_path / 'good.fis').read_text().splitlines()
+    five_terms = [line.replace('NumMFs=7', 'NumMFs=5') for line in good]
+    broken = [line.replace('4 4, 4 (1) : 1', '4 4 4 (1) : 1') for line in good]
+    cases = {
+        'missing.fis': (None, 'cannot be read as a .fis text file'),
+        'five_terms.fis': (five_terms, f':{five_terms.index("NumMFs=5") + 1}: '),
+        'broken.fis': (broken, f':{broken.index("4 4 4 (1) : 1") + 1}: '),
+    }
+    for name, (lines, fragment) in cases.items():
+        path = tmp_path / name
+        if lines is not None:
+            path.write_text('\n'.join(lines) + '\n')
+        with pytest.raises(FuzzyControllerError) as refused:
+            FuzzyControllerNode(context=context, parameter_overrides=[
+                Parameter('rules_file', value=str(path))])
+        message = str(refused.value)
+        assert '\n' not in message
+        assert message.startswith(f'rules_file = {str(path)!r} is not allowed: {path}')
+        assert fragment in message and "use a readable .fis file of this controller's FIS" \
+            in message, message
+    with pytest.raises(FuzzyControllerError, match="rule_table = 'odd_symmetric' is not allowed "
+                                                   "with rules_file"):
+        FuzzyControllerNode(context=context, parameter_overrides=[
+            Parameter('rules_file', value=str(tmp_path / 'good.fis')),
+            Parameter('rule_table', value='odd_symmetric')])
+
+
+def test_rules_file_is_read_only_and_named_in_the_log_and_diagnostics(context, tmp_path):
+    path = tmp_path / 'rules.fis'
+    fis_io.write_fis(path, FULL_RATE_RULES)
+    node = FuzzyControllerNode(context=context, parameter_overrides=[
+        Parameter('rules_file', value=str(path)), Parameter('time_mode', value='realtime'),
+        Parameter('realtime_priority', value=0), Parameter('lock_memory', value=False)])
+    try:
+        described = node.describe_parameter('rules_file')
+        assert described.read_only and 'read once at start-up' in described.description
+        result = node.set_parameters([Parameter('rules_file', value='')])[0]
+        assert not result.successful and 'read-only' in result.reason
+        refused = node.set_parameters([Parameter('rule_table', value='odd_symmetric')])[0]
+        assert not refused.successful and 'rules_file' in refused.reason
+        # A gain change keeps the table read at start-up (the file is not read again).
+        path.write_text('edited')
+        assert node.set_parameters([Parameter('output_gain', value=3.0)])[0].successful
+        np.testing.assert_array_equal(node.law.settings.rules, FULL_RATE_RULES)
+        phrase = f'rules_file {str(path)!r} (49 rules, not a built-in table, sha256 '
+        assert node.settings.rule_base.startswith(phrase)
+        assert node.mode.diagnostics()[2]['rules'] == node.settings.rule_base
+    finally:
+        node.destroy_node()
 
 
 def test_disarmed_sim_controller_answers_zero_volts_until_reset(graph):

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ehas_fuzzy_controller import fis
+from ehas_fuzzy_controller import fis, fis_io
 from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_graph.accounting import PeriodMonitor
@@ -116,6 +116,26 @@ def test_rule_tables_by_name():
     assert ControllerSettings(rule_table='odd_symmetric').rules is fis.ODD_SYMMETRIC_RULES
     assert ControllerSettings().rules is fis.LITERAL_RULES
     assert sorted(fis.RULE_TABLES) == ['literal', 'odd_symmetric']
+
+
+def test_rules_file_table_is_read_once_and_carried_by_replace(tmp_path):
+    path = tmp_path / 'odd.fis'
+    fis_io.write_fis(path, fis.ODD_SYMMETRIC_RULES)
+    settings = ControllerSettings(rules_file=str(path))
+    assert (settings.rules == fis.ODD_SYMMETRIC_RULES).all() and not settings.rules.flags.writeable
+    assert settings.rule_base == (f'rules_file {str(path)!r} (49 rules, the odd_symmetric '
+                                  f'table, sha256 {settings.rule_base[-13:-1]})')
+    path.write_text('not a .fis file any more')
+    changed = settings.replace(output_gain=3.0)   # no second read of the edited file
+    assert (changed.rules == fis.ODD_SYMMETRIC_RULES).all() and changed.output_gain == 3.0
+    assert (settings.replace(rules_file=str(path)).rules == fis.ODD_SYMMETRIC_RULES).all()
+    (tmp_path / 'edited.fis').write_text(path.read_text())
+    with pytest.raises(FuzzyControllerError, match="edited.fis:1: 'not a .fis file any more'"):
+        settings.replace(rules_file=str(tmp_path / 'edited.fis'))   # another path: read
+    assert settings.replace(rules_file='').rules is fis.LITERAL_RULES
+    with pytest.raises(FuzzyControllerError, match='file_rules is only allowed with a rules_file'):
+        ControllerSettings(file_rules=settings.file_rules)
+    assert 'file_rules' not in ControllerSettings.parameter_names()
 
 
 def _config(path):

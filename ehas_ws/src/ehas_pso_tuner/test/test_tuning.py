@@ -169,6 +169,8 @@ def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):
     (dict(control_period=1.0), '^control_period='),
     (dict(n_substeps=0), '^n_substeps='),
     (dict(rule_table='mirror'), '^rule_table='),
+    (dict(rules_file='no_such_rules.fis'), "^rules_file = 'no_such_rules.fis' is not allowed: "
+                                           'no_such_rules.fis: cannot be read'),
     (dict(output_limit=-1.0), '^output_limit='),
     (dict(error_limit=0.0), '^error_limit='),
     (dict(evaluator='cluster'), '^evaluator='),
@@ -178,6 +180,31 @@ def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):
 def test_bad_settings_are_refused_naming_the_setting(changes, match):
     with pytest.raises(TunerError, match=match):
         small_settings(**changes)
+
+
+def test_rules_file_is_the_batch_table(tmp_path):
+    from ehas_fuzzy_controller import fis, fis_io
+    from ehas_fuzzy_controller.control_law import FuzzyPIGains
+    from ehas_load_profile.scenario import load_scenario
+    from ehas_plant.parameters import PlantParameters
+    from ehas_pso_tuner.episode import run_episode
+    full_rate = np.clip(np.add.outer(np.arange(7), np.arange(7)) - 3, 0, 6)
+    fis_io.write_fis(tmp_path / 'full_rate.fis', full_rate)
+    settings = TuningSettings(duration=2.0, rules_file=str(tmp_path / 'full_rate.fis'))
+    np.testing.assert_array_equal(settings.rules, full_rate)
+    assert settings.rule_base.startswith(f"rules_file {str(tmp_path / 'full_rate.fis')!r} (49 "
+                                         'rules, not a built-in table, sha256 ')
+    assert settings.to_dict()['rules_file'] == str(tmp_path / 'full_rate.fis')
+    gains = np.array([[2000.0, 10.0, 0.5]])
+    fitness = make_batch_evaluator(settings).evaluate(gains)[0]
+    plant = PlantParameters(leakage_opening=settings.leakage_openings[0])
+    episode = run_episode(plant, FuzzyPIGains(*gains[0]), load_scenario('excavator'), 2.0,
+                          rules=fis.validate_rules(full_rate))
+    assert fitness == episode.itae
+    assert fitness != make_batch_evaluator(settings.replace(rules_file='')).evaluate(gains)[0]
+    with pytest.raises(TunerError, match="rule_table = 'odd_symmetric' is not allowed with "
+                                         'rules_file'):
+        settings.replace(rule_table='odd_symmetric')
 
 
 def test_initial_gains_outside_the_box_allowed_when_not_included():

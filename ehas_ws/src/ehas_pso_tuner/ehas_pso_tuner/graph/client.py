@@ -57,7 +57,9 @@ class GraphSettings:
     plant_params : ehas_plant.parameters.PlantParameters
         Every PlantParameters field, read from the plant node.
     controller : ehas_fuzzy_controller.safety.ControllerSettings
-        Gains, output limit, control rate, rule table and limits, read from the controller.
+        Gains, output limit, control rate, rule table and limits, read from the controller (a
+        ``rules_file`` is read here again: the same path must give the same table in this
+        process).
     scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
         Built from the load profile's parameters as the node builds it.
     n_substeps : int
@@ -239,7 +241,7 @@ class GraphClient:
             If a node does not answer or a value is refused by the core's dataclass.
         """
         plant_names = list(PlantParameters.specs())
-        controller_names = [f.name for f in dataclasses.fields(ControllerSettings)]
+        controller_names = ControllerSettings.parameter_names()
         plant = self.get_parameters(PLANT, plant_names + ['n_substeps', 'initial_position'])
         controller = self.get_parameters(CONTROLLER, controller_names)
         scenario = self.scenario()

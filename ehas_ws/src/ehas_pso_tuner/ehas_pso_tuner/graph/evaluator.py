@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ehas_fuzzy_controller.errors import FuzzyControllerError
+from ehas_fuzzy_controller.fis import builtin_table_name
+from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
@@ -244,7 +247,9 @@ class GraphEvaluator:
         Sets the controller's ``output_limit`` and ``rule_table``, the load profile's
         ``scenario`` and the plant's ``initial_position`` (the scenario's first reference, where
         the ROS-free episode starts); checks the read-only ``control_period`` and ``n_substeps``
-        of the plant and ``control_rate`` of the controller against the settings.
+        of the plant and ``control_rate`` of the controller against the settings, and that
+        the controller runs the settings' rule table (:meth:`_match_rules`: its read-only
+        ``rules_file`` cannot be set from here).
         """
         settings = self.settings
         for client in self.clients:
@@ -259,12 +264,39 @@ class GraphEvaluator:
                                  f'the controller in namespace {client.namespace!r} runs at '
                                  f'control_rate={rate!r} Hz (read-only)')
             client.set_parameters(CONTROLLER, output_limit=settings.output_limit,
-                                  rule_table=settings.rule_table)
+                                  **self._match_rules(client))
             scenario = settings.scenario if settings.scenario in SCENARIO_NAMES else str(
                 Path(settings.scenario).resolve())
             if client.get_parameters(LOAD_PROFILE, ['scenario'])['scenario'] != scenario:
                 client.set_parameters(LOAD_PROFILE, scenario=scenario)
             actuator.set_initial_position(self._initial_position())
+
+    def _match_rules(self, client):
+        """The controller parameters that make ``client``'s controller run the settings' rule
+        table (``{'rule_table': name}`` or none); raise TunerError if it cannot, since graph
+        and batch fitness of two tables are not comparable."""
+        settings = self.settings
+        rules_file = client.get_parameters(CONTROLLER, ['rules_file'])['rules_file']
+        if not rules_file:
+            name = builtin_table_name(settings.rules)
+            if name is not None:
+                return {'rule_table': name}
+            graph = "rule_table (no rules_file, which is read-only: it is set at start-up)"
+        else:
+            try:
+                running = ControllerSettings(rules_file=rules_file)
+            except FuzzyControllerError as error:
+                raise TunerError(f'the controller in namespace {client.namespace!r} runs a '
+                                 f'rules_file this process cannot read to compare it with the '
+                                 f'batch table: {error}') from None
+            if np.array_equal(running.rules, settings.rules):
+                return {}
+            graph = running.rule_base
+        raise TunerError(
+            f'the controller in namespace {client.namespace!r} runs {graph}, the batch '
+            f'evaluation {settings.rule_base}: graph and batch fitness of different rule tables '
+            f'cannot be compared; start the controller with rules_file set to a file of the '
+            f"batch's table (or give the tuner the controller's file as its rules_file)")
 
     def _initial_position(self):
         return float(load_scenario(self.settings.scenario).reference(0.0))
@@ -482,6 +514,7 @@ class GraphEvaluator:
             'leakage_opening': settings.leakage_openings[opening_index],
             'scenario': settings.scenario, 'duration': settings.duration,
             'control_period': settings.control_period, 'rule_table': settings.rule_table,
+            'rules': settings.rule_base,
             'output_limit': settings.output_limit, 'seed': settings.seed,
             'algorithm': settings.algorithm, 'evaluator': 'graph',
             'itae': episode.itae,
