@@ -231,6 +231,46 @@ def test_schema_channel_and_metadata_follow_the_rosbag2_profile(tmp_path):
     assert settings['software_version']
 
 
+def test_a_message_log_is_written_as_received(tmp_path, decode_independently):
+    # What the graph client keeps of an episode: bytes, reception and source times, sequence
+    # numbers and offers, written in reception order under a temporary name.
+    from rclpy.serialization import serialize_message
+
+    from ehas_pso_tuner.bag.capture import MessageLog
+    log = MessageLog({'/s': 'std_msgs/msg/String', '/j': 'sensor_msgs/msg/JointState',
+                      '/quiet': 'std_msgs/msg/String', '/none': 'std_msgs/msg/String'})
+    latched = QoSProfile(depth=3, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    log.offers = {'/s': [latched], '/j': [QoSProfile(depth=7)], '/quiet': [latched]}
+    sent = [('/j', _joint_state(1), 5_000, 4_000, 11), ('/s', String(data='a'), 3_000, 2_000, 7),
+            ('/s', String(data='b'), 9_000, 8_500, 8)]
+    for topic, message, received, published, sequence in sent:
+        log.append(topic, serialize_message(message),
+                   {'received_timestamp': received, 'source_timestamp': published,
+                    'publication_sequence_number': sequence})
+    path = tmp_path / 'episode.mcap'
+    assert log.write(path, {'label': 'live'}) == path
+    assert sorted(os.listdir(tmp_path)) == ['episode.mcap']
+    reader = BagReader(path)
+    assert reader.settings['label'] == 'live'
+    assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == ['episode.mcap']
+    # A topic with offers but no message is kept (as rosbag2 does), one with neither is not.
+    assert set(reader.topics) == {'/s', '/j', '/quiet'}
+    assert 'transient_local' in reader.topics['/s'].offered_qos_profiles
+    assert 'depth: 7' in reader.topics['/j'].offered_qos_profiles
+    assert [(m.topic, m.log_time_ns, m.publish_time_ns, m.sequence)
+            for m in reader.messages(decoder=None)] == [
+        ('/s', 3_000, 2_000, 7), ('/j', 5_000, 4_000, 11), ('/s', 9_000, 8_500, 8)]
+    assert [m.message.data for m in reader.messages('/s')] == ['a', 'b']
+    assert decode_independently(path) == {'/s': 2, '/j': 1}
+    later = log.since(4_000)
+    assert later.message_counts == {'/j': 1, '/s': 1}
+    log.discard()
+    with pytest.raises(BagError, match='discarded'):
+        log.write(tmp_path / 'again.mcap')
+    assert later.message_counts == {'/j': 1, '/s': 1}
+    assert sorted(os.listdir(tmp_path)) == ['episode.mcap']
+
+
 def test_qos_yaml_round_trip_and_matching_rules():
     profiles = [QoSProfile(depth=3, reliability=ReliabilityPolicy.BEST_EFFORT),
                 QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)]

@@ -57,11 +57,18 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
         assert dict(zip(GAIN_NAMES, client.get_gains())) == results['best_gains']
     finally:
         client.close()
-    for name in ('flc_default.mcap', 'pso_flc_best.mcap'):
+    for name, label in (('flc_default.mcap', 'FLC'), ('pso_flc_best.mcap', 'PSO-FLC')):
         reader = BagReader(out / name)
         assert reader.finalised and not reader.damage
         series = analysis.load_log(out / name)
         assert series.position.size == 2000
+        # The graph episode as published: /clock at the plant's 20 Hz of sim time (not one per
+        # step), the load profile's transient_local offers, the ITAE of the same samples.
+        assert 40 <= reader.message_counts['/clock'] <= 45, reader.message_counts
+        assert 'transient_local' in reader.topics['/scenario/reference'].offered_qos_profiles
+        assert series.settings['itae'] == summary['runs'][label]['itae_graph']
+        assert abs(series.metrics()['itae'] - series.settings['itae']) <= \
+            1e-12 * series.settings['itae']
         # rosbags (strict) and mcap_ros2 decode every message; the embedded rosbag2
         # metadata names the file, not the temporary it was written to.
         assert decode_independently(out / name) == reader.message_counts

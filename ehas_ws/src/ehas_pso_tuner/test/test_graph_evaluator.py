@@ -79,6 +79,48 @@ def test_one_particle_equals_the_batch_evaluator_and_is_recorded(clients, batch,
     assert (tmp_path / 'verify.mcap').is_file()
 
 
+def test_an_episode_log_holds_what_the_graph_published(clients, tmp_path,
+                                                         decode_independently):
+    # The log of a graph episode is its messages as received, not arrays re-serialised after
+    # the episode: /clock at the plant's rate, the publishers' offered QoS, the same arrays.
+    evaluator = GraphEvaluator(clients[:1], SETTINGS)
+    log = tmp_path / 'live.mcap'
+    run = evaluator.run_gains(GOOD[1], log, {'label': 'live'})
+    episode = run.episodes[0]
+    assert episode.ok
+    reader = BagReader(log)
+    counts = reader.message_counts
+    assert decode_independently(log) == counts
+    steps = round(DURATION / SETTINGS.control_period)
+    # The plant publishes its clock (a copy's own /copy1/clock) every clock_decimation = 50
+    # steps (20 Hz of sim time) and at the episode's start and end; a reconstruction had /clock
+    # at every step.
+    assert DURATION * 20 <= counts.get('/copy1/clock', 0) <= DURATION * 20 + 5, counts
+    assert '/clock' not in counts
+    assert counts['/copy1/actuator/state'] >= steps
+    assert counts['/copy1/actuator/diagnostics'] >= steps // 10
+    topics = reader.topics
+    for topic in ('/copy1/scenario/reference', '/copy1/scenario/load', '/copy1/episode/status'):
+        assert 'durability: transient_local' in topics[topic].offered_qos_profiles, topic
+    for topic in ('/copy1/actuator/state', '/copy1/actuator/valve_command', '/copy1/clock'):
+        assert 'durability: volatile' in topics[topic].offered_qos_profiles, topic
+    # Log time = reception, publish time = the DDS source timestamp, one clock on one host.
+    messages = list(reader.messages('/copy1/actuator/state', decoder=None))
+    assert all(m.publish_time_ns <= m.log_time_ns for m in messages)
+    assert any(m.publish_time_ns < m.log_time_ns for m in messages)
+    assert np.all(np.diff([m.log_time_ns for m in reader.messages(decoder=None)]) >= 0)
+    series = analysis.load_log(log)
+    np.testing.assert_array_equal(series.stamp_ns - series.stamp_ns[0],
+                                  np.arange(steps) * 1_000_000)
+    for name in ('position', 'velocity', 'command', 'reference', 'load'):
+        np.testing.assert_array_equal(getattr(series, name), getattr(episode, name), name)
+    assert series.settings['itae'] == episode.itae == run.fitness
+    assert series.settings['label'] == 'live' and series.settings['status'] == 'completed'
+    assert series.metrics()['itae'] == pytest.approx(episode.itae, rel=1e-12)
+    # Written, the log's messages are dropped (the verification keeps only the arrays).
+    assert episode.log.discarded
+
+
 def test_two_copies_share_the_swarm_and_failed_particles_score_inf(clients, batch):
     evaluator = GraphEvaluator(clients, SETTINGS)
     particles = np.array([GOOD[0], GOOD[1], REFUSED, ABORTS])
@@ -130,14 +172,16 @@ REALTIME_SETTINGS = TuningSettings(duration=3.0, error_limit=1e-2)
 STALL_TOLERANT = {'feedback_timeout': 0.5}
 
 
-def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path):
+def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path,
+                                                                decode_independently):
     processes = launcher.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',
                                     plant={'leakage_opening': 235e-5},
                                     controller=STALL_TOLERANT)
     try:
         client = GraphClient(ros_node, 'rig')
         client.wait_for_graph(120.0)
-        evaluator = GraphEvaluator([client], REALTIME_SETTINGS)
+        evaluator = GraphEvaluator([client], REALTIME_SETTINGS, record_dir=tmp_path / 'logs',
+                                   record='all')
         assert evaluator.mode == 'realtime'
         initial = client.get_gains()
         fitness = evaluator.evaluate(np.array([GOOD[0], ABORTS]))
@@ -150,6 +194,15 @@ def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_no
             f'the tracking particle did not complete (load average {os.getloadavg()[0]:.1f})')
         # The aborted particle's gains were replaced by the last good set at once.
         assert client.get_gains() == (GOOD[0] if math.isfinite(fitness[0]) else initial)
+        # A realtime episode's log is what the loops published: no clock, the states the
+        # episode counted in its window.
+        log = tmp_path / 'logs' / 'iter0001_particle000_x0-0.mcap'
+        counts = BagReader(log).message_counts
+        assert decode_independently(log) == counts and '/rig/clock' not in counts
+        series = analysis.load_log(log)
+        assert series.settings['mode'] == 'realtime'
+        assert series.time.size == evaluator.best.episodes[0].steps or not math.isfinite(
+            fitness[0])
         client.close()
     finally:
         for proc in reversed(processes):

@@ -13,7 +13,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64, String
 
-from ehas_pso_tuner import launcher
+from ehas_pso_tuner import analysis, launcher
 from ehas_pso_tuner.bag import BagReader
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.tuner_node import PROGRESS_QOS
@@ -151,6 +151,13 @@ def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_
         assert set(reader.settings) >= {'iteration', 'particle', 'gains', 'itae'}
         assert decode_independently(reader.path) == reader.message_counts
         assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == [f'{log}.mcap']
+        # As the graph published it: the copy's clock at 20 Hz of sim time, the offered QoS.
+        assert 40 <= reader.message_counts['/tuned/clock'] <= 45, reader.message_counts
+        assert 'transient_local' in reader.topics['/tuned/scenario/load'].offered_qos_profiles
+        series = analysis.load_log(reader.path)
+        assert series.position.size == 2000 and not series.gaps
+        assert abs(series.metrics()['itae'] - reader.settings['itae']) <= \
+            1e-12 * reader.settings['itae']
     client = GraphClient(ros_node, 'tuned')
     assert client.get_gains() == tuple(results['best_gains'][name] for name in (
         'error_gain', 'error_rate_gain', 'output_gain'))

@@ -38,6 +38,7 @@ import yaml
 from ehas_graph.runtime import stop_signals
 
 from . import msgdefs, qos
+from .capture import message_times, offered_profiles, take_all
 from .cli import chunk_size_argument, split_ros_args
 from .errors import BagError
 from .writer import COMPRESSIONS, DEFAULT_CHUNK_SIZE, BagWriter
@@ -138,7 +139,7 @@ class Recorder(Node):
             except BagError as error:
                 self._warn_once(topic, f'topic {topic} not recorded: {error}')
                 continue
-            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            offered = offered_profiles(self, topic)
             if not offered:
                 continue
             self.writer.add_topic(topic, type_name, offered)
@@ -157,18 +158,8 @@ class Recorder(Node):
         slow for a sim-mode graph publishing tens of thousands of messages a second; a direct
         take costs a few us.
         """
-        return sum(self._take_all(handle, message_class, callback)
+        return sum(take_all(handle, message_class, callback)
                    for _, handle, message_class, callback in self._takers)
-
-    @staticmethod
-    def _take_all(handle, message_class, callback):
-        count = 0
-        while True:
-            taken = handle.take_message(message_class, True)
-            if taken is None:
-                return count
-            callback(*taken)
-            count += 1
 
     def stop_discovery(self):
         """Subscribe to nothing new (the stop path: the topics recorded so far are drained)."""
@@ -206,7 +197,7 @@ class Recorder(Node):
         while pending:
             now = time.monotonic()
             for topic, handle, message_class, callback in self._takers:
-                if self._take_all(handle, message_class, callback):
+                if take_all(handle, message_class, callback):
                     last_taken[topic] = now
             pending = {topic for topic in pending
                        if self._newest.get(topic, 0) < cutoff_ns
@@ -236,12 +227,10 @@ class Recorder(Node):
         newest = self._newest
 
         def callback(data, info):
-            received = info.get('received_timestamp', 0)
-            published = info.get('source_timestamp', 0)
-            newest[topic] = min(published, received or published)
-            write(topic, data, (received if use_reception_time else 0) or clock.now().nanoseconds,
-                  publish_time_ns=published or None,
-                  sequence=info.get('publication_sequence_number', 0))
+            received, published, sequence = message_times(info)
+            newest[topic] = min(published or received, received)
+            write(topic, data, received if use_reception_time else clock.now().nanoseconds,
+                  publish_time_ns=published, sequence=sequence)
         return callback
 
     @property

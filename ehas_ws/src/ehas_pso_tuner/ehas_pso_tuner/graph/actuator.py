@@ -136,6 +136,10 @@ class PlantActuator:
             started = self.latest_status(run.episode, ('started',))
             run.start_ns = None if started is None else started.get('start_time_ns')
 
+    def episode_log(self, run):
+        """The messages of ``run`` from its reset on (the plant's ready announcement on)."""
+        return run.recorder.log
+
     def stop(self):
         """Stop the plant's running episode (a client-side abort)."""
         self.client.trigger(f'{PLANT}/reset')
@@ -247,6 +251,10 @@ class DriverActuator:
         now = self.client.node.get_clock().now().nanoseconds
         if now >= run.start_ns + run.steps_total * run.period_ns + run.period_ns:
             run.end_status = {'status': 'completed', 'reason': ''}
+
+    def episode_log(self, run):
+        """The messages of ``run`` from its start on (not the settling after the reset)."""
+        return run.recorder.log.since(run.start_ns)
 
     def stop(self):
         """Nothing beyond the load profile's reset: the driver has no episode."""

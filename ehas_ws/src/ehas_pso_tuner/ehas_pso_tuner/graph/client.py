@@ -14,25 +14,22 @@ reference ``r_k`` matched by their stamps (sim mode: exact integer nanoseconds).
 the recorded samples are resampled onto the same grid (linear interpolation in their stamps).
 
 The client spins its node's executor; a node without one gets rclpy's events executor
-(:func:`ehas_graph.runtime.make_executor`), on which a recorded sample costs a few microseconds
-instead of the few hundred of ``SingleThreadedExecutor``: the recorder keeps up with a lockstep
-several times faster than real time and this process stays off its critical path. The
-recording subscriptions live on a node of their own (not seen as a peer by
-:meth:`GraphClient.wait_for_graph`) on the same executor.
+(:func:`ehas_graph.runtime.make_executor`). The recording subscriptions live on a node of their
+own (:class:`~ehas_pso_tuner.graph.recording.EpisodeRecorder`, not seen as a peer by
+:meth:`GraphClient.wait_for_graph`) whose messages are taken directly between short waits of the
+executor, a few microseconds each: the recorder keeps up with a lockstep several times faster
+than real time and this process stays off its critical path. Each episode keeps its messages as
+received (:attr:`GraphEpisode.log <ehas_pso_tuner.graph.episode_run.GraphEpisode>`), the live log
+of exactly the episode whose samples gave the ITAE.
 """
 import dataclasses
-import math
 import time
 
-import rclpy
-from geometry_msgs.msg import WrenchStamped
-from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, VALVE_JOINT, qos
-from ehas_graph.messages import read_force_x
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
 from ehas_graph.runtime import make_executor
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
 from ehas_plant.parameters import PlantParameters
@@ -42,9 +39,7 @@ from ehas_pso_tuner.graph.actuator import DriverActuator, PlantActuator
 from ehas_pso_tuner.graph.episode_run import RECORD_RETRIES, EpisodeRun, spin_until
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.parameters import NodeParameters
-from ehas_pso_tuner.graph.recording import (COMMAND_LAYOUT, LOAD_LAYOUT, REFERENCE_LAYOUT,
-                                            STATE_LAYOUT, Recording, RecordingIncomplete,
-                                            read_joint)
+from ehas_pso_tuner.graph.recording import EpisodeRecorder, RecordingIncomplete
 from ehas_pso_tuner.tuning import GAIN_NAMES
 
 
@@ -139,25 +134,12 @@ class GraphClient:
         #: The plant node or a driver in the actuator's place (graph.actuator).
         self.actuator = (PlantActuator(self) if with_plant
                          else DriverActuator(self, settle_tolerance))
-        self._recorder_node = rclpy.create_node(
-            f'graph_client_recorder_{id(self):x}', namespace='/' + self.namespace
-            if self.namespace else '/', context=node.context, start_parameter_services=False)
-        self._recorder = None
-        self._samples_seen = 0
         self.record_command_and_load = bool(record_command_and_load)
-        topics = [(contract.STATE_TOPIC, JointState, self._on_state),
-                  (contract.REFERENCE_TOPIC, JointState, self._on_reference)]
-        if self.record_command_and_load:
-            topics += [(contract.VALVE_COMMAND_TOPIC, JointState, self._on_command),
-                       (contract.LOAD_TOPIC, WrenchStamped, self._on_load)]
         # Taken raw and decoded with the nodes' own CDR layouts (about 1 us per sample against
         # about 10 us through rclpy's message conversion), so that this recorder keeps up with
         # a lockstep graph several times faster than real time.
-        for topic, msg_type, handler in topics:
-            self._recorder_node.create_subscription(msg_type, self.full_name(topic),
-                                                    self._recording(handler), qos('recorded'),
-                                                    raw=True)
-        self.executor.add_node(self._recorder_node)
+        self._recorder = EpisodeRecorder(node.context, self.namespace,
+                                         self.record_command_and_load)
         self._mode = None
 
     def full_name(self, name):
@@ -170,8 +152,7 @@ class GraphClient:
             self.node.destroy_client(client)
         self._service_clients.clear()
         self.actuator.close()
-        self.executor.remove_node(self._recorder_node)
-        self._recorder_node.destroy_node()
+        self._recorder.close()
 
     # --- parameters -------------------------------------------------------------------------
 
@@ -378,7 +359,7 @@ class GraphClient:
         if self.mode == 'realtime':
             # A real-time loop runs all the time: wait until the controller answers feedback,
             # so that an episode does not start while nodes are still discovering each other.
-            recorder = self._recorder = Recording()
+            recorder = self._recorder.start()
 
             def flowing():
                 answered = (set(recorder.command) & set(recorder.state)
@@ -389,10 +370,10 @@ class GraphClient:
                                  max(deadline - time.monotonic(), 0.1),
                                  'the controller to answer feedback')
             finally:
-                self._recorder = None
+                self._recorder.stop()
 
     def _missing_endpoints(self, endpoints):
-        own = self._recorder_node.get_name()
+        own = self._recorder.node.get_name()
         missing = []
         for topic, kind in endpoints:
             get = (self.node.get_publishers_info_by_topic if kind == 'publisher'
@@ -462,7 +443,7 @@ class GraphClient:
         actuator.before_reset(gains)
         # Record from before the reset: the load profile publishes its first samples the moment
         # the plant announces ready. Older leftovers fall outside the episode's stamp window.
-        recorder = self._recorder = Recording()
+        recorder = self._recorder.start()
         reset_ns = self.node.get_clock().now().nanoseconds
         ready = self.reset()
         if self.mode == 'realtime':
@@ -522,48 +503,10 @@ class GraphClient:
     # --- recording --------------------------------------------------------------------------
 
     def stop_recording(self):
-        """Drop samples from now on (an episode's record is complete)."""
-        self._recorder = None
+        """Drop messages from now on (an episode's record is complete); its log gets the
+        offered QoS of every topic's publishers."""
+        self._recorder.stop()
 
     def poll_recorder(self):
-        """Run the recorder's callbacks for every sample that has arrived (no wait)."""
-        # One spin_once serves one executor event (often a single sample): repeat until one
-        # serves nothing.
-        while True:
-            seen = self._samples_seen
-            self.executor.spin_once(timeout_sec=0.0)
-            if self._samples_seen == seen:
-                return
-
-    def _recording(self, handler):
-        def record(data):
-            self._samples_seen += 1
-            # Samples outside a recording window (between episodes) are dropped.
-            if self._recorder is not None:
-                handler(data)
-        return record
-
-    def _on_state(self, data):
-        stamp, (position, velocity, force) = read_joint(data, STATE_LAYOUT)
-        if math.isnan(position):
-            return
-        self._recorder.put(self._recorder.state, stamp, (position, velocity, force))
-        self._recorder.unchecked.append(stamp)
-
-    def _on_reference(self, data):
-        stamp, (position, rate) = read_joint(data, REFERENCE_LAYOUT)
-        if math.isnan(position):
-            return
-        self._recorder.put(self._recorder.reference, stamp, (position, rate))
-        latest = self._recorder.latest_reference
-        if latest is None or stamp >= latest[0]:
-            self._recorder.latest_reference = (stamp, position)
-
-    def _on_command(self, data):
-        stamp, (command,) = read_joint(data, COMMAND_LAYOUT, VALVE_JOINT)
-        self._recorder.command_stamps.append(stamp)
-        if not math.isnan(command):
-            self._recorder.put(self._recorder.command, stamp, command)
-
-    def _on_load(self, data):
-        self._recorder.put(self._recorder.load, *read_force_x(data, LOAD_LAYOUT))
+        """Take every message that has arrived into the open recording (no wait)."""
+        self._recorder.poll()

@@ -70,6 +70,11 @@ class GraphEpisode:
         A completed realtime episode whose ``missed_fraction`` exceeds
         ``ehas_graph.accounting.DEGRADED_MISSED_FRACTION`` (1e-2): its ITAE measures the
         machine as much as the gains.
+    log : ehas_pso_tuner.bag.capture.MessageLog or None
+        The episode's messages as this client received them (bytes, reception and publish
+        times, the publishers' offered QoS), from the reset to the end of the record (without a
+        plant node: from the episode's start); ``log.write(path, metadata)`` writes its MCAP
+        log. The arrays above were decoded from exactly these messages.
     """
 
     namespace: str
@@ -91,6 +96,7 @@ class GraphEpisode:
     executed_steps: dict
     missed_fraction: float
     degraded: bool
+    log: object = None
 
     @property
     def ok(self):
@@ -270,7 +276,7 @@ class EpisodeRun:
                             control_period=period, time=time_grid, steps=steps, itae=itae,
                             executed_steps=executed, missed_fraction=missed,
                             degraded=status == 'completed' and missed > DEGRADED_MISSED_FRACTION,
-                            **columns)
+                            log=self.client.actuator.episode_log(self), **columns)
 
     def _executed_steps(self, n):
         executed = {}

@@ -19,12 +19,12 @@ copy after the other, so that only one rig moves on untried gains at a time.
 
 :func:`verify_gains` re-runs one gain set through the graph and compares its fitness with the
 batch evaluator's (lockstep: relative difference <= 1e-6, see docs/demo.md for measured values).
-Episodes are recorded to MCAP with :mod:`ehas_pso_tuner.bag.episode_log`, with the tuner's
-metadata (iteration, particle, gains, ITAE).
+Episodes are logged to MCAP as the graph published them (:func:`write_episode_log`: the messages
+the client received in the episode, ``GraphEpisode.log``), with the tuner's metadata (iteration,
+particle, gains, ITAE).
 """
 import dataclasses
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,6 @@ from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
-from ehas_pso_tuner.bag.episode_log import write_run
 from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_integer,
                                    check_real)
 from ehas_pso_tuner.fitness import combine_fitness
@@ -70,51 +69,52 @@ def _relative_difference(value, reference):
     return abs(value - reference) / abs(reference)
 
 
-def write_graph_episode(path, episode, metadata):
-    """Write a :class:`~ehas_pso_tuner.graph.episode_run.GraphEpisode` as an MCAP log, atomically.
+def write_episode_log(path, episode, metadata):
+    """Write the MCAP log of a graph episode: its messages as the graph published them.
 
-    The log holds the contract topics of the graph copy's namespace (``actuator/state``,
-    ``actuator/valve_command``, ``scenario/reference``, ``scenario/load``, ``/clock``) for the
-    control periods with feedback; it is written to a temporary file that is renamed over
-    ``path`` only once finalised, so an interrupted write leaves no partial log.
+    The log holds every message the client received in the episode (the contract topics of the
+    graph copy's namespace and ``/clock``: the bytes, logged at their reception time with their
+    source timestamp as publish time, and each topic's offered QoS), so ``analysis.load_log``
+    of it gives the episode's arrays. It is written to ``.NAME.part`` and renamed over ``path``
+    once finalised, so an interrupted write leaves no partial log.
 
     Parameters
     ----------
     path : str or pathlib.Path
-        Output ``.mcap`` (replaced if it exists).
+        Output ``.mcap`` (replaced if it exists; its directory is created).
     episode : ehas_pso_tuner.graph.episode_run.GraphEpisode
     metadata : dict
         The tuner's metadata (iteration, particle, gains, ITAE, ...), stored in the log's
-        ``ehas`` metadata record together with the episode's status.
+        ``ehas`` metadata record together with the episode's number, status, reason, mode,
+        namespace and ITAE.
 
     Returns
     -------
     pathlib.Path
         ``path``.
+
+    Raises
+    ------
+    GraphError
+        If the episode has no log (it was not recorded from a graph, or its messages were
+        dropped once it could no longer be the best).
     """
     path = Path(path)
-    finite = np.isfinite(episode.position)
-    rows = int(np.argmin(finite)) if not finite.all() else finite.size
-    if rows == 0:
+    if episode.log is None or episode.log.discarded:
         raise GraphError(f'episode {episode.episode} in namespace {episode.namespace!r} has no '
-                         f'feedback to record')
-    load = episode.load[:rows]
+                         'messages to log (its log was not kept)')
     settings = dict(metadata, episode=episode.episode, status=episode.status,
                     reason=episode.reason, mode=episode.mode, namespace=episode.namespace,
                     itae=episode.itae)
     path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f'.{path.name}.part')
-    try:
-        write_run(temporary, episode.time[:rows], episode.reference[:rows],
-                  episode.position[:rows], episode.command[:rows],
-                  load=load if np.all(np.isfinite(load)) else None,
-                  velocity=episode.velocity[:rows], metadata=settings,
-                  namespace=episode.namespace, overwrite=True, final_name=path.name)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
-    return path
+    return episode.log.write(path, settings)
+
+
+def _discard_logs(run):
+    """Free the messages of a gain set's episodes that will not be logged."""
+    for episode in run.episodes:
+        if episode is not None and episode.log is not None:
+            episode.log.discard()
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -327,13 +327,20 @@ class GraphEvaluator:
             raise TunerError(f'particles shape {particles.shape} is not allowed: use '
                              '(n_particles, 3) columns [KI, KP, KU]')
         runs = self._run_particles([tuple(float(g) for g in row) for row in particles],
-                                   iteration=self.iteration)
-        for index, run in enumerate(runs):
-            if self.best is None or run.fitness < self.best.fitness:
-                self.best = run
-            self._record_initial(run, index)
+                                   iteration=self.iteration, scored=self._keep_best)
         self.iteration += 1
         return np.array([run.fitness for run in runs])
+
+    def _keep_best(self, run, particle):
+        # Called as each gain set is scored, so that only the best one's messages (about
+        # 80 000 per 20 s episode) stay in memory, not a whole swarm's.
+        previous = self.best
+        if previous is None or run.fitness < previous.fitness:
+            self.best = run
+        self._record_initial(run, particle)
+        for other in (previous, run):
+            if other is not None and other is not self.best:
+                _discard_logs(other)
 
     def run_gains(self, gains, record_path=None, metadata=None):
         """Run one gain set through the graph (every leakage opening) and score it.
@@ -358,6 +365,7 @@ class GraphEvaluator:
         run = self._run_particles([gains], iteration=None)[0]
         if record_path is not None:
             self._write(run, record_path, dict(metadata or {}))
+            _discard_logs(run)
         return run
 
     def write_best_episodes(self, path=None):
@@ -376,11 +384,13 @@ class GraphEvaluator:
             path = self.record_dir / 'best.mcap'
         return self._write(self.best, path, {'label': 'best of the search'})
 
-    def _run_particles(self, gain_sets, iteration):
+    def _run_particles(self, gain_sets, iteration, scored=None):
+        """Run and score ``gain_sets``; ``scored(run, index)`` once each one's episodes ended."""
         openings = self.settings.leakage_openings
         jobs = [(i, j) for i in range(len(gain_sets)) for j in range(len(openings))]
         episodes = [[None] * len(openings) for _ in gain_sets]
         errors = [[''] * len(openings) for _ in gain_sets]
+        runs = [None] * len(gain_sets)
         width = len(self.clients)
         for start in range(0, len(jobs), width):
             wave = list(zip(self.clients, jobs[start:start + width]))
@@ -390,9 +400,13 @@ class GraphEvaluator:
                 episodes[i][j], errors[i][j] = episode, error
                 self._count(client, episode, error)
                 if self.record == 'all' and self.record_dir is not None and episode is not None:
-                    write_graph_episode(self._all_path(iteration, i, j), episode,
-                                        self._metadata(gain_sets[i], iteration, i, j, episode))
-        return [self._score(gains, episodes[i], errors[i]) for i, gains in enumerate(gain_sets)]
+                    write_episode_log(self._all_path(iteration, i, j), episode,
+                                      self._metadata(gain_sets[i], iteration, i, j, episode))
+                if j == len(openings) - 1:
+                    runs[i] = self._score(gain_sets[i], episodes[i], errors[i])
+                    if scored is not None:
+                        scored(runs[i], i)
+        return runs
 
     def _prepare(self, client, gains, opening):
         if self._leakage.get(client.namespace) != opening:
@@ -547,7 +561,7 @@ class GraphEvaluator:
             metadata = self._metadata(run.gains, extra.get('iteration'),
                                       extra.get('particle'), j, episode)
             metadata.update(extra, fitness=run.fitness)
-            written.append(write_graph_episode(target, episode, metadata))
+            written.append(write_episode_log(target, episode, metadata))
         return written
 
 
