@@ -2,6 +2,7 @@
 import dataclasses
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -73,8 +74,8 @@ class GraphEpisode:
     log : ehas_pso_tuner.bag.capture.MessageLog or None
         The episode's messages as this client received them (bytes, reception and publish
         times, the publishers' offered QoS), from the reset to the end of the record (without a
-        plant node: from the episode's start); ``log.write(path, metadata)`` writes its MCAP
-        log. The arrays above were decoded from exactly these messages.
+        plant node: from the episode's start); :meth:`write_log` writes its MCAP log. The
+        arrays above were decoded from exactly these messages.
     """
 
     namespace: str
@@ -102,6 +103,45 @@ class GraphEpisode:
     def ok(self):
         """bool: completed and within the limits (the ITAE is finite)."""
         return self.status == 'completed'
+
+    def write_log(self, path, metadata):
+        """Write the episode's MCAP log: its messages as the graph published them.
+
+        The log holds every message the client received in the episode (the contract topics of
+        the graph copy's namespace and its clock: the bytes, logged at their reception time with
+        their source timestamp as publish time, and each topic's offered QoS), so
+        ``analysis.load_log`` of it gives this episode's arrays. It is written to
+        ``.NAME.part`` and renamed over ``path`` once finalised, so an interrupted write leaves
+        no partial log.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            Output ``.mcap`` (replaced if it exists; its directory is created).
+        metadata : dict
+            The caller's settings (label, iteration, particle, gains, ...), stored in the log's
+            ``ehas`` metadata record together with the episode's number, status, reason, mode,
+            namespace and ITAE.
+
+        Returns
+        -------
+        pathlib.Path
+            ``path``.
+
+        Raises
+        ------
+        GraphError
+            If the episode has no log (not recorded from a graph, or its messages were dropped,
+            e.g. by the graph evaluator once its gain set could no longer be the best).
+        """
+        path = Path(path)
+        if self.log is None or self.log.discarded:
+            raise GraphError(f'episode {self.episode} in namespace {self.namespace!r} has no '
+                             'messages to log (its log was not kept)')
+        settings = dict(metadata, episode=self.episode, status=self.status, reason=self.reason,
+                        mode=self.mode, namespace=self.namespace, itae=self.itae)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return self.log.write(path, settings)
 
     def summary(self):
         """One line: status, the steps that really ran out of those due, degraded, ITAE."""

@@ -19,9 +19,8 @@ copy after the other, so that only one rig moves on untried gains at a time.
 
 :func:`verify_gains` re-runs one gain set through the graph and compares its fitness with the
 batch evaluator's (lockstep: relative difference <= 1e-6, see docs/demo.md for measured values).
-Episodes are logged to MCAP as the graph published them (:func:`write_episode_log`: the messages
-the client received in the episode, ``GraphEpisode.log``), with the tuner's metadata (iteration,
-particle, gains, ITAE).
+Episodes are logged to MCAP as the graph published them (``GraphEpisode.write_log``: the messages
+the client received in the episode), with the tuner's metadata (iteration, particle, gains, ITAE).
 """
 import dataclasses
 import math
@@ -67,47 +66,6 @@ def _relative_difference(value, reference):
     if not (math.isfinite(value) and math.isfinite(reference)) or reference == 0.0:
         return math.inf
     return abs(value - reference) / abs(reference)
-
-
-def write_episode_log(path, episode, metadata):
-    """Write the MCAP log of a graph episode: its messages as the graph published them.
-
-    The log holds every message the client received in the episode (the contract topics of the
-    graph copy's namespace and ``/clock``: the bytes, logged at their reception time with their
-    source timestamp as publish time, and each topic's offered QoS), so ``analysis.load_log``
-    of it gives the episode's arrays. It is written to ``.NAME.part`` and renamed over ``path``
-    once finalised, so an interrupted write leaves no partial log.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        Output ``.mcap`` (replaced if it exists; its directory is created).
-    episode : ehas_pso_tuner.graph.episode_run.GraphEpisode
-    metadata : dict
-        The tuner's metadata (iteration, particle, gains, ITAE, ...), stored in the log's
-        ``ehas`` metadata record together with the episode's number, status, reason, mode,
-        namespace and ITAE.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-
-    Raises
-    ------
-    GraphError
-        If the episode has no log (it was not recorded from a graph, or its messages were
-        dropped once it could no longer be the best).
-    """
-    path = Path(path)
-    if episode.log is None or episode.log.discarded:
-        raise GraphError(f'episode {episode.episode} in namespace {episode.namespace!r} has no '
-                         'messages to log (its log was not kept)')
-    settings = dict(metadata, episode=episode.episode, status=episode.status,
-                    reason=episode.reason, mode=episode.mode, namespace=episode.namespace,
-                    itae=episode.itae)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return episode.log.write(path, settings)
 
 
 def _discard_logs(run):
@@ -400,7 +358,7 @@ class GraphEvaluator:
                 episodes[i][j], errors[i][j] = episode, error
                 self._count(client, episode, error)
                 if self.record == 'all' and self.record_dir is not None and episode is not None:
-                    write_episode_log(self._all_path(iteration, i, j), episode,
+                    episode.write_log(self._all_path(iteration, i, j),
                                       self._metadata(gain_sets[i], iteration, i, j, episode))
                 if j == len(openings) - 1:
                     runs[i] = self._score(gain_sets[i], episodes[i], errors[i])
@@ -561,7 +519,7 @@ class GraphEvaluator:
             metadata = self._metadata(run.gains, extra.get('iteration'),
                                       extra.get('particle'), j, episode)
             metadata.update(extra, fitness=run.fitness)
-            written.append(write_episode_log(target, episode, metadata))
+            written.append(episode.write_log(target, metadata))
         return written
 
 
