@@ -10,8 +10,10 @@ typestore), in the mcap library's indexed reader and in our reader, with every r
 A killed recorder also loses what it had not yet taken. On a loaded machine it can fall behind
 by hundreds of ms (389 ms once in CI with the burner, 469 ms once 0.5 s into a pause while other
 test suites ran), which says nothing about the writer, so the kill comes during a publishing
-pause, once the recorder has caught up (it sleeps and uses no CPU): the bound then checks the
-open chunk.
+pause, once the recorder has taken every sample (it sleeps and uses no CPU), and only
+KILL_AFTER_ROUNDS after a pause in which every sample was acknowledged (a starved recorder
+overflows Fast DDS's shared-memory queue, and what it dropped comes back by a retransmission
+seconds later: 1101 ms 'lost' once): the bound then checks the open chunk.
 """
 import signal
 import sys
@@ -35,16 +37,20 @@ ROUNDS = 4000
 # that Fast DDS's shared-memory port queue (512 samples) does not overflow, which only a
 # heartbeat-driven retransmission (seconds) would repair.
 LAG = 0.1
-#: Round before which the publisher pauses until the test has killed a recorder. The recorder's
-#: idle flush (every 1 s) may complete the open chunk before the kill; then nothing is lost.
+#: Round before which the publisher pauses until every sample is acknowledged (delivered), and
+#: rounds it then sends before it pauses again until the test has killed a recorder. The kill then
+#: bounds what the open chunk held of these rounds; the recorder's flush timer (every 1 s) may
+#: have completed it before the kill, then nothing is lost.
 PAUSE_AT = 1500
+KILL_AFTER_ROUNDS = 400
 #: How long a caught-up recorder stays asleep without using CPU before it is killed, s.
 QUIET = 0.3
 
 # Publishes ROUNDS rounds at 1 kHz (absolute schedule), one message per topic per round carrying
 # the round number, once every topic has two subscriptions; prints progress, pauses before round
-# PAUSE_AT until the file given as resume exists and finally saves the wall-clock time of each
-# round.
+# PAUSE_AT until every reader has acknowledged every sample, pauses again after
+# KILL_AFTER_ROUNDS more rounds until the file given as resume exists, and finally saves the
+# wall-clock time of each round.
 PUBLISHER = textwrap.dedent('''
     import os, sys, time
     import numpy as np
@@ -56,7 +62,7 @@ PUBLISHER = textwrap.dedent('''
     from std_msgs.msg import Float64, String
 
     rounds, output = int(sys.argv[1]), sys.argv[2]
-    pause_at, resume = int(sys.argv[3]), sys.argv[4]
+    pause_at, kill_after, resume = int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
     rclpy.init()
     node = Node('bag_stop_publisher')
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
@@ -76,6 +82,11 @@ PUBLISHER = textwrap.dedent('''
         start = time.monotonic()
         for k in range(rounds):
             if k == pause_at:
+                paused = time.monotonic()
+                acked = all(p.wait_for_all_acked(Duration(seconds=20)) for p in publishers)
+                print(f'acknowledged: {acked} in {time.monotonic() - paused:.3f} s', flush=True)
+                start += time.monotonic() - paused
+            if k == pause_at + kill_after:
                 print(f'paused at {k}', flush=True)
                 paused = time.monotonic()
                 while not os.path.exists(resume) and time.monotonic() < paused + 60.0:
@@ -183,10 +194,16 @@ def test_sigint_keeps_everything_sigkill_loses_little_and_repair_opens_everywher
     script.write_text(PUBLISHER)
     sent_path, resume = tmp_path / 'sent.npy', tmp_path / 'resume'
     publisher = launcher.start_process([sys.executable, str(script), str(ROUNDS),
-                                       str(sent_path), str(PAUSE_AT), str(resume)],
+                                       str(sent_path), str(PAUSE_AT), str(KILL_AFTER_ROUNDS),
+                                       str(resume)],
                                       tmp_path / 'publisher.log', env=ros_env,
                                       description='1 kHz publisher')
     processes.append(publisher)
+    # Delivered first: a recorder starved of CPU overflows Fast DDS's shared-memory queue, and the
+    # dropped samples come back only by a retransmission (seconds later; 1101 ms 'lost' once).
+    launcher.wait_until(lambda: 'acknowledged: True ' in publisher.read_log(), 60,
+                       'the recorders to acknowledge every sample before the pause',
+                       processes=[publisher, *recorders.values()])
     launcher.wait_until(lambda: 'paused at' in publisher.read_log(), 60,
                        'the publisher to pause', processes=[publisher, *recorders.values()])
     _wait_caught_up(recorders[killed])
