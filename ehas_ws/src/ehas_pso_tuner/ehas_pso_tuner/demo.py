@@ -29,14 +29,15 @@ import yaml
 
 from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner import analysis, launcher
+from ehas_pso_tuner.checkpoint import atomic_write_text
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
 from ehas_pso_tuner.fitness import PAPER_TUNING_LEAKAGE_OPENING
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.evaluator import GraphEvaluator, verify_gains
 from ehas_pso_tuner.progress import EpisodeProgress
-from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, atomic_write_text,
-                                   make_batch_evaluator, run_tuning, write_outputs)
+from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, make_batch_evaluator, run_tuning,
+                                   write_outputs)
 
 #: Default budget: the paper's swarm of 25 particles for 100 iterations (the paper runs 500).
 #: With gamma = 0.95 the random step has shrunk to 0.6 % of alpha0 after 100 iterations, so

@@ -33,15 +33,16 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64, String
 import yaml
 
+from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
-from ehas_pso_tuner.checkpoint import read_checkpoint
+from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint
 from ehas_pso_tuner.errors import GraphError, TunerError
 from ehas_pso_tuner.fitness import AGGREGATES
-from ehas_pso_tuner.tuning import (EVALUATORS, GAIN_NAMES, RECORD_MODES, RULE_TABLES,
-                                   ProgressBar, TuningSettings, atomic_write_text,
-                                   make_batch_evaluator, make_evaluator, run_tuning,
-                                   write_outputs)
+from ehas_pso_tuner.outputs import GAIN_NAMES
+from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, make_batch_evaluator,
+                                   make_evaluator, run_tuning, write_outputs)
+from ehas_pso_tuner.tuning_settings import EVALUATORS, RECORD_MODES
 from ehas_pso_tuner.uncertainty import SAMPLERS
 
 CHECKPOINT = 'checkpoint.json'
@@ -178,7 +179,7 @@ def progress_message(info, state='running'):
 
     Parameters
     ----------
-    info : ehas_pso_tuner.tuning.ProgressInfo
+    info : ehas_pso_tuner.progress.ProgressInfo
     state : str
         ``'running'`` or ``'done'``.
 

@@ -12,6 +12,7 @@ from ehas_pso_tuner import tuning
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.checkpoint import atomic_write_text
 from ehas_pso_tuner.progress import EpisodeProgress
+from ehas_pso_tuner.outputs import GAIN_NAMES
 from ehas_pso_tuner.tuning import (ProgressBar, ProgressInfo, TuningSettings,
                                    make_batch_evaluator, run_tuning, write_outputs)
 
@@ -122,7 +123,7 @@ def test_outputs_results_and_controller_parameter_file(tmp_path):
     result = run_tuning(settings, QuadraticEvaluator())
     paths = write_outputs(result)
     document = yaml.safe_load(paths['results'].read_text())
-    assert document['best_gains'] == dict(zip(tuning.GAIN_NAMES, result.best_gains))
+    assert document['best_gains'] == dict(zip(GAIN_NAMES, result.best_gains))
     assert document['best_fitness'] == result.best_fitness
     assert document['best_fitness_per_iteration'] == result.best_fitness_per_iteration
     assert document['seed'] == 5
@@ -130,8 +131,8 @@ def test_outputs_results_and_controller_parameter_file(tmp_path):
     assert {'python', 'numpy', 'scipy', 'numba', 'ehas_pso_tuner'} <= set(document['software'])
     # The parameter file is what `--params-file` reads; rclpy's own parser must accept it.
     parameters = parameter_dict_from_yaml_file(str(paths['parameters']), use_wildcard=True)
-    values = {name: parameters[name].value.double_value for name in tuning.GAIN_NAMES}
-    assert values == dict(zip(tuning.GAIN_NAMES, result.best_gains))
+    values = {name: parameters[name].value.double_value for name in GAIN_NAMES}
+    assert values == dict(zip(GAIN_NAMES, result.best_gains))
 
 
 def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):

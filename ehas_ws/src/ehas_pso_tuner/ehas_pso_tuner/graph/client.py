@@ -40,7 +40,7 @@ from ehas_pso_tuner.graph.episode_run import RECORD_RETRIES, EpisodeRun, spin_un
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.parameters import NodeParameters
 from ehas_pso_tuner.graph.recording import EpisodeRecorder, RecordingIncomplete
-from ehas_pso_tuner.tuning import GAIN_NAMES
+from ehas_pso_tuner.outputs import GAIN_NAMES
 
 
 @dataclasses.dataclass(frozen=True)

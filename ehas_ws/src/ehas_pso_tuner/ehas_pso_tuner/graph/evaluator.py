@@ -39,7 +39,8 @@ from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_i
 from ehas_pso_tuner.fitness import combine_fitness
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.episode_run import GainRollback, run_episodes
-from ehas_pso_tuner.tuning import GAIN_NAMES, RECORD_MODES, TuningSettings
+from ehas_pso_tuner.outputs import GAIN_NAMES
+from ehas_pso_tuner.tuning_settings import RECORD_MODES, TuningSettings
 
 #: Graph episodes that end in a service or transport failure (not a limit abort) in a row after
 #: which the graph is taken to be gone: the run stops with a GraphError instead of scoring
