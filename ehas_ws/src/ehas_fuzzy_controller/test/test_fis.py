@@ -221,10 +221,25 @@ def test_control_surface_rejects_bad_grid():
         fis.control_surface(fis.LITERAL_RULES, 1)
 
 
-# Largest |dU difference| to our (MATLAB's) centroid on a 201 x 201 grid of (E, dE) in [-1, 1]^2,
-# measured; docs/controller.md quotes them.
-OTHER_CENTROIDS = {'literal': (0.0111036912, 0.0099923493),
-                   'odd_symmetric': (0.0080924773, 0.0076247049)}
+# Largest |dU difference| to our (MATLAB's) centroid on a 201 x 201 grid of (E, dE) in [-1, 1]^2
+# of fuzzylite 6, Octave and fuzzylite 7, and of MATLAB, fuzzylite 6 and Octave to the
+# continuous centroid (fuzzylite 7's 1000 midpoints are within 4e-6 of a 200 001-point trapz
+# integral at the worst inputs), measured; docs/controller.md quotes them.
+OTHER_CENTROIDS = {'literal': ((0.0111036912, 0.0099923493, 0.0104928019),
+                               (0.0105, 0.00088, 0.00116)),
+                   'odd_symmetric': ((0.0080924773, 0.0076247049, 0.0077996796),
+                                     (0.0078, 0.00046, 0.00041))}
+
+
+def _midpoint_centroid(error, rate, table, resolution):
+    """fuzzylite's Centroid: the midpoint rule with ``resolution`` points on [-1, 1]."""
+    midpoints = -1.0 + (np.arange(resolution) + 0.5) * (2.0 / resolution)
+    out = np.empty(error.size)
+    for start in range(0, error.size, 5000):   # bounded memory at 1000 points
+        chunk = slice(start, start + 5000)
+        grades = fis.aggregated_output(error[chunk], rate[chunk], table, midpoints)
+        out[chunk] = grades @ midpoints / grades.sum(axis=1)
+    return out
 
 
 @pytest.mark.parametrize('table_name', sorted(OTHER_CENTROIDS))
@@ -238,13 +253,14 @@ def test_centroids_of_fuzzylite_and_octave_differ_from_matlab_by_the_documented_
     points = fis.OUTPUT_POINTS
     grades = fis.aggregated_output(error, rate, table, points)
     np.testing.assert_allclose(matlab, grades @ points / grades.sum(axis=1), rtol=0, atol=1e-15)
-    # fuzzylite 6 Centroid: midpoint rule with resolution 100.
-    midpoints = -1.0 + (np.arange(100) + 0.5) * 0.02
-    grades = fis.aggregated_output(error, rate, table, midpoints)
-    fuzzylite = grades @ midpoints / grades.sum(axis=1)
+    # fuzzylite 6 Centroid: resolution 100; fuzzylite 7: 1000.
+    fuzzylite6 = _midpoint_centroid(error, rate, table, 100)
+    fuzzylite7 = _midpoint_centroid(error, rate, table, 1000)
     # Octave fuzzy-logic-toolkit defuzz 'centroid': trapz over evalfis' 101 points.
-    grades = fis.aggregated_output(error, rate, table, points)
     octave = (np.trapezoid(grades * points, points, axis=1)
               / np.trapezoid(grades, points, axis=1))
-    measured = (np.max(np.abs(fuzzylite - matlab)), np.max(np.abs(octave - matlab)))
-    assert measured == pytest.approx(OTHER_CENTROIDS[table_name], abs=1e-9)
+    to_matlab, to_continuous = OTHER_CENTROIDS[table_name]
+    measured = tuple(np.max(np.abs(other - matlab)) for other in (fuzzylite6, octave, fuzzylite7))
+    assert measured == pytest.approx(to_matlab, abs=1e-9)
+    measured = tuple(np.max(np.abs(other - fuzzylite7)) for other in (matlab, fuzzylite6, octave))
+    assert measured == pytest.approx(to_continuous, abs=1e-5)

@@ -34,6 +34,10 @@ from ehas_load_profile.scenario import ExcavatorScenario  # noqa: E402
 from ehas_plant.parameters import PlantParameters  # noqa: E402
 from ehas_plant.plant_node import LockstepSimulation, PlantNode  # noqa: E402
 from ehas_pso_tuner.episode import run_episode  # noqa: E402
+from ehas_pso_tuner.errors import TunerError  # noqa: E402
+from ehas_pso_tuner.graph.client import GraphClient  # noqa: E402
+from ehas_pso_tuner.graph.evaluator import GraphEvaluator  # noqa: E402
+from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator  # noqa: E402
 
 GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 DURATION = 0.3
@@ -189,6 +193,31 @@ def test_controller_with_a_rules_file_runs_the_ros_free_episode_of_that_table(co
     assert graph_itae(graph, status) == expected.itae
     # The file's table is what ran: the full-rate table commands differ from Table 1's.
     assert (commands == list(literal.command)) == (table == 'exported literal')
+
+
+def test_graph_evaluator_equals_the_batch_of_the_controllers_rules_file(context, tmp_path):
+    path = tmp_path / 'full_rate.fis'
+    fis_io.write_fis(path, FULL_RATE_RULES)
+    # A reference that moves from t = 0, so a short episode leaves the origin of the table.
+    scenario = tmp_path / 'ramp.csv'
+    scenario.write_text('time,reference,load\n0,0.05,0\n0.3,0.08,0\n')
+    settings = TuningSettings(duration=DURATION, scenario=str(scenario), rules_file=str(path))
+    graph = Graph(context, controller_overrides=[Parameter('rules_file', value=str(path))])
+    client = GraphClient(graph.client, timeout=20.0)
+    try:
+        np.testing.assert_array_equal(client.settings().controller.rules, FULL_RATE_RULES)
+        with pytest.raises(TunerError, match=f"runs rules_file {str(path)!r} .*the batch "
+                                             "evaluation rule_table 'literal' .*cannot be "
+                                             'compared'):
+            GraphEvaluator([client], settings.replace(rules_file=''))
+        gains = np.array([[2000.0, 10.0, 0.5]])
+        fitness = GraphEvaluator([client], settings).evaluate(gains)
+    finally:
+        client.close()
+        graph.close()
+    batch = make_batch_evaluator(settings).evaluate(gains)
+    assert np.isfinite(batch[0]) and abs(fitness[0] - batch[0]) <= 1e-12 * batch[0]
+    assert batch[0] != make_batch_evaluator(settings.replace(rules_file='')).evaluate(gains)[0]
 
 
 def test_controller_refuses_a_rules_file_it_cannot_run(context, tmp_path):

@@ -148,10 +148,14 @@ def test_param_list_get_describe_set_dump_load(ros2, graph, tmp_path):
     text = _ok(param('describe', CONTROLLER, 'error_gain'))
     assert 'Type: double' in text and 'Description:' in text and 'Min value:' in text
     assert 'Read only: true' in _ok(param('describe', CONTROLLER, 'time_mode'))
+    text = _ok(param('describe', CONTROLLER, 'rules_file'))
+    assert 'Type: string' in text and 'Read only: true' in text and 'read once at start-up' \
+        in text, text
     assert 'Set parameter successful' in _ok(param('set', CONTROLLER, 'error_gain',
                                                   '2500.0'))
     # Refused values: the tool still exits 0 and prints the node's reason.
-    for name, value in (('error_gain', '-1.0'), ('error_gain', 'nan'), ('time_mode', 'sim')):
+    for name, value in (('error_gain', '-1.0'), ('error_gain', 'nan'), ('time_mode', 'sim'),
+                        ('rules_file', str(tmp_path / 'other.fis'))):
         text = _refused(param('set', CONTROLLER, name, value))
         assert text.startswith('Setting parameter failed'), (name, value, text)
     assert 'Double value is: 2500.0' in _ok(param('get', CONTROLLER, 'error_gain'))
