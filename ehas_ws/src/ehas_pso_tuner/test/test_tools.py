@@ -205,8 +205,9 @@ def test_echo_csv_with_explicit_type(knob, ros_env):
 
 
 def test_echo_errors(knob, ros_env):
+    # 6 s: a new process on a loaded machine took more than 2 s to discover the chatter publisher.
     code, _, err = tool(ros_env, 'ehas_pso_tuner.tools.topic_echo', '/no/such/topic',
-                        '--timeout', '2')
+                        '--timeout', '6')
     assert code == topic_echo.EXIT_NOT_FOUND and '/no/such/topic' in err
     # The topics that do exist are listed, so a typo is found at once.
     assert 'Topics with publishers: ' in err and f'/{NAMESPACE}/chatter' in err, err

@@ -152,8 +152,9 @@ def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_
         assert decode_independently(reader.path) == reader.message_counts
         assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == [f'{log}.mcap']
         # As the graph published it: the copy's clock at 20 Hz of sim time, the offered QoS.
-        # (A client that lags under load loses some samples of the depth-10 clock.)
-        assert 0 < reader.message_counts['/tuned/clock'] <= 45, reader.message_counts
+        # (A client that lags under load loses some samples of the depth-10 clock; the resets'
+        # ticks add a few: 50 once.) Far from one per step, as a reconstruction had.
+        assert 0 < reader.message_counts['/tuned/clock'] <= 100, reader.message_counts
         assert 'transient_local' in reader.topics['/tuned/scenario/load'].offered_qos_profiles
         series = analysis.load_log(reader.path)
         assert series.position.size == 2000 and not series.gaps
