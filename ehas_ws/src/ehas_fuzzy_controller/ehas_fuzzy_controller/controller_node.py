@@ -377,7 +377,8 @@ class RealtimeControl:
 CONTROL_MODES = {mode.time_mode: mode for mode in (LockstepControl, RealtimeControl)}
 
 
-def _shutdown(node):
+def last_words(node):
+    """Shutdown of ``node`` (run_node's ``on_shutdown``): publish 0 V and report the timing."""
     node.publish_safe_command()
     node.get_logger().info('shutdown: 0 V published')
     node.mode.shutdown()
@@ -385,7 +386,7 @@ def _shutdown(node):
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; publish 0 V before exiting."""
-    return run_node('fuzzy_controller', FuzzyControllerNode, (FuzzyControllerError,), _shutdown,
+    return run_node('fuzzy_controller', FuzzyControllerNode, (FuzzyControllerError,), last_words,
                     args)
 
 

@@ -1,7 +1,8 @@
-"""The executor of the graph nodes, run_node (every node's ``main()``), the one signal helper
-and realtime scheduling."""
+"""The executor of the graph nodes, run_node (every node's ``main()``) and run_nodes (several in
+one process), the one signal helper and realtime scheduling."""
 import contextlib
 import ctypes
+import dataclasses
 import gc
 import os
 import re
@@ -330,6 +331,26 @@ def _init_error(error):
     return f'ROS arguments refused: {text}'
 
 
+@dataclasses.dataclass(frozen=True)
+class HostedNode:
+    """One node of a process run by :func:`run_nodes`.
+
+    Attributes
+    ----------
+    make_node : callable
+        Returns the node (called after ``rclpy.init``).
+    on_shutdown : callable or None
+        ``on_shutdown(node)``: the node's last words (see :func:`run_node`).
+    args : list of str or None
+        The node's own ROS arguments (its ``cli_args``: parameter files and ``-p`` rules), checked
+        like a command line; None: the process's command line is the node's.
+    """
+
+    make_node: object
+    on_shutdown: object = None
+    args: list = None
+
+
 def run_node(name, make_node, errors, on_shutdown=None, args=None):
     """Run one node on its own :func:`make_executor` until SIGINT/SIGTERM.
 
@@ -364,14 +385,40 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
         refused by rcl, without a section for the node or with a name the node does not have,
         and ROS arguments that rcl refuses).
     """
+    return run_nodes(name, [HostedNode(make_node, on_shutdown)], errors, args)
+
+
+def run_nodes(name, hosted, errors, args=None):
+    """Run several nodes in one process on one :func:`make_executor`, as :func:`run_node` runs
+    one (the composed lockstep pair, ``ehas_pso_tuner.lockstep_pair``).
+
+    The nodes are made in the order of ``hosted`` and say their last words in that order.
+
+    Parameters
+    ----------
+    name : str
+        Prefix of the error printed on stderr.
+    hosted : sequence of HostedNode
+        The nodes; each one's ``args`` are checked as :func:`run_node` checks the command line.
+    errors : tuple of type
+        Configuration errors (see :func:`run_node`).
+    args : list of str or None
+        Command line for ``rclpy.init`` (global ROS arguments: remappings, namespace).
+
+    Returns
+    -------
+    int
+        Exit status as :func:`run_node`.
+    """
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     argv = sys.argv if args is None else args
-    problem = params_file_error(argv)
-    if problem is not None:
-        print(f'{name}: {problem}', file=sys.stderr)
-        return 1
+    node_args = [argv if each.args is None else each.args for each in hosted]
+    for problem in map(params_file_error, [argv, *node_args]):
+        if problem is not None:
+            print(f'{name}: {problem}', file=sys.stderr)
+            return 1
     # The loop checks the flag: the callback that runs when a signal comes finishes first. From
     # before rclpy.init: a signal during start-up also ends in on_shutdown, not a traceback.
     stop_requests = []
@@ -381,19 +428,23 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
         except RuntimeError as error:
             print(f'{name}: {_init_error(error)}', file=sys.stderr)
             return 1
-        node = executor = None
+        nodes = []
+        executor = None
         status = 0
-        last_words = _LastWords(on_shutdown)
+        last_words = _LastWords()
         try:
-            node = make_node()
-            last_words.node = node
             last_words.guard(rclpy.get_default_context())
-            problem = undeclared_parameters_error(node, argv)
-            if problem is not None:
-                print(f'{name}: {problem}', file=sys.stderr)
-                return 1
+            for each in hosted:
+                nodes.append(each.make_node())
+                last_words.add(nodes[-1], each.on_shutdown)
+            for node, arguments in zip(nodes, node_args):
+                problem = undeclared_parameters_error(node, arguments)
+                if problem is not None:
+                    print(f'{name}: {problem}', file=sys.stderr)
+                    return 1
             executor = make_executor()
-            executor.add_node(node)
+            for node in nodes:
+                executor.add_node(node)
             # Full collections scan every object numba, numpy and rclpy created at start-up (tens
             # of milliseconds each, a stalled control period); frozen objects are never scanned
             # again.
@@ -402,47 +453,57 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
             while executor.context.ok() and not stop_requests:
                 spin_slice(executor, SIGNAL_CHECK_INTERVAL)
         except ExternalShutdownException:
-            pass   # the context was shut down in this process: the node said its last words
+            pass   # the context was shut down in this process: the nodes said their last words
         except RuntimeError:
             # rclpy's RCLError (a RuntimeError): a callback of the same slice, e.g. a timer,
             # published after code in this process shut the context down. That is the shutdown
-            # (the node said its last words), not a fault of the node.
+            # (the nodes said their last words), not a fault of a node.
             if executor is None or executor.context.ok():
                 raise
         except (*errors, ParameterException) as exc:
             print(f'{name}: {exc}', file=sys.stderr)
             status = 1
         finally:
-            if node is not None:
-                try:
-                    last_words()
-                finally:
+            try:
+                last_words()
+            finally:
+                for node in reversed(nodes):
                     if executor is not None:
                         executor.remove_node(node)
                     node.destroy_node()
-            rclpy.try_shutdown()
+                rclpy.try_shutdown()
         return status
 
 
 class _LastWords:
-    """Runs ``on_shutdown(node)`` once: at the end of run_node, or before the context shuts down.
+    """Runs each node's ``on_shutdown(node)`` once: at the end of run_nodes, or before the
+    context shuts down.
 
     rclpy calls its own on-shutdown callbacks after the context is invalid, when nothing can be
     published any more; so the context's ``shutdown`` and ``try_shutdown`` are wrapped, and
     code in the process that shuts the context down (an embedding program, a callback calling
-    ``rclpy.shutdown()``) lets the node say its last words (the controller's 0 V) first.
+    ``rclpy.shutdown()``) lets the nodes say their last words (the controller's 0 V) first.
     """
 
-    def __init__(self, on_shutdown):
-        self.on_shutdown = on_shutdown
-        self.node = None
-        self.done = False
+    def __init__(self):
+        self._pending = []
+
+    def add(self, node, on_shutdown):
+        """``on_shutdown(node)`` is among the last words (nothing if ``on_shutdown`` is None)."""
+        if on_shutdown is not None:
+            self._pending.append((node, on_shutdown))
 
     def __call__(self):
-        if self.done or self.node is None or self.on_shutdown is None:
-            return
-        self.done = True
-        self.on_shutdown(self.node)
+        pending, self._pending = self._pending, []
+        failures = []
+        for node, on_shutdown in pending:
+            # A node whose last words fail must not keep the others from theirs.
+            try:
+                on_shutdown(node)
+            except Exception as exc:
+                failures.append(exc)
+        if failures:
+            raise failures[0]
 
     def guard(self, context):
         """Run first whenever ``context`` is shut down."""

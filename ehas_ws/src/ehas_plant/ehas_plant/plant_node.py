@@ -512,14 +512,15 @@ class RealtimeSimulation:
 SIMULATION_MODES = {mode.time_mode: mode for mode in (LockstepSimulation, RealtimeSimulation)}
 
 
-def _shutdown(node):
+def last_words(node):
+    """Shutdown of ``node`` (run_node's ``on_shutdown``): a running episode is reported aborted."""
     if node.running:
         node.abort('shutdown')
 
 
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; a running episode is reported aborted."""
-    return run_node('plant', PlantNode, (PlantError,), _shutdown, args)
+    return run_node('plant', PlantNode, (PlantError,), last_words, args)
 
 
 if __name__ == '__main__':

@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
+from ehas_graph import contract
 from ehas_graph.contract import TIME_MODES
 from ehas_pso_tuner.errors import GraphError
 
@@ -306,7 +307,7 @@ def lockstep_cpu():
 
 
 def start_node(module, params=None, namespace='', log_path=None, env=None, node_name=None,
-               params_files=(), ros_args=(), cpu=None):
+               params_files=(), ros_args=(), cpu=None, arguments=()):
     """Start ``python -m module --ros-args ...`` in a child process.
 
     Parameters
@@ -331,6 +332,8 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
         Further arguments after ``--ros-args``.
     cpu : int, optional
         Run the process (every thread it starts) on this CPU only (``taskset -c``).
+    arguments : sequence of str
+        Program arguments before ``--ros-args``.
 
     Returns
     -------
@@ -342,7 +345,7 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
     log_path = Path(log_path)
     # taskset execs the interpreter, so the PID stays the node's.
     argv = [] if cpu is None else ['taskset', '-c', str(int(cpu))]
-    argv += [sys.executable, '-m', module, '--ros-args']
+    argv += [sys.executable, '-m', module, *arguments, '--ros-args']
     if namespace:
         argv += ['-r', '__ns:=' + ('' if namespace.startswith('/') else '/') + namespace]
     if node_name:
@@ -363,31 +366,50 @@ def start_node(module, params=None, namespace='', log_path=None, env=None, node_
 class GraphNode:
     """One node of a graph copy: where it lives and how it starts."""
 
+    #: Node name (ehas_graph.contract).
+    name: str
     #: ament package, console entry point (``ros2 run`` / launch_ros) and module (``python -m``).
     package: str
     executable: str
     module: str
     #: ``config/<config>.yaml`` of the package: the node's parameter file.
     config: str
-    #: One of the lockstep pair (plant, controller), pinned to one CPU together in sim mode.
+    #: One of the lockstep pair (plant, controller): pinned to one CPU together in sim mode, or
+    #: composed in one :data:`LOCKSTEP_PAIR` process.
     lockstep: bool
+
+    @property
+    def pair_option(self):
+        """The :data:`LOCKSTEP_PAIR` program option that takes this node's parameter files."""
+        return f"--{self.name.replace('_', '-')}-params-file"
 
 
 #: The three nodes of a graph copy, in start order (the plant last: its first state waits for
 #: the other two).
 GRAPH_NODES = (
-    GraphNode('ehas_fuzzy_controller', 'fuzzy_controller_node',
+    GraphNode(contract.CONTROLLER, 'ehas_fuzzy_controller', 'fuzzy_controller_node',
               'ehas_fuzzy_controller.controller_node', 'fuzzy_controller_node', True),
-    GraphNode('ehas_load_profile', 'load_profile_node', 'ehas_load_profile.load_profile_node',
-              'load_profile_node', False),
-    GraphNode('ehas_plant', 'plant_node', 'ehas_plant.plant_node', 'plant_node', True),
+    GraphNode(contract.LOAD_PROFILE, 'ehas_load_profile', 'load_profile_node',
+              'ehas_load_profile.load_profile_node', 'load_profile_node', False),
+    GraphNode(contract.PLANT, 'ehas_plant', 'plant_node', 'ehas_plant.plant_node', 'plant_node',
+              True),
 )
+#: The sim graph's fast path: plant and controller composed in one process (sim mode only,
+#: :mod:`ehas_pso_tuner.lockstep_pair`), as (package, console entry point, module).
+LOCKSTEP_PAIR = ('ehas_pso_tuner', 'lockstep_pair', 'ehas_pso_tuner.lockstep_pair')
 
 
 def graph_nodes(with_plant=True):
     """:data:`GRAPH_NODES`, without the plant when a driver takes its place (docs/driver.md)."""
     return GRAPH_NODES if with_plant else tuple(
         node for node in GRAPH_NODES if node.package != 'ehas_plant')
+
+
+def lockstep_pair_arguments(params_files):
+    """Program arguments of the :data:`LOCKSTEP_PAIR`: ``params_files`` maps each lockstep
+    :class:`GraphNode` to its parameter files (config file first, later files win)."""
+    return [argument for node, paths in params_files.items() for path in paths
+            for argument in (node.pair_option, str(path))]
 
 
 def node_parameters(node, time_mode):
@@ -410,7 +432,7 @@ def clock_remappings(namespace):
     return [('/clock', f'/{ns}/clock')] if ns else []
 
 
-def launch_nodes(node_action, time_mode, namespace='', with_plant=True):
+def launch_nodes(node_action, time_mode, namespace='', with_plant=True, composed=False):
     """launch_ros ``Node`` actions of one graph copy (the launch files in ``launch/``).
 
     Parameters
@@ -423,23 +445,36 @@ def launch_nodes(node_action, time_mode, namespace='', with_plant=True):
         Namespace of the copy (``''``: the root).
     with_plant : bool
         False: a driver takes the plant's place (realtime mode only).
+    composed : bool
+        True: plant and controller as one :data:`LOCKSTEP_PAIR` process (sim mode only); its
+        nodes get their config files as program arguments, which already say sim mode.
     """
-    check_time_mode(time_mode, with_plant)
-    return [node_action(
-        package=node.package, executable=node.executable, namespace=namespace.strip('/'),
-        parameters=[str(config_file(node.package, node.config)),
-                    node_parameters(node, time_mode)],
-        remappings=clock_remappings(namespace), output='screen', emulate_tty=True)
-        for node in graph_nodes(with_plant)]
+    check_time_mode(time_mode, with_plant, composed)
+    common = dict(namespace=namespace.strip('/'), remappings=clock_remappings(namespace),
+                  output='screen', emulate_tty=True)
+    actions = [node_action(package=node.package, executable=node.executable,
+                           parameters=[str(config_file(node.package, node.config)),
+                                       node_parameters(node, time_mode)], **common)
+               for node in graph_nodes(with_plant) if not (composed and node.lockstep)]
+    if composed:
+        package, executable, _ = LOCKSTEP_PAIR
+        actions.append(node_action(package=package, executable=executable, arguments=(
+            lockstep_pair_arguments({node: [config_file(node.package, node.config)]
+                                     for node in GRAPH_NODES if node.lockstep})), **common))
+    return actions
 
 
-def check_time_mode(time_mode, with_plant=True):
-    """Raise GraphError unless ``time_mode`` is allowed (without the plant: realtime only)."""
+def check_time_mode(time_mode, with_plant=True, composed=False):
+    """Raise GraphError unless ``time_mode`` is allowed (without the plant: realtime only; the
+    composed lockstep pair: sim only)."""
     if time_mode not in TIME_MODES:
         raise GraphError(f'time_mode={time_mode!r} is not allowed: use one of {list(TIME_MODES)}')
     if not with_plant and time_mode != 'realtime':
         raise GraphError('a graph without the plant needs time_mode realtime (a driver runs on '
                          'the wall clock)')
+    if composed and time_mode != 'sim':
+        raise GraphError('the composed lockstep pair needs time_mode sim (in realtime mode the '
+                         'controller runs in its own process)')
 
 
 def config_file(package, stem):
@@ -470,7 +505,7 @@ def config_file(package, stem):
 
 
 def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=None,
-                load_profile=None, plant=None, pin_cpu=None, with_plant=True):
+                load_profile=None, plant=None, pin_cpu=None, with_plant=True, composed=False):
     """Start controller, load profile and plant with their config files (plus overrides).
 
     Parameters
@@ -492,13 +527,17 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         (docs/performance-log.md). ``'auto'`` is :func:`lockstep_cpu` in sim mode.
     with_plant : bool
         False: start only the controller and the load profile, for a driver (realtime only).
+    composed : bool
+        True: the controller and the plant run in one :data:`LOCKSTEP_PAIR` process, the sim
+        graph's fast path (sim mode only); its log is ``lockstep_pair.log``.
 
     Returns
     -------
     list of NodeProcess
-        In start order (controller, load profile[, plant]); stop them in reverse.
+        In start order (controller, load profile[, plant]; composed: load profile, lockstep
+        pair); stop them in reverse.
     """
-    check_time_mode(time_mode, with_plant)
+    check_time_mode(time_mode, with_plant, composed)
     if pin_cpu == 'auto':
         pin_cpu = lockstep_cpu() if time_mode == 'sim' else None
     elif pin_cpu is not None and (isinstance(pin_cpu, bool) or not isinstance(pin_cpu, int)
@@ -511,12 +550,22 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
                  'ehas_plant': plant}
     remap = [arg for old, new in clock_remappings(namespace) for arg in ('-r', f'{old}:={new}')]
     procs = []
+    pair_files = {}
     try:
         for node in graph_nodes(with_plant):
             params = dict(node_parameters(node, time_mode), **(overrides[node.package] or {}))
+            if composed and node.lockstep:
+                log_dir.mkdir(parents=True, exist_ok=True)
+                pair_files[node] = [config_file(node.package, node.config), write_params_file(
+                    log_dir / f'{node.config}.params.yaml', params)]
+                continue
             procs.append(start_node(node.module, params, namespace, log_dir / f'{node.config}.log',
                                     env, params_files=[config_file(node.package, node.config)],
                                     ros_args=remap, cpu=pin_cpu if node.lockstep else None))
+        if composed:
+            procs.append(start_node(LOCKSTEP_PAIR[2], None, namespace,
+                                    log_dir / f'{LOCKSTEP_PAIR[1]}.log', env, ros_args=remap,
+                                    cpu=pin_cpu, arguments=lockstep_pair_arguments(pair_files)))
     except BaseException:
         stop_all(reversed(procs))
         raise
