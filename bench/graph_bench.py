@@ -11,7 +11,8 @@ process, and every process is stopped by its PID.
   ``lockstep_speedup_vs_naive_pingpong`` and
   ``graph_vs_batch_itae_rel_diff`` (a recorded episode of the same graph against
   ``episode.run_episode`` with the same settings; sim mode is deterministic, so all graph
-  episodes are the same episode).
+  episodes are the same episode); then the same figures with the suffix ``_composed`` for the
+  sim graph's fast path, the plant and the controller in one process.
 * :func:`realtime_figures`: ``realtime_period_jitter_p99_us``, ``realtime_missed_periods``
   and ``realtime_missed_period_fraction`` of the controller's 1 kHz timer over 30 s in
   realtime mode, then ``realtime_missed_period_fraction_loaded`` (and the loaded p99) over 30 s
@@ -162,16 +163,51 @@ class _Client:
         rclpy.try_shutdown(context=self.context)
 
 
-def _start_graph(env, log_dir, mode, duration, controller=None):
+def _start_graph(env, log_dir, mode, duration, controller=None, composed=False):
     return launcher.start_graph(log_dir, env=env, time_mode=mode,
                                 controller=dict(GAINS, **(controller or {})),
-                                plant={'episode_duration': duration})
+                                plant={'episode_duration': duration}, composed=composed)
 
 
 def _set_affinity(process, cpus):
     # Every thread: the DDS threads exist already, and a new affinity applies per thread.
     for task in Path(f'/proc/{process.pid}/task').iterdir():
         os.sched_setaffinity(int(task.name), cpus)
+
+
+def _recorded_itae(client, processes):
+    """ITAE of one recorded episode of the graph (m s^2): references and states as received."""
+    client.record()
+    recorded, _ = client.episode(processes)
+    steps = recorded['steps_total']
+    client.spin_until(lambda: all(len(t) >= steps for t in client.recording.values()),
+                      60.0, 'the recorder to receive every sample', processes,
+                      progress=lambda: {topic: len(table) for topic, table
+                                        in client.recording.items()})
+    states = client.recording[contract.STATE_TOPIC]
+    references = client.recording[contract.REFERENCE_TOPIC]
+    period_ns = seconds_to_ns(recorded['control_period'])
+    itae = 0.0
+    for k in range(steps):
+        stamp = recorded['start_time_ns'] + k * period_ns
+        itae += (k * recorded['control_period']) * abs(references[stamp] - states[stamp]) \
+            * recorded['control_period']
+    return itae
+
+
+def _composed_figures(expected):
+    """Period and equality of the composed lockstep pair (``start_graph(composed=True)``)."""
+    env = launcher.isolated_ros_env()
+    log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_composed_'))
+    processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION, composed=True)
+    client = _Client(env)
+    try:
+        status, wall = client.episode(processes)
+        itae = _recorded_itae(client, processes)
+    finally:
+        client.close()
+        launcher.stop_all(processes)
+    return status, wall, abs(itae - expected) / expected
 
 
 def lockstep_figures():
@@ -186,8 +222,13 @@ def lockstep_figures():
         ``graph_vs_batch_itae_rel_diff`` (1), ``pingpong_round_trip_us`` (a plain rclpy
         Float64 ping-pong between two processes, :mod:`pingpong`, measured right after the
         episodes) and ``lockstep_speedup_vs_naive_pingpong`` (that round trip over
-        ``lockstep_period_us``: one lockstep step is the same two hops; goal >= 2).
+        ``lockstep_period_us``: one lockstep step is the same two hops; goal >= 2); the same
+        three with the suffix ``_composed`` for the composed lockstep pair (plant and controller
+        in one process, ``start_graph(composed=True)``), measured after the separate graph
+        has stopped.
     """
+    expected = run_episode(PlantParameters(), ControllerSettings(**GAINS).gains,
+                           ExcavatorScenario(), duration=EPISODE_DURATION).itae
     env = launcher.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_lockstep_'))
     processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION)
@@ -202,27 +243,13 @@ def lockstep_figures():
             pinned, pinned_wall = client.episode(processes)
             for process in (processes[0], processes[2]):
                 _set_affinity(process, os.sched_getaffinity(0))
-        client.record()
-        recorded, _ = client.episode(processes)
-        steps = recorded['steps_total']
-        client.spin_until(lambda: all(len(t) >= steps for t in client.recording.values()),
-                          60.0, 'the recorder to receive every sample', processes,
-                          progress=lambda: {topic: len(table) for topic, table
-                                            in client.recording.items()})
+        itae = _recorded_itae(client, processes)
     finally:
         client.close()
         launcher.stop_all(processes)
-    states = client.recording[contract.STATE_TOPIC]
-    references = client.recording[contract.REFERENCE_TOPIC]
-    period_ns = seconds_to_ns(recorded['control_period'])
-    itae = 0.0
-    for k in range(recorded['steps_total']):
-        stamp = recorded['start_time_ns'] + k * period_ns
-        itae += (k * recorded['control_period']) * abs(references[stamp] - states[stamp]) \
-            * recorded['control_period']
-    expected = run_episode(PlantParameters(), ControllerSettings(**GAINS).gains,
-                           ExcavatorScenario(), duration=EPISODE_DURATION).itae
+    composed, composed_wall, composed_diff = _composed_figures(expected)
     period_us = wall / status['steps'] * 1e6
+    composed_period_us = composed_wall / composed['steps'] * 1e6
     round_trip = pingpong.round_trip_us()
     return [('lockstep_realtime_factor', status['sim_time'] / wall, 'x'),
             ('lockstep_period_us', period_us, 'us'),
@@ -230,7 +257,12 @@ def lockstep_figures():
             ('lockstep_speedup_vs_naive_pingpong', round_trip / period_us, 'x'),
             *([] if pinned is None else [
                 ('lockstep_realtime_factor_pinned', pinned['sim_time'] / pinned_wall, 'x')]),
-            ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1')]
+            ('graph_vs_batch_itae_rel_diff', abs(itae - expected) / expected, '1'),
+            ('lockstep_realtime_factor_composed', composed['sim_time'] / composed_wall, 'x'),
+            ('lockstep_period_us_composed', composed_period_us, 'us'),
+            ('lockstep_speedup_vs_naive_pingpong_composed', round_trip / composed_period_us,
+             'x'),
+            ('graph_vs_batch_itae_rel_diff_composed', composed_diff, '1')]
 
 
 def _realtime_window(burner):

@@ -4,6 +4,7 @@
 #   scripts/run_sim.sh [--mode sim|realtime] [--x0 M] [--ki K] [--kp K] [--ku V]
 #                      [--scenario excavator|FILE] [--duration S] [--log-dir DIR]
 #                      [--namespace NS] [--episode] [--no-plant] [--pin-cpu CPU|auto|none]
+#                      [--composed]
 #                      [-p NODE:NAME:=VALUE ...]
 #
 # The graph starts through the project's one launcher (ehas_pso_tuner.launcher.start_graph,
@@ -18,10 +19,11 @@
 # only the controller and the load profile (in realtime mode), for a real actuator driver that
 # takes the plant's place (docs/driver.md). --pin-cpu runs the plant and the controller on one
 # CPU (taskset); auto does so in sim mode on the highest CPU allowed (if more than one is);
-# none, the default, never pins.
+# none, the default, never pins. --composed (sim mode) runs the plant and the controller in one
+# lockstep_pair process, the sim graph's fast path (same nodes, topics and parameters).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-case "${1:-}" in -h|--help) sed -n '2,21p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
+case "${1:-}" in -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
 bash "$repo/scripts/setup.sh" >/dev/null
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 source "$repo/scripts/ros_env.sh"

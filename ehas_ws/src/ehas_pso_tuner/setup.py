@@ -32,6 +32,7 @@ setup(
             'param = ehas_pso_tuner.tools.param:main',
             'topic_echo = ehas_pso_tuner.tools.topic_echo:main',
             'run_graph = ehas_pso_tuner.tools.run_graph:main',
+            'lockstep_pair = ehas_pso_tuner.lockstep_pair:main',
         ],
     },
 )

@@ -50,6 +50,41 @@ def test_run_node_reports_a_configuration_error_with_status_1(ros_env):
     assert 'probe: gain = -1 is not allowed' in result.stderr
 
 
+_RUN_NODES_PROBE = '''
+import os, signal, sys
+from ehas_graph.runtime import HostedNode, run_nodes
+import rclpy.node
+
+def make(name, stop=False):
+    def make_node():
+        node = rclpy.node.Node(name)
+        if stop:
+            node.create_timer(0.01, lambda: os.kill(os.getpid(), signal.SIGINT))
+        return node
+    return make_node
+
+def failing(node):
+    print('last words of', node.get_name(), flush=True)
+    raise RuntimeError('last words failed')
+
+def speaking(node):
+    print('last words of', node.get_name(), node.context.ok(), flush=True)
+
+sys.exit(run_nodes('probe', [HostedNode(make('first'), failing, []),
+                             HostedNode(make('second', stop=True), speaking, [])], ()))
+'''
+
+
+def test_run_nodes_lets_every_node_say_its_last_words_even_after_one_fails(ros_env):
+    result = subprocess.run([sys.executable, '-c', _RUN_NODES_PROBE], env=ros_env,
+                            capture_output=True, text=True, timeout=60)
+    lines = result.stdout.splitlines()
+    assert lines == ['last words of first', 'last words of second True'], result.stderr
+    # The first failure is raised after all last words: a fault, not a clean exit.
+    assert result.returncode != 0
+    assert 'last words failed' in result.stderr
+
+
 class _DeclaredNode:
     """What undeclared_parameters_error asks of a node: its name and declared parameters."""
 

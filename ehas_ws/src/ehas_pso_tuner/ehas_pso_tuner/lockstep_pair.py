@@ -93,12 +93,13 @@ def main(args=None):
     status (0; 1 after a configuration error, one line on stderr; 2 for bad options)."""
     from rclpy.utilities import remove_ros_args
     argv = sys.argv if args is None else args
-    options = _parser().parse_args(remove_ros_args(argv)[1:])
+    # Before rcl parses the ROS arguments: it would refuse a missing file with a traceback.
     shared = process_wide_rule(list(argv))
     if shared is not None:
         print(f'{PROG}: {shared} would apply to both nodes of the process: give each node its '
               f'files with ' + ' and '.join(node.pair_option for node in PAIR), file=sys.stderr)
         return 1
+    options = _parser().parse_args(remove_ros_args(argv)[1:])
     hosted = []
     for node in PAIR:
         node_type, on_shutdown = NODE_TYPES[node.name]

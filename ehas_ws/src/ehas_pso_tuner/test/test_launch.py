@@ -12,6 +12,7 @@ import types
 from pathlib import Path
 
 import pytest
+import yaml
 
 from ehas_pso_tuner import launcher
 
@@ -25,6 +26,8 @@ EXPECTED = {
     'driver_graph.launch.py': ('realtime', [''], False),
     'copies.launch.py': ('sim', ['copy1', 'copy2'], True),
 }
+#: Files that start the plant and the controller as one lockstep pair process.
+COMPOSED = {'sim_composed.launch.py': ('sim', [''], True)}
 HAVE_LAUNCH = importlib.util.find_spec('launch') is not None \
     and importlib.util.find_spec('launch_ros') is not None
 
@@ -93,13 +96,16 @@ def console_scripts(package):
 
 
 def test_every_launch_file_is_expected_and_installed():
-    assert {path.name for path in LAUNCH_FILES} == set(EXPECTED)
+    assert {path.name for path in LAUNCH_FILES} == set(EXPECTED) | set(COMPOSED)
     setup = (PACKAGE / 'setup.py').read_text()
     assert "('share/' + package_name + '/launch', glob('launch/*.launch.py'))" in setup
 
 
+SEPARATE_FILES = [path for path in LAUNCH_FILES if path.name in EXPECTED]
+
+
 @pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
-@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda path: path.name)
+@pytest.mark.parametrize('path', SEPARATE_FILES, ids=lambda path: path.name)
 def test_launch_file_starts_installed_executables_with_their_config(path, monkeypatch):
     time_mode, namespaces, with_plant = EXPECTED[path.name]
     nodes = _stubbed_nodes(path, monkeypatch)
@@ -120,6 +126,29 @@ def test_launch_file_starts_installed_executables_with_their_config(path, monkey
         assert 'prefix' not in node   # any CPU, as start_graph's default
 
 
+@pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
+def test_composed_launch_file_starts_the_lockstep_pair_with_each_config(monkeypatch):
+    nodes = _stubbed_nodes(PACKAGE / 'launch' / 'sim_composed.launch.py', monkeypatch)
+    load_profile, pair = nodes
+    graph_load_profile, = [node for node in launcher.GRAPH_NODES if not node.lockstep]
+    assert load_profile['executable'] == graph_load_profile.executable
+    assert load_profile['parameters'][1] == launcher.node_parameters(graph_load_profile, 'sim')
+    package, executable, _ = launcher.LOCKSTEP_PAIR
+    assert (pair['package'], pair['executable']) == (package, executable)
+    assert executable in console_scripts(package)
+    assert 'parameters' not in pair   # a process-wide file would apply to both nodes
+    arguments = pair['arguments']
+    for node in launcher.GRAPH_NODES:
+        if node.lockstep:
+            path = Path(arguments[arguments.index(node.pair_option) + 1])
+            assert path.read_bytes() == (SOURCE_SPACE / node.package / 'config'
+                                         / f'{node.config}.yaml').read_bytes()
+            # The config file alone must put the node in sim mode with the right clock.
+            document = yaml.safe_load(path.read_text())['/**']['ros__parameters']
+            expected = launcher.node_parameters(node, 'sim')
+            assert {name: document[name] for name in expected} == expected
+
+
 @pytest.mark.skipif(not HAVE_LAUNCH, reason='the launch framework is not importable here')
 @pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda path: path.name)
 def test_launch_file_loads_in_the_real_framework(path):
@@ -138,6 +167,10 @@ def test_launch_file_loads_in_the_real_framework(path):
                       if isinstance(entity, Node)]
         else:
             action.execute(context)
+    if path.name in COMPOSED:
+        assert [(node.node_package, node.node_executable) for node in nodes] == [
+            ('ehas_load_profile', 'load_profile_node'), launcher.LOCKSTEP_PAIR[:2]]
+        return
     time_mode, namespaces, with_plant = EXPECTED[path.name]
     assert len(nodes) == len(launcher.graph_nodes(with_plant)) * len(namespaces)
     for node in nodes:
@@ -150,3 +183,8 @@ def test_the_driver_graph_needs_realtime_mode():
         launcher.launch_nodes(dict, 'sim', with_plant=False)
     with pytest.raises(Exception, match="time_mode='fast' is not allowed"):
         launcher.launch_nodes(dict, 'fast')
+
+
+def test_the_composed_pair_needs_sim_mode():
+    with pytest.raises(Exception, match='composed lockstep pair needs time_mode sim'):
+        launcher.launch_nodes(dict, 'realtime', composed=True)

@@ -9,7 +9,8 @@ the plant, each by its PID. ``--episode`` resets the graph, runs one episode, pr
 and exits (status 0 if it completed). ``--no-plant`` starts only the controller and the load
 profile (realtime mode), for a real actuator driver (docs/driver.md). ``--pin-cpu`` runs the
 plant and the controller on one CPU; ``auto`` does so in sim mode; the default, ``none``, pins
-nothing (faster on the events executor, docs/performance-log.md).
+nothing (faster on the events executor, docs/performance-log.md). ``--composed`` (sim mode)
+runs the plant and the controller in one ``lockstep_pair`` process, the sim graph's fast path.
 """
 import argparse
 import os
@@ -32,8 +33,8 @@ EXIT_CODES = ('exit codes: 0 success, 1 the episode failed or a node stopped, 2 
 NODE_REFUSED = 1
 #: Longest wait for the graph's services and endpoints after the nodes started, s.
 STARTUP_TIMEOUT = 60.0
-#: Node names in start order (launcher.GRAPH_NODES).
-NODE_NAMES = ('fuzzy_controller', 'load_profile', 'plant')
+#: Node names in start order.
+NODE_NAMES = tuple(node.name for node in launcher.GRAPH_NODES)
 #: Shortcut options: option -> (node, parameter).
 SHORTCUTS = {'x0': ('plant', 'leakage_opening'), 'ki': ('fuzzy_controller', 'error_gain'),
              'kp': ('fuzzy_controller', 'error_rate_gain'),
@@ -67,6 +68,8 @@ def _parser():
     parser.add_argument('--episode', action='store_true', help='run one episode and exit')
     parser.add_argument('--no-plant', action='store_true', help='a driver replaces the plant')
     parser.add_argument('--pin-cpu', default='none', help='CPU, auto or none (default)')
+    parser.add_argument('--composed', action='store_true',
+                        help='sim mode: plant and controller in one process (the fast path)')
     parser.add_argument('-p', dest='assignments', action='append', default=[],
                         metavar='NODE:NAME:=VALUE', help='a parameter of one node')
     return parser
@@ -173,7 +176,7 @@ def main(argv=None):
     try:
         pin_cpu = _pin_cpu(args.pin_cpu)
         overrides = _overrides(args)
-        launcher.check_time_mode(args.mode, not args.no_plant)
+        launcher.check_time_mode(args.mode, not args.no_plant, args.composed)
     except TunerError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
@@ -193,8 +196,12 @@ def main(argv=None):
             processes = launcher.start_graph(
                 args.log_dir, args.namespace, env=env, time_mode=args.mode, pin_cpu=pin_cpu,
                 with_plant=not args.no_plant, controller=overrides['fuzzy_controller'],
-                load_profile=overrides['load_profile'], plant=overrides['plant'])
-            for name, process in zip(NODE_NAMES, processes):
+                load_profile=overrides['load_profile'], plant=overrides['plant'],
+                composed=args.composed)
+            names = NODE_NAMES if not args.composed else (
+                *(node.name for node in launcher.GRAPH_NODES if not node.lockstep),
+                launcher.LOCKSTEP_PAIR[1])
+            for name, process in zip(names, processes):
                 print(f'{PROG}: started {name} (pid {process.pid}, log {process.log_path})',
                       flush=True)
                 followers.append(threading.Thread(target=_follow, args=(name, process, stop),
