@@ -67,15 +67,17 @@ def _load(path):
     return module
 
 
-def _stubbed_nodes(path, monkeypatch):
-    """Node stand-ins of a launch file, opaque functions run with the declared defaults."""
+def _stubbed_nodes(path, monkeypatch, **arguments):
+    """Node stand-ins of a launch file, opaque functions run with the declared defaults
+    (``arguments``: launch arguments given on the command line instead)."""
     for name, module in _stub_modules().items():
         monkeypatch.setitem(sys.modules, name, module)
     description = _load(path).generate_launch_description()
     defaults = {action.args[0] if action.args else action.kwargs['name']:
                 action.kwargs['default_value'] for action in description
                 if type(action).__name__ == 'DeclareLaunchArgument'}
-    context = types.SimpleNamespace(launch_configurations=defaults)
+    assert set(arguments) <= set(defaults)
+    context = types.SimpleNamespace(launch_configurations=dict(defaults, **arguments))
     nodes = []
     for action in description:
         kind = type(action).__name__
@@ -176,6 +178,17 @@ def test_launch_file_loads_in_the_real_framework(path):
     for node in nodes:
         assert node.node_package in {n.package for n in launcher.graph_nodes(with_plant)}
         assert node.node_executable in console_scripts(node.node_package)
+
+
+@pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
+def test_composed_copies_run_one_lockstep_pair_per_copy(monkeypatch):
+    nodes = _stubbed_nodes(PACKAGE / 'launch' / 'copies.launch.py', monkeypatch, copies='3',
+                           composed='true')
+    assert [(node['executable'], node['namespace']) for node in nodes] == [
+        (executable, f'copy{k}') for k in (1, 2, 3)
+        for executable in ('load_profile_node', launcher.LOCKSTEP_PAIR[1])]
+    assert all(node['remappings'] == [('/clock', f"/{node['namespace']}/clock")]
+               for node in nodes)
 
 
 def test_the_driver_graph_needs_realtime_mode():
