@@ -8,6 +8,7 @@ daemon started by the first command is stopped at the end (same domain id).
 import hashlib
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -197,3 +198,41 @@ def test_pkg_executables_and_run_from_the_venv(ros2, tmp_path):
     text = _ok(ros2('run', 'ehas_pso_tuner', 'info', str(tmp_path / 'run.mcap')))
     assert 'Messages:          40' in text
     assert 'No executable found' in ros2('run', 'ehas_plant', 'no_such_tool').stderr
+
+
+def test_the_composed_lockstep_pair_under_ros2_run_and_ros2_param(ros2, tmp_path):
+    """``ros2 run ehas_pso_tuner lockstep_pair``: two nodes in one process, each with its own
+    parameters as ``ros2 param`` sees them; SIGINT to the pair's PID gives both last words."""
+    namespace = 'cli_pair'
+    arguments = launcher.lockstep_pair_arguments({
+        node: [launcher.config_file(node.package, node.config)]
+        for node in launcher.GRAPH_NODES if node.lockstep})
+    run = launcher.start_process(
+        [str(ros2.executable), 'run', *launcher.LOCKSTEP_PAIR[:2], *arguments, '--ros-args', '-r',
+         f'__ns:=/{namespace}', '-r', f'/clock:=/{namespace}/clock'], tmp_path / 'pair.log',
+        env=ros2.env, description='ros2 run lockstep_pair')
+    pair = None
+    try:
+        controller, plant = f'/{namespace}/fuzzy_controller', f'/{namespace}/plant'
+        launcher.wait_until(lambda: {controller, plant} <= set(ros2('node', 'list').stdout.split()),
+                            120, 'ros2 node list to show the pair', poll=0.5, processes=[run])
+        children = Path(f'/proc/{run.pid}/task/{run.pid}/children').read_text().split()
+        pair, = [int(pid) for pid in children]
+        assert 'Set parameter successful' in _ok(ros2('param', 'set', *WAIT, controller,
+                                                      'output_gain', '0.7'))
+        assert _refused(ros2('param', 'set', *WAIT, plant, 'leakage_opening', '-1.0')
+                        ).startswith('Setting parameter failed')
+        assert 'Double value is: 0.7' in _ok(ros2('param', 'get', *WAIT, controller,
+                                                  'output_gain'))
+        assert 'Double value is: 8e-05' in _ok(ros2('param', 'get', *WAIT, plant,
+                                                    'leakage_opening'))
+        assert 'leakage_opening' not in _ok(ros2('param', 'list', controller)).split()
+        os.kill(pair, signal.SIGINT)
+        assert run.popen.wait(20) == 0
+        log = run.read_log()
+        assert f'[{namespace}.fuzzy_controller]: shutdown: 0 V published' in log
+        assert 'Traceback' not in log
+    finally:
+        if pair is not None and launcher.pid_running(pair):
+            os.kill(pair, signal.SIGKILL)
+        run.stop(timeout=5.0)
