@@ -47,7 +47,7 @@ from ehas_graph.runtime import make_executor
 from ehas_graph.stamps import seconds_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import launcher
+from ehas_pso_tuner import launcher, ros_domain
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.graph.client import arm_may_succeed_later
@@ -197,7 +197,7 @@ def _recorded_itae(client, processes):
 
 def _composed_figures(expected):
     """Period and equality of the composed lockstep pair (``start_graph(composed=True)``)."""
-    env = launcher.isolated_ros_env()
+    env = ros_domain.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_composed_'))
     processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION, composed=True)
     client = _Client(env)
@@ -229,7 +229,7 @@ def lockstep_figures():
     """
     expected = run_episode(PlantParameters(), ControllerSettings(**GAINS).gains,
                            ExcavatorScenario(), duration=EPISODE_DURATION).itae
-    env = launcher.isolated_ros_env()
+    env = ros_domain.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_lockstep_'))
     processes = _start_graph(env, log_dir, 'sim', EPISODE_DURATION)
     client = _Client(env)
@@ -266,7 +266,7 @@ def lockstep_figures():
 
 
 def _realtime_window(burner):
-    env = launcher.isolated_ros_env()
+    env = ros_domain.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_realtime_'))
     processes = _start_graph(env, log_dir, 'realtime', REALTIME_WINDOW, REALTIME_CONTROLLER)
     client = _Client(env)
@@ -329,7 +329,7 @@ def startup_figures():
     list of (str, float, str)
         ``graph_startup_s`` (s).
     """
-    env = launcher.isolated_ros_env()
+    env = ros_domain.isolated_ros_env()
     log_dir = Path(tempfile.mkdtemp(prefix='graph_bench_startup_'))
     client = _Client(env)
     commands = []

@@ -19,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from ehas_pso_tuner import launcher
+from ehas_pso_tuner import launcher, ros_domain
 from ehas_pso_tuner.errors import GraphError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -52,7 +52,7 @@ def round_trip_us(exchanges=2000, warm_up=200, timeout=60.0):
     timeout : float
         Wall seconds for everything (s).
     """
-    env = launcher.isolated_ros_env()
+    env = ros_domain.isolated_ros_env()
     log = Path(tempfile.mkdtemp(prefix='pingpong_')) / 'echo.log'
     peer = launcher.start_process([sys.executable, str(Path(__file__).resolve()), '--echo'], log,
                                   env=env, description='ping-pong echo')

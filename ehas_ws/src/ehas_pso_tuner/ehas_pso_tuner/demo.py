@@ -28,7 +28,7 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ehas_graph.runtime import stop_signals
-from ehas_pso_tuner import analysis, launcher
+from ehas_pso_tuner import analysis, launcher, ros_domain
 from ehas_pso_tuner.checkpoint import atomic_write_text
 from ehas_pso_tuner.episode import DEFAULT_GAINS
 from ehas_pso_tuner.errors import GraphError, TunerError, os_error_reason
@@ -201,7 +201,7 @@ def run(args):
     if args.resume and not checkpoint.exists():
         raise TunerError(f'--resume is not allowed: {checkpoint} does not exist')
     batch = make_batch_evaluator(settings)
-    env = launcher.isolated_ros_env(args.domain_id)
+    env = ros_domain.isolated_ros_env(args.domain_id)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:

@@ -8,14 +8,14 @@ import os
 
 import pytest
 
-from ehas_pso_tuner import launcher
+from ehas_pso_tuner import ros_domain
 
 
 @pytest.fixture(scope='session')
 def ros_env():
     """Environment of the isolated ROS graph of this test run (also applied to os.environ)."""
     # A free id of its own even where the shell exported one: test graphs must meet nobody.
-    env = launcher.isolated_ros_env(launcher.pick_domain_id())
+    env = ros_domain.isolated_ros_env(ros_domain.pick_domain_id())
     keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')
     saved = {key: os.environ.get(key) for key in keys}
     # The in-process client reads these at rclpy init; it must join the children's domain.
