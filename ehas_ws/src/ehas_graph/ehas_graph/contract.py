@@ -46,6 +46,13 @@ PUBLISHER_HISTORY = 5000
 #: of the load profile, docs/interfaces.md); also the depth of the lookahead subscriptions.
 DEFAULT_BUFFER_CAPACITY = 1000
 
+#: Wall seconds within which a reliable sample lost on the way comes back (s). A reader starved of
+#: CPU overflows Fast DDS's shared-memory port queue (512 samples per reader), and the writer
+#: resends what is missing only after its next heartbeat (every 3 s, Fast DDS's default). A
+#: reader that must have every sample (a recorder draining at a stop, the graph client after an
+#: episode's end) waits this long for samples still missing.
+RELIABLE_REPAIR_S = 3.5
+
 #: The QoS of every endpoint of the graph: name -> (depth, reliability, durability).
 QOS = {
     # Recorded streams (state, diagnostics, valve command): a recorder that falls behind catches

@@ -22,6 +22,7 @@ NODE = f'/{NAMESPACE}/knob'
 KNOB_NODE = textwrap.dedent('''
     import rclpy
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
@@ -61,7 +62,9 @@ KNOB_NODE = textwrap.dedent('''
     node = Knob()
     try:
         rclpy.spin(node)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
+        # rclpy's SIGINT handler shuts the context down; which of the two a signal raises
+        # depends on where spin is when it comes (ros2/examples, Jazzy).
         pass
     finally:
         node.destroy_node()

@@ -35,6 +35,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
+from ehas_graph.contract import RELIABLE_REPAIR_S
 from ehas_graph.runtime import stop_signals
 
 from . import msgdefs, qos
@@ -59,9 +60,6 @@ IDLE_FLUSH_PERIOD = 1.0
 DRAIN_QUIET = 0.1
 #: A topic with a message in this window before the stop signal counts as active, s.
 DRAIN_ACTIVE = 1.0
-#: An active topic counts as drained only after this long without a message, s: its samples may
-#: wait for a reliable retransmission, which Fast DDS triggers by writer heartbeats (3 s period).
-DRAIN_STALL = 3.5
 #: Longest time the drain after a stop signal takes, s (a second signal ends it at once).
 DRAIN_TIMEOUT = 5.0
 #: Poll period of the drain while nothing is waiting, s.
@@ -172,8 +170,8 @@ class Recorder(Node):
         after ``cutoff_ns`` (wall clock, ns): a reliable reader delivers a publisher's samples in
         order, so nothing published before the cutoff is still on its way. Without such a
         message, a topic is drained after :data:`DRAIN_QUIET` s without messages if it was
-        silent before the cutoff or has no publishers left, else after :data:`DRAIN_STALL` s
-        (samples waiting for a retransmission).
+        silent before the cutoff or has no publishers left, else after
+        :data:`~ehas_graph.contract.RELIABLE_REPAIR_S` s (samples waiting for a retransmission).
 
         Parameters
         ----------
@@ -211,7 +209,7 @@ class Recorder(Node):
     def _drained_by_silence(self, topic, silent_for, active):
         if silent_for < DRAIN_QUIET:
             return False
-        return not active or silent_for >= DRAIN_STALL or self.count_publishers(topic) == 0
+        return not active or silent_for >= RELIABLE_REPAIR_S or self.count_publishers(topic) == 0
     def _warn_once(self, topic, text):
         if topic not in self._warned:
             self._warned.add(topic)

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ehas_graph.accounting import DEGRADED_MISSED_FRACTION
-from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, STATE_TOPIC
+from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, RELIABLE_REPAIR_S, STATE_TOPIC
 from ehas_graph.stamps import seconds_to_ns
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.errors import GraphError
@@ -17,8 +17,6 @@ from ehas_pso_tuner.graph.recording import RecordingIncomplete
 # Python, so a shorter wait only burns the CPU the lockstep needs; the readers' depth holds
 # what arrives in between, and an episode's end is seen at most this late.
 POLL_S = 0.005
-#: Wall seconds to wait, after the plant announced the end, for samples still in flight.
-RECORDING_GRACE_S = 2.0
 #: Sim episodes re-run when samples were lost on the way to this recorder (they are
 #: deterministic, so a re-run records the same episode).
 RECORD_RETRIES = 2
@@ -217,7 +215,8 @@ class EpisodeRun:
                 return True
         if self.ended_at is None:
             self.ended_at = time.monotonic()
-        if time.monotonic() - self.ended_at > RECORDING_GRACE_S:
+        # Samples lost on the way come back by a reliable repair, which may take a heartbeat.
+        if time.monotonic() - self.ended_at > RELIABLE_REPAIR_S:
             return True
         return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
 
