@@ -45,6 +45,23 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     assert 'on CPU' not in result.stdout   # the default leaves every CPU to the nodes
 
 
+def test_a_composed_episode_runs_the_pair_as_one_process(ros_env, tmp_path):
+    result = _run(ros_env, tmp_path, '--composed', '--episode', '--duration', '0.5',
+                  '--x0', '235e-5')
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert 'completed: 500 of 500 steps (plant 500)' in result.stdout
+    started = dict(STARTED.findall(result.stdout))
+    assert set(started) == {'load_profile', 'lockstep_pair'}
+    assert not any(launcher.pid_running(int(pid)) for pid in started.values())
+    log = (tmp_path / 'lockstep_pair.log').read_text()
+    assert 'X0 = 0.00235 m' in log and 'shutdown: 0 V published' in log
+    # The option's refusal in realtime mode, before anything starts.
+    refused = _run(ros_env, tmp_path, '--composed', '--mode', 'realtime', timeout=60)
+    assert refused.returncode == 2
+    assert refused.stderr.strip() == ('run_graph: the composed lockstep pair needs time_mode sim '
+                                      '(in realtime mode the controller runs in its own process)')
+
+
 def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tmp_path):
     script = subprocess.Popen(['bash', str(SCRIPT), '--log-dir', str(tmp_path), '--pin-cpu',
                                'auto'], env=ros_env,
