@@ -25,6 +25,7 @@ from pathlib import Path
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -54,6 +55,10 @@ STATUS_TOPIC = 'tuner/status'
 #: Late subscribers (a monitoring tool started mid-run) get the latest progress at once.
 PROGRESS_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Longest wait (s) per progress topic for its readers to acknowledge the final ``done`` before
+#: the node goes on to exit: rmw sends a sample after ``publish`` returns, and a writer that is
+#: gone cannot resend it (a monitor on a loaded machine once never got the ``done``).
+FINAL_ACK_WAIT = 1.0
 
 _UNBOUNDED = 1e300
 #: Parameter descriptions: setting -> (description, unit, lower, upper). Ranges mirror the
@@ -264,10 +269,19 @@ class TunerNode(Node):
         return SetParametersResult(successful=True)
 
     def publish_progress(self, info, state='running'):
-        """Publish ``info`` (a ProgressInfo) on ``tuner/progress``, ``best_fitness``, ``status``."""
+        """Publish ``info`` (a ProgressInfo) on ``tuner/progress``, ``best_fitness``, ``status``.
+
+        With ``state='done'`` (the last progress of a run) wait up to :data:`FINAL_ACK_WAIT` s per
+        topic until its readers have acknowledged it.
+        """
+        publishers = (self.progress_publisher, self.best_fitness_publisher,
+                      self.status_publisher)
         self.progress_publisher.publish(String(data=progress_message(info, state)))
         self.best_fitness_publisher.publish(Float64(data=float(info.best_fitness)))
         self.status_publisher.publish(progress_status(info, state))
+        if state == 'done':
+            for publisher in publishers:
+                publisher.wait_for_all_acked(Duration(seconds=FINAL_ACK_WAIT))
 
 
 def _checkpoint_iteration(path, settings):
