@@ -29,6 +29,8 @@ NAMESPACE = 'cli'
 CONTROLLER = f'/{NAMESPACE}/fuzzy_controller'
 #: ros2 param waits 1 s for the node by default; a loaded machine needs longer.
 WAIT = ('--timeout', '10')
+#: What ros2param prints when its own participant did not discover a node's services in 5 s.
+CLI_DISCOVERY_TIMEOUT = 'Wait for service timed out waiting for parameter services'
 
 
 def _ros2cli_dir():
@@ -56,8 +58,17 @@ def ros2(ros_env, tmp_path_factory):
                    ROS_HOME=str(tmp_path_factory.mktemp('ros_home')))
 
     def run(*args, timeout=COMMAND_TIMEOUT):
-        return subprocess.run([str(directory / 'bin' / 'ros2-clean'), *args], env=cli_env,
-                              capture_output=True, text=True, timeout=timeout)
+        def once():
+            return subprocess.run([str(directory / 'bin' / 'ros2-clean'), *args], env=cli_env,
+                                  capture_output=True, text=True, timeout=timeout)
+        result = once()
+        # ros2param's verbs find the node through the daemon, then discover its parameter
+        # services from a new participant within a fixed 5 s (not --timeout); on an idle machine
+        # that discovery once took longer (nothing was asked of the node then; dump exits 0 on
+        # it). A second try still fails if the services are absent.
+        if CLI_DISCOVERY_TIMEOUT in result.stderr:
+            result = once()
+        return result
 
     run.env = cli_env
     run.executable = directory / 'bin' / 'ros2-clean'
