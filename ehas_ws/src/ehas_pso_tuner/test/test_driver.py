@@ -33,7 +33,7 @@ from ehas_plant.driver_support import FAULTS
 from ehas_pso_tuner import launcher
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.episode import itae_on_grid
-from ehas_pso_tuner.graph.client import GraphClient
+from ehas_pso_tuner.graph.client import GraphClient, arm_may_succeed_later
 from ehas_pso_tuner.graph.episode_run import GainRollback
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.parameters import NodeParameters
@@ -114,14 +114,24 @@ class CommandLog:
         self.client.node.destroy_subscription(self._sub)
 
 
-def _arm(client, on=True):
+def _arm(client, on=True, timeout=10.0):
+    """Call the controller's arm service; a refusal that only waits for the first feedback or
+    reference (a fresh graph still matching its endpoints) is asked again, as GraphClient.arm
+    does, until ``timeout`` s."""
     client_ = client.node.create_client(SetBool, '/rig/fuzzy_controller/arm')
+    deadline = time.monotonic() + timeout
     try:
         assert client_.wait_for_service(timeout_sec=10.0)
-        future = client_.call_async(SetBool.Request(data=on))
-        client.executor.spin_until_future_complete(future, timeout_sec=10.0)
-        assert future.done()
-        return future.result()
+        while True:
+            future = client_.call_async(SetBool.Request(data=on))
+            client.executor.spin_until_future_complete(future, timeout_sec=10.0)
+            assert future.done()
+            response = future.result()
+            if (response.success or not arm_may_succeed_later(response.message)
+                    or time.monotonic() > deadline):
+                return response
+            retry = time.monotonic() + 0.05
+            client.spin_until(lambda: time.monotonic() > retry, 1.0, 'an arming retry')
     finally:
         client.node.destroy_client(client_)
 
