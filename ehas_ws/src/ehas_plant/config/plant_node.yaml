@@ -67,6 +67,8 @@
     valve_natural_frequency: 628.0
     # spool damping ratio DR_v (second_order)
     valve_damping_ratio: 0.7
+    # transport delay from the sample a command is computed from to the valve (sampling, computation, bus, driver), rounded to the substep control_period / n_substeps; 0 is the paper's ideal loop [s]. Sim mode only (realtime mode measures its own latency); applies at the next reset.
+    loop_delay: 0.0
     # fixed-step integrator of each substep: 'rk4' (classical Runge-Kutta, validated in docs/model.md) or 'euler' (explicit Euler, for reproducing coarse fixed-step simulations)
     integrator: rk4
     # --- how the node runs the model

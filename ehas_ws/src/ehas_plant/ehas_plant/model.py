@@ -14,7 +14,10 @@ Model (docs/model.md maps every line to the paper):
   ``V2 = V_dead + A_p (L - x)`` (per-chamber form of eqs 6/8);
 - port flows: four-orifice Eryilmaz-Wilson relations, eqs 19-26, symmetric valve;
 - friction: LuGre, eqs 16-18;
-- spool: ``X_v = k_v u`` (eq 12), or first-order (eq 9) or second-order (eq 10) dynamics.
+- spool: ``X_v = k_v u`` (eq 12), or first-order (eq 9) or second-order (eq 10) dynamics;
+- loop timing: the command reaches the valve ``loop_delay`` after the sample it was computed
+  from (:func:`loop_delay_split`, :func:`delayed_commands`, :func:`advance_switching`); 0 is
+  the paper's ideal loop.
 
 Integration (:func:`advance`): fixed steps of classical RK4 (the default) or of explicit Euler,
 the integrators a fixed-step Simulink model might use (``P_INTEGRATOR``); both call the same
@@ -93,7 +96,8 @@ P_VALVE_INVERSE_TIME_CONSTANT = 25
 P_VALVE_NATURAL_FREQUENCY_SQUARED = 26
 P_VALVE_TWO_ZETA_OMEGA = 27
 P_INTEGRATOR = 28
-N_PARAMS = 29
+P_LOOP_DELAY = 29                 # s, command-to-valve transport delay
+N_PARAMS = 30
 
 # Substeps of RK4 per 1 ms control period; chosen from the convergence table in docs/model.md.
 DEFAULT_SUBSTEPS = 4
@@ -445,14 +449,49 @@ def advance(state, pvec, command_voltage, load_force, control_period, n_substeps
     n_substeps : int
         Integration steps per period.
     """
-    target = spool_target(command_voltage, pvec)
+    advance_switching(state, pvec, command_voltage, 0, command_voltage, load_force,
+                      control_period, n_substeps)
+
+
+@njit(**_JIT)
+def advance_switching(state, pvec, first_command, first_substeps, command_voltage, load_force,
+                      control_period, n_substeps):
+    """Advance one control period whose command changes after ``first_substeps`` substeps.
+
+    The valve sees ``first_command`` over the first ``first_substeps`` substeps and
+    ``command_voltage`` over the rest: a command that arrives part-way through the period (see
+    :func:`loop_delay_split`). With ``first_substeps = 0`` this is :func:`advance`, bit for bit.
+
+    Parameters
+    ----------
+    state : ndarray
+        State vector (``N_STATES``), overwritten with the state at the end of the period.
+    pvec : ndarray
+        Parameter vector.
+    first_command : float
+        Command over the first substeps (the previous one still in flight), V.
+    first_substeps : int
+        Substeps in ``[0, n_substeps]`` that see ``first_command``.
+    command_voltage : float
+        Command over the remaining substeps, V.
+    load_force : float
+        Load held over the period, N (positive opposes extension).
+    control_period : float
+        Period, s.
+    n_substeps : int
+        Integration steps per period.
+    """
+    first_target = spool_target(first_command, pvec)
+    second_target = spool_target(command_voltage, pvec)
+    target = second_target
     h = control_period / n_substeps
     half = 0.5 * h
     sixth = h / 6.0
     euler = pvec[P_INTEGRATOR] == INTEGRATOR_EULER
     x0, x1, x2, x3, x4, x5, x6 = (state[0], state[1], state[2], state[3], state[4], state[5],
                                   state[6])
-    for _ in range(n_substeps):
+    for substep in range(n_substeps):
+        target = first_target if substep < first_substeps else second_target
         a = rates(x0, x1, x2, x3, x4, x5, x6, target, load_force, pvec)
         if euler:
             x0 += h * a[0]
@@ -487,6 +526,68 @@ def advance(state, pvec, command_voltage, load_force, control_period, n_substeps
     state[4] = x4
     state[5] = x5
     state[6] = x6
+
+
+@njit(**_JIT)
+def loop_delay_split(pvec, control_period, n_substeps):
+    """The loop delay ``pvec[P_LOOP_DELAY]`` as whole periods and delayed substeps.
+
+    The command computed from the sample at ``t_k`` reaches the valve at ``t_k + D``. With
+    ``D = q T + m T / n`` (``m`` rounded to the nearest substep, ``0 <= m < n``) the valve
+    sees ``u_{k-q-1}`` over the first ``m`` substeps of period k and ``u_{k-q}`` over the rest;
+    ``D = 0`` is the ideal loop of the paper (``u_k`` over the whole period).
+
+    Parameters
+    ----------
+    pvec : ndarray
+        Parameter vector.
+    control_period : float
+        T, s.
+    n_substeps : int
+        Substeps n per period.
+
+    Returns
+    -------
+    tuple of int
+        ``(q, m)``: whole control periods and delayed substeps of the following period.
+    """
+    substeps = int(round(pvec[P_LOOP_DELAY] * n_substeps / control_period))
+    return substeps // n_substeps, substeps % n_substeps
+
+
+@njit(**_JIT)
+def delay_history_length(whole_periods):
+    """Length of the command history :func:`delayed_commands` needs for ``q`` whole periods."""
+    return whole_periods + 2
+
+
+@njit(**_JIT)
+def delayed_commands(history, step, command, whole_periods):
+    """Store ``u_k`` and return the commands the valve sees in period ``k`` (ring buffer).
+
+    Parameters
+    ----------
+    history : ndarray
+        Zero-initialised buffer of :func:`delay_history_length` entries, kept across the
+        periods of one episode (commands before the first one are 0 V).
+    step : int
+        Control step k >= 0.
+    command : float
+        ``u_k``, V.
+    whole_periods : int
+        q of :func:`loop_delay_split`.
+
+    Returns
+    -------
+    tuple of float
+        ``(u_{k-q-1}, u_{k-q})``, V: the first and the second command of
+        :func:`advance_switching`.
+    """
+    length = history.shape[0]
+    history[step % length] = command
+    # Slots of negative indices have not been written yet in this episode, so they hold 0 V.
+    return (history[(step + length - whole_periods - 1) % length],
+            history[(step + length - whole_periods) % length])
 
 
 @njit(**_JIT)

@@ -5,6 +5,8 @@ are in the ``ehas_graph`` package.
 """
 import dataclasses
 
+import numpy as np
+
 from ehas_graph.stamps import StampBuffer, seconds_to_ns
 from ehas_plant import model
 from ehas_plant.errors import PlantError, check_number
@@ -110,12 +112,27 @@ def check_initial_position(initial_position, parameters):
                          f'position within the stroke [0, {parameters.stroke!r}] m')
 
 
+def check_loop_delay(time_mode, parameters):
+    """Raise PlantError unless the plant's ``loop_delay`` fits ``time_mode``.
+
+    In sim mode the plant holds each command back by ``loop_delay`` (an emulated rig loop). In
+    realtime mode the loop has its own latency, which the nodes measure and report, so an
+    emulated delay on top of it would be counted twice: only 0 is allowed there.
+    """
+    if time_mode == 'realtime' and parameters.loop_delay != 0.0:
+        raise PlantError(f'loop_delay = {parameters.loop_delay!r} s is not allowed in realtime '
+                         f'mode: the realtime loop has its own latency (measured on '
+                         f'/diagnostics); use 0, or sim mode to emulate a delay')
+
+
 class LockstepEpisode:
     """One sim-mode episode: step k waits for the command and the load stamped ``s_k``.
 
     ``s_k = start_time_ns + k * control_period_ns``. :meth:`try_advance` integrates one control
     period with exactly the command and load of the current stamp, in the order of
-    ``ehas_pso_tuner.episode.run_episode`` (measure, command, advance).
+    ``ehas_pso_tuner.episode.run_episode`` (measure, command, advance); the plant's
+    ``loop_delay`` (fixed for the episode) holds each command back as that episode does, with
+    the same kernels, so a lockstep episode with a delay equals the batch episode with it.
 
     When the plant re-sends a state (its command did not arrive in time), the controller answers
     again with the very command it sent for that stamp, and it may then arrive twice:
@@ -132,9 +149,11 @@ class LockstepEpisode:
         Stamp of step 0 (ns).
     settings : SimulationSettings
         Period, substeps and length of the episode (fixed for the episode).
+    pvec : numpy.ndarray
+        Plant parameter vector at the reset; its loop delay is fixed for the episode.
     """
 
-    def __init__(self, number, state, start_time_ns, settings):
+    def __init__(self, number, state, start_time_ns, settings, pvec):
         self.number = number
         self.state = state
         self.start_time_ns = start_time_ns
@@ -147,7 +166,12 @@ class LockstepEpisode:
         self.commands = StampBuffer()
         self.loads = StampBuffer()
         self.last_command = 0.0
+        #: Command the valve saw at the end of the last period (``last_command`` delayed).
+        self.applied_command = 0.0
         self.last_load = 0.0
+        self._whole_periods, self._delayed_substeps = model.loop_delay_split(
+            pvec, self.control_period, self.n_substeps)
+        self._history = np.zeros(model.delay_history_length(self._whole_periods))
         #: States re-sent (``state_retransmit_interval``) and repeated commands dropped.
         self.retransmissions = 0
         self.repeated_commands = 0
@@ -200,7 +224,10 @@ class LockstepEpisode:
             return False
         self.last_command = self.commands.take(stamp)
         self.last_load = self.loads.take(stamp)
-        model.advance(self.state, pvec, self.last_command, self.last_load, self.control_period,
-                      self.n_substeps)
+        in_flight, self.applied_command = model.delayed_commands(
+            self._history, self.step, self.last_command, self._whole_periods)
+        model.advance_switching(self.state, pvec, in_flight, self._delayed_substeps,
+                                self.applied_command, self.last_load, self.control_period,
+                                self.n_substeps)
         self.step += 1
         return True

@@ -111,6 +111,10 @@ class PlantParameters:
                                             '(second_order)', 'rad/s', 0.0, 1e5, True)
     valve_damping_ratio: float = _field(0.7, 'spool damping ratio DR_v (second_order)', '1',
                                         0.0, 100.0)
+    loop_delay: float = _field(0.0, 'transport delay from the sample a command is computed '
+                               'from to the valve (sampling, computation, bus, driver), '
+                               'rounded to the substep control_period / n_substeps; 0 is the '
+                               "paper's ideal loop", 's', 0.0, 1.0)
     integrator: str = _field('rk4', "fixed-step integrator of each substep: 'rk4' (classical "
                              "Runge-Kutta, validated in docs/model.md) or 'euler' (explicit "
                              "Euler, for reproducing coarse fixed-step simulations)", '',
@@ -201,4 +205,5 @@ class PlantParameters:
         p[model.P_VALVE_TWO_ZETA_OMEGA] = (2.0 * self.valve_damping_ratio
                                            * self.valve_natural_frequency)
         p[model.P_INTEGRATOR] = INTEGRATORS[self.integrator]
+        p[model.P_LOOP_DELAY] = self.loop_delay
         return p

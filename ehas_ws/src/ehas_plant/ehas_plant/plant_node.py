@@ -34,7 +34,8 @@ from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_plant import model
 from ehas_plant.errors import PlantError
-from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
+from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position, \
+    check_loop_delay
 from ehas_plant.parameters import PlantParameters
 
 STATE_JOINT = PISTON_JOINT
@@ -100,6 +101,7 @@ class PlantNode(Node):
         self.parameters = PlantParameters(**physical)
         self.settings = SimulationSettings(**simulation)
         check_initial_position(self.settings.initial_position, self.parameters)
+        check_loop_delay(time_mode, self.parameters)
         self.pvec = self.parameters.to_vector()
         self._binding = SettingsBinding(self, (*self._specs, *_SIMULATION_NAMES),
                                         self._validate_parameters, self._apply_parameters,
@@ -149,12 +151,14 @@ class PlantNode(Node):
         parameters = self.parameters.replace(**physical)
         settings = self.settings.replace(**simulation)
         check_initial_position(settings.initial_position, parameters)
+        check_loop_delay(self.mode.time_mode, parameters)
         return parameters, settings, parameters.to_vector()
 
     def _apply_parameters(self, configuration, changes):
         for name, value in changes.items():
             owner = self.parameters if name in self._specs else self.settings
-            when = ('the next reset' if name in ('initial_position', 'episode_duration')
+            when = ('the next reset' if name in ('initial_position', 'episode_duration',
+                                                 'loop_delay')
                     else 'the next control step')
             self.get_logger().info(f'parameter {name}: {getattr(owner, name)!r} -> {value!r} '
                                    f'(applies from {when})')
@@ -277,7 +281,7 @@ class LockstepSimulation:
         """Prepare the next episode at the node's reset state, after the last one in sim time."""
         node = self.node
         self.episode = LockstepEpisode(node.episode_number, node.state, self._next_start_ns,
-                                       node.settings)
+                                       node.settings, node.pvec)
         self._publish_clock(self.episode.start_time_ns)
 
     def start(self):
@@ -354,7 +358,7 @@ class LockstepSimulation:
             if episode.step % node.settings.clock_decimation == 0:
                 self._publish_clock(episode.stamp)
             self._state_bytes = node.publish_state(episode.stamp, episode.step,
-                                                   episode.last_command, episode.last_load)
+                                                   episode.applied_command, episode.last_load)
 
     def _absent_peers(self):
         return [what for count, what in self._peers if count() == 0]

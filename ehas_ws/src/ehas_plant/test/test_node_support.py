@@ -6,7 +6,8 @@ import pytest
 
 from ehas_plant import model
 from ehas_plant.errors import PlantError, check_number
-from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position
+from ehas_plant.node_support import LockstepEpisode, SimulationSettings, check_initial_position, \
+    check_loop_delay
 from ehas_plant.parameters import PlantParameters
 
 
@@ -37,7 +38,7 @@ def test_lockstep_episode_uses_exactly_the_matching_command_and_load():
     settings = SimulationSettings(episode_duration=0.003)
     pvec = PlantParameters().to_vector()
     state = model.initial_state(pvec, 0.1)
-    episode = LockstepEpisode(1, state, 5_000_000, settings)
+    episode = LockstepEpisode(1, state, 5_000_000, settings, pvec)
     assert episode.stamp == 5_000_000 and episode.end_time_ns == 8_000_000
     episode.commands.put(5_000_000, 2.0)
     assert not episode.try_advance(pvec)
@@ -60,7 +61,7 @@ def test_lockstep_episode_uses_exactly_the_matching_command_and_load():
 def test_lockstep_episode_drops_repeated_commands_and_refuses_conflicting_ones():
     settings = SimulationSettings(episode_duration=0.003)
     pvec = PlantParameters().to_vector()
-    episode = LockstepEpisode(1, model.initial_state(pvec, 0.1), 0, settings)
+    episode = LockstepEpisode(1, model.initial_state(pvec, 0.1), 0, settings, pvec)
     for stamp in (0, 1_000_000):
         episode.loads.put(stamp, 0.0)
     assert episode.put_command(0, 2.0) is None
@@ -90,3 +91,32 @@ def test_check_number_integers():
     assert check_number('steps', 3, '', integer=True) == 3
     with pytest.raises(PlantError, match='use an integer'):
         check_number('steps', 3.0, '', integer=True)
+
+
+def test_lockstep_episode_holds_commands_back_by_the_loop_delay_of_its_reset():
+    settings = SimulationSettings(episode_duration=0.006)
+    pvec = PlantParameters(loop_delay=1.5e-3).to_vector()
+    state = model.initial_state(pvec, 0.1)
+    episode = LockstepEpisode(1, state, 0, settings, pvec)
+    commands = [2.0, -1.0, 3.0, 0.5, 1.0, -2.0]
+    expected = model.initial_state(pvec, 0.1)
+    # 1.5 ms at 4 substeps of 0.25 ms: one whole period and two substeps of the next one.
+    seen = [0.0, 0.0] + commands
+    later = PlantParameters(loop_delay=0.0).to_vector()
+    for k, command in enumerate(commands):
+        stamp = k * settings.control_period_ns
+        episode.commands.put(stamp, command)
+        episode.loads.put(stamp, 10.0)
+        # A change of the delay mid-episode applies from the next reset, not to this episode.
+        assert episode.try_advance(later if k == 3 else pvec)
+        model.advance_switching(expected, pvec, seen[k], 2, seen[k + 1], 10.0,
+                                settings.control_period, settings.n_substeps)
+        np.testing.assert_array_equal(state, expected)
+        assert episode.applied_command == seen[k + 1]
+
+
+def test_an_emulated_loop_delay_is_refused_in_realtime_mode():
+    check_loop_delay('sim', PlantParameters(loop_delay=2e-3))
+    check_loop_delay('realtime', PlantParameters())
+    with pytest.raises(PlantError, match='loop_delay = 0.002 s is not allowed in realtime'):
+        check_loop_delay('realtime', PlantParameters(loop_delay=2e-3))

@@ -7,10 +7,11 @@ with ``t_k = k T``:
 1. measure ``y_k = x(t_k)`` (the plant's position state);
 2. ``e_k = r_k - y_k`` and ``u_k = fuzzy_pi_step(e_k, e_{k-1}, u_{k-1}, ...)`` (paper eqs 29, 36;
    after reset ``e_{-1} = e_0`` and ``u_{-1} = 0``);
-3. ``advance(state, pvec, u_k, F_k, T, n_substeps)`` holds ``u_k`` and ``F_k`` over
-   ``[t_k, t_{k+1})``; with a transport delay of d periods (``command_delay``, a study option:
-   the latency of a real sensor-to-valve path) the plant gets ``u_{k-d}`` instead, 0 V before
-   the first command.
+3. the plant holds ``F_k`` over ``[t_k, t_{k+1})`` and the command that has reached the valve:
+   ``u_k`` in the paper's ideal loop (``loop_delay = 0``). A real loop delivers the command
+   ``loop_delay = D`` after its sample (sampling, computation, bus, driver): with
+   ``D = q T + m T / n`` the valve sees ``u_{k-q-1}`` over the first m substeps and ``u_{k-q}``
+   over the rest (``ehas_plant.model.loop_delay_split``), 0 V before the first command.
 
 The fitness is eq 37 on the control grid by the rectangle rule,
 ``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
@@ -31,8 +32,9 @@ from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
 from ehas_load_profile.scenario import sample
 from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
-                              N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY, advance,
-                              set_initial_state)
+                              N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
+                              advance_switching, delay_history_length, delayed_commands,
+                              loop_delay_split, set_initial_state)
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_integer, check_real
 
@@ -119,7 +121,7 @@ def itae_on_grid(reference, position, control_period):
 @njit(**_JIT)
 def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                     reference, load, control_period, n_substeps, rules, min_position,
-                    max_position, error_limit, command_delay, trace):
+                    max_position, error_limit, trace):
     """Run one closed-loop episode from ``state`` (modified in place).
 
     ``trace`` is ``(N, _N_TRACE)`` to record the time series or ``(0, _N_TRACE)`` not to.
@@ -131,8 +133,8 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
     total_variation = 0.0
     previous_error = 0.0
     previous_command = 0.0
-    # Ring buffer of the last command_delay commands: slot k % d holds u_{k-d} until step k.
-    delay_line = np.zeros(max(command_delay, 1))
+    whole_periods, delayed_substeps = loop_delay_split(pvec, control_period, n_substeps)
+    history = np.zeros(delay_history_length(whole_periods))
     for k in range(reference.shape[0]):
         position = state[POSITION]
         error = reference[k] - position
@@ -158,12 +160,9 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
             return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
         itae += itae_term(k, error, control_period)
         total_variation += abs(command - previous_command)
-        applied = command
-        if command_delay > 0:
-            slot = k % command_delay
-            applied = delay_line[slot]
-            delay_line[slot] = command
-        advance(state, pvec, applied, load[k], control_period, n_substeps)
+        in_flight, arrived = delayed_commands(history, k, command, whole_periods)
+        advance_switching(state, pvec, in_flight, delayed_substeps, arrived, load[k],
+                          control_period, n_substeps)
         if not _all_finite(state):
             return math.inf, STATUS_DIVERGED, total_variation, k + 1
         previous_error = error
@@ -173,8 +172,8 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
 
 @njit(parallel=True, **_JIT)
 def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, control_period,
-                  n_substeps, rules, min_position, max_position, error_limit, command_delay, itae,
-                  status, total_variation):
+                  n_substeps, rules, min_position, max_position, error_limit, itae, status,
+                  total_variation):
     empty_trace = np.empty((0, _N_TRACE))
     for b in prange(pvecs.shape[0]):
         reference = references[profile_index[b]]
@@ -185,20 +184,20 @@ def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, 
         itae[b], status[b], total_variation[b], _ = _episode_kernel(
             state, pvecs[b], gains[b, 0], gains[b, 1], gains[b, 2], output_limit, reference,
             load, control_period, n_substeps, rules, min_position, upper, error_limit,
-            command_delay, empty_trace)
+            empty_trace)
 
 
 @njit(**_JIT)
 def _single_kernel(pvec, error_gain, error_rate_gain, output_gain, output_limit, reference, load,
                    control_period, n_substeps, rules, min_position, max_position, error_limit,
-                   command_delay, trace):
+                   trace):
     # Same state construction and limits as one row of _batch_kernel, so results match bit for bit.
     state = np.empty(N_STATES)
     set_initial_state(state, pvec, reference[0])
     upper = min(max_position, pvec[P_STROKE])
     return _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                            reference, load, control_period, n_substeps, rules, min_position,
-                           upper, error_limit, command_delay, trace)
+                           upper, error_limit, trace)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -277,13 +276,13 @@ def _check_profile(reference, load, ndim=1):
 
 def run_episode(plant_params, gains, scenario, duration=None, control_period=None,
                 n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, min_position=0.0,
-                max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT, command_delay=0):
+                max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT):
     """Run one closed-loop episode and return its time series and ITAE.
 
     Parameters
     ----------
     plant_params : ehas_plant.parameters.PlantParameters
-        Plant (incl. the leakage opening X0).
+        Plant (incl. the leakage opening X0 and the loop delay).
     gains : ehas_fuzzy_controller.control_law.FuzzyPIGains
         KI, KP, KU, output limit (V) and the controller's control period (s).
     scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
@@ -302,8 +301,6 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
         plant's stroke. Leaving them aborts with status ``stroke_limit``.
     error_limit : float
         Abort threshold on ``|e_k|`` (m), > 0.
-    command_delay : int
-        Transport delay between controller and valve in control periods, >= 0 (0: none).
 
     Returns
     -------
@@ -327,7 +324,6 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
                          f'control_period={gains.control_period!r} s (the controller\'s error '
                          f'rate depends on it)')
     n_substeps = check_integer('n_substeps', n_substeps, 1)
-    command_delay = check_integer('command_delay', command_delay, 0)
     table = validate_rules(rules)
     min_position, max_position, error_limit = _check_limits(min_position, max_position,
                                                             error_limit)
@@ -337,7 +333,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
     itae, status, total_variation, steps = _single_kernel(
         plant_params.to_vector(), float(gains.error_gain), float(gains.error_rate_gain),
         float(gains.output_gain), float(gains.output_limit), reference, load, control_period,
-        n_substeps, table, min_position, max_position, error_limit, command_delay, trace)
+        n_substeps, table, min_position, max_position, error_limit, trace)
     columns = {name: np.ascontiguousarray(trace[:, column]) for name, column in (
         ('position', _TRACE_POSITION), ('velocity', _TRACE_VELOCITY),
         ('chamber1_pressure', _TRACE_CHAMBER1_PRESSURE),
@@ -352,7 +348,7 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
 def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
                       n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, output_limit=10.0,
                       min_position=0.0, max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT,
-                      return_total_variation=False, profile_index=None, command_delay=0):
+                      return_total_variation=False, profile_index=None):
     """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
 
     Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
@@ -389,8 +385,6 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     profile_index : array_like of int, shape (B,), optional
         Row of ``reference``/``load`` that each row runs; required with 2-D profiles, not
         allowed with 1-D ones.
-    command_delay : int
-        Transport delay between controller and valve in control periods, >= 0 (0: none).
 
     Returns
     -------
@@ -428,7 +422,6 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     control_period = check_real('control_period', control_period, 0.0, min_inclusive=False,
                                 unit='s')
     n_substeps = check_integer('n_substeps', n_substeps, 1)
-    command_delay = check_integer('command_delay', command_delay, 0)
     table = validate_rules(rules)
     output_limit = check_real('output_limit', output_limit, 0.0, min_inclusive=False, unit='V')
     min_position, max_position, error_limit = _check_limits(min_position, max_position,
@@ -442,7 +435,7 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     try:
         _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index,
                       control_period, n_substeps, table, min_position, max_position, error_limit,
-                      command_delay, itae, status, total_variation)
+                      itae, status, total_variation)
     finally:
         numba.set_parallel_chunksize(previous_chunksize)
     if return_total_variation:

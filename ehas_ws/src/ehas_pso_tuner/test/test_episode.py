@@ -8,12 +8,15 @@ from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant import model
+from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import analysis, episode
 from ehas_pso_tuner.errors import TunerError
 
 PERIOD = 1e-3
 SCENARIO = ExcavatorScenario()
+#: Long enough for the reference to move (it rests for the first second).
+MOVING = 1.5
 #: Integral-dominated gains, the ITAE optimum at X0 = 8e-5 m of the coarse grid in
 #: docs/results.md; they chatter at large X0 (the paper's phenomenon).
 AGGRESSIVE = FuzzyPIGains(error_gain=1e4, error_rate_gain=1.0, output_gain=1.0)
@@ -71,15 +74,20 @@ def test_episode_is_the_documented_step_order_of_the_public_kernels():
     assert result.itae == itae
 
 
-@pytest.mark.parametrize('delay', [1, 2])
-def test_transport_delay_gives_the_plant_the_command_of_delay_periods_ago(delay):
-    plant = PlantParameters(leakage_opening=235e-5, integrator='euler')
+@pytest.mark.parametrize('loop_delay, whole, delayed_substeps', [
+    (1e-3, 1, 0), (2e-3, 2, 0), (0.375e-3, 0, 3), (1.25e-3, 1, 2), (1.3e-3, 1, 2)])
+def test_loop_delay_gives_the_valve_the_command_that_has_arrived(loop_delay, whole,
+                                                                  delayed_substeps):
+    # Reference loop written out: the valve sees u_{k-q-1} over the first m of 8 substeps and
+    # u_{k-q} over the rest (1.3 ms rounds to 1.25 ms at 8 substeps per 1 ms).
+    plant = PlantParameters(leakage_opening=235e-5, integrator='euler', loop_delay=loop_delay)
     gains = episode.DEFAULT_GAINS
-    result = episode.run_episode(plant, gains, SCENARIO, 0.5, n_substeps=8, command_delay=delay)
-    _, reference, load = sample(SCENARIO, PERIOD, 0.5)
+    result = episode.run_episode(plant, gains, SCENARIO, MOVING, n_substeps=8)
+    _, reference, load = sample(SCENARIO, PERIOD, MOVING)
     pvec = plant.to_vector()
+    assert model.loop_delay_split(pvec, PERIOD, 8) == (whole, delayed_substeps)
     state = model.initial_state(pvec, reference[0])
-    previous_error, commands = None, [0.0] * delay + [0.0]
+    previous_error, commands = None, [0.0] * (whole + 1) + [0.0]
     for k in range(reference.size):
         error = reference[k] - state[model.POSITION]
         command = fuzzy_pi_step(error, error if k == 0 else previous_error, commands[-1],
@@ -87,14 +95,31 @@ def test_transport_delay_gives_the_plant_the_command_of_delay_periods_ago(delay)
                                 gains.output_limit, PERIOD, LITERAL_RULES)
         assert result.position[k] == state[model.POSITION] and result.command[k] == command
         commands.append(command)
-        model.advance(state, pvec, commands[-1 - delay], load[k], PERIOD, 8)
+        h = PERIOD / 8
+        for substep in range(8):
+            seen = commands[-2 - whole] if substep < delayed_substeps else commands[-1 - whole]
+            state += h * model.derivative(0.0, state, pvec, seen, load[k])
         previous_error = error
-    _, reference, load = sample(SCENARIO, PERIOD, 0.5)
+    assert result.status == 'ok' and np.ptp(result.command) > 0.1
     itae, _ = episode.run_episode_batch([pvec], [gains_row(gains)], reference, load,
-                                        n_substeps=8, command_delay=delay)
+                                        n_substeps=8)
     assert itae[0] == result.itae
-    with pytest.raises(TunerError, match='command_delay'):
-        episode.run_episode(plant, gains, SCENARIO, 0.5, command_delay=-1)
+
+
+def test_zero_loop_delay_is_the_ideal_loop_bit_for_bit():
+    plant = PlantParameters(leakage_opening=235e-5)
+    ideal = episode.run_episode(plant, episode.DEFAULT_GAINS, SCENARIO, MOVING)
+    pvec = plant.to_vector()
+    _, reference, load = sample(SCENARIO, PERIOD, MOVING)
+    state = model.initial_state(pvec, reference[0])
+    for k in range(reference.size):
+        assert ideal.position[k] == state[model.POSITION]
+        model.advance(state, pvec, ideal.command[k], load[k], PERIOD, model.DEFAULT_SUBSTEPS)
+    delayed = episode.run_episode(plant.replace(loop_delay=1e-3), episode.DEFAULT_GAINS,
+                                  SCENARIO, MOVING)
+    assert delayed.itae != ideal.itae
+    with pytest.raises(PlantError, match='loop_delay'):
+        plant.replace(loop_delay=-1e-3)
 
 
 def test_itae_and_variation_are_the_rectangle_sums_of_the_trace():

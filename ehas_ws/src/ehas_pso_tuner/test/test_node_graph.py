@@ -35,6 +35,7 @@ from ehas_plant.parameters import PlantParameters  # noqa: E402
 from ehas_plant.plant_node import LockstepSimulation, PlantNode  # noqa: E402
 from ehas_pso_tuner.episode import run_episode  # noqa: E402
 from ehas_pso_tuner.errors import TunerError  # noqa: E402
+from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings  # noqa: E402
 from ehas_pso_tuner.graph.client import GraphClient  # noqa: E402
 from ehas_pso_tuner.graph.evaluator import GraphEvaluator  # noqa: E402
 from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator  # noqa: E402
@@ -152,6 +153,32 @@ def test_graph_episode_equals_the_ros_free_episode_and_repeats(graph):
     assert second['episode'] == first['episode'] + 1
     assert second['start_time_ns'] == first['start_time_ns'] + 300 * PERIOD_NS
     assert graph_itae(graph, second) == expected.itae
+
+
+def test_lockstep_episode_with_a_loop_delay_equals_the_batch_with_that_delay(context):
+    # 1.25 ms: one whole period and one substep of the next, set as a user would, by parameter;
+    # the reference moves from t = 0 so the delay shows in the commands.
+    graph = Graph(context, plant_overrides=[Parameter('loop_delay', value=1.25e-3)],
+                  load_profile_overrides=[Parameter(name, value=value)
+                                          for name, value in MOVING.items()])
+    try:
+        status = graph.run_episode()
+        assert status['status'] == 'completed'
+        plant = PlantParameters(loop_delay=1.25e-3)
+        scenario = ExcavatorScenario(**MOVING)
+        expected = run_episode(plant, FuzzyPIGains(**GAINS), scenario, duration=DURATION)
+        ideal = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), scenario,
+                            duration=DURATION)
+        start = status['start_time_ns']
+        positions = [graph.states[start + k * PERIOD_NS] for k in range(300)]
+        np.testing.assert_array_equal(positions, expected.position)
+        assert graph_itae(graph, status) == expected.itae != ideal.itae
+        batch = BatchEvaluator(plant, expected.reference, expected.load,
+                               FitnessSettings(leakage_openings=(plant.leakage_opening,)))
+        assert batch.evaluate([[GAINS['error_gain'], GAINS['error_rate_gain'],
+                                GAINS['output_gain']]])[0] == expected.itae
+    finally:
+        graph.close()
 
 
 #: A rule table unlike Table 1: the full-rate PI table dU = E + dE (clipped), where Table 1 is

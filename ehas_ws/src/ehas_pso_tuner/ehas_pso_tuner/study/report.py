@@ -286,7 +286,7 @@ DESIGN = [
     'fixed-step solver must resolve.',
     '- **Valve dynamics and delay**: the 100 Hz second-order valve of model.md '
     '(`valve_dynamics=\'second_order\'`, 628 rad/s, damping 0.7) and a transport delay of 1 or 2 '
-    'control periods between controller and valve (`episode.run_episode(..., command_delay=d)`: '
+    'control periods between controller and valve (the plant\'s `loop_delay` = 1e-3 or 2e-3 s: '
     'the plant gets u_{k-d}).',
     '- **Test**: `test_study.py` runs `scripts/reproduce_paper.sh --quick` (5 s episodes, small '
     'grids) and asserts the tables\' structure and three physics facts: ITAE rises with X0 for '

@@ -21,10 +21,10 @@ FINE_AMPLITUDE = 2e-3
 CHATTER_TV_RATIO = 2.0
 #: Plant variants of the sweep: label -> (plant parameter changes, command delay in periods).
 VARIANTS = {
-    'static valve': ({}, 0),
-    '100 Hz valve': ({'valve_dynamics': 'second_order'}, 0),
-    'delay 1 ms': ({}, 1),
-    'delay 2 ms': ({}, 2),
+    'static valve': {},
+    '100 Hz valve': {'valve_dynamics': 'second_order'},
+    'delay 1 ms': {'loop_delay': 1e-3},
+    'delay 2 ms': {'loop_delay': 2e-3},
 }
 
 
@@ -40,8 +40,7 @@ def default_gains():
     return gains_tuple(DEFAULT_GAINS)
 
 
-def run_row(plant, gains, scenario, duration=None, n_substeps=DEFAULT_SUBSTEPS,
-            command_delay=0):
+def run_row(plant, gains, scenario, duration=None, n_substeps=DEFAULT_SUBSTEPS):
     """One episode with traces and its metrics.
 
     Parameters
@@ -54,8 +53,6 @@ def run_row(plant, gains, scenario, duration=None, n_substeps=DEFAULT_SUBSTEPS,
         Episode length (s).
     n_substeps : int
         Plant integration steps per 1 ms period.
-    command_delay : int
-        Transport delay (control periods).
 
     Returns
     -------
@@ -67,7 +64,7 @@ def run_row(plant, gains, scenario, duration=None, n_substeps=DEFAULT_SUBSTEPS,
         ``fine_amplitude`` (median swing of the fine intervals, V), ``abort_time`` (s or None).
     """
     result = episode.run_episode(plant, FuzzyPIGains(*gains), scenario, duration,
-                                 n_substeps=n_substeps, command_delay=command_delay)
+                                 n_substeps=n_substeps)
     n = result.steps
     if n < 2:
         return result, {'status': result.status, 'itae': math.inf, 'max_error': math.nan,
@@ -108,7 +105,7 @@ def x0_sweep(gain_sets, openings, scenario, duration=None, variants=None, progre
     duration : float or None
         Episode length (s).
     variants : dict or None
-        Label -> (plant changes, command delay); default ``VARIANTS``.
+        Label -> plant changes (valve dynamics, ``loop_delay``); default ``VARIANTS``.
     progress : callable or None
         ``progress(done, total)`` after each row.
 
@@ -121,9 +118,9 @@ def x0_sweep(gain_sets, openings, scenario, duration=None, variants=None, progre
     variants = VARIANTS if variants is None else variants
     jobs = list(itertools.product(gain_sets.items(), variants.items(), openings))
     rows = []
-    for done, ((label, gains), (variant, (changes, delay)), x0) in enumerate(jobs, 1):
+    for done, ((label, gains), (variant, changes), x0) in enumerate(jobs, 1):
         plant = PlantParameters(leakage_opening=x0, **changes)
-        _, row = run_row(plant, gains, scenario, duration, command_delay=delay)
+        _, row = run_row(plant, gains, scenario, duration)
         rows.append({'gains': label, 'gain_values': list(gains), 'variant': variant, 'x0': x0,
                      **row})
         if progress:
