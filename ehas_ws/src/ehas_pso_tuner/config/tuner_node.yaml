@@ -39,6 +39,14 @@
     variation_weight: 0.0
     # aggregate 'cvar': mean of the worst (1 - cvar_level) of the variants
     cvar_level: 0.9
+    # 'itae' (the paper's) or 'relative_itae' (over the initial gains' ITAE on each variant)
+    cost: itae
+    # chattering constraint: an episode whose command total variation exceeds this many times
+    # the initial gains' on the same variant is infeasible (0: off; else >= 1; docs/rig-tuning.md)
+    chattering_limit: 0.0
+    # the nominal plant as changes to Table 2, e.g. "valve_dynamics second_order; loop_delay
+    # 1e-3" ('' = Table 2; the batch and dask evaluators)
+    plant: ''
     # ... times the variants of an uncertainty set (docs/scale-out.md), e.g.
     # "leakage_opening uniform 8e-5 235e-5; mass uniform 18 180" ('' = the nominal plant)
     uncertainty: ''

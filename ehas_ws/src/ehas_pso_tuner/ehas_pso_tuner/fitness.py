@@ -1,18 +1,27 @@
 """Fitness of a gain set from closed-loop episodes, and the batch evaluator of the tuner.
 
-The paper's fitness is the ITAE of one episode (eq 37) at one leakage opening X0. Two options,
-off by default, make it more useful on a real machine:
+The paper's fitness is the ITAE of one episode (eq 37) at one leakage opening X0. Options, off
+by default, make it hold on a real machine (the main job turns them on, docs/rig-tuning.md):
 
 * robust fitness over several X0 values (the leakage grows as the valve wears) or over a sampled
-  uncertainty set of plant and scenario variants (:mod:`ehas_pso_tuner.uncertainty`): the mean,
-  the worst case or the CVaR (mean of the worst tail) of the per-variant costs;
-* a penalty on the total variation of the valve command, ``sum_k |u_k - u_{k-1}|`` (V), against
-  chattering, the very symptom the paper tunes against, which ITAE alone does not see.
+  uncertainty set of plant and scenario variants, loop delay and valve dynamics among them
+  (:mod:`ehas_pso_tuner.uncertainty`): the mean, the worst case or the CVaR (mean of the worst
+  tail) of the per-variant costs;
+* ``cost: relative_itae``: each variant's ITAE divided by the reference gains' ITAE on that
+  variant, so that variants of very different difficulty (X0 = 8e-5 m against 300e-5 m) weigh
+  alike in the worst case;
+* ``chattering_limit``: a chattering constraint. An episode whose command total variation
+  ``TV_j = sum_k |u_k - u_{k-1}|`` (V) exceeds ``chattering_limit`` times the reference gains'
+  on the same variant is infeasible (cost ``+inf``, as an aborted episode). ITAE alone rewards
+  gains at the edge of a limit cycle: they track best in the ideal loop and chatter on a loop
+  with delay or valve lag, the paper's very symptom;
+* a penalty on the total variation, ``variation_weight * TV_j``.
 
-Per episode ``j`` (one variant) the cost is ``J_j = ITAE_j + variation_weight * TV_j``; the
-fitness of a particle aggregates ``J_j`` over the variants. An aborted or diverged episode has
-``ITAE = +inf``, so its particle's fitness is ``+inf`` under either aggregate and the run goes
-on.
+Per episode ``j`` (one variant) the cost is ``J_j = c_j + variation_weight * TV_j`` with
+``c_j = ITAE_j`` or ``ITAE_j / ITAE_ref_j``; the fitness of a particle aggregates ``J_j`` over
+the variants. An aborted, diverged or chattering episode has ``J_j = +inf``, so its particle's
+fitness is ``+inf`` under every aggregate and the run goes on; the reference gains themselves
+are always feasible, so a swarm that contains them always has a finite best.
 """
 import dataclasses
 import math
@@ -26,6 +35,7 @@ from ehas_pso_tuner.errors import TunerError, check_choice, check_integer, check
 from ehas_pso_tuner.uncertainty import VariantTable
 
 AGGREGATES = ('mean', 'worst', 'cvar')
+COSTS = ('itae', 'relative_itae')
 
 #: The paper's leakage opening of the tuning run (Fig. 17), m.
 PAPER_TUNING_LEAKAGE_OPENING = 235e-5
@@ -60,12 +70,20 @@ class FitnessSettings:
     cvar_level : float
         Level alpha of ``aggregate: cvar``, in [0, 1): the fitness is the mean of the
         ``ceil((1 - alpha) n)`` largest of the ``n`` per-variant costs (0.9: the worst tenth).
+    cost : str
+        ``'itae'`` (the paper's, m s^2) or ``'relative_itae'`` (ITAE over the reference gains'
+        ITAE on the same variant, 1).
+    chattering_limit : float
+        0 (off, default) or >= 1: an episode whose command total variation exceeds this many
+        times the reference gains' on the same variant is infeasible (+inf).
     """
 
     leakage_openings: tuple = (PAPER_TUNING_LEAKAGE_OPENING,)
     aggregate: str = 'mean'
     variation_weight: float = 0.0
     cvar_level: float = 0.9
+    cost: str = 'itae'
+    chattering_limit: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, 'leakage_openings', _check_leakage_openings(self.leakage_openings))
@@ -74,9 +92,41 @@ class FitnessSettings:
             'variation_weight', self.variation_weight, 0.0, unit='m s^2/V'))
         object.__setattr__(self, 'cvar_level', check_real('cvar_level', self.cvar_level, 0.0,
                                                           1.0, max_inclusive=False))
+        check_choice('cost', self.cost, COSTS)
+        limit = check_real('chattering_limit', self.chattering_limit, 0.0, unit='1')
+        if 0.0 < limit < 1.0:
+            raise TunerError(f'chattering_limit={limit!r} is not allowed: use 0 (off) or >= 1 '
+                             '(a limit below 1 would make the reference gains themselves '
+                             'infeasible)')
+        object.__setattr__(self, 'chattering_limit', limit)
+
+    @property
+    def needs_reference(self):
+        """True if the cost needs the reference gains' episode on every variant."""
+        return self.cost == 'relative_itae' or self.chattering_limit > 0.0
+
+    def describe(self):
+        """One line saying what the fitness is, for results files and logs (str)."""
+        words = ['ITAE (m s^2)' if self.cost == 'itae' else
+                 'ITAE relative to the reference gains on the same variant']
+        if self.variation_weight > 0.0:
+            words.append(f'+ {self.variation_weight!r} * command total variation')
+        if self.chattering_limit > 0.0:
+            words.append(f'infeasible where the command total variation exceeds '
+                         f'{self.chattering_limit!r} x the reference gains\'')
+        return ' '.join(words)
 
 
-def combine_fitness(itae, total_variation, settings):
+def _per_variant(name, values, n_variants):
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (n_variants,):
+        raise TunerError(f'{name} shape {values.shape} is not allowed: use ({n_variants},), '
+                         'one value per variant')
+    return values
+
+
+def combine_fitness(itae, total_variation, settings, reference_itae=None,
+                    reference_total_variation=None):
     """Fitness per particle from per-episode ITAE and command total variation.
 
     Parameters
@@ -85,14 +135,18 @@ def combine_fitness(itae, total_variation, settings):
         ITAE of each episode (m s^2), ``+inf`` for an aborted one.
     total_variation : array_like or None, shape (n_particles, n_variants)
         ``sum_k |u_k - u_{k-1}|`` of each episode (V); only read if
-        ``settings.variation_weight > 0`` (None allowed otherwise).
+        ``settings.variation_weight > 0`` or ``settings.chattering_limit > 0`` (None allowed
+        otherwise).
     settings : FitnessSettings
+    reference_itae, reference_total_variation : array_like, shape (n_variants,), optional
+        The reference gains' ITAE (m s^2) and total variation (V) per variant; required when
+        ``settings.needs_reference``.
 
     Returns
     -------
     numpy.ndarray, shape (n_particles,)
-        ``aggregate_j(ITAE_j + variation_weight * TV_j)`` (m s^2); ``+inf`` if any episode of
-        the particle was aborted.
+        ``aggregate_j(c_j + variation_weight * TV_j)`` (m s^2, or 1 for ``relative_itae``);
+        ``+inf`` if any episode of the particle was aborted or chattered.
     """
     cost = np.array(itae, dtype=np.float64)
     if cost.ndim != 2 or cost.shape[1] < 1:
@@ -101,11 +155,24 @@ def combine_fitness(itae, total_variation, settings):
     if np.any(np.isnan(cost)):
         raise TunerError('itae contains NaN, which is not allowed: an aborted episode must '
                          'report +inf')
-    if settings.variation_weight > 0.0:
+    if settings.needs_reference and (reference_itae is None
+                                     or reference_total_variation is None):
+        raise TunerError(f'cost={settings.cost!r} with chattering_limit='
+                         f'{settings.chattering_limit!r} needs reference_itae and '
+                         'reference_total_variation (the reference gains\' episodes)')
+    variation = None
+    if settings.variation_weight > 0.0 or settings.chattering_limit > 0.0:
         variation = np.asarray(total_variation, dtype=np.float64)
         if variation.shape != cost.shape:
             raise TunerError(f'total_variation shape {variation.shape} is not allowed: use '
                              f'{cost.shape}, the shape of itae')
+    if settings.chattering_limit > 0.0:
+        limit = settings.chattering_limit * _per_variant(
+            'reference_total_variation', reference_total_variation, cost.shape[1])
+        cost = np.where(variation > limit, math.inf, cost)
+    if settings.cost == 'relative_itae':
+        cost = cost / _per_variant('reference_itae', reference_itae, cost.shape[1])
+    if settings.variation_weight > 0.0:
         # An aborted episode's variation covers only the steps it ran; its cost is +inf anyway.
         cost = cost + settings.variation_weight * np.where(np.isfinite(cost), variation, 0.0)
     if settings.aggregate == 'worst':
@@ -148,18 +215,32 @@ class BatchEvaluator:
         Abort threshold on the tracking error (m).
     variants : ehas_pso_tuner.uncertainty.VariantTable, optional
         Plant vectors and profiles of the variants (``uncertainty.variant_table``).
+    reference_gains : sequence of float, optional
+        ``(KI, KP, KU)`` the relative cost and the chattering limit compare with (the tuner
+        passes its ``initial_gains``, the default gains); required when
+        ``fitness.needs_reference``. Their episodes run once, here.
 
     Attributes
     ----------
     variants : ehas_pso_tuner.uncertainty.VariantTable
         The variants in use.
+    reference_itae, reference_total_variation : numpy.ndarray or None
+        The reference gains' ITAE (m s^2) and command total variation (V) per variant (None
+        without ``reference_gains``).
     last_itae, last_status, last_total_variation : numpy.ndarray or None
         Per-episode results of the last call, shape (n_particles, n_variants).
+
+    Raises
+    ------
+    TunerError
+        On invalid arguments, or if the reference gains fail (abort) on a variant: then no
+        relative cost exists there.
     """
 
     def __init__(self, plant_params, reference, load, fitness=FitnessSettings(),
                  control_period=1e-3, n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES,
-                 output_limit=10.0, error_limit=episode.DEFAULT_ERROR_LIMIT, variants=None):
+                 output_limit=10.0, error_limit=episode.DEFAULT_ERROR_LIMIT, variants=None,
+                 reference_gains=None):
         if not isinstance(fitness, FitnessSettings):
             raise TunerError(f'fitness={fitness!r} is not allowed: use a FitnessSettings')
         self._fitness = fitness
@@ -189,6 +270,30 @@ class BatchEvaluator:
         self.last_itae = None
         self.last_status = None
         self.last_total_variation = None
+        self.reference_itae = self.reference_total_variation = None
+        if fitness.needs_reference and reference_gains is None:
+            raise TunerError(f'cost={fitness.cost!r} with chattering_limit='
+                             f'{fitness.chattering_limit!r} needs reference_gains (KI, KP, KU)')
+        if reference_gains is not None:
+            self._run_reference(reference_gains)
+
+    def _run_reference(self, reference_gains):
+        gains = np.asarray(reference_gains, dtype=np.float64)
+        if gains.shape != (3,) or not np.all(np.isfinite(gains)):
+            raise TunerError(f'reference_gains={reference_gains!r} is not allowed: use finite '
+                             '(KI, KP, KU)')
+        variant_index, rows = self.rows(gains[None, :])
+        itae, status, variation = self.run_rows(variant_index, rows)
+        failed = np.flatnonzero(~np.isfinite(itae))
+        if failed.size:
+            j = int(failed[0])
+            raise TunerError(
+                f'the reference gains {tuple(float(g) for g in gains)} fail on variant {j} '
+                f'{self.variants.records()[j]} ({episode.STATUS_NAMES[status[j]]}): the '
+                'relative cost and the chattering limit need them to complete every variant; '
+                'narrow the uncertainty set or choose other initial_gains')
+        self.reference_itae = itae
+        self.reference_total_variation = variation
 
     @property
     def fitness_settings(self):
@@ -265,7 +370,8 @@ class BatchEvaluator:
         self.last_itae = np.asarray(itae).reshape(shape)
         self.last_status = np.asarray(status).reshape(shape)
         self.last_total_variation = np.asarray(total_variation).reshape(shape)
-        return combine_fitness(self.last_itae, self.last_total_variation, self._fitness)
+        return combine_fitness(self.last_itae, self.last_total_variation, self._fitness,
+                               self.reference_itae, self.reference_total_variation)
 
     def evaluate(self, particles):
         """Fitness of each particle.

@@ -48,8 +48,7 @@ def results_document(result):
         'format': RESULTS_FORMAT,
         'best_gains': gain_mapping(result.best_gains),
         'best_fitness': result.best_fitness,
-        'fitness': ('ITAE (m s^2)' if settings.variation_weight == 0.0
-                    else 'ITAE + variation_weight * command total variation (m s^2)'),
+        'fitness': settings.fitness_settings().describe(),
         'initial_gains': gain_mapping(settings.initial_gains),
         'iterations': result.iterations,
         'evaluations': result.evaluations,

@@ -39,7 +39,7 @@ from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
 from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint
 from ehas_pso_tuner.errors import GraphError, TunerError
-from ehas_pso_tuner.fitness import AGGREGATES
+from ehas_pso_tuner.fitness import AGGREGATES, COSTS
 from ehas_pso_tuner.outputs import GAIN_NAMES
 from ehas_pso_tuner.tuning import (ProgressBar, TuningSettings, make_batch_evaluator,
                                    make_evaluator, run_tuning, write_outputs)
@@ -90,6 +90,13 @@ _SETTINGS = {
                   None),
     'cvar_level': ("aggregate 'cvar': mean of the worst (1 - cvar_level) of the variants", '',
                    0.0, 1.0),
+    'cost': ("per-episode cost: 'itae' (the paper's) or 'relative_itae' (over the initial "
+             "gains' ITAE on the same variant)", '', None, None),
+    'chattering_limit': ('an episode whose command total variation exceeds this many times the '
+                         "initial gains' on the same variant is infeasible (0: off; else >= 1)",
+                         '1', 0.0, _UNBOUNDED),
+    'plant': ('the nominal plant as changes to Table 2, "<field> <value>" entries separated by '
+              "';' ('' = Table 2; batch and dask evaluators)", 'SI', None, None),
     'uncertainty': ('uncertainty set, "<name> <distribution> <lower> <upper>" entries '
                     "separated by ';' ('' = none; docs/scale-out.md)", 'SI', None, None),
     'n_variants': ('variants sampled from the uncertainty set', '', 1, 10**6),
@@ -135,7 +142,8 @@ _NODE_PARAMETERS = {
 
 _CHOICES = {name: f'one of {list(choices)}' for name, choices in (
     ('algorithm', ALGORITHMS), ('space', SPACES), ('boundary', BOUNDARY_MODES),
-    ('aggregate', AGGREGATES), ('rule_table', tuple(RULE_TABLES)), ('evaluator', EVALUATORS),
+    ('aggregate', AGGREGATES), ('cost', COSTS), ('rule_table', tuple(RULE_TABLES)),
+    ('evaluator', EVALUATORS),
     ('variant_sampler', SAMPLERS),
     ('record_episodes', RECORD_MODES))}
 _KINDS = {int: 'an integer', float: 'a number with a decimal point', str: 'a string',

@@ -22,7 +22,6 @@ from pathlib import Path
 
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.scenario import load_scenario
-from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.apso import SwarmOptimizer, make_optimizer
 from ehas_pso_tuner.checkpoint import read_checkpoint, write_checkpoint
 from ehas_pso_tuner.errors import TunerError
@@ -43,16 +42,16 @@ def make_batch_evaluator(settings, plant_params=None):
     ----------
     settings : TuningSettings
     plant_params : ehas_plant.parameters.PlantParameters, optional
-        Base plant (default ``PlantParameters()``, Table 2); each X0 of
-        ``settings.leakage_openings`` replaces its ``leakage_opening``, each variant of the
-        uncertainty set the quantities it names.
+        Base plant (default ``settings.plant_parameters()``: Table 2 with the settings'
+        ``plant`` changes); each X0 of ``settings.leakage_openings`` replaces its
+        ``leakage_opening``, each variant of the uncertainty set the quantities it names.
 
     Returns
     -------
     ehas_pso_tuner.fitness.BatchEvaluator
     """
     if plant_params is None:
-        plant_params = PlantParameters()
+        plant_params = settings.plant_parameters()
     try:
         scenario = load_scenario(settings.scenario)
         variants = variant_table(plant_params, scenario, settings.control_period,
@@ -64,7 +63,8 @@ def make_batch_evaluator(settings, plant_params=None):
                           control_period=settings.control_period,
                           n_substeps=settings.n_substeps, rules=settings.rules,
                           output_limit=settings.output_limit, error_limit=settings.error_limit,
-                          variants=variants)
+                          variants=variants, reference_gains=settings.initial_gains
+                          if settings.fitness_settings().needs_reference else None)
 
 
 def make_evaluator(settings, plant_params=None):
@@ -75,7 +75,7 @@ def make_evaluator(settings, plant_params=None):
     settings : TuningSettings
         ``evaluator`` 'batch' or 'dask' (the tuner node builds 'graph').
     plant_params : ehas_plant.parameters.PlantParameters, optional
-        Base plant (default Table 2).
+        Base plant (default ``settings.plant_parameters()``).
 
     Returns
     -------

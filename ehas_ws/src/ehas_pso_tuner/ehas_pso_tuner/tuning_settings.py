@@ -13,7 +13,9 @@ from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES
+from ehas_plant.errors import PlantError
 from ehas_plant.model import DEFAULT_SUBSTEPS
+from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.apso import SwarmSettings
 from ehas_pso_tuner.checkpoint import atomic_write_text, read_yaml
@@ -80,8 +82,14 @@ class TuningSettings:
         than them.
     seed : int
         Seed of the optimiser's random generator (>= 0).
-    leakage_openings, aggregate, variation_weight, cvar_level
-        Fitness (see :class:`~ehas_pso_tuner.fitness.FitnessSettings`).
+    leakage_openings, aggregate, variation_weight, cvar_level, cost, chattering_limit
+        Fitness (see :class:`~ehas_pso_tuner.fitness.FitnessSettings`); the reference gains of
+        ``cost: relative_itae`` and of the chattering limit are ``initial_gains``.
+    plant : str
+        The nominal plant as changes to Table 2 (``PlantParameters``), ``""`` for none:
+        entries ``"<field> <value>"`` separated by ``;`` or new lines, e.g.
+        ``"valve_dynamics second_order; loop_delay 1e-3"``; the uncertainty set varies this
+        plant. Stored in a canonical form.
     uncertainty : str
         Uncertainty set, ``""`` for none: entries ``"<name> <distribution> <lower> <upper>"``
         separated by ``;`` or new lines (see :mod:`ehas_pso_tuner.uncertainty`); stored in a
@@ -146,6 +154,9 @@ class TuningSettings:
     aggregate: str = 'mean'
     variation_weight: float = 0.0
     cvar_level: float = 0.9
+    cost: str = 'itae'
+    chattering_limit: float = 0.0
+    plant: str = ''
     uncertainty: str = ''
     n_variants: int = 16
     variant_sampler: str = 'lhs'
@@ -172,8 +183,12 @@ class TuningSettings:
         for field in dataclasses.fields(SwarmSettings):
             set_(field.name, getattr(swarm, field.name))
         fitness = self.fitness_settings()
-        for name in ('leakage_openings', 'aggregate', 'variation_weight', 'cvar_level'):
+        for name in ('leakage_openings', 'aggregate', 'variation_weight', 'cvar_level', 'cost',
+                     'chattering_limit'):
             set_(name, getattr(fitness, name))
+        set_('plant', '; '.join(f'{name} {value!r}' if not isinstance(value, str)
+                                else f'{name} {value}'
+                                for name, value in self._plant_changes().items()))
         uncertainty = self.uncertainty_set()
         if uncertainty is not None:
             set_('uncertainty', '; '.join(p.to_text() for p in uncertainty.parameters))
@@ -235,6 +250,15 @@ class TuningSettings:
             raise TunerError(f'uncertainty={self.uncertainty!r} is not allowed with '
                              "evaluator='graph' (the graph runs the nominal plant): use "
                              "evaluator 'batch' or 'dask'")
+        if self.evaluator == 'graph' and self.plant:
+            raise TunerError(f'plant={self.plant!r} is not allowed with evaluator=\'graph\' '
+                             '(the graph runs its own plant node: set its parameters there); '
+                             "use evaluator 'batch' or 'dask'")
+        if self.evaluator == 'graph' and fitness.needs_reference:
+            raise TunerError(f'cost={self.cost!r} with chattering_limit={self.chattering_limit!r}'
+                             " is not allowed with evaluator='graph' (it compares every "
+                             "episode with the reference gains' batch episode): use cost "
+                             "'itae' and chattering_limit 0, or evaluator 'batch' or 'dask'")
         if not isinstance(self.scheduler_address, str):
             raise TunerError(f'scheduler_address={self.scheduler_address!r} is not allowed: use '
                              'a string such as "tcp://host:8786" ("" for a local cluster)')
@@ -255,7 +279,38 @@ class TuningSettings:
         """The fitness part as :class:`~ehas_pso_tuner.fitness.FitnessSettings`."""
         return FitnessSettings(leakage_openings=self.leakage_openings, aggregate=self.aggregate,
                                variation_weight=self.variation_weight,
-                               cvar_level=self.cvar_level)
+                               cvar_level=self.cvar_level, cost=self.cost,
+                               chattering_limit=self.chattering_limit)
+
+    def _plant_changes(self):
+        if not isinstance(self.plant, str):
+            raise TunerError(f'plant={self.plant!r} is not allowed: use a string of entries '
+                             '"<field> <value>" separated by ";"')
+        changes = {}
+        for entry in (e.strip() for e in self.plant.replace('\n', ';').split(';')):
+            if not entry:
+                continue
+            words = entry.split()
+            if len(words) != 2:
+                raise TunerError(f'plant entry {entry!r} is not allowed: use "<field> <value>", '
+                                 'e.g. "loop_delay 1e-3"')
+            name, text = words
+            try:
+                value = float(text)
+            except ValueError:
+                value = text
+            if name in changes:
+                raise TunerError(f'plant entry {entry!r} is not allowed: {name} is set twice')
+            changes[name] = value
+        try:
+            PlantParameters().replace(**changes)
+        except PlantError as error:
+            raise TunerError(f'plant={self.plant!r} is not allowed: {error}') from None
+        return changes
+
+    def plant_parameters(self):
+        """The nominal plant: Table 2 with the changes of ``plant`` (PlantParameters)."""
+        return PlantParameters().replace(**self._plant_changes())
 
     def uncertainty_set(self):
         """The uncertainty part as :class:`~ehas_pso_tuner.uncertainty.UncertaintySet`.

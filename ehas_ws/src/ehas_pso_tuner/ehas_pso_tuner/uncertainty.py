@@ -254,6 +254,23 @@ def _plant_variant(plant_params, changes):
                          'plant ranges') from None
 
 
+#: Valve fields that only a valve model with dynamics uses: varying them on another model
+#: would vary nothing, silently.
+_VALVE_FIELDS = {'valve_time_constant': ('first_order',),
+                 'valve_natural_frequency': ('second_order',),
+                 'valve_damping_ratio': ('second_order',)}
+
+
+def _check_valve_fields(plant_params, names):
+    for name in names:
+        models = _VALVE_FIELDS.get(name)
+        if models and plant_params.valve_dynamics not in models:
+            raise TunerError(f'uncertainty name {name!r} is not allowed with valve_dynamics='
+                             f'{plant_params.valve_dynamics!r}: it only acts with '
+                             f'valve_dynamics {models[0]!r}; set that in the nominal plant '
+                             '(tuning setting plant) or drop the entry')
+
+
 def variant_table(plant_params, scenario, control_period, duration, leakage_openings,
                   uncertainty=None):
     """Build the variants of a tuning run.
@@ -285,6 +302,7 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
     openings = tuple(float(x) for x in leakage_openings)
     names, values = ('leakage_opening',), np.array(openings)[:, None]
     if uncertainty is not None:
+        _check_valve_fields(plant_params, uncertainty.names)
         sampled = uncertainty.sample()
         if 'leakage_opening' in uncertainty.names:
             if len(openings) != 1:

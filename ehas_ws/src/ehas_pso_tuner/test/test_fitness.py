@@ -9,6 +9,7 @@ from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.fitness import BatchEvaluator, FitnessSettings, combine_fitness
+from ehas_pso_tuner.uncertainty import VariantTable
 
 # Short episodes keep the test fast; the kernels are the same as for 20 s.
 DURATION = 2.0
@@ -51,6 +52,64 @@ def test_robust_mean_worst_and_variation_penalty():
 def test_bad_fitness_settings(kwargs, match):
     with pytest.raises(TunerError, match=match):
         FitnessSettings(**kwargs)
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    (dict(cost='iae'), "^cost='iae'"),
+    (dict(chattering_limit=0.5), r'^chattering_limit=0.5 .* use 0 \(off\) or >= 1'),
+    (dict(chattering_limit=-1.0), '^chattering_limit='),
+])
+def test_bad_cost_and_chattering_settings(kwargs, match):
+    with pytest.raises(TunerError, match=match):
+        FitnessSettings(**kwargs)
+
+
+def test_relative_cost_and_chattering_limit_against_the_reference():
+    settings = FitnessSettings(leakage_openings=(8e-5, 235e-5), aggregate='worst',
+                               cost='relative_itae', chattering_limit=2.0)
+    itae = np.array([[1.0, 3.0], [0.5, 1.0], [0.1, 0.1]])
+    variation = np.array([[10.0, 40.0], [20.0, 80.0], [20.0, 81.0]])
+    reference = (np.array([2.0, 4.0]), np.array([10.0, 40.0]))
+    # Row 1 is at the limit (twice the reference's variation), row 2 just beyond it.
+    np.testing.assert_array_equal(combine_fitness(itae, variation, settings, *reference),
+                                  [0.75, 0.25, math.inf])
+    with pytest.raises(TunerError, match='needs reference_itae'):
+        combine_fitness(itae, variation, settings)
+    with pytest.raises(TunerError, match=r'reference_itae shape \(3,\)'):
+        combine_fitness(itae, variation, settings, np.ones(3), np.ones(2))
+
+
+def test_the_fitness_rejects_a_chattering_gain_set_that_plain_itae_prefers():
+    # The paper-style tuned gains beat the default on plain ITAE over these variants (they win
+    # the ideal loop at large X0 by 25x) but chatter with a one-period loop delay at small X0:
+    # command total variation about 160x the default's.
+    tuned, default = (9929.7, 33.5, 2.566), (2000.0, 10.0, 0.5)
+    plant = PlantParameters()
+    _, reference, load = sample(load_scenario('excavator'), CONTROL_PERIOD, 20.0)
+    vectors = np.array([plant.replace(leakage_opening=235e-5).to_vector(),
+                        plant.replace(leakage_opening=300e-5).to_vector(),
+                        plant.replace(leakage_opening=8e-5, loop_delay=1e-3).to_vector()])
+    variants = VariantTable(plant_vectors=vectors, references=reference[None, :],
+                            loads=load[None, :], profile_index=np.zeros(3, dtype=np.int64),
+                            names=('variant',), values=np.arange(3.0)[:, None])
+    plain = BatchEvaluator(plant, None, None, FitnessSettings(), variants=variants)
+    assert plain.evaluate([tuned, default]).argmin() == 0
+    guarded = BatchEvaluator(plant, None, None, FitnessSettings(chattering_limit=2.0),
+                             variants=variants, reference_gains=default)
+    fitness = guarded.evaluate([tuned, default])
+    assert fitness[0] == math.inf and math.isfinite(fitness[1])
+    assert guarded.last_total_variation[0, 2] > 100 * guarded.reference_total_variation[2]
+    with pytest.raises(TunerError, match='needs reference_gains'):
+        BatchEvaluator(plant, None, None, FitnessSettings(chattering_limit=2.0),
+                       variants=variants)
+
+
+def test_reference_gains_that_fail_a_variant_are_refused(profile):
+    with pytest.raises(TunerError, match=r'the reference gains \(2000.0, 10.0, 0.5\) fail on '
+                                         r"variant 0 \{'leakage_opening': 8e-05\} \(error_limit\)"):
+        BatchEvaluator(PlantParameters(), *profile,
+                       FitnessSettings(leakage_openings=(8e-5,), cost='relative_itae'),
+                       error_limit=1e-6, reference_gains=(2000.0, 10.0, 0.5))
 
 
 def test_combine_fitness_refuses_bad_shapes_and_nan():
