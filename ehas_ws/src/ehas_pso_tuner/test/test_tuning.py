@@ -177,10 +177,33 @@ def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):
     (dict(evaluator='cluster'), '^evaluator='),
     (dict(output_dir=''), '^output_dir='),
     (dict(record_episodes='best'), '^record_episodes='),
+    (dict(plant='loop_delay'), '^plant entry .loop_delay. is not allowed'),
+    (dict(plant='loop_delay -1e-3'), r'^plant=.* loop_delay = -0.001 s is outside'),
+    (dict(plant='leak 1e-3'), r"^plant=.* unknown plant parameter\(s\) \['leak'\]"),
+    (dict(plant='mass 20; mass 30'), '^plant entry .mass 30. is not allowed: mass is set twice'),
+    (dict(plant='valve_dynamics fourth_order'), "^plant=.*valve_dynamics = 'fourth_order'"),
+    (dict(plant='mass 20', evaluator='graph'), "^plant='mass 20.0' is not allowed with "
+                                               "evaluator='graph'"),
+    (dict(chattering_limit=2.0, evaluator='graph'), '^cost=.* is not allowed with '
+                                                    "evaluator='graph'"),
+    (dict(cost='ise'), "^cost='ise'"),
 ])
 def test_bad_settings_are_refused_naming_the_setting(changes, match):
     with pytest.raises(TunerError, match=match):
         small_settings(**changes)
+
+
+def test_plant_setting_is_the_nominal_plant_of_the_batch_episodes():
+    settings = small_settings(plant='valve_dynamics  second_order;loop_delay 1e-3\n mass 20',
+                              duration=1.5)
+    assert settings.plant == 'valve_dynamics second_order; loop_delay 0.001; mass 20.0'
+    assert TuningSettings.from_dict(settings.to_dict()) == settings
+    plant = settings.plant_parameters()
+    assert (plant.valve_dynamics, plant.loop_delay, plant.mass) == ('second_order', 1e-3, 20.0)
+    gains = [settings.initial_gains]
+    from_settings = make_batch_evaluator(settings).evaluate(gains)
+    assert from_settings == make_batch_evaluator(settings, plant_params=plant).evaluate(gains)
+    assert from_settings != make_batch_evaluator(settings.replace(plant='')).evaluate(gains)
 
 
 def test_rules_file_is_the_batch_table(tmp_path):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
+from ehas_plant import model
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import episode
 from ehas_pso_tuner.errors import TunerError
@@ -143,6 +144,29 @@ def test_cvar_between_mean_and_worst_and_inf_propagates():
         values['mean'][:1])
     with pytest.raises(TunerError, match='^cvar_level='):
         FitnessSettings(cvar_level=1.0)
+
+
+def test_valve_fields_are_refused_on_a_valve_model_that_ignores_them():
+    scenario = ExcavatorScenario()
+    wide = UncertaintySet(('valve_natural_frequency loguniform 314 1257',), n_variants=2)
+    with pytest.raises(TunerError, match="'valve_natural_frequency' is not allowed with "
+                                         "valve_dynamics='static'"):
+        variant_table(PlantParameters(), scenario, 1e-3, 0.1, (235e-5,), wide)
+    table = variant_table(PlantParameters(valve_dynamics='second_order'), scenario, 1e-3, 0.1,
+                          (235e-5,), wide)
+    assert table.n_variants == 2
+    lag = UncertaintySet(('valve_time_constant uniform 1e-3 3e-3',), n_variants=2)
+    with pytest.raises(TunerError, match='only acts with valve_dynamics .first_order.'):
+        variant_table(PlantParameters(valve_dynamics='second_order'), scenario, 1e-3, 0.1,
+                      (235e-5,), lag)
+
+
+def test_loop_delay_is_an_uncertain_quantity_of_the_plant():
+    delays = UncertaintySet(('loop_delay uniform 0 2e-3',), n_variants=4, seed=1)
+    table = variant_table(PlantParameters(), ExcavatorScenario(), 1e-3, 0.1, (235e-5,), delays)
+    np.testing.assert_array_equal(table.plant_vectors[:, model.P_LOOP_DELAY],
+                                  table.values[:, 1])
+    assert 0.0 <= table.values[:, 1].min() < table.values[:, 1].max() <= 2e-3
 
 
 def test_profile_rows_are_checked():
