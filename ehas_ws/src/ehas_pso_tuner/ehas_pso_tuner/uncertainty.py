@@ -25,7 +25,11 @@ Each quantity is written as one line ``"<name> <distribution> <lower> <upper>"``
 ``viscous_friction``), or a numeric field of
 :class:`~ehas_load_profile.scenario.ExcavatorScenario` (a scenario variant: its own reference and
 load samples). ``<distribution>`` is ``uniform`` or ``loguniform`` (uniform in the logarithm,
-for quantities known within a factor).
+for quantities known within a factor). A text field of the plant takes ``choice`` and its
+values instead of a range, ``"valve_dynamics choice static second_order"``: the design's strata
+of that dimension are dealt out to the values in turn, so a Latin hypercube of ``n_variants``
+gives each value ``n_variants / len(values)`` variants (rounded); a valve field such as
+``valve_natural_frequency`` then acts on the variants whose valve model has it.
 """
 import dataclasses
 import hashlib
@@ -40,15 +44,18 @@ from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer
 
-DISTRIBUTIONS = ('uniform', 'loguniform')
+DISTRIBUTIONS = ('uniform', 'loguniform', 'choice')
 SAMPLERS = ('lhs', 'sobol')
 #: Pseudo-parameter scaling every friction force of the LuGre model together.
 FRICTION_SCALE = 'friction_scale'
 FRICTION_FIELDS = ('static_friction', 'coulomb_friction', 'viscous_friction')
 
 _PLANT_FIELDS = tuple(name for name, spec in PlantParameters.specs().items() if not spec.choices)
+#: Text fields of the plant and their allowed values (``choice`` entries).
+_PLANT_CHOICES = {name: spec.choices for name, spec in PlantParameters.specs().items()
+                  if spec.choices}
 _SCENARIO_FIELDS = tuple(f.name for f in dataclasses.fields(ExcavatorScenario))
-UNCERTAIN_NAMES = _PLANT_FIELDS + (FRICTION_SCALE,) + _SCENARIO_FIELDS
+UNCERTAIN_NAMES = _PLANT_FIELDS + tuple(_PLANT_CHOICES) + (FRICTION_SCALE,) + _SCENARIO_FIELDS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,22 +68,42 @@ class UncertainParameter:
         A numeric ``PlantParameters`` field, ``'friction_scale'`` or a numeric
         ``ExcavatorScenario`` field (see :data:`UNCERTAIN_NAMES`).
     distribution : str
-        ``'uniform'`` or ``'loguniform'``.
+        ``'uniform'``, ``'loguniform'`` or ``'choice'`` (a text field of the plant).
     lower, upper : float
-        Range in the quantity's SI unit, ``lower < upper`` (``0 < lower`` for loguniform).
+        Range in the quantity's SI unit, ``lower < upper`` (``0 < lower`` for loguniform);
+        for ``choice`` the first and last value index (set from ``choices``).
+    choices : tuple of str
+        ``choice`` only: two or more distinct allowed values of the field.
     """
 
     name: str
     distribution: str
-    lower: float
-    upper: float
+    lower: float = None
+    upper: float = None
+    choices: tuple = ()
 
     def __post_init__(self):
         if self.name not in UNCERTAIN_NAMES:
             raise TunerError(f'uncertainty name {self.name!r} is not allowed: use a numeric '
-                             f'PlantParameters field, {FRICTION_SCALE!r} or an '
-                             f'ExcavatorScenario field, one of {list(UNCERTAIN_NAMES)}')
+                             f'PlantParameters field, {FRICTION_SCALE!r}, a text '
+                             f'PlantParameters field with choice, or an ExcavatorScenario '
+                             f'field, one of {list(UNCERTAIN_NAMES)}')
         check_choice(f'{self.name} distribution', self.distribution, DISTRIBUTIONS)
+        if (self.distribution == 'choice') != (self.name in _PLANT_CHOICES):
+            raise TunerError(f'{self.name} {self.distribution} is not allowed: text fields '
+                             f'({list(_PLANT_CHOICES)}) take "choice <value> <value> ...", '
+                             'numeric ones uniform or loguniform')
+        if self.distribution == 'choice':
+            choices = tuple(self.choices)
+            allowed = _PLANT_CHOICES[self.name]
+            if len(choices) < 2 or len(set(choices)) != len(choices) or not set(
+                    choices) <= set(allowed):
+                raise TunerError(f'{self.name} choice {list(choices)} is not allowed: name two '
+                                 f'or more distinct values of {list(allowed)}')
+            object.__setattr__(self, 'choices', choices)
+            object.__setattr__(self, 'lower', 0.0)
+            object.__setattr__(self, 'upper', float(len(choices) - 1))
+            return
         for attribute in ('lower', 'upper'):
             value = getattr(self, attribute)
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
@@ -95,6 +122,8 @@ class UncertainParameter:
     def parse(cls, text):
         """Read ``"<name> <distribution> <lower> <upper>"`` (raises :class:`TunerError`)."""
         words = text.split() if isinstance(text, str) else None
+        if words is not None and len(words) >= 2 and words[1] == 'choice':
+            return cls(words[0], 'choice', choices=tuple(words[2:]))
         if words is None or len(words) != 4:
             raise TunerError(f'uncertainty entry {text!r} is not allowed: use "<name> '
                              f'<distribution> <lower> <upper>", e.g. "mass uniform 18 180"')
@@ -107,6 +136,8 @@ class UncertainParameter:
 
     def to_text(self):
         """The one-line form read by :meth:`parse`."""
+        if self.distribution == 'choice':
+            return f'{self.name} choice {" ".join(self.choices)}'
         return f'{self.name} {self.distribution} {self.lower!r} {self.upper!r}'
 
     @property
@@ -117,6 +148,10 @@ class UncertainParameter:
     def from_unit(self, unit):
         """Map samples of the unit interval to the range (numpy array in, array out)."""
         unit = np.asarray(unit, dtype=np.float64)
+        if self.distribution == 'choice':
+            # The index of the value (a float, like every other column of the design).
+            count = len(self.choices)
+            return np.minimum(np.floor(unit * count), count - 1)
         if self.distribution == 'loguniform':
             low, high = math.log(self.lower), math.log(self.upper)
             return np.exp(low + unit * (high - low))
@@ -202,7 +237,9 @@ class VariantTable:
     names : tuple of str
         Quantities that vary (``'leakage_opening'`` for a plain X0 list).
     values : numpy.ndarray, shape (n_variants, len(names))
-        Their values per variant (SI).
+        Their values per variant (SI; the index into ``labels[name]`` for a text field).
+    labels : dict of str to tuple
+        The values of each text field by index (``choice`` entries); empty without any.
     """
 
     plant_vectors: np.ndarray
@@ -211,6 +248,7 @@ class VariantTable:
     profile_index: np.ndarray
     names: tuple
     values: np.ndarray
+    labels: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n_variants(self):
@@ -225,8 +263,10 @@ class VariantTable:
         return hasher.hexdigest()
 
     def records(self):
-        """One ``{name: value}`` dict per variant (plain floats), for results files."""
-        return [dict(zip(self.names, (float(v) for v in row))) for row in self.values]
+        """One ``{name: value}`` dict per variant (plain floats; text fields by value), for
+        results files."""
+        return [{name: self.labels[name][int(v)] if name in self.labels else float(v)
+                 for name, v in zip(self.names, row)} for row in self.values]
 
 
 def _scenario_variant(scenario, changes):
@@ -261,12 +301,16 @@ _VALVE_FIELDS = {'valve_time_constant': ('first_order',),
                  'valve_damping_ratio': ('second_order',)}
 
 
-def _check_valve_fields(plant_params, names):
-    for name in names:
+def _check_valve_fields(plant_params, uncertainty):
+    valves = {plant_params.valve_dynamics}
+    for parameter in uncertainty.parameters:
+        if parameter.name == 'valve_dynamics':
+            valves = set(parameter.choices)
+    for name in uncertainty.names:
         models = _VALVE_FIELDS.get(name)
-        if models and plant_params.valve_dynamics not in models:
-            raise TunerError(f'uncertainty name {name!r} is not allowed with valve_dynamics='
-                             f'{plant_params.valve_dynamics!r}: it only acts with '
+        if models and not valves & set(models):
+            raise TunerError(f'uncertainty name {name!r} is not allowed with valve_dynamics '
+                             f'{" or ".join(sorted(valves))}: it only acts with '
                              f'valve_dynamics {models[0]!r}; set that in the nominal plant '
                              '(tuning setting plant) or drop the entry')
 
@@ -302,7 +346,7 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
     openings = tuple(float(x) for x in leakage_openings)
     names, values = ('leakage_opening',), np.array(openings)[:, None]
     if uncertainty is not None:
-        _check_valve_fields(plant_params, uncertainty.names)
+        _check_valve_fields(plant_params, uncertainty)
         sampled = uncertainty.sample()
         if 'leakage_opening' in uncertainty.names:
             if len(openings) != 1:
@@ -313,10 +357,13 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
         else:
             names = ('leakage_opening',) + uncertainty.names
             values = np.array([[x0, *row] for x0 in openings for row in sampled])
+    labels = {} if uncertainty is None else {p.name: p.choices for p in uncertainty.parameters
+                                             if p.distribution == 'choice'}
     scenario_names = set(_SCENARIO_FIELDS)
     plants, profiles, profile_index, profile_of = [], [], [], {}
     for row in values:
-        changes = dict(zip(names, (float(v) for v in row)))
+        changes = {name: labels[name][int(v)] if name in labels else float(v)
+                   for name, v in zip(names, row)}
         scenario_changes = {k: v for k, v in changes.items() if k in scenario_names}
         plant_changes = {k: v for k, v in changes.items() if k not in scenario_names}
         plants.append(_plant_variant(plant_params, plant_changes).to_vector())
@@ -331,4 +378,5 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
                         references=np.array([p[0] for p in profiles]),
                         loads=np.array([p[1] for p in profiles]),
                         profile_index=np.array(profile_index, dtype=np.int64),
-                        names=tuple(names), values=np.asarray(values, dtype=np.float64))
+                        names=tuple(names), values=np.asarray(values, dtype=np.float64),
+                        labels=labels)

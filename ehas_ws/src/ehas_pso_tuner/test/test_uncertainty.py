@@ -37,7 +37,7 @@ def test_parse_and_canonical_text():
 @pytest.mark.parametrize('text, match', [
     ('mass uniform 18', 'use "<name> <distribution> <lower> <upper>"'),
     ('piston_mass uniform 1 2', "name 'piston_mass' is not allowed"),
-    ('valve_dynamics uniform 1 2', "name 'valve_dynamics' is not allowed"),
+    ('valve_dynamics uniform 1 2', 'valve_dynamics uniform is not allowed: text fields'),
     ('mass normal 1 2', 'mass distribution'),
     ('mass uniform 180 18', r'range \[180.0, 18.0\] is not allowed'),
     ('mass loguniform 0 18', 'use 0 < lower < upper'),
@@ -150,7 +150,7 @@ def test_valve_fields_are_refused_on_a_valve_model_that_ignores_them():
     scenario = ExcavatorScenario()
     wide = UncertaintySet(('valve_natural_frequency loguniform 314 1257',), n_variants=2)
     with pytest.raises(TunerError, match="'valve_natural_frequency' is not allowed with "
-                                         "valve_dynamics='static'"):
+                                         "valve_dynamics static"):
         variant_table(PlantParameters(), scenario, 1e-3, 0.1, (235e-5,), wide)
     table = variant_table(PlantParameters(valve_dynamics='second_order'), scenario, 1e-3, 0.1,
                           (235e-5,), wide)
@@ -159,6 +159,36 @@ def test_valve_fields_are_refused_on_a_valve_model_that_ignores_them():
     with pytest.raises(TunerError, match='only acts with valve_dynamics .first_order.'):
         variant_table(PlantParameters(valve_dynamics='second_order'), scenario, 1e-3, 0.1,
                       (235e-5,), lag)
+
+
+def test_a_choice_entry_deals_the_values_of_a_text_field_out_to_the_variants():
+    uncertainty = UncertaintySet((' valve_dynamics  choice static second_order',
+                                  'valve_natural_frequency loguniform 314 1257'), n_variants=6)
+    assert uncertainty.parameters[0].to_text() == 'valve_dynamics choice static second_order'
+    table = variant_table(PlantParameters(), ExcavatorScenario(), 1e-3, 0.1, (235e-5,),
+                          uncertainty)
+    modes = table.plant_vectors[:, model.P_VALVE_MODE]
+    assert sorted(modes) == [model.VALVE_STATIC] * 3 + [model.VALVE_SECOND_ORDER] * 3
+    records = table.records()
+    assert {r['valve_dynamics'] for r in records} == {'static', 'second_order'}
+    for record, vector in zip(records, table.plant_vectors):
+        assert vector[model.P_VALVE_NATURAL_FREQUENCY_SQUARED] == pytest.approx(
+            record['valve_natural_frequency'] ** 2)
+    settings = TuningSettings(uncertainty='valve_dynamics choice static second_order',
+                              n_variants=2)
+    assert settings.uncertainty == 'valve_dynamics choice static second_order'
+
+
+@pytest.mark.parametrize('text, match', [
+    ('valve_dynamics choice static', 'name two or more distinct values'),
+    ('valve_dynamics choice static static', 'name two or more distinct values'),
+    ('valve_dynamics choice static third_order', r"of \['static', 'first_order'"),
+    ('valve_dynamics uniform 0 1', 'text fields'),
+    ('mass choice 18 180', 'text fields'),
+])
+def test_bad_choice_entries_are_refused(text, match):
+    with pytest.raises(TunerError, match=match):
+        UncertainParameter.parse(text)
 
 
 def test_loop_delay_is_an_uncertain_quantity_of_the_plant():
