@@ -50,6 +50,9 @@
     # ... times the variants of an uncertainty set (docs/scale-out.md), e.g.
     # "leakage_opening uniform 8e-5 235e-5; mass uniform 18 180" ('' = the nominal plant)
     uncertainty: ''
+    # also evaluate the nominal plant itself at each leakage opening (the corner a small
+    # design misses: the ideal loop)
+    include_nominal_plant: false
     # variants sampled from it: count, 'lhs' or 'sobol' (a power of 2), seed
     n_variants: 16
     variant_sampler: lhs

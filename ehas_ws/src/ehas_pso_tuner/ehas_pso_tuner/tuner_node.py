@@ -99,6 +99,8 @@ _SETTINGS = {
               "';' ('' = Table 2; batch and dask evaluators)", 'SI', None, None),
     'uncertainty': ('uncertainty set, "<name> <distribution> <lower> <upper>" entries '
                     "separated by ';' ('' = none; docs/scale-out.md)", 'SI', None, None),
+    'include_nominal_plant': ('also evaluate the nominal plant itself at each leakage opening '
+                              '(with an uncertainty set)', '', None, None),
     'n_variants': ('variants sampled from the uncertainty set', '', 1, 10**6),
     'variant_sampler': ("design of the variants: 'lhs' or 'sobol'", '', None, None),
     'variant_seed': ('seed of the variants (same seed, same variants)', '', 0, 2**62),

@@ -56,7 +56,7 @@ def make_batch_evaluator(settings, plant_params=None):
         scenario = load_scenario(settings.scenario)
         variants = variant_table(plant_params, scenario, settings.control_period,
                                  settings.duration, settings.leakage_openings,
-                                 settings.uncertainty_set())
+                                 settings.uncertainty_set(), settings.include_nominal_plant)
     except ScenarioError as error:
         raise TunerError(f'scenario={settings.scenario!r} is not allowed: {error}') from None
     return BatchEvaluator(plant_params, None, None, settings.fitness_settings(),

@@ -94,6 +94,10 @@ class TuningSettings:
         Uncertainty set, ``""`` for none: entries ``"<name> <distribution> <lower> <upper>"``
         separated by ``;`` or new lines (see :mod:`ehas_pso_tuner.uncertainty`); stored in a
         canonical form.
+    include_nominal_plant : bool
+        With ``uncertainty``: also evaluate the nominal plant itself (``plant``, the
+        nominal scenario) at each of ``leakage_openings``, the corners a small design misses
+        (see :func:`~ehas_pso_tuner.uncertainty.variant_table`); default False.
     n_variants, variant_sampler, variant_seed
         Variants sampled from ``uncertainty``, with ``'lhs'`` or ``'sobol'``, from this seed
         (see :class:`~ehas_pso_tuner.uncertainty.UncertaintySet`).
@@ -158,6 +162,7 @@ class TuningSettings:
     chattering_limit: float = 0.0
     plant: str = ''
     uncertainty: str = ''
+    include_nominal_plant: bool = False
     n_variants: int = 16
     variant_sampler: str = 'lhs'
     variant_seed: int = 0
@@ -206,6 +211,9 @@ class TuningSettings:
         gains = tuple(check_real(f'initial_gains[{i}]', g, unit=u)
                       for i, (g, u) in enumerate(zip(gains, units)))
         set_('initial_gains', gains)
+        if not isinstance(self.include_nominal_plant, bool):
+            raise TunerError(f'include_nominal_plant={self.include_nominal_plant!r} is not '
+                             'allowed: use true or false')
         if not isinstance(self.include_initial_gains, bool):
             raise TunerError(f'include_initial_gains={self.include_initial_gains!r} is not '
                              'allowed: use true or false')

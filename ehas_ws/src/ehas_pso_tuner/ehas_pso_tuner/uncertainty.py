@@ -315,8 +315,20 @@ def _check_valve_fields(plant_params, uncertainty):
                              '(tuning setting plant) or drop the entry')
 
 
+def _nominal_value(name, plant_params, scenario, labels):
+    if name == FRICTION_SCALE:
+        return 1.0
+    value = getattr(scenario if name in _SCENARIO_FIELDS else plant_params, name)
+    if name in labels:
+        if value not in labels[name]:
+            raise TunerError(f'include_nominal_plant is not allowed here: the nominal {name} '
+                             f'{value!r} is not one of the choice {list(labels[name])}')
+        return float(labels[name].index(value))
+    return float(value)
+
+
 def variant_table(plant_params, scenario, control_period, duration, leakage_openings,
-                  uncertainty=None):
+                  uncertainty=None, include_nominal=False):
     """Build the variants of a tuning run.
 
     Parameters
@@ -331,8 +343,14 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
         X0 values (m). Without ``uncertainty`` they are the variants (the plain robust fitness
         over X0); with it, each sampled variant runs at each X0 (``len(leakage_openings) *
         n_variants`` variants, X0 outermost), unless the set samples ``leakage_opening``
-        itself, which then needs exactly one entry here.
+        itself, which then needs exactly one entry here (or any number with
+        ``include_nominal``).
     uncertainty : UncertaintySet, optional
+    include_nominal : bool
+        With ``uncertainty``: also the nominal plant and scenario themselves at each of
+        ``leakage_openings``, as the first variants. A space-filling design of a few variants
+        rarely lands in a corner of the set, and the nominal plant (the ideal loop of the
+        paper: no delay, static valve) is the corner where the stiffest gains chatter first.
 
     Returns
     -------
@@ -345,20 +363,26 @@ def variant_table(plant_params, scenario, control_period, duration, leakage_open
     """
     openings = tuple(float(x) for x in leakage_openings)
     names, values = ('leakage_opening',), np.array(openings)[:, None]
+    labels = {}
     if uncertainty is not None:
         _check_valve_fields(plant_params, uncertainty)
+        labels = {p.name: p.choices for p in uncertainty.parameters
+                  if p.distribution == 'choice'}
         sampled = uncertainty.sample()
         if 'leakage_opening' in uncertainty.names:
-            if len(openings) != 1:
+            if len(openings) != 1 and not include_nominal:
                 raise TunerError(f'leakage_openings={list(openings)!r} is not allowed with '
                                  'leakage_opening in the uncertainty set: use one entry (the '
-                                 'set samples X0)')
+                                 'set samples X0), or include_nominal_plant')
             names, values = uncertainty.names, sampled
         else:
             names = ('leakage_opening',) + uncertainty.names
             values = np.array([[x0, *row] for x0 in openings for row in sampled])
-    labels = {} if uncertainty is None else {p.name: p.choices for p in uncertainty.parameters
-                                             if p.distribution == 'choice'}
+        if include_nominal:
+            nominal = [[x0 if name == 'leakage_opening' else
+                        _nominal_value(name, plant_params, scenario, labels) for name in names]
+                       for x0 in openings]
+            values = np.concatenate([np.array(nominal, dtype=np.float64), values])
     scenario_names = set(_SCENARIO_FIELDS)
     plants, profiles, profile_index, profile_of = [], [], [], {}
     for row in values:

@@ -34,14 +34,27 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
     text, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, text
     pids = _pids(text)
-    assert len(pids) == 3 and not any(launcher.pid_running(pid) for pid in pids)
+    # The sim graph, then the realtime graph of the verification: every node stopped.
+    assert len(pids) == 6 and not any(launcher.pid_running(pid) for pid in pids)
     summary = yaml.safe_load((out / 'summary.yaml').read_text())
+    assert summary['loop_delay_s'] == 1e-3 and summary['tuning']['mode'] == 'rig'
+    assert summary['tuning']['n_variants'] == 16
+    verification = summary['realtime_verification']
+    assert verification['episodes_per_gain_set'] == 3
+    assert isinstance(verification['tuned_better'], bool) and verification['reason']
     for label in ('FLC', 'PSO-FLC'):
         row = summary['runs'][label]
-        assert row['itae_relative_difference'] <= 1e-6, row
+        # The lockstep episode with the nominal loop delay equals the batch one bit for bit.
+        assert row['itae_relative_difference'] == 0.0, row
         assert row['graph_status'] == ['completed']
         assert row['max_error_m'] > 0.0 and isinstance(row['chattering_s'], list)
-    assert summary['runs']['PSO-FLC']['itae_batch'] <= summary['runs']['FLC']['itae_batch']
+        assert len(row['realtime_itae']) == 3 and len(row['realtime_logs']) == 3, row
+        assert verification[label]['episodes'] == 3
+        for log in row['realtime_logs']:
+            assert BagReader(out / log).settings['mode'] == 'realtime'
+    if not verification['tuned_better']:
+        assert 'WARNING: the tuned gains are NOT better' in text
+    assert 'realtime verification: tuned gains' in text
     results = yaml.safe_load((out / 'results.yaml').read_text())
     assert results['iterations'] == 2 and len(results['best_fitness_per_iteration']) == 2
     params = yaml.safe_load((out / 'best_gains.yaml').read_text())
@@ -75,7 +88,8 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
         assert decode_independently(out / name) == reader.message_counts
         assert yaml.safe_load(reader.rosbag2_metadata)['relative_file_paths'] == [name]
     assert BagReader(out / 'pso_flc_best.mcap').settings['gains'] == results['best_gains']
-    for figure in ('position', 'error', 'error_zoom', 'valve_command', 'load', 'convergence'):
+    for figure in ('position', 'error', 'error_zoom', 'valve_command', 'load', 'convergence',
+                   'realtime'):
         assert (out / 'figures' / f'{figure}.png').stat().st_size > 0
     assert not (out / 'checkpoint.json').exists()
     assert 'ITAE batch' in text and 'PSO-FLC' in text

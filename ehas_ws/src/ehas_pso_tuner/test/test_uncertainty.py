@@ -191,6 +191,29 @@ def test_bad_choice_entries_are_refused(text, match):
         UncertainParameter.parse(text)
 
 
+def test_nominal_plant_variants_come_first_at_each_leakage_opening():
+    uncertainty = UncertaintySet(('valve_dynamics choice static second_order',
+                                  'loop_delay uniform 1e-3 2e-3',
+                                  'leakage_opening uniform 1e-4 2e-4'), n_variants=4)
+    plant = PlantParameters()
+    table = variant_table(plant, ExcavatorScenario(), 1e-3, 0.1, (8e-5, 3e-3), uncertainty,
+                          include_nominal=True)
+    assert table.n_variants == 6
+    for row, x0 in enumerate((8e-5, 3e-3)):
+        np.testing.assert_array_equal(table.plant_vectors[row],
+                                      plant.replace(leakage_opening=x0).to_vector())
+        assert table.records()[row] == {'valve_dynamics': 'static', 'loop_delay': 0.0,
+                                        'leakage_opening': x0}
+    assert np.all(table.values[2:, 1] >= 1e-3)
+    with pytest.raises(TunerError, match='use one entry .the set samples X0., or '
+                                         'include_nominal_plant'):
+        variant_table(plant, ExcavatorScenario(), 1e-3, 0.1, (8e-5, 3e-3), uncertainty)
+    with pytest.raises(TunerError, match="the nominal valve_dynamics 'static' is not one of"):
+        variant_table(plant, ExcavatorScenario(), 1e-3, 0.1, (8e-5,), UncertaintySet(
+            ('valve_dynamics choice first_order second_order',), n_variants=2),
+            include_nominal=True)
+
+
 def test_loop_delay_is_an_uncertain_quantity_of_the_plant():
     delays = UncertaintySet(('loop_delay uniform 0 2e-3',), n_variants=4, seed=1)
     table = variant_table(PlantParameters(), ExcavatorScenario(), 1e-3, 0.1, (235e-5,), delays)
