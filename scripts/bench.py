@@ -24,6 +24,8 @@ FIGURES = {
     'flc_eval_ns': 'fis_bench:flc_eval_figures',
     'episode_batch_s': 'tuner_bench:episode_batch',
     'dask_local_efficiency': 'dask_bench:dask_local_efficiency',
+    'rig_batch': 'rig_bench:batch_figures',
+    'rig_realtime': 'rig_bench:realtime_figures',
 }
 
 
