@@ -94,6 +94,10 @@ def _parse(argv):
                              'or on the graph (plain ITAE of its one nominal plant)')
     parser.add_argument('--copies', type=int, default=1,
                         help='graph copies (namespaces copy1..copyN) for --evaluator graph')
+    parser.add_argument('--separate-processes', action='store_true',
+                        help='run the sim graph\'s plant and controller in two processes (for '
+                             'inspecting or signalling one of them) instead of the composed '
+                             'lockstep pair')
     parser.add_argument('--record-all', action='store_true',
                         help='with --evaluator graph, record every episode of the search')
     parser.add_argument('--resume', action='store_true',
@@ -266,9 +270,12 @@ def _start(out, name, namespaces, env, settings, args, time_mode):
     plant = {'leakage_opening': args.leakage_opening, 'episode_duration': settings.duration}
     if time_mode == 'sim':
         plant['loop_delay'] = args.loop_delay
+    # Sim mode: plant and controller in one process, the lockstep's fast path (bit for bit the
+    # separate processes; docs/performance-log.md); realtime mode keeps them apart.
+    composed = time_mode == 'sim' and not args.separate_processes
     for namespace in namespaces:
         processes += launcher.start_graph(out / 'logs' / (namespace or name), namespace, env,
-                                          time_mode=time_mode, plant=plant)
+                                          time_mode=time_mode, plant=plant, composed=composed)
     for proc in processes:
         print(f'demo: started {proc.description} pid {proc.pid} (log {proc.log_path})',
               flush=True)

@@ -34,11 +34,13 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
     text, _ = proc.communicate(timeout=240)
     assert proc.returncode == 0, text
     pids = _pids(text)
-    # The sim graph, then the realtime graph of the verification: every node stopped.
-    assert len(pids) == 6 and not any(launcher.pid_running(pid) for pid in pids)
+    # The sim graph (load profile and the composed lockstep pair), then the realtime graph of
+    # the verification (three processes): every node stopped.
+    assert len(pids) == 5 and not any(launcher.pid_running(pid) for pid in pids)
+    assert text.count('lockstep_pair') >= 1, text
     summary = yaml.safe_load((out / 'summary.yaml').read_text())
     assert summary['loop_delay_s'] == 1e-3 and summary['tuning']['mode'] == 'rig'
-    assert summary['tuning']['n_variants'] == 16
+    assert summary['tuning']['n_variants'] == 18   # the ideal loop at two X0 and 16 sampled
     verification = summary['realtime_verification']
     assert verification['episodes_per_gain_set'] == 3
     assert isinstance(verification['tuned_better'], bool) and verification['reason']
@@ -101,7 +103,8 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
     # 20 s episodes: the first graph episode is still running when the signal comes.
     proc = subprocess.Popen(
         [sys.executable, '-m', 'ehas_pso_tuner.demo', '--out', str(out), '--domain-id',
-         ros_env['ROS_DOMAIN_ID'], '--particles', '3', '--iterations', '2', '--quiet'],
+         ros_env['ROS_DOMAIN_ID'], '--particles', '3', '--iterations', '2', '--quiet',
+         '--separate-processes'],
         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
     deadline = time.monotonic() + 120
@@ -114,6 +117,7 @@ def test_ctrl_c_stops_every_node_and_leaves_complete_files(ros_env, tmp_path):
         assert 'through the graph' in lines[-1], ''.join(lines)
         pids = _pids(''.join(lines))
         assert len(pids) == 3 and all(launcher.pid_running(pid) for pid in pids)
+        assert 'lockstep_pair' not in ''.join(lines)
         time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
