@@ -80,6 +80,9 @@
     scheduler_address: ''
     scheduler_timeout: 10.0
     chunk_rows: 0
+    # stop episodes early once their particle cannot change the optimiser: the same swarms and
+    # best gains, fewer control periods (batch and dask evaluators; docs/tuner.md)
+    pruning: true
     # checkpoint.json, results.yaml, best_gains.yaml, verification.yaml, episodes/*.mcap
     output_dir: out/tuning
     # graph episodes recorded: 'initial_and_best' or 'all'

@@ -301,7 +301,7 @@ class SwarmOptimizer(abc.ABC):
         Keys: ``iteration`` (0-based index), ``best_fitness`` (best so far),
         ``best_position`` (list, coordinates' units, None while no finite fitness),
         ``iteration_best_fitness`` (best of that swarm), ``n_infinite`` (particles with
-        ``+inf``).
+        ``+inf``), and the ``notes`` given to :meth:`tell`.
         """
         return [dict(record) for record in self._history]
 
@@ -319,7 +319,26 @@ class SwarmOptimizer(abc.ABC):
                              f'{self._settings.n_iterations} are complete')
         return self._positions.copy()
 
-    def tell(self, fitness):
+    def fitness_bounds(self):
+        """Per particle of :meth:`ask`, a fitness above which it cannot change the state.
+
+        :meth:`tell` replaces the global best only by a smaller fitness and (standard PSO) a
+        finite personal best only by a smaller fitness, and moves the swarm with random draws
+        that do not depend on the fitness: whether particle i's fitness exceeds ``bounds[i]``
+        matters, by how much does not. An evaluator may therefore report any value above the
+        bound for a particle whose fitness exceeds it (exact pruning) and the run goes on
+        exactly as with the true values; only the history's ``iteration_best_fitness`` and
+        ``n_infinite`` see the difference.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_particles,)
+            Here the global best fitness for every particle (APSO follows only the global
+            best); ``+inf`` where every value matters (no finite best yet).
+        """
+        return np.full(self._settings.n_particles, self._best_fitness)
+
+    def tell(self, fitness, notes=None):
         """Report the fitness of the swarm returned by :meth:`ask` and move the swarm.
 
         Parameters
@@ -327,6 +346,9 @@ class SwarmOptimizer(abc.ABC):
         fitness : array_like, shape (n_particles,)
             Values to minimise; ``+inf`` marks a failed evaluation. NaN and ``-inf`` are
             refused (an evaluator must map failures to ``+inf``).
+        notes : dict, optional
+            JSON-ready entries added to this iteration's :attr:`history` record (e.g. the
+            control periods the evaluation ran), kept in the checkpoint.
         """
         if self.done:
             raise TunerError(f'tell() after the last iteration: n_iterations='
@@ -340,6 +362,12 @@ class SwarmOptimizer(abc.ABC):
         if bad.size:
             raise TunerError(f'fitness[{bad[0]}]={float(fitness[bad[0]])!r} is not allowed: use '
                              'a number or +inf for a failed evaluation')
+        notes = {} if notes is None else notes
+        if not isinstance(notes, dict) or set(notes) & {
+                'iteration', 'best_fitness', 'best_position', 'iteration_best_fitness',
+                'n_infinite'}:
+            raise TunerError(f'notes={notes!r:.80} is not allowed: use a dict whose keys are not '
+                             'those of the history record (iteration, best_fitness, ...)')
         best_index = int(np.argmin(fitness))
         iteration_best = float(fitness[best_index])
         if iteration_best < self._best_fitness:
@@ -354,6 +382,7 @@ class SwarmOptimizer(abc.ABC):
                               else self._best_position.tolist()),
             'iteration_best_fitness': iteration_best,
             'n_infinite': int(np.count_nonzero(np.isinf(fitness))),
+            **notes,
         })
         self._iteration += 1
         if not self.done:
@@ -491,6 +520,11 @@ class StandardPSO(SwarmOptimizer):
     def __init__(self, bounds, settings=SwarmSettings(algorithm='pso'), seed=0,
                  initial_position=None):
         super().__init__(bounds, settings, seed, initial_position)
+
+    def fitness_bounds(self):
+        # The personal best: a particle that does not improve on it changes neither it nor the
+        # global best (never above any personal best); +inf while it has none.
+        return self._personal_fitness.copy()
 
     def _init_algorithm_state(self):
         self._velocity = np.zeros_like(self._unit)

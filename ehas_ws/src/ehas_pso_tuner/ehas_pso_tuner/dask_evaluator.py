@@ -8,7 +8,7 @@ chunking and whichever worker runs a chunk.
 
 What a task carries is small: the recipe of the evaluator (``make_batch_evaluator`` with the
 settings and the base plant, a few kB), the SHA-256 digest of the variants it must produce, and
-the chunk's variant numbers and gains. A worker builds the evaluator from the recipe once, keeps
+the chunk's variant numbers, gains and pruning bounds. A worker builds the evaluator from the recipe once, keeps
 it for the next chunks, and refuses to run if its variants differ from the client's (another
 package version or scenario file on that host). A worker that dies mid-iteration loses nothing:
 the scheduler runs its chunks again on another worker.
@@ -35,7 +35,7 @@ CHUNKS_PER_THREAD = 4
 _WORKER_EVALUATORS = {}
 
 
-def _chunk_result(build, digest, numba_threads, variant_index, gains):
+def _chunk_result(build, digest, numba_threads, variant_index, gains, cost_bound):
     """Task body on a worker: ``run_rows`` of the evaluator that ``build()`` makes."""
     if numba_threads:
         # Per task: numba's thread count is a setting of the calling thread.
@@ -51,7 +51,7 @@ def _chunk_result(build, digest, numba_threads, variant_index, gains):
                              'client (docs/scale-out.md)')
         _WORKER_EVALUATORS.clear()
         _WORKER_EVALUATORS[digest] = evaluator
-    return evaluator.run_rows(variant_index, gains)
+    return evaluator.run_rows(variant_index, gains, cost_bound)
 
 
 def connect(scheduler_address='', timeout=10.0, n_workers=None):
@@ -123,8 +123,10 @@ class DaskEvaluator:
     Attributes
     ----------
     client : distributed.Client
-    last_itae, last_status, last_total_variation : numpy.ndarray or None
+    last_itae, last_status, last_total_variation, last_steps : numpy.ndarray or None
         As for the batch evaluator, shape (n_particles, n_variants).
+    last_periods : dict or None
+        As for the batch evaluator: ``periods_run`` and ``periods_saved`` of the last call.
     """
 
     def __init__(self, build, scheduler_address='', timeout=10.0, chunk_rows=0, client=None,
@@ -172,6 +174,16 @@ class DaskEvaluator:
         """Command total variation per episode of the last call (V)."""
         return self._local.last_total_variation
 
+    @property
+    def last_steps(self):
+        """Control periods run per episode of the last call."""
+        return self._local.last_steps
+
+    @property
+    def last_periods(self):
+        """``periods_run`` and ``periods_saved`` of the last call (dict or None)."""
+        return self._local.last_periods
+
     def chunk_size(self, n_rows):
         """Rows per task for an iteration of ``n_rows`` rows (int)."""
         if self._chunk_rows:
@@ -179,24 +191,30 @@ class DaskEvaluator:
         threads = max(1, sum(self.client.nthreads().values()))
         return max(1, math.ceil(n_rows / (CHUNKS_PER_THREAD * threads)))
 
-    def evaluate(self, particles):
+    def evaluate(self, particles, bounds=None):
         """Fitness of each particle, equal bit for bit to the batch evaluator's.
 
         Parameters
         ----------
         particles : array_like, shape (n_particles, 3)
             Columns ``[KI, KP, KU]``.
+        bounds : array_like, shape (n_particles,), optional
+            Pruning bounds, as for :meth:`~ehas_pso_tuner.fitness.BatchEvaluator.evaluate`.
 
         Returns
         -------
         numpy.ndarray, shape (n_particles,)
         """
         variant_index, gains = self._local.rows(particles)
+        n_particles = len(gains) // self.episodes_per_particle
+        cost_bound = (None if bounds is None
+                      else self._local.row_cost_bounds(bounds, n_particles))
         size = self.chunk_size(len(gains))
-        futures = [self.client.submit(_chunk_result, self._build, self._digest,
-                                      self._numba_threads, variant_index[start:start + size],
-                                      gains[start:start + size], pure=False)
-                   for start in range(0, len(gains), size)]
+        futures = [self.client.submit(
+            _chunk_result, self._build, self._digest, self._numba_threads,
+            variant_index[start:start + size], gains[start:start + size],
+            None if cost_bound is None else cost_bound[start:start + size], pure=False)
+            for start in range(0, len(gains), size)]
         try:
             parts = self.client.gather(futures)
         except KilledWorker as error:
@@ -206,9 +224,8 @@ class DaskEvaluator:
         finally:
             # After Ctrl-C or a failed chunk nothing of this iteration is worth finishing.
             self.client.cancel(futures)
-        itae, status, total_variation = (np.concatenate(column) for column in zip(*parts))
-        return self._local.combine(len(gains) // self.episodes_per_particle, itae, status,
-                                   total_variation)
+        return self._local.combine(n_particles, *(np.concatenate(column)
+                                                  for column in zip(*parts)))
 
     def close(self):
         """Close the client and stop the LocalCluster if this evaluator started them."""

@@ -46,7 +46,12 @@ STATUS_DIVERGED = 1
 STATUS_STROKE_LIMIT = 2
 #: ``|e_k|`` exceeded ``error_limit``.
 STATUS_ERROR_LIMIT = 3
-STATUS_NAMES = ('ok', 'diverged', 'stroke_limit', 'error_limit')
+#: Stopped early: the running cost ``a ITAE + w TV`` exceeded the row's ``cost_bound``; ITAE and
+#: total variation are those of the periods run, a lower bound of the whole episode's.
+STATUS_PRUNED = 4
+#: Stopped early: the command total variation exceeded the row's ``variation_limit``.
+STATUS_CHATTERING = 5
+STATUS_NAMES = ('ok', 'diverged', 'stroke_limit', 'error_limit', 'pruned', 'chattering')
 
 
 #: Abort threshold on the tracking error (m): two thirds of the default scenario's 0.15 m travel,
@@ -121,12 +126,17 @@ def itae_on_grid(reference, position, control_period):
 @njit(**_JIT)
 def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                     reference, load, control_period, n_substeps, rules, min_position,
-                    max_position, error_limit, trace):
+                    max_position, error_limit, itae_scale, variation_weight, variation_limit,
+                    cost_bound, trace):
     """Run one closed-loop episode from ``state`` (modified in place).
 
     ``trace`` is ``(N, _N_TRACE)`` to record the time series or ``(0, _N_TRACE)`` not to.
     Returns ``(itae, status, total_variation, steps)``: ``steps`` is the number of control
-    periods measured (N when ``status == STATUS_OK``; the aborting step counts).
+    periods measured (N when ``status == STATUS_OK``; the aborting step counts). The episode
+    stops once the total variation exceeds ``variation_limit`` (``STATUS_CHATTERING``, ITAE
+    ``inf``) or the running cost ``itae_scale * ITAE + variation_weight * TV`` exceeds
+    ``cost_bound`` (``STATUS_PRUNED``, the partial ITAE); with both ``inf`` it never stops
+    early and computes exactly what it computed before the checks existed.
     """
     record = trace.shape[0] > 0
     itae = 0.0
@@ -160,6 +170,11 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
             return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
         itae += itae_term(k, error, control_period)
         total_variation += abs(command - previous_command)
+        # Both sums only grow, so a row past either threshold stays past it until the end.
+        if total_variation > variation_limit:
+            return math.inf, STATUS_CHATTERING, total_variation, k + 1
+        if itae_scale * itae + variation_weight * total_variation > cost_bound:
+            return itae, STATUS_PRUNED, total_variation, k + 1
         in_flight, arrived = delayed_commands(history, k, command, whole_periods)
         advance_switching(state, pvec, in_flight, delayed_substeps, arrived, load[k],
                           control_period, n_substeps)
@@ -172,8 +187,9 @@ def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, outpu
 
 @njit(parallel=True, **_JIT)
 def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, control_period,
-                  n_substeps, rules, min_position, max_position, error_limit, itae, status,
-                  total_variation):
+                  n_substeps, rules, min_position, max_position, error_limit, itae_scale,
+                  variation_weight, variation_limit, cost_bound, itae, status, total_variation,
+                  steps):
     empty_trace = np.empty((0, _N_TRACE))
     for b in prange(pvecs.shape[0]):
         reference = references[profile_index[b]]
@@ -181,10 +197,10 @@ def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, 
         state = np.empty(N_STATES)
         set_initial_state(state, pvecs[b], reference[0])
         upper = min(max_position, pvecs[b, P_STROKE])
-        itae[b], status[b], total_variation[b], _ = _episode_kernel(
+        itae[b], status[b], total_variation[b], steps[b] = _episode_kernel(
             state, pvecs[b], gains[b, 0], gains[b, 1], gains[b, 2], output_limit, reference,
             load, control_period, n_substeps, rules, min_position, upper, error_limit,
-            empty_trace)
+            itae_scale[b], variation_weight, variation_limit[b], cost_bound[b], empty_trace)
 
 
 @njit(**_JIT)
@@ -197,7 +213,7 @@ def _single_kernel(pvec, error_gain, error_rate_gain, output_gain, output_limit,
     upper = min(max_position, pvec[P_STROKE])
     return _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
                            reference, load, control_period, n_substeps, rules, min_position,
-                           upper, error_limit, trace)
+                           upper, error_limit, 1.0, 0.0, math.inf, math.inf, trace)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -274,6 +290,23 @@ def _check_profile(reference, load, ndim=1):
     return reference, load
 
 
+def _per_row(name, value, n_rows, allow_inf):
+    """A scalar or (n_rows,) threshold as n_rows float64 values >= 0 (and +inf if allowed)."""
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape not in ((), (n_rows,)):
+        raise TunerError(f'{name} shape {array.shape} is not allowed: use a number or '
+                         f'({n_rows},), one per row')
+    array = np.ascontiguousarray(np.broadcast_to(array, (n_rows,)))
+    allowed = array >= 0.0
+    if not allow_inf:
+        allowed &= np.isfinite(array)
+    bad = np.flatnonzero(~allowed)
+    if bad.size:
+        raise TunerError(f'{name}[{bad[0]}]={float(array[bad[0]])!r} is not allowed: use a '
+                         'number >= 0' + (' or inf' if allow_inf else ''))
+    return array
+
+
 def run_episode(plant_params, gains, scenario, duration=None, control_period=None,
                 n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, min_position=0.0,
                 max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT):
@@ -348,7 +381,9 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
 def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
                       n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES, output_limit=10.0,
                       min_position=0.0, max_position=math.inf, error_limit=DEFAULT_ERROR_LIMIT,
-                      return_total_variation=False, profile_index=None):
+                      return_total_variation=False, profile_index=None, itae_scale=1.0,
+                      variation_weight=0.0, variation_limit=math.inf, cost_bound=math.inf,
+                      return_steps=False):
     """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
 
     Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
@@ -385,15 +420,29 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     profile_index : array_like of int, shape (B,), optional
         Row of ``reference``/``load`` that each row runs; required with 2-D profiles, not
         allowed with 1-D ones.
+    itae_scale, variation_limit, cost_bound : float or array_like, shape (B,)
+        Early stops (exact pruning, ``fitness.BatchEvaluator.evaluate``): a row stops with
+        ``STATUS_CHATTERING`` once its total variation exceeds ``variation_limit`` (V), and with
+        ``STATUS_PRUNED`` once its running cost ``itae_scale * ITAE + variation_weight * TV``
+        exceeds ``cost_bound`` (the cost's unit). ``itae_scale`` finite >= 0 (1/(m s^2) or 1),
+        ``variation_limit`` and ``cost_bound`` >= 0 or ``inf``: ``inf`` (the defaults) never
+        stops, and the rows are then bit for bit those without the checks.
+    variation_weight : float
+        Weight of the total variation in the running cost (cost unit per V), >= 0.
+    return_steps : bool
+        Also return the control periods each row ran (N unless it stopped early).
 
     Returns
     -------
     itae : numpy.ndarray, shape (B,)
-        ITAE (m s^2), ``inf`` for aborted rows.
+        ITAE (m s^2), ``inf`` for aborted rows; the ITAE so far for a pruned row.
     status : numpy.ndarray of int64, shape (B,)
-        ``STATUS_OK``, ``STATUS_DIVERGED``, ``STATUS_STROKE_LIMIT`` or ``STATUS_ERROR_LIMIT``.
+        ``STATUS_OK``, ``STATUS_DIVERGED``, ``STATUS_STROKE_LIMIT``, ``STATUS_ERROR_LIMIT``,
+        ``STATUS_PRUNED`` or ``STATUS_CHATTERING``.
     total_variation : numpy.ndarray, shape (B,)
         Only if ``return_total_variation``.
+    steps : numpy.ndarray of int64, shape (B,)
+        Only if ``return_steps``.
 
     Raises
     ------
@@ -426,21 +475,27 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     output_limit = check_real('output_limit', output_limit, 0.0, min_inclusive=False, unit='V')
     min_position, max_position, error_limit = _check_limits(min_position, max_position,
                                                             error_limit)
-    itae = np.empty(pvecs.shape[0])
-    status = np.empty(pvecs.shape[0], dtype=np.int64)
-    total_variation = np.empty(pvecs.shape[0])
+    n_rows = pvecs.shape[0]
+    itae_scale = _per_row('itae_scale', itae_scale, n_rows, False)
+    variation_weight = check_real('variation_weight', variation_weight, 0.0)
+    variation_limit = _per_row('variation_limit', variation_limit, n_rows, True)
+    cost_bound = _per_row('cost_bound', cost_bound, n_rows, True)
+    itae = np.empty(n_rows)
+    status = np.empty(n_rows, dtype=np.int64)
+    total_variation = np.empty(n_rows)
+    steps = np.empty(n_rows, dtype=np.int64)
     # Hand out rows one at a time: rows that abort early free their thread for the others
     # (numba's default splits the rows into one fixed block per thread).
     previous_chunksize = numba.set_parallel_chunksize(1)
     try:
         _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index,
                       control_period, n_substeps, table, min_position, max_position, error_limit,
-                      itae, status, total_variation)
+                      itae_scale, variation_weight, variation_limit, cost_bound, itae, status,
+                      total_variation, steps)
     finally:
         numba.set_parallel_chunksize(previous_chunksize)
-    if return_total_variation:
-        return itae, status, total_variation
-    return itae, status
+    return (itae, status) + ((total_variation,) if return_total_variation else ()) + (
+        (steps,) if return_steps else ())
 
 
 def plant_vectors(plant_params, leakage_openings):

@@ -22,6 +22,12 @@ Per episode ``j`` (one variant) the cost is ``J_j = c_j + variation_weight * TV_
 the variants. An aborted, diverged or chattering episode has ``J_j = +inf``, so its particle's
 fitness is ``+inf`` under every aggregate and the run goes on; the reference gains themselves
 are always feasible, so a swarm that contains them always has a finite best.
+
+Exact pruning (:meth:`BatchEvaluator.evaluate` with ``bounds``): ``c_j`` and ``TV_j`` only
+grow during an episode, so once one episode's running cost exceeds what the aggregate allows
+(:meth:`FitnessSettings.pruning_factor` times the particle's bound) its particle's fitness
+exceeds the bound whatever the rest of the episode does, and the episode stops there; an episode
+past the chattering limit stops as soon as it gets there. docs/tuner.md, "Exact pruning".
 """
 import dataclasses
 import math
@@ -39,6 +45,18 @@ COSTS = ('itae', 'relative_itae')
 
 #: The paper's leakage opening of the tuning run (Fig. 17), m.
 PAPER_TUNING_LEAKAGE_OPENING = 235e-5
+
+#: Relative margin of the pruning bounds: an episode stops only once its running cost exceeds
+#: its bound by this much, far more than the few roundings by which the kernel's running cost
+#: (``ITAE * (1 / ITAE_ref)``) may differ from :func:`combine_fitness`'s (``ITAE / ITAE_ref``),
+#: so a pruned particle's reported fitness always stays above its bound.
+PRUNING_MARGIN = 1e-9
+
+
+def cvar_tail_size(cvar_level, n_variants):
+    """Costs the CVaR averages: ``ceil((1 - cvar_level) n)`` of ``n`` (int, >= 1)."""
+    # Rounded first so that e.g. (1 - 0.9) * 10 = 1.0000000000000002 counts as 1.
+    return math.ceil(round((1.0 - cvar_level) * n_variants, 9))
 
 
 def _check_leakage_openings(values):
@@ -99,6 +117,30 @@ class FitnessSettings:
                              '(a limit below 1 would make the reference gains themselves '
                              'infeasible)')
         object.__setattr__(self, 'chattering_limit', limit)
+
+    def pruning_factor(self, n_variants):
+        """How far one episode's cost may exceed a particle's bound before its fitness must.
+
+        If one of the ``n_variants`` costs exceeds ``pruning_factor * bound`` the aggregate
+        exceeds ``bound`` (all costs are >= 0): worst 1, mean ``n`` (the sum exceeds
+        ``n * bound``), cvar the tail size ``m`` (if that cost is not in the tail, every cost of
+        the tail is at least as large, so the tail's sum exceeds ``m * bound`` either way).
+
+        Parameters
+        ----------
+        n_variants : int
+            Episodes per particle, >= 1.
+
+        Returns
+        -------
+        int
+        """
+        n_variants = check_integer('n_variants', n_variants, 1)
+        if self.aggregate == 'worst':
+            return 1
+        if self.aggregate == 'cvar':
+            return cvar_tail_size(self.cvar_level, n_variants)
+        return n_variants
 
     @property
     def needs_reference(self):
@@ -178,7 +220,7 @@ def combine_fitness(itae, total_variation, settings, reference_itae=None,
     if settings.aggregate == 'worst':
         return cost.max(axis=1)
     if settings.aggregate == 'cvar':
-        tail = math.ceil(round((1.0 - settings.cvar_level) * cost.shape[1], 9))
+        tail = cvar_tail_size(settings.cvar_level, cost.shape[1])
         # Sorting keeps +inf last, so a particle with an aborted episode stays at +inf.
         return np.sort(cost, axis=1)[:, cost.shape[1] - tail:].mean(axis=1)
     return cost.mean(axis=1)
@@ -227,8 +269,12 @@ class BatchEvaluator:
     reference_itae, reference_total_variation : numpy.ndarray or None
         The reference gains' ITAE (m s^2) and command total variation (V) per variant (None
         without ``reference_gains``).
-    last_itae, last_status, last_total_variation : numpy.ndarray or None
-        Per-episode results of the last call, shape (n_particles, n_variants).
+    last_itae, last_status, last_total_variation, last_steps : numpy.ndarray or None
+        Per-episode results of the last call, shape (n_particles, n_variants); ``last_steps``
+        are the control periods each episode ran.
+    last_periods : dict or None
+        Control periods of the last call: ``periods_run`` and ``periods_saved`` (those that
+        pruned episodes did not run up to the episode's end).
 
     Raises
     ------
@@ -270,12 +316,22 @@ class BatchEvaluator:
         self.last_itae = None
         self.last_status = None
         self.last_total_variation = None
+        self.last_steps = None
+        self.last_periods = None
         self.reference_itae = self.reference_total_variation = None
         if fitness.needs_reference and reference_gains is None:
             raise TunerError(f'cost={fitness.cost!r} with chattering_limit='
                              f'{fitness.chattering_limit!r} needs reference_gains (KI, KP, KU)')
         if reference_gains is not None:
             self._run_reference(reference_gains)
+        n_variants = self.episodes_per_particle
+        # Per variant: the running cost is itae_scale * ITAE + variation_weight * TV, the cost
+        # of combine_fitness; an episode past variation_limit is infeasible there.
+        self._itae_scale = (1.0 / self.reference_itae if fitness.cost == 'relative_itae'
+                            else np.ones(n_variants))
+        self._variation_limit = (fitness.chattering_limit * self.reference_total_variation
+                                 if fitness.chattering_limit > 0.0
+                                 else np.full(n_variants, math.inf))
 
     def _run_reference(self, reference_gains):
         gains = np.asarray(reference_gains, dtype=np.float64)
@@ -283,7 +339,7 @@ class BatchEvaluator:
             raise TunerError(f'reference_gains={reference_gains!r} is not allowed: use finite '
                              '(KI, KP, KU)')
         variant_index, rows = self.rows(gains[None, :])
-        itae, status, variation = self.run_rows(variant_index, rows)
+        itae, status, variation, _ = self.run_rows(variant_index, rows)
         failed = np.flatnonzero(~np.isfinite(itae))
         if failed.size:
             j = int(failed[0])
@@ -327,7 +383,30 @@ class BatchEvaluator:
         variant_index = np.tile(np.arange(n_variants, dtype=np.int64), particles.shape[0])
         return variant_index, np.repeat(particles, n_variants, axis=0)
 
-    def run_rows(self, variant_index, gains):
+    def row_cost_bounds(self, bounds, n_particles):
+        """Running-cost bound of every row of :meth:`rows` from the particles' bounds.
+
+        Parameters
+        ----------
+        bounds : array_like, shape (n_particles,)
+            A fitness above ``bounds[i]`` cannot change the optimiser's state
+            (:meth:`~ehas_pso_tuner.apso.SwarmOptimizer.fitness_bounds`); >= 0 or ``+inf``.
+        n_particles : int
+            Particles of the evaluation.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_particles * n_variants,)
+            ``pruning_factor * bounds[i] * (1 + PRUNING_MARGIN)`` on the rows of particle i.
+        """
+        bounds = np.array(bounds, dtype=np.float64)
+        if bounds.shape != (n_particles,) or not np.all(bounds >= 0.0):
+            raise TunerError(f'bounds {bounds!r:.80} are not allowed: use {n_particles} '
+                             'numbers >= 0 or inf, one per particle')
+        factor = self._fitness.pruning_factor(self.episodes_per_particle)
+        return np.repeat(bounds * factor * (1.0 + PRUNING_MARGIN), self.episodes_per_particle)
+
+    def run_rows(self, variant_index, gains, cost_bound=None):
         """Run the episodes of some rows (one ``run_episode_batch`` call).
 
         Parameters
@@ -336,30 +415,44 @@ class BatchEvaluator:
             Variant of each row.
         gains : array_like, shape (B, 3)
             ``[KI, KP, KU]`` of each row.
+        cost_bound : array_like, shape (B,), optional
+            Running-cost bound of each row (:meth:`row_cost_bounds`): the row stops once its
+            cost exceeds it, or once it exceeds the chattering limit. None runs every row to
+            its end.
 
         Returns
         -------
         itae : numpy.ndarray, shape (B,)
-            ITAE (m s^2), ``+inf`` for a row whose status is not ok.
+            ITAE (m s^2), ``+inf`` for a row whose status is neither ok nor pruned (the ITAE
+            so far for a pruned row).
         status : numpy.ndarray of int64, shape (B,)
         total_variation : numpy.ndarray, shape (B,)
             Command total variation (V).
+        steps : numpy.ndarray of int64, shape (B,)
+            Control periods run.
         """
         variant_index = np.asarray(variant_index, dtype=np.int64)
         table = self.variants
-        itae, status, total_variation = episode.run_episode_batch(
+        limits = {}
+        if cost_bound is not None:
+            limits = dict(itae_scale=self._itae_scale[variant_index],
+                          variation_weight=self._fitness.variation_weight,
+                          variation_limit=self._variation_limit[variant_index],
+                          cost_bound=cost_bound)
+        itae, status, total_variation, steps = episode.run_episode_batch(
             table.plant_vectors[variant_index], gains, table.references, table.loads,
             profile_index=table.profile_index[variant_index], return_total_variation=True,
-            **self._options)
-        return np.where(status == episode.STATUS_OK, itae, math.inf), status, total_variation
+            return_steps=True, **limits, **self._options)
+        counted = (status == episode.STATUS_OK) | (status == episode.STATUS_PRUNED)
+        return np.where(counted, itae, math.inf), status, total_variation, steps
 
-    def combine(self, n_particles, itae, status, total_variation):
+    def combine(self, n_particles, itae, status, total_variation, steps):
         """Fitness per particle from the results of all rows (kept in the ``last_*`` arrays).
 
         Parameters
         ----------
         n_particles : int
-        itae, status, total_variation : numpy.ndarray, shape (n_particles * n_variants,)
+        itae, status, total_variation, steps : numpy.ndarray, shape (n_particles * n_variants,)
             From :meth:`run_rows` over the rows of :meth:`rows`, in that order.
 
         Returns
@@ -370,16 +463,28 @@ class BatchEvaluator:
         self.last_itae = np.asarray(itae).reshape(shape)
         self.last_status = np.asarray(status).reshape(shape)
         self.last_total_variation = np.asarray(total_variation).reshape(shape)
+        self.last_steps = np.asarray(steps).reshape(shape)
+        stopped = ((self.last_status == episode.STATUS_PRUNED)
+                   | (self.last_status == episode.STATUS_CHATTERING))
+        periods = self.variants.references.shape[1]
+        self.last_periods = {
+            'periods_run': int(self.last_steps.sum()),
+            'periods_saved': int((periods - self.last_steps[stopped]).sum())}
         return combine_fitness(self.last_itae, self.last_total_variation, self._fitness,
                                self.reference_itae, self.reference_total_variation)
 
-    def evaluate(self, particles):
+    def evaluate(self, particles, bounds=None):
         """Fitness of each particle.
 
         Parameters
         ----------
         particles : array_like, shape (n_particles, 3)
             Columns ``[KI, KP, KU]``: error gain (1/m), error-rate gain (s/m), output gain (V).
+        bounds : array_like, shape (n_particles,), optional
+            Prune: particle i's episodes may stop as soon as its fitness must exceed
+            ``bounds[i]`` (>= 0 or ``+inf``), and then report a value above ``bounds[i]``
+            that is a lower bound of its fitness (:meth:`row_cost_bounds`); a fitness at or
+            below the bound is exact. None (default) runs every episode to its end.
 
         Returns
         -------
@@ -387,5 +492,6 @@ class BatchEvaluator:
             Fitness (m s^2), ``+inf`` for a particle with an aborted episode.
         """
         variant_index, gains = self.rows(particles)
-        return self.combine(len(gains) // self.episodes_per_particle,
-                            *self.run_rows(variant_index, gains))
+        n_particles = len(gains) // self.episodes_per_particle
+        cost_bound = None if bounds is None else self.row_cost_bounds(bounds, n_particles)
+        return self.combine(n_particles, *self.run_rows(variant_index, gains, cost_bound))

@@ -41,7 +41,8 @@ def results_document(result):
     dict
         ``best_gains`` (KI/KP/KU by controller parameter name), ``best_fitness``,
         ``initial_gains``, ``best_fitness_per_iteration``, ``history``, ``iterations``,
-        ``evaluations``, ``elapsed_s``, ``seed``, ``settings``, ``software``, ``written``.
+        ``evaluations``, ``elapsed_s``, ``periods_run``, ``pruning_periods_saved``,
+        ``pruning_saved_fraction``, ``seed``, ``settings``, ``software``, ``written``.
     """
     settings = result.settings
     return {
@@ -53,6 +54,10 @@ def results_document(result):
         'iterations': result.iterations,
         'evaluations': result.evaluations,
         'elapsed_s': result.elapsed_s,
+        # Control periods: run, and not run thanks to pruning (share of a run without it).
+        'periods_run': result.periods_run,
+        'pruning_periods_saved': result.periods_saved,
+        'pruning_saved_fraction': result.pruning_saved_fraction,
         'seed': settings.seed,
         'best_fitness_per_iteration': result.best_fitness_per_iteration,
         'history': result.history,

@@ -32,6 +32,11 @@ class ProgressInfo:
     episodes_per_s : float
         Episodes evaluated per second of wall time in this session (particles times the
         evaluator's ``episodes_per_particle``, 1 for an evaluator without it).
+    periods_saved : int
+        Control periods this iteration's pruned episodes did not run (0 without pruning).
+    pruning_saved_fraction : float
+        ``periods_saved`` over the periods this iteration would have run without pruning
+        (0 to 1).
     """
 
     iteration: int
@@ -43,6 +48,8 @@ class ProgressInfo:
     elapsed_s: float
     eta_s: float
     episodes_per_s: float
+    periods_saved: int = 0
+    pruning_saved_fraction: float = 0.0
 
 
 def _format_duration(seconds):
@@ -81,8 +88,10 @@ class ProgressBar:
         gains = ('' if info.best_gains is None else
                  ' KI={:.4g} KP={:.4g} KU={:.4g}'.format(*info.best_gains))
         failed = f' inf={info.n_infinite}' if info.n_infinite else ''
+        pruned = (f' pruned {100.0 * info.pruning_saved_fraction:.0f} %' if info.periods_saved
+                  else '')
         return (f'[{bar}] {info.iteration}/{info.total} best {info.best_fitness:.6g}{gains}'
-                f'{failed} {info.episodes_per_s:.4g} episodes/s elapsed '
+                f'{failed}{pruned} {info.episodes_per_s:.4g} episodes/s elapsed '
                 f'{_format_duration(info.elapsed_s)} ETA {_format_duration(info.eta_s)}')
 
     def __call__(self, info):

@@ -122,6 +122,9 @@ _SETTINGS = {
                           3600.0),
     'chunk_rows': ("evaluator 'dask': episodes per task (0 = about 4 tasks per worker)", '', 0,
                    10**6),
+    'pruning': ('stop episodes early once their particle cannot change the optimiser (the same '
+                'swarms and best, fewer control periods; batch and dask evaluators)', '', None,
+                None),
     'output_dir': ('directory of checkpoint, results, parameter file and MCAP logs', '', None,
                    None),
     'record_episodes': ("graph episodes recorded: 'initial_and_best' or 'all'", '', None, None),
@@ -201,7 +204,8 @@ def progress_message(info, state='running'):
     str
         ``{"state", "iteration", "total", "best_fitness", "best_gains": {error_gain,
         error_rate_gain, output_gain} or null, "iteration_best_fitness", "n_infinite",
-        "elapsed_s", "eta_s", "episodes_per_s"}``; an infinite fitness is ``null``.
+        "elapsed_s", "eta_s", "episodes_per_s", "periods_saved", "pruning_saved_fraction"}``;
+        an infinite fitness is ``null``.
     """
     def number(value):
         return value if math.isfinite(value) else None
@@ -212,7 +216,9 @@ def progress_message(info, state='running'):
                                                                     info.best_gains)),
         'iteration_best_fitness': number(info.iteration_best_fitness),
         'n_infinite': info.n_infinite, 'elapsed_s': info.elapsed_s,
-        'eta_s': number(info.eta_s), 'episodes_per_s': info.episodes_per_s})
+        'eta_s': number(info.eta_s), 'episodes_per_s': info.episodes_per_s,
+        'periods_saved': info.periods_saved,
+        'pruning_saved_fraction': info.pruning_saved_fraction})
 
 
 class TunerNode(Node):

@@ -16,6 +16,7 @@ Run without ROS: ``python -m ehas_pso_tuner.tuning --config tuning.yaml --output
 import argparse
 import dataclasses
 import functools
+import inspect
 import sys
 import time
 from pathlib import Path
@@ -130,6 +131,34 @@ class TuningResult:
         """Best fitness so far after each iteration (list of float)."""
         return [record['best_fitness'] for record in self.history]
 
+    @property
+    def periods_run(self):
+        """Control periods the evaluations ran (int; 0 for an evaluator that does not say)."""
+        return sum(record.get('periods_run', 0) for record in self.history)
+
+    @property
+    def periods_saved(self):
+        """Control periods pruned episodes did not run (int)."""
+        return sum(record.get('periods_saved', 0) for record in self.history)
+
+    @property
+    def pruning_saved_fraction(self):
+        """``periods_saved`` over the periods the run would have run without pruning."""
+        full = self.periods_run + self.periods_saved
+        return self.periods_saved / full if full else 0.0
+
+
+def _saved_fraction(periods):
+    full = periods['periods_run'] + periods['periods_saved']
+    return periods['periods_saved'] / full if full else 0.0
+
+
+def _accepts_bounds(evaluator):
+    try:
+        return 'bounds' in inspect.signature(evaluator.evaluate).parameters
+    except (TypeError, ValueError):
+        return False
+
 
 def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     """Run (or resume) a tuning run.
@@ -140,6 +169,10 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     evaluator : object
         Has ``evaluate(particles) -> fitness``: ``particles`` (n_particles, 3) columns
         ``[KI, KP, KU]``, ``fitness`` (n_particles,) to minimise, ``+inf`` for a failed episode.
+        If ``evaluate`` takes ``bounds`` and ``settings.pruning`` is on, it gets the
+        optimiser's :meth:`~ehas_pso_tuner.apso.SwarmOptimizer.fitness_bounds`; a
+        ``last_periods`` attribute (``periods_run``, ``periods_saved``) goes into each
+        iteration's history record.
     progress : callable, optional
         Called with a :class:`ProgressInfo` after each iteration (e.g. :class:`ProgressBar`).
     checkpoint_path : str or pathlib.Path, optional
@@ -175,10 +208,17 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
                                    initial)
     total = settings.n_iterations
     episodes_per_iteration = settings.n_particles * getattr(evaluator, 'episodes_per_particle', 1)
+    prune = settings.pruning and _accepts_bounds(evaluator)
     session_start = time.perf_counter()
     session_iterations = 0
     while not optimizer.done:
-        optimizer.tell(evaluator.evaluate(optimizer.ask()))
+        particles = optimizer.ask()
+        if prune:
+            fitness = evaluator.evaluate(particles, bounds=optimizer.fitness_bounds())
+        else:
+            fitness = evaluator.evaluate(particles)
+        periods = getattr(evaluator, 'last_periods', None)
+        optimizer.tell(fitness, notes=None if periods is None else dict(periods))
         if optimizer.best_position is None and (settings.include_initial_gains or optimizer.done):
             # Not even the initial gains held the error within error_limit: the scenario (or
             # error_limit), not the gains, is wrong, and searching on cannot fix it.
@@ -203,7 +243,9 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
                 iteration_best_fitness=record['iteration_best_fitness'],
                 n_infinite=record['n_infinite'], elapsed_s=elapsed,
                 eta_s=session_elapsed / session_iterations * (total - optimizer.iteration),
-                episodes_per_s=episodes_per_iteration * session_iterations / session_elapsed))
+                episodes_per_s=episodes_per_iteration * session_iterations / session_elapsed,
+                periods_saved=0 if periods is None else periods['periods_saved'],
+                pruning_saved_fraction=0.0 if periods is None else _saved_fraction(periods)))
     best = optimizer.best_position
     elapsed = elapsed_before + (time.perf_counter() - session_start)
     return TuningResult(

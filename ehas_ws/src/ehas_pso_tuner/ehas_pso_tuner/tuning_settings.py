@@ -36,9 +36,10 @@ RECORD_MODES = ('initial_and_best', 'all')
 DEFAULT_BOX_DECADES = 1.0
 
 #: Settings that do not change what a run computes, so a checkpoint stays valid when they change
-#: (the Dask evaluator's results equal the batch evaluator's bit for bit).
+#: (the Dask evaluator's results equal the batch evaluator's bit for bit; pruning leaves the
+#: swarms and the best found unchanged).
 _RESUME_INDEPENDENT = ('output_dir', 'record_episodes', 'scheduler_address', 'scheduler_timeout',
-                       'chunk_rows')
+                       'chunk_rows', 'pruning')
 
 
 def _default_gains():
@@ -126,6 +127,10 @@ class TuningSettings:
         Seconds to wait for the scheduler before giving up (s).
     chunk_rows : int
         Episodes (rows) per Dask task; 0 chooses about four tasks per worker thread.
+    pruning : bool
+        Stop episodes early once their particle cannot change the optimiser's state (default
+        True; batch and dask evaluators): the same swarms and best, fewer control periods
+        (docs/tuner.md, "Exact pruning").
     output_dir : str
         Directory of checkpoint, results and parameter file.
     record_episodes : str
@@ -173,6 +178,7 @@ class TuningSettings:
     scheduler_address: str = ''
     scheduler_timeout: float = 10.0
     chunk_rows: int = 0
+    pruning: bool = True
     output_dir: str = 'out/tuning'
     record_episodes: str = 'initial_and_best'
 
@@ -265,6 +271,8 @@ class TuningSettings:
         set_('scheduler_timeout', check_real('scheduler_timeout', self.scheduler_timeout, 0.0,
                                              3600.0, min_inclusive=False, unit='s'))
         set_('chunk_rows', check_integer('chunk_rows', self.chunk_rows, 0, 10**6))
+        if not isinstance(self.pruning, bool):
+            raise TunerError(f'pruning={self.pruning!r} is not allowed: use true or false')
         if not isinstance(self.output_dir, str) or not self.output_dir:
             raise TunerError(f'output_dir={self.output_dir!r} is not allowed: use a directory '
                              'path')
