@@ -51,6 +51,13 @@ def test_robust_tuning_on_dask_equals_the_batch_evaluator(cluster, batch):
     np.testing.assert_array_equal(values, batch.evaluate(PARTICLES))
     for name in ('last_itae', 'last_status', 'last_total_variation'):
         np.testing.assert_array_equal(getattr(dask, name), getattr(batch, name))
+    # Pruned: the bounds travel with the chunks.
+    bounds = np.full(len(PARTICLES), float(np.min(values)))
+    np.testing.assert_array_equal(dask.evaluate(PARTICLES, bounds),
+                                  batch.evaluate(PARTICLES, bounds))
+    for name in ('last_itae', 'last_status', 'last_total_variation', 'last_steps'):
+        np.testing.assert_array_equal(getattr(dask, name), getattr(batch, name))
+    assert dask.last_periods == batch.last_periods and dask.last_periods['periods_saved'] > 0
     expected = run_tuning(SETTINGS, batch)
     result = run_tuning(SETTINGS.replace(evaluator='dask'), dask)
     assert result.best_fitness == expected.best_fitness
