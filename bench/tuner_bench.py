@@ -1,7 +1,7 @@
-"""Benchmark figures of the tuner: the episode batch and the paper's APSO budget.
+"""Benchmark figures of the tuner: the episode batch, the paper's APSO budget, exact pruning.
 
-``scripts/bench.sh episode_batch_s`` (:func:`episode_batch`) and ``pso_paper_scale_s``
-(:func:`pso_paper_scale`).
+``scripts/bench.sh episode_batch_s`` (:func:`episode_batch`), ``pso_paper_scale_s``
+(:func:`pso_paper_scale`) and ``pruning_saved_fraction`` (:func:`pruning`).
 """
 import tempfile
 import time
@@ -79,10 +79,14 @@ class _TimedEvaluator:
         self._evaluator = evaluator
         self.seconds = 0.0
 
-    def evaluate(self, particles):
+    @property
+    def last_periods(self):
+        return self._evaluator.last_periods
+
+    def evaluate(self, particles, bounds=None):
         start = time.perf_counter()
         try:
-            return self._evaluator.evaluate(particles)
+            return self._evaluator.evaluate(particles, bounds)
         finally:
             self.seconds += time.perf_counter() - start
 
@@ -91,8 +95,10 @@ def pso_paper_scale():
     """Wall time of the paper's full APSO budget with the batch evaluator.
 
     25 particles x 500 iterations of 20 s episodes at the default control period and plant
-    substeps, checkpointing every iteration as a real run does. The numba compilation (or
-    cache load) is done by a first evaluation outside the timed run and reported separately.
+    substeps, checkpointing every iteration as a real run does, with the default settings
+    (pruning on: ``pso_episode_ms`` is per episode evaluated, pruned ones included). The numba
+    compilation (or cache load) is done by a first evaluation outside the timed run and
+    reported separately.
 
     Returns
     -------
@@ -121,4 +127,62 @@ def pso_paper_scale():
         ('pso_episode_ms', round(1e3 * timed.seconds / episodes, 3), 'ms'),
         ('pso_loop_overhead_ms', round(1e3 * (total - timed.seconds) / result.iterations, 3), 'ms'),
         ('pso_paper_scale_best_itae', result.best_fitness, 'm s^2'),
+    ]
+
+
+#: The robust set of the pruning figure: valve dynamics, loop delay and leakage opening.
+PRUNING_UNCERTAINTY = ('valve_dynamics choice static second_order; valve_natural_frequency '
+                       'loguniform 314 1257; loop_delay uniform 0 2e-3; leakage_opening '
+                       'loguniform 8e-5 300e-5')
+
+
+def pruning(n_iterations=30):
+    """Control periods and time that exact pruning saves on a robust APSO run.
+
+    The default APSO (25 particles) for ``n_iterations`` iterations of 20 s episodes on 16
+    variants of :data:`PRUNING_UNCERTAINTY`, aggregate worst, cost relative_itae,
+    chattering_limit 2: run once with ``pruning`` off and once on (after a warm-up that
+    compiles or loads the kernels), and refused unless both give the same best fitness and gains
+    at every iteration.
+
+    Parameters
+    ----------
+    n_iterations : int
+        Iterations of each run, >= 1.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``pruning_saved_fraction`` (periods saved / periods a run without pruning would run, as
+        ``results.yaml`` reports it), ``pruning_saved_fraction_measured`` (1 - periods run with
+        pruning / periods run without), ``pruning_tuning_s`` and ``unpruned_tuning_s`` (wall
+        s), ``pruning_tuning_cpu_s`` and ``unpruned_tuning_cpu_s`` (CPU s of all threads: less
+        sensitive to other jobs on the machine), ``pruning_speedup_cpu`` (unpruned over pruned
+        CPU time).
+    """
+    n_iterations = check_integer('n_iterations', n_iterations, 1)
+    settings = TuningSettings(n_iterations=n_iterations, uncertainty=PRUNING_UNCERTAINTY,
+                              n_variants=16, aggregate='worst', cost='relative_itae',
+                              chattering_limit=2.0)
+    evaluator = make_batch_evaluator(settings)
+    evaluator.evaluate([settings.initial_gains] * 2, bounds=[0.5, 0.5])
+    runs = {}
+    for enabled in (False, True):
+        start, cpu_start = time.perf_counter(), time.process_time()
+        result = run_tuning(settings.replace(pruning=enabled), evaluator)
+        runs[enabled] = (result, time.perf_counter() - start, time.process_time() - cpu_start)
+    (unpruned, wall_off, cpu_off), (pruned, wall_on, cpu_on) = runs[False], runs[True]
+    key = [[(r['best_fitness'], r['best_position']) for r in run.history]
+           for run in (unpruned, pruned)]
+    if key[0] != key[1]:
+        raise RuntimeError('pruning changed the tuning history: the pruning figures are void')
+    return [
+        ('pruning_saved_fraction', round(pruned.pruning_saved_fraction, 4), '1'),
+        ('pruning_saved_fraction_measured',
+         round(1.0 - pruned.periods_run / unpruned.periods_run, 4), '1'),
+        ('pruning_tuning_s', round(wall_on, 2), 's'),
+        ('unpruned_tuning_s', round(wall_off, 2), 's'),
+        ('pruning_tuning_cpu_s', round(cpu_on, 2), 's'),
+        ('unpruned_tuning_cpu_s', round(cpu_off, 2), 's'),
+        ('pruning_speedup_cpu', round(cpu_off / cpu_on, 3), '1'),
     ]

@@ -21,6 +21,7 @@ FIGURES = {
     'plant_advance_ns_per_period': 'plant_bench:plant_advance_ns_per_period',
     'bag': 'bag_bench:bag_figures',
     'pso_paper_scale_s': 'tuner_bench:pso_paper_scale',
+    'pruning_saved_fraction': 'tuner_bench:pruning',
     'flc_eval_ns': 'fis_bench:flc_eval_figures',
     'episode_batch_s': 'tuner_bench:episode_batch',
     'dask_local_efficiency': 'dask_bench:dask_local_efficiency',

@@ -8,10 +8,10 @@ chunking and whichever worker runs a chunk.
 
 What a task carries is small: the recipe of the evaluator (``make_batch_evaluator`` with the
 settings and the base plant, a few kB), the SHA-256 digest of the variants it must produce, and
-the chunk's variant numbers, gains and pruning bounds. A worker builds the evaluator from the recipe once, keeps
-it for the next chunks, and refuses to run if its variants differ from the client's (another
-package version or scenario file on that host). A worker that dies mid-iteration loses nothing:
-the scheduler runs its chunks again on another worker.
+the chunk's variant numbers, gains and pruning bounds. A worker builds the evaluator from the
+recipe once, keeps it for the next chunks, and refuses to run if its variants differ from the
+client's (another package version or scenario file on that host). A worker that dies
+mid-iteration loses nothing: the scheduler runs its chunks again on another worker.
 
 Without a scheduler address a ``LocalCluster`` is started with one single-threaded worker
 process per core (numba limited to one thread per task, so the cores are not

@@ -4,7 +4,8 @@
 any evaluator that has ``evaluate(particles (n, 3)) -> fitness (n,)``: the ROS-free
 :class:`~ehas_pso_tuner.fitness.BatchEvaluator` (:func:`make_batch_evaluator`), the same
 episodes on a Dask cluster (:func:`make_evaluator` with ``evaluator: dask``) or a graph
-evaluator that runs episodes on live nodes. The settings are
+evaluator that runs episodes on live nodes; an evaluator whose ``evaluate`` also takes the
+optimiser's ``bounds`` prunes hopeless episodes (``pruning``, docs/tuner.md). The settings are
 :class:`~ehas_pso_tuner.tuning_settings.TuningSettings`. After every iteration it writes a
 checkpoint (:mod:`ehas_pso_tuner.checkpoint`) atomically; started again with the same checkpoint
 it continues with the next iteration, so a crash or Ctrl-C loses nothing and repeats nothing.

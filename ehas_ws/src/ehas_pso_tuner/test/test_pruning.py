@@ -1,4 +1,6 @@
 """Exact pruning: early-stopped episodes, their bounds, and tuning histories equal to unpruned."""
+import dataclasses
+import json
 import math
 
 import numpy as np
@@ -12,6 +14,7 @@ from ehas_pso_tuner.apso import SwarmSettings, make_optimizer
 from ehas_pso_tuner.errors import TunerError
 from ehas_pso_tuner.fitness import PRUNING_MARGIN, FitnessSettings, combine_fitness
 from ehas_pso_tuner.outputs import results_document
+from ehas_pso_tuner.progress import ProgressBar, ProgressInfo
 from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator, run_tuning
 
 SCENARIO = ExcavatorScenario()
@@ -241,3 +244,15 @@ def test_bad_pruning_inputs_are_refused_naming_them():
     optimizer = make_optimizer(small_settings().bounds, SwarmSettings(n_particles=2))
     with pytest.raises(TunerError, match='notes=.* is not allowed'):
         optimizer.tell([1.0, 2.0], notes={'best_fitness': 0.0})
+
+
+def test_progress_bar_and_topic_show_the_periods_saved():
+    from ehas_pso_tuner.tuner_node import progress_message
+
+    info = ProgressInfo(3, 30, 0.5, (2000.0, 10.0, 0.5), 0.6, 0, 4.5, 40.0, 88.0,
+                        periods_saved=12345, pruning_saved_fraction=0.375)
+    assert ' pruned 38 % ' in ProgressBar().format(info)
+    assert ' pruned' not in ProgressBar().format(dataclasses.replace(
+        info, periods_saved=0, pruning_saved_fraction=0.0))
+    fields = json.loads(progress_message(info))
+    assert (fields['periods_saved'], fields['pruning_saved_fraction']) == (12345, 0.375)
