@@ -119,7 +119,7 @@ class FitnessSettings:
         object.__setattr__(self, 'chattering_limit', limit)
 
     def pruning_factor(self, n_variants):
-        """How far one episode's cost may exceed a particle's bound before its fitness must.
+        """Multiple of a particle's bound past which one episode's cost puts its fitness past it.
 
         If one of the ``n_variants`` costs exceeds ``pruning_factor * bound`` the aggregate
         exceeds ``bound`` (all costs are >= 0): worst 1, mean ``n`` (the sum exceeds

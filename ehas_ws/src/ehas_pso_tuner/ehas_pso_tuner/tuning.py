@@ -145,13 +145,12 @@ class TuningResult:
     @property
     def pruning_saved_fraction(self):
         """``periods_saved`` over the periods the run would have run without pruning."""
-        full = self.periods_run + self.periods_saved
-        return self.periods_saved / full if full else 0.0
+        return _saved_fraction(self.periods_run, self.periods_saved)
 
 
-def _saved_fraction(periods):
-    full = periods['periods_run'] + periods['periods_saved']
-    return periods['periods_saved'] / full if full else 0.0
+def _saved_fraction(periods_run, periods_saved):
+    full = periods_run + periods_saved
+    return periods_saved / full if full else 0.0
 
 
 def _accepts_bounds(evaluator):
@@ -246,7 +245,8 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
                 eta_s=session_elapsed / session_iterations * (total - optimizer.iteration),
                 episodes_per_s=episodes_per_iteration * session_iterations / session_elapsed,
                 periods_saved=0 if periods is None else periods['periods_saved'],
-                pruning_saved_fraction=0.0 if periods is None else _saved_fraction(periods)))
+                pruning_saved_fraction=0.0 if periods is None else _saved_fraction(
+                    periods['periods_run'], periods['periods_saved'])))
     best = optimizer.best_position
     elapsed = elapsed_before + (time.perf_counter() - session_start)
     return TuningResult(
