@@ -474,6 +474,7 @@ def run(args):
                    'iterations': result.iterations, 'evaluator': settings.evaluator,
                    'seed': settings.seed, 'best_fitness': result.best_fitness,
                    'resumed_at': result.resumed_at, 'tuning_elapsed_s': result.elapsed_s,
+                   'pruning_saved_fraction': result.pruning_saved_fraction,
                    'lockstep_improvement_percent': improvement},
         'realtime_verification': (
             {'episodes_per_gain_set': 0, 'tuned_better': None,
