@@ -1,9 +1,12 @@
-"""Honest accounting of a realtime loop (ROS-free): periods, missed periods, late samples.
+"""Honest accounting of a realtime loop (ROS-free): periods, missed periods, late samples and
+the loop's latencies.
 
 Every node of a realtime graph counts what its own loop really did, so that an episode result
 can state the steps that happened instead of the steps that were due (docs/interfaces.md,
 "Realtime accounting"). :func:`diagnostic_level` maps the counts to the OK/WARN/ERROR level of
-``/diagnostics``.
+``/diagnostics``. :class:`LatencyStatistics` keeps the distribution of one latency of the loop
+(e.g. sample stamp to command publish) in bounded memory, so a node can report its median and
+p99 over hours.
 """
 import dataclasses
 import math
@@ -150,3 +153,75 @@ class LoopAccount:
         level = diagnostic_level(self._window.periods, self._window.missed_periods)
         self._window.restart()
         return level
+
+
+#: Latencies below this (s) fall in the lowest bin of :class:`LatencyStatistics`.
+LATENCY_MIN_S = 1e-7
+#: Latencies above this (s) fall in the highest bin (their exact maximum is kept apart).
+LATENCY_MAX_S = 100.0
+#: Bins per decade: neighbouring bin edges differ by 10**(1/100) - 1 = 2.3 %, the relative
+#: resolution of the reported quantiles.
+LATENCY_BINS_PER_DECADE = 100
+_LATENCY_LOG_MIN = math.log10(LATENCY_MIN_S * 1e9)
+_LATENCY_BINS = round(math.log10(LATENCY_MAX_S / LATENCY_MIN_S) * LATENCY_BINS_PER_DECADE)
+
+
+class LatencyStatistics:
+    """Distribution of one latency of a loop in constant memory (a log-spaced histogram).
+
+    A node adds one latency per loop activation (thousands per second, for hours), so the
+    samples are not kept: each falls in one of :data:`LATENCY_BINS_PER_DECADE` bins per decade
+    between :data:`LATENCY_MIN_S` and :data:`LATENCY_MAX_S` (7 kB), and a quantile is the
+    geometric centre of its bin (within 1.2 % of the true value). The count, the exact maximum
+    and the latencies below zero (a stamp from a clock ahead of this one: another host) are
+    kept apart; negative latencies count in the lowest bin.
+    """
+
+    def __init__(self):
+        self._counts = [0] * _LATENCY_BINS
+        self.restart()
+
+    def restart(self):
+        """Forget every latency (a new episode or window)."""
+        self._counts[:] = [0] * _LATENCY_BINS
+        self.count = 0
+        self.negative = 0
+        self.max_ns = None
+
+    def add(self, latency_ns):
+        """Add one latency of ``latency_ns`` (int, ns; may be negative)."""
+        self.count += 1
+        if self.max_ns is None or latency_ns > self.max_ns:
+            self.max_ns = latency_ns
+        if latency_ns <= 0:
+            self.negative += latency_ns < 0
+            index = 0
+        else:
+            index = min(max(int((math.log10(latency_ns) - _LATENCY_LOG_MIN)
+                                * LATENCY_BINS_PER_DECADE), 0), _LATENCY_BINS - 1)
+        self._counts[index] += 1
+
+    def quantile(self, q):
+        """The ``q`` quantile (0..1) of the latencies in s; NaN without any.
+
+        The bin that holds the ``ceil(q * count)``-th smallest latency (the lowest for q = 0),
+        reported at its geometric centre; the maximum (q = 1) is exact.
+        """
+        if not self.count:
+            return math.nan
+        if q >= 1.0:
+            return self.max_ns / 1e9
+        rank = max(1, math.ceil(q * self.count))
+        index = int(np.searchsorted(np.cumsum(self._counts), rank))
+        return 10.0 ** (_LATENCY_LOG_MIN + (index + 0.5) / LATENCY_BINS_PER_DECADE) * 1e-9
+
+    def summary(self):
+        """``{'median_s', 'p99_s', 'max_s', 'samples', 'negative'}``: the quantiles in s (None
+        without latencies, so the summary is valid JSON and YAML), the count, the negatives."""
+        quantiles = {key: self.quantile(q) if self.count else None
+                     for key, q in (('median_s', 0.5), ('p99_s', 0.99), ('max_s', 1.0))}
+        return {**quantiles, 'samples': self.count, 'negative': self.negative}
+
+    def fields(self, name):
+        """:meth:`summary` with its keys prefixed by ``name_`` (for ``/diagnostics``)."""
+        return {f'{name}_{key}': value for key, value in self.summary().items()}
