@@ -21,7 +21,7 @@ from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_fuzzy_controller.realtime_loop import RealtimeLoop
 from ehas_fuzzy_controller.safety import ControllerSettings, SafeFuzzyPI
 from ehas_graph import contract
-from ehas_graph.accounting import PeriodMonitor, diagnostic_level
+from ehas_graph.accounting import LatencyStatistics, PeriodMonitor, diagnostic_level
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
 from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout
@@ -135,7 +135,7 @@ class FuzzyControllerNode(Node):
         if request.data:
             response.success, response.message = self.mode.arm()
         else:
-            self.mode.disarm('disarmed on request')
+            self.mode.disarm('disarmed on request', 'request')
             response.success, response.message = True, 'disarmed: 0 V until armed again'
         # Two call sites: rclpy refuses one call site logging at two severities.
         if response.success:
@@ -155,7 +155,7 @@ class FuzzyControllerNode(Node):
 
     def publish_safe_command(self):
         """Disarm, publish 0 V stamped now and wait (bounded) until reliable readers have it."""
-        self.mode.disarm('stopped')
+        self.mode.disarm('stopped', 'stopped')
         self.publish_command(self.get_clock().now().nanoseconds, 0.0)
         # The wait also keeps the writer alive while the sample is still being sent (rmw
         # publishes asynchronously): with 0.2 s a loaded reader lost the final 0 V once.
@@ -230,7 +230,7 @@ class LockstepControl:
             else:
                 command, _, fault = node.law.step(reference, position)
                 if fault is not None:
-                    self.disarm(fault)
+                    self.disarm(fault, 'feedback')
                     node.report_disarm(fault)
             self.answer = node.command_layout.encode(stamp, command)
             node.command_publisher.publish(self.answer)
@@ -251,8 +251,9 @@ class LockstepControl:
         self.disarm_reason = ''
         return True, 'armed (sim mode: no reference ramp)'
 
-    def disarm(self, reason):
-        """0 V and no law step from now on until armed."""
+    def disarm(self, reason, cause):
+        """0 V and no law step from now on until armed; ``cause`` (contract.DISARM_CAUSES) is
+        for the realtime mode's diagnostics, which sim mode does not publish."""
         self.disarm_reason = reason
         self.node.law.reset()
 
@@ -266,7 +267,10 @@ class RealtimeControl:
 
     The process goes on SCHED_FIFO / mlockall first where the parameters ask for it and it is
     permitted; the timer's jitter and missed periods are logged every
-    :data:`TIMING_REPORT_PERIOD` seconds and the loop's counts go to ``/diagnostics``.
+    :data:`TIMING_REPORT_PERIOD` seconds and the loop's counts go to ``/diagnostics``, with
+    the latency from a sample's stamp to the publish of the command the law computed from it
+    (since start-up, and since the last reset or arming: the episode), and at once when the
+    loop is armed or disarmed (a client ends its episode on a disarm).
     """
 
     time_mode = 'realtime'
@@ -274,9 +278,13 @@ class RealtimeControl:
     def __init__(self, node):
         self.node = node
         # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
-        apply_scheduling(node, node.scheduling)
+        self.scheduling = apply_scheduling(node, node.scheduling)
         self.loop = RealtimeLoop(node.settings)
         node.law = self.loop.law
+        #: Sample stamp to command publish, for every law step: since start-up and since the
+        #: last reset or arming (an episode).
+        self.latency = LatencyStatistics()
+        self.episode_latency = LatencyStatistics()
         self.monitor = PeriodMonitor(node.settings.control_period)
         self.missed = 0
         self._reported = (0, 0)
@@ -309,12 +317,20 @@ class RealtimeControl:
         if now >= self._next_report:
             self.report_timing()
             self._next_report = now + TIMING_REPORT_PERIOD
+        counts = self.loop.counts
+        law_steps = counts.law_steps
         output = self.loop.tick(now)
+        clock = node.get_clock()
+        stamp = clock.now().nanoseconds if output.stamp_ns is None else output.stamp_ns
+        node.publish_command(stamp, output.command)
+        if counts.law_steps != law_steps:
+            # Both ends on the ROS clock: the driver's stamp and this publish (docs/driver.md).
+            latency = clock.now().nanoseconds - stamp
+            self.latency.add(latency)
+            self.episode_latency.add(latency)
         if output.fault is not None:
             node.report_disarm(output.fault)
-        stamp = node.get_clock().now().nanoseconds if output.stamp_ns is None \
-            else output.stamp_ns
-        node.publish_command(stamp, output.command)
+            self._diagnostics.publish()
 
     def diagnostics(self):
         """Level, message and counts of the loop for ``/diagnostics``."""
@@ -331,11 +347,14 @@ class RealtimeControl:
             if level != 'OK':
                 message += ': missed periods above the degraded threshold'
         return level, message, {
-            'armed': loop.armed, 'rules': self.node.settings.rule_base,
+            'armed': loop.armed, 'disarm_cause': loop.disarm_cause,
+            'disarm_reason': loop.disarm_reason, 'rules': self.node.settings.rule_base,
+            'scheduling': self.scheduling,
             'periods': periods, 'missed_periods': missed,
             'law_steps': counts.law_steps, 'late_samples': counts.late_samples,
             'stale_samples': counts.stale_samples, 'disarmed_periods': counts.disarmed_periods,
-            'faults': counts.faults}
+            'faults': counts.faults, **self.latency.fields('sample_to_command'),
+            **self.episode_latency.fields('episode_sample_to_command')}
 
     def report_timing(self):
         """Log the timer's jitter and missed periods since the last report."""
@@ -349,24 +368,28 @@ class RealtimeControl:
 
     def reset(self):
         """Re-arm an armed loop bumplessly from the newest sample (a disarmed one stays
-        disarmed); return what was done."""
-        loop = self.loop
-        if not loop.armed:
-            # Disarming reset the law already.
-            return f'still disarmed ({loop.disarm_reason}): call fuzzy_controller/arm'
-        armed, message = loop.arm(time.monotonic())
-        if not armed:
-            loop.disarm(message)
+        disarmed) and start the episode's latency statistics; return what was done."""
+        was_armed = self.loop.armed
+        armed, message = self.loop.rearm(time.monotonic())
+        self.episode_latency.restart()
+        if was_armed and not armed:
             self.node.report_disarm(message)
+        self._diagnostics.publish()
         return message
 
     def arm(self):
-        """Arm bumplessly from the newest sample; return (armed, message)."""
-        return self.loop.arm(time.monotonic())
+        """Arm bumplessly from the newest sample and start the episode's latency statistics;
+        return (armed, message)."""
+        armed, message = self.loop.arm(time.monotonic())
+        if armed:
+            self.episode_latency.restart()
+        self._diagnostics.publish()
+        return armed, message
 
-    def disarm(self, reason):
-        """0 V from the next period on until armed."""
-        self.loop.disarm(reason)
+    def disarm(self, reason, cause):
+        """0 V from the next period on until armed (``cause``: contract.DISARM_CAUSES)."""
+        self.loop.disarm(reason, cause)
+        self._diagnostics.publish()
 
     def shutdown(self):
         """Report the timing of the last window."""

@@ -32,6 +32,7 @@ import dataclasses
 import math
 
 from ehas_fuzzy_controller.safety import FeedbackWatchdog, SafeFuzzyPI
+from ehas_graph.contract import DISARM_CAUSES, FAULT_CAUSES
 
 #: Longest time step of the law, in control periods: a sample interval longer than this (a late
 #: sample) is stepped as this many periods, so one step cannot integrate a whole silence.
@@ -105,8 +106,8 @@ class RealtimeLoop:
         self.counts = LoopCounts()
         self.armed = False
         self.disarm_reason = 'not armed since start-up'
-        #: Whether the loop was disarmed by a fault (watchdog, feedback, reference).
-        self.faulted = False
+        #: What disarmed the loop, one of ``ehas_graph.contract.DISARM_CAUSES`` ('' when armed).
+        self.disarm_cause = 'not_armed'
         self._newest = None
         self._stepped_ns = None
         self._reference = None
@@ -121,6 +122,11 @@ class RealtimeLoop:
     @settings.setter
     def settings(self, settings):
         self.law.settings = settings
+
+    @property
+    def faulted(self):
+        """True while the loop is disarmed by a fault (watchdog, feedback, reference)."""
+        return self.disarm_cause in FAULT_CAUSES
 
     @property
     def ramping(self):
@@ -166,6 +172,17 @@ class RealtimeLoop:
         return (f'no fresh feedback on actuator/state for {self.watchdog.silence(now):.3f} s '
                 f'(feedback_timeout {timeout} s)')
 
+    def _arming_problem(self, now):
+        # (cause, what) of the first check that refuses to arm, or None; in this order, since
+        # the sample check needs a sample.
+        for cause, check in (('watchdog', lambda: self._watchdog_fault(now)),
+                             ('feedback', self._sample_fault),
+                             ('reference', self._reference_fault)):
+            problem = check()
+            if problem is not None:
+                return cause, problem
+        return None
+
     def _sample_fault(self):
         _, position, problem = self._newest
         if problem is not None:
@@ -192,10 +209,9 @@ class RealtimeLoop:
         (bool, str)
             Whether the loop is armed now, and a message saying why not or from where.
         """
-        problem = (self._watchdog_fault(now) or self._sample_fault()
-                   or self._reference_fault())
-        if problem is not None:
-            return False, f'not armed: {problem}'
+        refused = self._arming_problem(now)
+        if refused is not None:
+            return False, f'not armed: {refused[1]}'
         position = self._newest[1]
         self.law.reset()
         self._ramp = self.law.clamp(position)
@@ -203,23 +219,51 @@ class RealtimeLoop:
         self._output = ZERO
         self.armed = True
         self.disarm_reason = ''
-        self.faulted = False
+        self.disarm_cause = ''
         return True, (f'armed at position {position:.6g} m; the reference moves to the '
                       f'scenario at {self.settings.arming_ramp_rate:g} m/s')
 
-    def disarm(self, reason):
-        """Output 0 V from now on until :meth:`arm`; ``reason`` is kept in :attr:`disarm_reason`."""
+    def rearm(self, now):
+        """Re-arm an armed loop bumplessly from the newest sample (a new episode); a disarmed
+        loop stays disarmed, and one that cannot re-arm is disarmed by what refuses it.
+
+        Returns
+        -------
+        (bool, str)
+            Whether it is armed now, and what was done.
+        """
+        if not self.armed:
+            return False, f'still disarmed ({self.disarm_reason}): call fuzzy_controller/arm'
+        refused = self._arming_problem(now)
+        armed, message = self.arm(now)
+        if not armed:
+            self.disarm(message, refused[0])
+        return armed, message
+
+    def disarm(self, reason, cause='request'):
+        """Output 0 V from now on until :meth:`arm`.
+
+        Parameters
+        ----------
+        reason : str
+            Why, kept in :attr:`disarm_reason`.
+        cause : str
+            What disarmed, one of ``ehas_graph.contract.DISARM_CAUSES`` (kept in
+            :attr:`disarm_cause`; a fault cause counts in ``counts.faults``).
+        """
+        if cause not in DISARM_CAUSES:
+            raise ValueError(f'disarm cause {cause!r} is not allowed; use one of '
+                             f'{list(DISARM_CAUSES)}')
         self.armed = False
         self.disarm_reason = reason
-        self.faulted = False
+        self.disarm_cause = cause
+        self.counts.faults += cause in FAULT_CAUSES
         self.law.reset()
         self._ramp = None
         self._output = ZERO
 
-    def _fault(self, reason):
-        self.counts.faults += 1
-        self.disarm(reason)
-        self.faulted = True
+    def _fault(self, cause, reason):
+        self.disarm(reason, cause)
         return Output(0.0, None, reason)
 
     def _ramped(self, target, period):
@@ -245,15 +289,18 @@ class RealtimeLoop:
         if not self.armed:
             counts.disarmed_periods += 1
             return Output(0.0, self._usable_stamp(now))
-        problem = self._watchdog_fault(now) or self._reference_fault()
+        problem = self._watchdog_fault(now)
         if problem is not None:
-            return self._fault(problem)
+            return self._fault('watchdog', problem)
+        problem = self._reference_fault()
+        if problem is not None:
+            return self._fault('reference', problem)
         stamp, position, problem = self._newest
         if stamp == self._stepped_ns:
             counts.late_samples += 1
             return self._output
         if problem is not None:
-            return self._fault(f'actuator/state: {problem}')
+            return self._fault('feedback', f'actuator/state: {problem}')
         settings = self.settings
         period = None if self._stepped_ns is None else min(
             max((stamp - self._stepped_ns) * 1e-9, settings.control_period),
@@ -262,7 +309,8 @@ class RealtimeLoop:
                                  settings.control_period if period is None else period)
         command, _, problem = self.law.step(reference, position, period)
         if problem is not None:
-            return self._fault(problem)
+            # The reference was checked above: what the law refuses is the feedback.
+            return self._fault('feedback', problem)
         self._stepped_ns = stamp
         counts.law_steps += 1
         self._output = Output(command, stamp)

@@ -102,7 +102,23 @@ EPISODE_STATES = ('ready', 'started', 'completed', 'aborted')
 #: integer ns for ``start_time_ns``; docs/interfaces.md).
 STATUS_FIELDS = ('episode', 'status', 'mode', 'steps', 'steps_total', 'sim_time',
                  'start_time_ns', 'control_period', 'duration', 'retransmissions',
-                 'repeated_commands', 'missed_periods', 'late_samples', 'reason')
+                 'repeated_commands', 'missed_periods', 'late_samples', 'reason', 'latency')
+
+#: What disarmed the realtime controller (its ``/diagnostics`` value ``disarm_cause``):
+#: never armed since start-up, a request (``fuzzy_controller/arm`` false), its stop, or a fault
+#: of its safety core: the feedback watchdog, bad feedback, a bad reference.
+DISARM_CAUSES = ('not_armed', 'request', 'stopped', 'watchdog', 'feedback', 'reference')
+#: The causes that are faults (counted in ``faults``; the diagnostics level is ERROR).
+FAULT_CAUSES = ('watchdog', 'feedback', 'reference')
+#: Why a graph episode ended (``GraphEpisode.ending``, docs/interfaces.md "Episode results"):
+#: it ran its duration; the client's tracking-error or stroke limit; the controller's safety
+#: core disarmed it (watchdog, bad feedback or reference; the reason names it); the feedback
+#: stopped (the controller's watchdog fired and the client's record of actuator/state has the
+#: same silence); it was interrupted (the controller disarmed on request or stopped, the plant
+#: reset or shut down by someone else); the plant aborted it for another reason (a lockstep
+#: timeout, a non-finite command or state).
+EPISODE_ENDINGS = ('completed', 'error_limit', 'stroke_limit', 'watchdog_disarm',
+                   'driver_silence', 'interrupted', 'aborted')
 
 
 def encode_status(**fields):

@@ -101,14 +101,15 @@ _GRANT = ('run as root, give the interpreter CAP_SYS_NICE (and CAP_IPC_LOCK) wit
 #: that run a 1 kHz loop in realtime mode (controller, plant, reference driver).
 SCHEDULING_PARAMETERS = (
     FieldSpec('realtime_priority', 'realtime mode: SCHED_FIFO priority of the process (1..99) '
-              'where permitted; 0: normal scheduling', '', 0, 99, read_only=True),
+              'where permitted, else normal scheduling with one warning; 0: normal scheduling',
+              '', 0, 99, read_only=True),
     FieldSpec('lock_memory', 'realtime mode: lock the process memory (mlockall) where permitted',
               read_only=True),
 )
-#: Off by default: on a development machine shared with other work, several SCHED_FIFO node
-#: processes (about a quarter of a core each at 1 kHz) starved the normal processes of a test
-#: run; a rig turns it on in its parameter file (docs/interfaces.md).
-DEFAULT_SCHEDULING = {'realtime_priority': 0, 'lock_memory': False}
+#: On by default in realtime mode: without it the loop missed 10.8 % of its periods with two
+#: CPU burners (p99 interval jitter 3.1 ms), with it 42-46 us (issue 21). Where it is not
+#: permitted the node says so once and runs at normal priority. Sim mode never applies it.
+DEFAULT_SCHEDULING = {'realtime_priority': 50, 'lock_memory': True}
 
 
 def declare_scheduling(node):
@@ -117,11 +118,47 @@ def declare_scheduling(node):
 
 
 def apply_scheduling(node, scheduling):
-    """:func:`realtime_scheduling` with the values of :func:`declare_scheduling`; what is not
-    permitted is logged as one warning each, and the node runs without it."""
-    for problem in realtime_scheduling(scheduling['realtime_priority'],
-                                       scheduling['lock_memory']):
-        node.get_logger().warning(f'{problem}; running without it')
+    """:func:`realtime_scheduling` with the values of :func:`declare_scheduling`, logged.
+
+    What is not permitted is one warning line (how to grant it; the node runs without it), and
+    the policy the process got is one info line.
+
+    Returns
+    -------
+    str
+        The policy the process runs on, e.g. ``'SCHED_FIFO 50, memory locked'`` or
+        ``'SCHED_OTHER, memory not locked'`` (for ``/diagnostics``).
+    """
+    problems = realtime_scheduling(scheduling['realtime_priority'], scheduling['lock_memory'])
+    if problems:
+        node.get_logger().warning(f'{"; ".join(problems)}: {_GRANT}; running without it')
+    policy = scheduling_policy()
+    node.get_logger().info(f'scheduling: {policy}')
+    return policy
+
+
+def scheduling_policy():
+    """The calling thread's scheduling policy and whether memory is locked, as one phrase.
+
+    Returns
+    -------
+    str
+        ``'SCHED_FIFO <priority>'`` (or the policy's name) and ``'memory locked'`` or
+        ``'memory not locked'`` (from ``VmLck`` in ``/proc/self/status``).
+    """
+    policy = os.sched_getscheduler(0)
+    names = {os.SCHED_OTHER: 'SCHED_OTHER', os.SCHED_FIFO: 'SCHED_FIFO', os.SCHED_RR: 'SCHED_RR',
+             os.SCHED_BATCH: 'SCHED_BATCH', os.SCHED_IDLE: 'SCHED_IDLE'}
+    text = names.get(policy, f'policy {policy}')
+    if policy in (os.SCHED_FIFO, os.SCHED_RR):
+        text += f' {os.sched_getparam(0).sched_priority}'
+    locked = False
+    with contextlib.suppress(OSError):
+        with open('/proc/self/status', encoding='ascii') as status:
+            for line in status:
+                if line.startswith('VmLck:'):
+                    locked = int(line.split()[1]) > 0
+    return f'{text}, memory {"locked" if locked else "not locked"}'
 
 
 def realtime_scheduling(priority, lock_memory):
@@ -144,8 +181,8 @@ def realtime_scheduling(priority, lock_memory):
     Returns
     -------
     list of str
-        What was not permitted and how to grant it; empty when everything took effect. The
-        process then simply runs at normal priority (no error).
+        What was not permitted and why (:func:`apply_scheduling` adds how to grant it); empty when
+        everything took effect. The process then simply runs at normal priority (no error).
     """
     problems = []
     if priority:
@@ -157,13 +194,11 @@ def realtime_scheduling(priority, lock_memory):
                 except ProcessLookupError:
                     pass   # the thread ended meanwhile
         except OSError as exc:
-            problems.append(f'SCHED_FIFO priority {priority} is not permitted ({exc.strerror}): '
-                            f'{_GRANT}')
+            problems.append(f'SCHED_FIFO priority {priority} is not permitted ({exc.strerror})')
     if lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
-            problems.append(f'mlockall is not permitted ({os.strerror(ctypes.get_errno())}): '
-                            f'{_GRANT}')
+            problems.append(f'mlockall is not permitted ({os.strerror(ctypes.get_errno())})')
     return problems
 
 

@@ -89,7 +89,8 @@
     # that step's state again (lost or late; the lockstep readers are best effort)
     state_retransmit_interval: 0.1
     # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted (0:
-    # normal scheduling) and mlockall; without the permission the node logs how to grant it
-    # and runs normally (docs/interfaces.md, "Realtime mode timers")
-    realtime_priority: 0
-    lock_memory: false
+    # normal scheduling) and mlockall; without the permission the node logs one warning saying
+    # how to grant it and runs normally; the log and /diagnostics name the policy it got
+    # (docs/interfaces.md, "Realtime mode timers")
+    realtime_priority: 50
+    lock_memory: true

@@ -20,6 +20,7 @@
     # relative interval jitter of the 'jitter' fault, 0..1
     jitter: 0.5
     # SCHED_FIFO priority 1..99 of the process where permitted (0: normal scheduling) and
-    # mlockall, read-only; without the permission the node logs how to grant it and runs normally
-    realtime_priority: 0
-    lock_memory: false
+    # mlockall, read-only; without the permission the node logs one warning saying how to grant
+    # it and runs normally; the log and /diagnostics name the policy it got
+    realtime_priority: 50
+    lock_memory: true

@@ -23,7 +23,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_graph import contract
-from ehas_graph.accounting import LoopAccount
+from ehas_graph.accounting import LatencyStatistics, LoopAccount
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
 from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
@@ -271,7 +271,7 @@ class LockstepSimulation:
                     retransmissions=episode.retransmissions,
                     repeated_commands=episode.repeated_commands,
                     # One step per command by construction: nothing is missed or late.
-                    missed_periods=0, late_samples=0)
+                    missed_periods=0, late_samples=0, latency=None)
 
     def reset(self):
         """Prepare the next episode at the node's reset state, after the last one in sim time."""
@@ -401,14 +401,21 @@ class LockstepSimulation:
 
 class RealtimeSimulation:
     """Realtime mode: a steady timer integrates the elapsed wall time with the newest command and
-    load and publishes the state; an episode is a time window on the wall clock."""
+    load and publishes the state; an episode is a time window on the wall clock.
+
+    The loop's latency is measured where a command takes effect: the first tick that integrates
+    with a new command applies it, and that tick is the end of both latencies, from the stamp of
+    the sample the command answers (the whole loop: sampling, transport both ways, the
+    controller's timer phase; on the ROS clock) and from the command's arrival (this timer's
+    phase; monotonic clock).
+    """
 
     time_mode = 'realtime'
 
     def __init__(self, node):
         self.node = node
         # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
-        apply_scheduling(node, node.scheduling)
+        self.scheduling = apply_scheduling(node, node.scheduling)
         self._command = 0.0
         self._load = 0.0
         self._start_ns = None
@@ -418,6 +425,12 @@ class RealtimeSimulation:
         #: Periods, missed periods and periods without a new command (late samples).
         self.account = LoopAccount(node.settings.control_period)
         self._new_command = False
+        self._command_stamp_ns = 0
+        self._command_arrival_ns = 0
+        #: (since start-up, this episode) of sample stamp -> application and of command
+        #: arrival -> application.
+        self.sample_to_apply = (LatencyStatistics(), LatencyStatistics())
+        self.arrival_to_apply = (LatencyStatistics(), LatencyStatistics())
         node.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC, self.on_command,
                                  qos('realtime'), raw=True)
         node.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self.on_load,
@@ -434,14 +447,18 @@ class RealtimeSimulation:
                     sim_time=0.0 if start is None else ns_to_seconds(self._now_ns - start),
                     start_time_ns=start, duration=settings.episode_duration,
                     retransmissions=0, repeated_commands=0,
-                    missed_periods=count.missed_periods, late_samples=count.late_samples)
+                    missed_periods=count.missed_periods, late_samples=count.late_samples,
+                    latency={'sample_to_apply': self.sample_to_apply[1].summary(),
+                             'arrival_to_apply': self.arrival_to_apply[1].summary()})
 
     def diagnostics(self):
         """Level, message and counts since start-up for ``/diagnostics``."""
         level = self.account.level()
         message = 'integrating' + ('' if level == 'OK' else
                                    ': missed periods above the degraded threshold')
-        return level, message, self.account.total.fields()
+        return level, message, {**self.account.total.fields(), 'scheduling': self.scheduling,
+                                **self.sample_to_apply[0].fields('sample_to_apply'),
+                                **self.arrival_to_apply[0].fields('arrival_to_apply')}
 
     def reset(self):
         """Forget the last episode window."""
@@ -456,6 +473,8 @@ class RealtimeSimulation:
         self._start_ns = self._now_ns = self.node.get_clock().now().nanoseconds
         self._steps = 0
         self.account.episode.restart()
+        self.sample_to_apply[1].restart()
+        self.arrival_to_apply[1].restart()
         self.node.publish_status('started')
         return None
 
@@ -464,10 +483,12 @@ class RealtimeSimulation:
 
     def on_command(self, data):
         """actuator/valve_command (CDR bytes): the newest finite command is held."""
-        _, command = self.node.command_reader.read(data)
+        stamp_ns, command = self.node.command_reader.read(data)
         if math.isfinite(command):
             self._command = command
             self._new_command = True
+            self._command_stamp_ns = stamp_ns
+            self._command_arrival_ns = time.monotonic_ns()
         else:
             self.node.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
                                          f'holding {self._command} V',
@@ -482,16 +503,22 @@ class RealtimeSimulation:
     def tick(self):
         """Integrate the elapsed wall time with the newest command and load; publish the state."""
         node = self.node
-        tick = time.monotonic()
+        tick_ns = time.monotonic_ns()
+        tick = tick_ns * 1e-9
         period = node.settings.control_period
         if self._last_tick is not None:
             elapsed = min(tick - self._last_tick, MAX_REALTIME_GAP_PERIODS * period)
             substeps = max(1, math.ceil(node.settings.n_substeps * elapsed / period - 1e-9))
             model.advance(node.state, node.pvec, self._command, self._load, elapsed, substeps)
         self._last_tick = tick
-        self.account.tick(time.monotonic_ns(), late=not self._new_command)
-        self._new_command = False
+        self.account.tick(tick_ns, late=not self._new_command)
         now_ns = node.get_clock().now().nanoseconds
+        if self._new_command:
+            self._new_command = False
+            for statistics in self.sample_to_apply:
+                statistics.add(now_ns - self._command_stamp_ns)
+            for statistics in self.arrival_to_apply:
+                statistics.add(tick_ns - self._command_arrival_ns)
         self._steps += 1
         node.publish_state(now_ns, self._steps, self._command, self._load)
         if not _is_finite(node.state):

@@ -259,3 +259,37 @@ def test_error_rate_uses_the_time_between_samples():
     assert ten_ms == laws[0].step(0.1, 0.1005, 0.01)[0]
     # With the control period as de's time step the same sample would give another command.
     assert ten_ms != laws[1].step(0.1, 0.1005)[0]
+
+
+def test_every_disarm_names_its_cause_and_only_faults_count():
+    loop = RealtimeLoop(SETTINGS)
+    assert loop.disarm_cause == 'not_armed' and not loop.faulted
+    loop.feedback(1, 0.1, 0.0)
+    loop.reference(0.1)
+    assert loop.arm(0.0)[0] and loop.disarm_cause == ''
+    loop.disarm('disarmed on request', 'request')
+    assert loop.disarm_cause == 'request' and not loop.faulted and loop.counts.faults == 0
+    assert loop.arm(0.0)[0]
+    loop.tick(0.2)   # 0.2 s without feedback: the watchdog (feedback_timeout 0.05 s)
+    assert loop.disarm_cause == 'watchdog' and loop.faulted and loop.counts.faults == 1
+    assert 'feedback_timeout' in loop.disarm_reason
+    loop.feedback(2, 0.1, 0.2)
+    assert loop.arm(0.2)[0]
+    loop.reference(math.nan)
+    loop.tick(0.201)
+    assert loop.disarm_cause == 'reference' and loop.counts.faults == 2
+    with pytest.raises(ValueError, match="disarm cause 'typo' is not allowed"):
+        loop.disarm('x', 'typo')
+
+
+def test_rearm_keeps_a_disarmed_loop_disarmed_and_names_a_refusal():
+    loop = RealtimeLoop(SETTINGS)
+    loop.feedback(1, 0.1, 0.0)
+    loop.reference(0.1)
+    armed, message = loop.rearm(0.0)
+    assert not armed and 'still disarmed' in message and loop.disarm_cause == 'not_armed'
+    assert loop.arm(0.0)[0]
+    assert loop.rearm(0.01)[0]
+    armed, message = loop.rearm(1.0)   # the newest sample is 1 s old
+    assert not armed and 'no fresh feedback' in message
+    assert loop.disarm_cause == 'watchdog' and loop.counts.faults == 1
