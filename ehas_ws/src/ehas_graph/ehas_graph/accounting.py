@@ -225,3 +225,54 @@ class LatencyStatistics:
     def fields(self, name):
         """:meth:`summary` with its keys prefixed by ``name_`` (for ``/diagnostics``)."""
         return {f'{name}_{key}': value for key, value in self.summary().items()}
+
+
+class CommandLatency:
+    """The latencies of the commands an actuator applies (the plant's or a driver's account).
+
+    A command's stamp is the stamp of the sample it was computed from (docs/driver.md), so when
+    the actuator applies it, ``now - stamp`` is the whole loop (sampling, transport both ways,
+    the controller's timer phase) and ``now - arrival`` is the actuator's own part. Only the
+    newest command counts: one that is replaced before it is applied was never applied.
+
+    Attributes
+    ----------
+    sample_to_apply, arrival_to_apply : LatencyStatistics
+        Sample stamp -> application (the clock of the stamps, ns) and command arrival ->
+        application (a monotonic clock, ns).
+    """
+
+    def __init__(self):
+        self.sample_to_apply = LatencyStatistics()
+        self.arrival_to_apply = LatencyStatistics()
+        self._pending = None
+
+    def received(self, stamp_ns, arrival_ns):
+        """A command stamped ``stamp_ns`` arrived at ``arrival_ns`` (monotonic, ns)."""
+        self._pending = (stamp_ns, arrival_ns)
+
+    def applied(self, clock_ns, monotonic_ns):
+        """The newest command received takes effect now (``clock_ns`` on the stamps' clock,
+        ``monotonic_ns`` on the arrivals'); nothing when no new command arrived."""
+        if self._pending is None:
+            return
+        stamp_ns, arrival_ns = self._pending
+        self._pending = None
+        self.sample_to_apply.add(clock_ns - stamp_ns)
+        self.arrival_to_apply.add(monotonic_ns - arrival_ns)
+
+    def restart(self):
+        """Forget every latency (a new episode)."""
+        self.sample_to_apply.restart()
+        self.arrival_to_apply.restart()
+
+    def summary(self):
+        """``{'sample_to_apply': {...}, 'arrival_to_apply': {...}}`` of
+        :meth:`LatencyStatistics.summary` (the episode status field ``latency``)."""
+        return {'sample_to_apply': self.sample_to_apply.summary(),
+                'arrival_to_apply': self.arrival_to_apply.summary()}
+
+    def fields(self):
+        """Flat ``sample_to_apply_*`` and ``arrival_to_apply_*`` values for ``/diagnostics``."""
+        return {**self.sample_to_apply.fields('sample_to_apply'),
+                **self.arrival_to_apply.fields('arrival_to_apply')}

@@ -54,3 +54,20 @@ def test_empty_and_restart():
         pytest.approx(1e-3, rel=RESOLUTION)
     statistics.restart()
     assert statistics.count == 0 and math.isnan(statistics.quantile(0.99))
+
+
+def test_command_latency_counts_only_the_applied_newest_command():
+    from ehas_graph.accounting import CommandLatency
+    latency = CommandLatency()
+    latency.applied(10**9, 10**9)            # nothing received: nothing to count
+    latency.received(1_000_000, 50_000)      # replaced before it was applied: never applied
+    latency.received(2_000_000, 60_000)
+    latency.applied(2_400_000, 260_000)
+    latency.applied(3_400_000, 1_260_000)    # the same command again: not a new application
+    summary = latency.summary()
+    assert summary['sample_to_apply']['samples'] == summary['arrival_to_apply']['samples'] == 1
+    assert summary['sample_to_apply']['max_s'] == pytest.approx(400e-6)
+    assert summary['arrival_to_apply']['max_s'] == pytest.approx(200e-6)
+    assert set(latency.fields()) >= {'sample_to_apply_p99_s', 'arrival_to_apply_median_s'}
+    latency.restart()
+    assert latency.summary()['sample_to_apply']['samples'] == 0

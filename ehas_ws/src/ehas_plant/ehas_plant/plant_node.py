@@ -23,7 +23,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ehas_graph import contract
-from ehas_graph.accounting import LatencyStatistics, LoopAccount
+from ehas_graph.accounting import CommandLatency, LoopAccount
 from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
 from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayout, encode_clock, \
@@ -425,12 +425,8 @@ class RealtimeSimulation:
         #: Periods, missed periods and periods without a new command (late samples).
         self.account = LoopAccount(node.settings.control_period)
         self._new_command = False
-        self._command_stamp_ns = 0
-        self._command_arrival_ns = 0
-        #: (since start-up, this episode) of sample stamp -> application and of command
-        #: arrival -> application.
-        self.sample_to_apply = (LatencyStatistics(), LatencyStatistics())
-        self.arrival_to_apply = (LatencyStatistics(), LatencyStatistics())
+        #: The commands' latencies to their application: since start-up, in this episode.
+        self.latency = (CommandLatency(), CommandLatency())
         node.create_subscription(JointState, contract.VALVE_COMMAND_TOPIC, self.on_command,
                                  qos('realtime'), raw=True)
         node.create_subscription(WrenchStamped, contract.LOAD_TOPIC, self.on_load,
@@ -448,8 +444,7 @@ class RealtimeSimulation:
                     start_time_ns=start, duration=settings.episode_duration,
                     retransmissions=0, repeated_commands=0,
                     missed_periods=count.missed_periods, late_samples=count.late_samples,
-                    latency={'sample_to_apply': self.sample_to_apply[1].summary(),
-                             'arrival_to_apply': self.arrival_to_apply[1].summary()})
+                    latency=self.latency[1].summary())
 
     def diagnostics(self):
         """Level, message and counts since start-up for ``/diagnostics``."""
@@ -457,8 +452,7 @@ class RealtimeSimulation:
         message = 'integrating' + ('' if level == 'OK' else
                                    ': missed periods above the degraded threshold')
         return level, message, {**self.account.total.fields(), 'scheduling': self.scheduling,
-                                **self.sample_to_apply[0].fields('sample_to_apply'),
-                                **self.arrival_to_apply[0].fields('arrival_to_apply')}
+                                **self.latency[0].fields()}
 
     def reset(self):
         """Forget the last episode window."""
@@ -473,8 +467,7 @@ class RealtimeSimulation:
         self._start_ns = self._now_ns = self.node.get_clock().now().nanoseconds
         self._steps = 0
         self.account.episode.restart()
-        self.sample_to_apply[1].restart()
-        self.arrival_to_apply[1].restart()
+        self.latency[1].restart()
         self.node.publish_status('started')
         return None
 
@@ -487,8 +480,9 @@ class RealtimeSimulation:
         if math.isfinite(command):
             self._command = command
             self._new_command = True
-            self._command_stamp_ns = stamp_ns
-            self._command_arrival_ns = time.monotonic_ns()
+            arrival_ns = time.monotonic_ns()
+            for latency in self.latency:
+                latency.received(stamp_ns, arrival_ns)
         else:
             self.node.get_logger().error(f'actuator/valve_command: {command!r} V is not finite; '
                                          f'holding {self._command} V',
@@ -513,12 +507,9 @@ class RealtimeSimulation:
         self._last_tick = tick
         self.account.tick(tick_ns, late=not self._new_command)
         now_ns = node.get_clock().now().nanoseconds
-        if self._new_command:
-            self._new_command = False
-            for statistics in self.sample_to_apply:
-                statistics.add(now_ns - self._command_stamp_ns)
-            for statistics in self.arrival_to_apply:
-                statistics.add(tick_ns - self._command_arrival_ns)
+        self._new_command = False
+        for latency in self.latency:
+            latency.applied(now_ns, tick_ns)
         self._steps += 1
         node.publish_state(now_ns, self._steps, self._command, self._load)
         if not _is_finite(node.state):

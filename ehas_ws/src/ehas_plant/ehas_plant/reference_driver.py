@@ -8,6 +8,8 @@ output and position sensor; everything else is what a driver must do:
 * subscribe ``actuator/valve_command`` best effort with depth 1 (only the newest command
   matters; a reliable deep reader would replay a backlog after a stall), apply the newest
   finite command and close the valve (0 V) when none arrived for ``command_timeout``;
+* report on ``/diagnostics`` the latency of the commands it applied (from the stamp of the
+  sample a command answers, and from its arrival, to its application) and its scheduling;
 * nothing else: no services, no ``/clock``, no ``episode/status``.
 
 For the tests it can misbehave on purpose (parameter ``fault``: silence, NaN, out of range,
@@ -26,6 +28,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from ehas_graph import contract
+from ehas_graph.accounting import CommandLatency
+from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_plant.driver_support import FAULTS, EmulatedCylinder, FeedbackSchedule
@@ -61,7 +65,7 @@ class ReferenceDriver(Node):
         super().__init__('reference_driver', **kwargs)
         values = declare(self, PARAMETERS, DEFAULTS)
         # A driver's loop is as time-critical as the controller's (docs/driver.md).
-        apply_scheduling(self, declare_scheduling(self))
+        self.scheduling = apply_scheduling(self, declare_scheduling(self))
         self.cylinder = EmulatedCylinder(values['velocity_gain'], values['time_constant'],
                                          values['stroke'], values['initial_position'])
         self.values = values
@@ -72,6 +76,8 @@ class ReferenceDriver(Node):
         self._last_command = None
         self._closed = True
         self._last_tick = time.monotonic()
+        #: The applied commands' latencies since start-up (a driver has no episodes).
+        self.latency = CommandLatency()
         self._state_publisher = self.create_publisher(
             JointState, contract.STATE_TOPIC,
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -80,6 +86,7 @@ class ReferenceDriver(Node):
         # No pressure sensors here: effort stays empty, as the contract allows.
         self._message = JointState(name=[contract.PISTON_JOINT], position=[0.0], velocity=[0.0])
         self.create_timer(TICK_PERIOD, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diagnostics = DiagnosticsReporter(self, self._report)
         self.get_logger().info(f'reference driver ready at {self.cylinder.position} m '
                                f'({values["publish_rate"]} Hz, fault {values["fault"]!r})')
 
@@ -104,9 +111,19 @@ class ReferenceDriver(Node):
             return
         self.command = command
         self._last_command = time.monotonic()
+        self.latency.received(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec,
+                              time.monotonic_ns())
+
+    def _report(self):
+        level = 'WARN' if self._closed else 'OK'
+        message = ('valve closed: no actuator/valve_command within command_timeout'
+                   if self._closed else 'applying the valve command')
+        return level, message, {'scheduling': self.scheduling, 'fault': self.values['fault'],
+                                **self.latency.fields()}
 
     def _tick(self):
-        now = time.monotonic()
+        tick_ns = time.monotonic_ns()
+        now = tick_ns * 1e-9
         elapsed, self._last_tick = now - self._last_tick, now
         timed_out = (self._last_command is None
                      or now - self._last_command > self.values['command_timeout'])
@@ -116,6 +133,8 @@ class ReferenceDriver(Node):
                 f'(last command {self.command} V)')
         self._closed = timed_out
         self.cylinder.advance(0.0 if timed_out else self.command, elapsed)
+        if not timed_out:
+            self.latency.applied(self.get_clock().now().nanoseconds, tick_ns)
         for stamp_ns, position in self.schedule.samples(self.get_clock().now().nanoseconds,
                                                         self.cylinder.position,
                                                         self.cylinder.stroke):
