@@ -275,6 +275,37 @@ class _FinishedSimClient:
         self.stopped = True
 
 
+class _FinishedRealtimeClient(_FinishedSimClient):
+    """A realtime GraphClient whose controller reported ``controller`` (a list of (stamp ns,
+    values)) on /diagnostics; its clock reads ``now_ns``."""
+
+    mode = 'realtime'
+
+    def __init__(self, controller=(), now_ns=10**12, feedback_timeout=0.05):
+        from ehas_pso_tuner.graph.loop_report import NodeStatuses
+        super().__init__()
+        self.loop_reports = NodeStatuses('/late/')
+        for stamp, values in controller:
+            self.loop_reports.add(stamp, '/late/fuzzy_controller', 'OK', '', values)
+        self.feedback_timeout = feedback_timeout
+        clock = type('Clock', (), {'now': staticmethod(
+            lambda: type('Time', (), {'nanoseconds': now_ns})())})()
+        self.node.get_clock = lambda: clock
+
+    def get_parameters(self, node_name, names):
+        assert (node_name, names) == ('fuzzy_controller', ['feedback_timeout'])
+        return {'feedback_timeout': self.feedback_timeout}
+
+
+#: The controller's report after an episode: armed, its latency over the episode.
+ARMED_REPORT = {'armed': 'True', 'disarm_cause': '', 'disarm_reason': '',
+                'episode_sample_to_command_median_s': 4e-4,
+                'episode_sample_to_command_p99_s': 1.2e-3,
+                'episode_sample_to_command_max_s': 2e-3,
+                'episode_sample_to_command_samples': 10,
+                'episode_sample_to_command_negative': 0}
+
+
 def test_a_sim_episode_that_completed_before_its_samples_were_checked_still_aborts():
     # The lockstep may finish before this client looked at its samples; the record must end
     # with the limit the batch episode stops at, not as a completed episode.
@@ -342,8 +373,7 @@ def test_a_starved_realtime_episode_reports_the_steps_that_ran_and_is_degraded()
     # The issue's bug: "completed: 10000 steps" while the plant integrated 2195.
     from ehas_pso_tuner.graph.episode_run import EpisodeRun
     from ehas_pso_tuner.graph.recording import Recording
-    client = _FinishedSimClient()
-    client.mode = 'realtime'
+    client = _FinishedRealtimeClient([(10**12, ARMED_REPORT)])
     client.actuator = _FinishedPlant(client, steps=3)   # a realtime plant starved of CPU
     recorder = Recording()
     run = EpisodeRun(client, {'episode': 5, 'control_period': 1e-3, 'start_time_ns': 0,
@@ -370,8 +400,7 @@ def test_realtime_limits_compare_each_sample_with_the_reference_of_its_stamp():
     from ehas_pso_tuner.graph.recording import Recording
     period_ns = 1_000_000
     for offset, expected in ((0.0, ''), (2e-3, 'error_limit')):
-        client = _FinishedSimClient()
-        client.mode = 'realtime'
+        client = _FinishedRealtimeClient()
         recorder = Recording()
         run = EpisodeRun(client, {'episode': 4, 'control_period': 1e-3, 'start_time_ns': 0,
                                   'mode': 'realtime'}, 10e-3, EpisodeLimits(error_limit=1e-3),
@@ -396,3 +425,83 @@ def test_start_graph_refuses_a_bad_pin_cpu_before_starting_anything(tmp_path, pi
     with pytest.raises(GraphError, match="pin_cpu=.* is not allowed: use 'auto', None or one of"):
         launcher.start_graph(tmp_path, pin_cpu=pin_cpu)
     assert not list(tmp_path.iterdir())
+
+
+def _disarmed(cause, reason):
+    return {**ARMED_REPORT, 'armed': 'False', 'disarm_cause': cause, 'disarm_reason': reason}
+
+
+@pytest.mark.parametrize('cause, feedback_timeout, error_at, expected', [
+    # The controller's watchdog fired, but this client's record has no silence that long: the
+    # controller's own view (its stall or its way from the actuator).
+    ('watchdog', 0.05, None, 'watchdog_disarm'),
+    # The record has the same silence: the feedback stopped.
+    ('watchdog', 1e-3, None, 'driver_silence'),
+    ('feedback', 0.05, None, 'watchdog_disarm'),
+    ('request', 0.05, None, 'interrupted'),
+    # The 0 V after the disarm broke the error limit later: the disarm ended the episode.
+    ('watchdog', 0.05, 8, 'watchdog_disarm'),
+])
+def test_a_realtime_episode_names_the_controllers_disarm(cause, feedback_timeout, error_at,
+                                                          expected):
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
+    period_ns = 1_000_000
+    reason = f'the {cause} reason'
+    client = _FinishedRealtimeClient([(5 * period_ns, _disarmed(cause, reason)),
+                                      (10**12, _disarmed(cause, reason))],
+                                     feedback_timeout=feedback_timeout)
+    recorder = Recording()
+    run = EpisodeRun(client, {'episode': 6, 'control_period': 1e-3, 'start_time_ns': 0,
+                              'mode': 'realtime'}, 10e-3, EpisodeLimits(error_limit=1e-3),
+                     (1.0, 2.0, 3.0), recorder)
+    # Feedback until 3 ms (and at 8 ms, when the limit is broken there).
+    for k in [0, 1, 2, 3] + ([error_at] if error_at else []):
+        stamp = k * period_ns
+        recorder.put(recorder.reference, stamp, (0.05, 0.0))
+        recorder.latest_reference = (stamp, 0.05)
+        recorder.put(recorder.state, stamp, (0.05 + (0.01 if k == error_at else 0.0), 0.0, 0.0))
+        if error_at:
+            recorder.unchecked.append(stamp)
+    if error_at:
+        run._check_limits()
+        assert run.abort_status == 'error_limit'
+    assert run.poll() is True
+    episode = run.result()
+    assert episode.ending == episode.status == expected and not episode.ok
+    assert math.isinf(episode.itae)
+    assert episode.reason == f'{expected}: fuzzy_controller disarmed ({cause}): {reason}'
+    # The client aborted at once: the last good gains back, the reference held at the start.
+    assert client.gains == (1.0, 2.0, 3.0) and 'load_profile/reset' in client.triggered
+    assert episode.latency['sample_to_command'] == {
+        'median_s': 4e-4, 'p99_s': 1.2e-3, 'max_s': 2e-3, 'samples': 10, 'negative': 0}
+    assert f'({expected})' not in episode.summary() and episode.summary().startswith(
+        f'episode 6 {expected}:')
+
+
+@pytest.mark.parametrize('reason, ending', [('reset', 'interrupted'),
+                                            ('shutdown', 'interrupted'),
+                                            ('the plant state became non-finite', 'aborted')])
+def test_a_plant_abort_is_interrupted_only_when_someone_stopped_it(reason, ending):
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
+
+    class _AbortedPlant(_FinishedPlant):
+        def latest_status(self, episode=None, states=None):
+            latency = {'sample_to_apply': {'median_s': 1e-3, 'p99_s': 2e-3, 'max_s': 3e-3,
+                                           'samples': 9, 'negative': 0},
+                       'arrival_to_apply': None}
+            return {'status': 'aborted', 'episode': episode, 'steps': 2, 'reason': reason,
+                    'latency': latency} if 'aborted' in states else None
+
+    client = _FinishedRealtimeClient([(10**12, ARMED_REPORT)])
+    client.actuator = _AbortedPlant(client)
+    run = EpisodeRun(client, {'episode': 7, 'control_period': 1e-3, 'start_time_ns': 0,
+                              'mode': 'realtime'}, 10e-3, EpisodeLimits(), None, Recording())
+    assert run.poll() is True
+    episode = run.result()
+    assert episode.status == 'aborted' and episode.ending == ending
+    assert episode.latency['sample_to_apply']['samples'] == 9
+    assert episode.latency['arrival_to_apply'] is None
+    assert episode.summary().startswith(
+        'episode 7 aborted: ' if ending == 'aborted' else f'episode 7 aborted ({ending}): ')

@@ -140,6 +140,12 @@ class PlantActuator:
         """The messages of ``run`` from its reset on (the plant's ready announcement on)."""
         return run.recorder.log
 
+    def applied_latency(self, run):
+        """The plant's latencies of the commands it applied in ``run`` (its ``latency`` status
+        field at the end: ``{'sample_to_apply': ..., 'arrival_to_apply': ...}``), or None."""
+        status = self.latest_status(run.episode, ('completed', 'aborted'))
+        return None if status is None else status.get('latency')
+
     def stop(self):
         """Stop the plant's running episode (a client-side abort)."""
         self.client.trigger(f'{PLANT}/reset')
@@ -255,6 +261,11 @@ class DriverActuator:
     def episode_log(self, run):
         """The messages of ``run`` from its start on (not the settling after the reset)."""
         return run.recorder.log.since(run.start_ns)
+
+    def applied_latency(self, run):
+        """The driver's latencies of the commands it applied, from its newest ``/diagnostics``
+        status (since its start-up: a driver has no episodes), or None if it reports none."""
+        return self.client.loop_reports.driver_latency()
 
     def stop(self):
         """Nothing beyond the load profile's reset: the driver has no episode."""

@@ -38,6 +38,7 @@ from ehas_pso_tuner.errors import GraphError, check_real
 from ehas_pso_tuner.graph.actuator import DriverActuator, PlantActuator
 from ehas_pso_tuner.graph.episode_run import RECORD_RETRIES, EpisodeRun, spin_until
 from ehas_pso_tuner.graph.limits import EpisodeLimits
+from ehas_pso_tuner.graph.loop_report import LoopReports
 from ehas_pso_tuner.graph.parameters import NodeParameters
 from ehas_pso_tuner.graph.recording import EpisodeRecorder, RecordingIncomplete
 from ehas_pso_tuner.outputs import GAIN_NAMES
@@ -140,6 +141,8 @@ class GraphClient:
         # a lockstep graph several times faster than real time.
         self._recorder = EpisodeRecorder(node.context, self.namespace,
                                          self.record_command_and_load)
+        #: The nodes' /diagnostics: the controller's disarms and the loops' latencies.
+        self.loop_reports = LoopReports(self)
         self._mode = None
 
     def full_name(self, name):
@@ -152,6 +155,7 @@ class GraphClient:
             self.node.destroy_client(client)
         self._service_clients.clear()
         self.actuator.close()
+        self.loop_reports.close()
         self._recorder.close()
 
     # --- parameters -------------------------------------------------------------------------

@@ -8,9 +8,12 @@ import numpy as np
 
 from ehas_graph.accounting import DEGRADED_MISSED_FRACTION
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT, RELIABLE_REPAIR_S, STATE_TOPIC
+from ehas_graph.diagnostics import DIAGNOSTICS_PERIOD
 from ehas_graph.stamps import seconds_to_ns
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.errors import GraphError
+from ehas_pso_tuner.graph.loop_report import abort_ending, disarm_ending, has_silence, \
+    latency_summary
 from ehas_pso_tuner.graph.recording import RecordingIncomplete
 
 # Executor wait between recorder drains (s). Every executor pass costs tens of microseconds of
@@ -20,6 +23,9 @@ POLL_S = 0.005
 #: Sim episodes re-run when samples were lost on the way to this recorder (they are
 #: deterministic, so a re-run records the same episode).
 RECORD_RETRIES = 2
+#: Realtime episodes: longest wait (s) after the end for the controller's next ``/diagnostics``
+#: status, which holds its latency over the whole episode (it reports once a second).
+REPORT_WAIT_S = DIAGNOSTICS_PERIOD + 0.5
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -33,10 +39,18 @@ class GraphEpisode:
     episode : int
         Episode number announced by the plant (-1 without a plant node).
     status : str
-        ``'completed'``, ``'aborted'`` (by the plant) or a limit name (``'error_limit'``,
-        ``'stroke_limit'``) when this client aborted it.
+        ``'completed'``, ``'aborted'`` (by the plant) or the ending this client aborted it for
+        (``'error_limit'``, ``'stroke_limit'``, ``'watchdog_disarm'``, ``'driver_silence'``,
+        ``'interrupted'``).
     reason : str
         Why it was aborted (``''`` when completed).
+    ending : str
+        Why it ended, one of ``ehas_graph.contract.EPISODE_ENDINGS``, from the nodes' own
+        accounting: ``'completed'``, a limit of this client, the controller's disarm (realtime:
+        its ``/diagnostics``; a fault of its safety core is ``'watchdog_disarm'``, or
+        ``'driver_silence'`` when this client's record has the same feedback silence; on
+        request or at its stop ``'interrupted'``), the plant's abort (``'interrupted'`` for a
+        reset or shutdown by someone else, else ``'aborted'``).
     mode : str
         ``'sim'`` or ``'realtime'``.
     control_period : float
@@ -69,6 +83,14 @@ class GraphEpisode:
         A completed realtime episode whose ``missed_fraction`` exceeds
         ``ehas_graph.accounting.DEGRADED_MISSED_FRACTION`` (1e-2): its ITAE measures the
         machine as much as the gains.
+    latency : dict or None
+        Realtime mode: the loop's latencies in the episode, each a ``LatencyStatistics``
+        summary (``median_s``, ``p99_s``, ``max_s``, ``samples``, ``negative``) or None where
+        no node reported it: ``'sample_to_command'`` (the controller: a sample's stamp to the
+        publish of the command computed from it, from its arming to its report after the end),
+        ``'sample_to_apply'`` and ``'arrival_to_apply'`` (the plant in this episode, or a
+        driver since its start-up: the sample's stamp, and the command's arrival, to its
+        application). None in sim mode (a lockstep has no latency).
     log : ehas_pso_tuner.bag.capture.MessageLog or None
         The episode's messages as this client received them (bytes, reception and publish
         times, the publishers' offered QoS), from the reset to the end of the record (without a
@@ -95,6 +117,8 @@ class GraphEpisode:
     executed_steps: dict
     missed_fraction: float
     degraded: bool
+    ending: str = 'completed'
+    latency: object = None
     log: object = None
 
     @property
@@ -118,8 +142,8 @@ class GraphEpisode:
             Output ``.mcap`` (replaced if it exists; its directory is created).
         metadata : dict
             The caller's settings (label, iteration, particle, gains, ...), stored in the log's
-            ``ehas`` metadata record together with the episode's number, status, reason, mode,
-            namespace and ITAE.
+            ``ehas`` metadata record together with the episode's number, status, reason,
+            ending, mode, namespace, ITAE and (realtime) latencies.
 
         Returns
         -------
@@ -137,7 +161,8 @@ class GraphEpisode:
             raise GraphError(f'episode {self.episode} in namespace {self.namespace!r} has no '
                              'messages to log (its log was not kept)')
         settings = dict(metadata, episode=self.episode, status=self.status, reason=self.reason,
-                        mode=self.mode, namespace=self.namespace, itae=self.itae)
+                        ending=self.ending, mode=self.mode, namespace=self.namespace,
+                        itae=self.itae, latency=self.latency)
         path.parent.mkdir(parents=True, exist_ok=True)
         return self.log.write(path, settings)
 
@@ -145,13 +170,25 @@ class GraphEpisode:
         """One line: status, the steps that really ran out of those due, degraded, ITAE."""
         due = self.time.size
         executed = ', '.join(f'{name} {count}' for name, count in self.executed_steps.items())
-        text = (f'episode {self.episode} {self.status}: {self.steps} of {due} steps'
-                + (f' ({executed})' if executed else ''))
+        text = (f'episode {self.episode} {self.status}'
+                + (f' ({self.ending})' if self.ending != self.status else '')
+                + f': {self.steps} of {due} steps' + (f' ({executed})' if executed else ''))
         if self.degraded:
             text += (f'; DEGRADED: {self.missed_fraction:.1%} of the periods missed (more '
                      f'than {DEGRADED_MISSED_FRACTION:.0%})')
         text += f', ITAE {self.itae:.6g} m s^2'
-        return text + (f' ({self.reason})' if self.reason else '')
+        text += f' ({self.reason})' if self.reason else ''
+        return text + ''.join(f'; {line}' for line in self.latency_lines())
+
+    def latency_lines(self):
+        """One phrase per reported latency, e.g. ``sample_to_command median 0.41 ms, p99
+        1.2 ms (19890 commands)``; empty in sim mode."""
+        lines = []
+        for name, summary in (self.latency or {}).items():
+            if summary and summary['samples']:
+                lines.append(f"{name} median {summary['median_s'] * 1e3:.3g} ms, p99 "
+                             f"{summary['p99_s'] * 1e3:.3g} ms ({summary['samples']} commands)")
+        return lines
 
 
 def spin_until(clients, predicate, timeout, what):
@@ -187,8 +224,16 @@ class EpisodeRun:
         self.mode = ready.get('mode') or client.mode
         self.abort_reason = ''
         self.abort_status = ''
+        #: Stamp (ns) of the sample or the controller status that made this client abort.
+        self.abort_ns = None
         self.end_status = None
         self.ended_at = None
+        #: Realtime: the client's clock (ns) when the end was seen, and the wall deadline for
+        #: the controller's report after it.
+        self.ended_ns = None
+        self._report_deadline = None
+        self.feedback_timeout_ns = None if self.mode == 'sim' else seconds_to_ns(
+            client.get_parameters(CONTROLLER, ['feedback_timeout'])['feedback_timeout'])
 
     @property
     def steps_recorded(self):
@@ -197,11 +242,15 @@ class EpisodeRun:
 
     def poll(self):
         """Check new samples against the limits; return True once the episode has ended."""
+        if self.end_status is None and self.mode == 'realtime':
+            self._check_controller()
         if self.end_status is None:
             self._check_limits()
         if self.end_status is None:
             self.client.actuator.poll_end(self)
         if self.end_status is None:
+            return False
+        if self.mode == 'realtime' and not self._reported():
             return False
         # Every sample the result needs must have arrived before it is built; result() reports
         # what is still missing after the grace period.
@@ -219,6 +268,32 @@ class EpisodeRun:
         if time.monotonic() - self.ended_at > RELIABLE_REPAIR_S:
             return True
         return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
+
+    def _reported(self):
+        # The controller's status after the end holds its latency over the whole episode.
+        if self.ended_ns is None:
+            self.ended_ns = self.client.node.get_clock().now().nanoseconds
+            self._report_deadline = time.monotonic() + REPORT_WAIT_S
+        return (self.client.loop_reports.controller_status_after(self.ended_ns) is not None
+                or time.monotonic() > self._report_deadline)
+
+    def _disarm_ending(self, until_ns):
+        # (ending, reason) if the controller disarmed between the start and until_ns.
+        disarm = self.client.loop_reports.controller_disarm(self.start_ns, until_ns)
+        if disarm is None:
+            return None
+        stamp, cause, reason = disarm
+        silent = has_silence(sorted(self.recorder.state), self.start_ns, stamp,
+                             self.feedback_timeout_ns)
+        ending = disarm_ending(cause, silent)
+        return ending, f'{ending}: {CONTROLLER} disarmed ({cause}): {reason}'
+
+    def _check_controller(self):
+        if self.start_ns is None:
+            return
+        ending = self._disarm_ending(self.client.node.get_clock().now().nanoseconds)
+        if ending is not None:
+            self._abort(*ending)
 
     def _realtime_covered(self):
         last = self.start_ns + (self.steps_total - 1) * self.period_ns
@@ -249,7 +324,8 @@ class EpisodeRun:
             done += 1
             reason = self.limits.violation(reference, recorder.state[stamp][0])
             if reason:
-                self._abort(reason)
+                self.abort_ns = stamp
+                self._abort(reason.split(':', 1)[0], reason)
                 break
         del recorder.unchecked[:done]
 
@@ -262,9 +338,9 @@ class EpisodeRun:
         # times the reference rate to the controller.
         return self.recorder.reference_held(stamp)
 
-    def _abort(self, reason):
+    def _abort(self, ending, reason):
         client = self.client
-        self.abort_status, self.abort_reason = reason.split(':', 1)[0], reason
+        self.abort_status, self.abort_reason = ending, reason
         if self.fallback_gains is not None:
             client.set_gains(*self.fallback_gains)
         # Hold the reference at the scenario start, and stop the plant's episode if it has one.
@@ -282,6 +358,13 @@ class EpisodeRun:
         time_grid = np.arange(n) * period
         status = self.abort_status or self.end_status.get('status', 'aborted')
         reason = self.abort_reason or self.end_status.get('reason', '')
+        if self.mode == 'realtime' and status in ('completed', 'error_limit', 'stroke_limit'):
+            # A limit broken after the controller disarmed (0 V) is the disarm's doing.
+            disarmed = self._disarm_ending(self.start_ns + n * self.period_ns
+                                           if self.abort_ns is None else self.abort_ns)
+            if disarmed is not None:
+                status, reason = disarmed
+        ending = abort_ending(reason) if status == 'aborted' else status
         columns = self._sim_columns(n) if self.mode == 'sim' else self._realtime_columns(n)
         executed = self._executed_steps(n)
         steps = (int(np.count_nonzero(np.isfinite(columns['position']))) if self.mode == 'sim'
@@ -315,7 +398,18 @@ class EpisodeRun:
                             control_period=period, time=time_grid, steps=steps, itae=itae,
                             executed_steps=executed, missed_fraction=missed,
                             degraded=status == 'completed' and missed > DEGRADED_MISSED_FRACTION,
+                            ending=ending, latency=self._latency(),
                             log=self.client.actuator.episode_log(self), **columns)
+
+    def _latency(self):
+        if self.mode == 'sim':
+            return None
+        controller = self.client.loop_reports.controller_status_after(self.ended_ns)
+        applied = self.client.actuator.applied_latency(self) or {}
+        return {'sample_to_command': None if controller is None else latency_summary(
+                    controller, 'episode_sample_to_command'),
+                'sample_to_apply': applied.get('sample_to_apply'),
+                'arrival_to_apply': applied.get('arrival_to_apply')}
 
     def _executed_steps(self, n):
         executed = {}
