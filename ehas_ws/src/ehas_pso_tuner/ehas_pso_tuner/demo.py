@@ -310,8 +310,7 @@ def run(args):
                               verification.gains)),
             'itae_batch': verification.batch_fitness, 'itae_graph': verification.graph_fitness,
             'itae_relative_difference': verification.relative_difference,
-            'graph_status': [e.status if e is not None else 'failed'
-                             for e in verification.run.episodes],
+            **verification.run.outcomes(),
             'graph_wall_s': wall_s, **_row_metrics(series[label])}
     improvement = 100.0 * (1.0 - best.batch_fitness / default.batch_fitness) if math.isfinite(
         default.batch_fitness) else math.nan

@@ -319,8 +319,7 @@ def _verification_entry(verification):
             'graph_fitness': verification.graph_fitness,
             'batch_fitness': verification.batch_fitness,
             'relative_difference': verification.relative_difference,
-            'graph_status': [e.status if e is not None else 'failed'
-                             for e in verification.run.episodes]}
+            **verification.run.outcomes()}
 
 
 def run(node):

@@ -39,7 +39,9 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
     for label in ('FLC', 'PSO-FLC'):
         row = summary['runs'][label]
         assert row['itae_relative_difference'] <= 1e-6, row
-        assert row['graph_status'] == ['completed']
+        assert row['graph_status'] == row['graph_ending'] == ['completed']
+        # Sim mode: a lockstep has no latency to report.
+        assert row['graph_reason'] == [''] and row['graph_latency'] == [None]
         assert row['max_error_m'] > 0.0 and isinstance(row['chattering_s'], list)
     assert summary['runs']['PSO-FLC']['itae_batch'] <= summary['runs']['FLC']['itae_batch']
     results = yaml.safe_load((out / 'results.yaml').read_text())

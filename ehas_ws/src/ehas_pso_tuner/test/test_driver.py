@@ -185,6 +185,16 @@ def test_controller_tracks_emulated_actuator(driver_graph):
     assert 0 < episode.steps == episode.executed_steps['actuator/state'] < 0.75 * DURATION / 1e-3
     assert 0 < episode.executed_steps['fuzzy_controller'] <= DURATION / 1e-3 + 1
     assert episode.degraded == (episode.missed_fraction > 1e-2)
+    assert episode.ending == 'completed'
+    # The loop's latencies as the controller and the driver measured them (generous bounds:
+    # a loaded machine stalls processes for a quarter of a second at times).
+    latency = episode.latency
+    assert set(latency) == {'sample_to_command', 'sample_to_apply', 'arrival_to_apply'}
+    assert latency['sample_to_command']['samples'] > 0.5 * episode.steps
+    for name in latency:
+        summary = latency[name]
+        assert summary['samples'] > 0, name
+        assert 0.0 < summary['median_s'] <= summary['p99_s'] <= summary['max_s'] < 5.0, name
     assert all(p.is_running() for p in procs)
 
 
@@ -250,6 +260,39 @@ def test_feedback_faults_give_no_unsafe_command(driver_graph, fault):
         driver.set_atomically({'fault': 'none'})
         client.set_parameters('fuzzy_controller', feedback_timeout=WATCHDOG)
         log.close()
+
+
+#: How each test below makes the controller disarm, and the ending the episode must name.
+DISARMS = {'silence': 'driver_silence', 'stroke': 'watchdog_disarm', 'request': 'interrupted'}
+
+
+@pytest.mark.parametrize('cause', DISARMS)
+def test_an_episode_ends_at_the_controllers_disarm_and_names_it(driver_graph, cause):
+    client, _ = driver_graph
+    driver = NodeParameters(client.node, '/rig/reference_driver', 10.0, client.executor)
+    try:
+        # An episode window longer than the test: it must end at the disarm.
+        run = client.start_episode(duration=30.0, limits=EpisodeLimits(error_limit=0.05))
+        running = time.monotonic() + 1.0
+        client.spin_until(lambda: time.monotonic() > running, 5.0, 'a second of the episode')
+        if cause == 'silence':
+            client.set_parameters('fuzzy_controller', feedback_timeout=0.1)
+            driver.set_atomically({'fault': 'silence'})
+        elif cause == 'stroke':
+            # The actuator is now outside the controller's stroke: bad feedback, a fault.
+            client.set_parameters('fuzzy_controller', max_position=0.02)
+        else:
+            assert _arm(client, on=False).success
+        disarmed = time.monotonic()
+        episode = client.finish_episode(run, timeout=25.0)
+        assert episode.ending == episode.status == DISARMS[cause], episode.reason
+        assert episode.reason.startswith(f'{DISARMS[cause]}: fuzzy_controller disarmed (')
+        assert not episode.ok and math.isinf(episode.itae)
+        # Seen at the disarm (plus the wait for the controller's report), not the window's end.
+        assert time.monotonic() - disarmed < 10.0
+    finally:
+        driver.set_atomically({'fault': 'none'})
+        client.set_parameters('fuzzy_controller', feedback_timeout=WATCHDOG, max_position=0.3)
 
 
 def test_sigint_publishes_zero_volts_and_exits_cleanly(driver_graph):

@@ -144,6 +144,7 @@ def test_graph_run_verifies_records_and_applies_the_best(tmp_path, ros_env, ros_
     for name in ('initial', 'best'):
         assert verification[name]['relative_difference'] <= 1e-6, verification
         assert verification[name]['graph_status'] == ['completed']
+        assert verification[name]['graph_ending'] == ['completed']
     assert verification['best']['gains'] == results['best_gains']
     for log in ('initial', 'best', 'verify_best'):
         reader = BagReader(output / 'episodes' / f'{log}.mcap')

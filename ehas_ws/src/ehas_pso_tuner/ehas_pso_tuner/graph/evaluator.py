@@ -98,6 +98,20 @@ class GainsRun:
     episodes: list
     errors: list
 
+    def outcomes(self):
+        """What each episode ended with, for the records (``verification.yaml``, the main job's
+        ``summary.yaml``): lists, one entry per leakage opening, under ``graph_status``
+        (``'failed'`` where no episode resulted), ``graph_ending``
+        (``ehas_graph.contract.EPISODE_ENDINGS``; None where none resulted), ``graph_reason``
+        (the episode's reason or the failure) and ``graph_latency`` (realtime:
+        :attr:`GraphEpisode.latency <ehas_pso_tuner.graph.episode_run.GraphEpisode>`, else
+        None)."""
+        pairs = list(zip(self.episodes, self.errors))
+        return {'graph_status': [e.status if e is not None else 'failed' for e, _ in pairs],
+                'graph_ending': [e.ending if e is not None else None for e, _ in pairs],
+                'graph_reason': [e.reason if e is not None else error for e, error in pairs],
+                'graph_latency': [e.latency if e is not None else None for e, _ in pairs]}
+
 
 class GraphEvaluator:
     """Score particles ``(KI, KP, KU)`` with episodes on one or more live graph copies.
@@ -457,8 +471,8 @@ class GraphEvaluator:
         self._consecutive_errors = 0
         if not episode.ok:
             self.logger.info(f'graph episode {episode.episode} in namespace '
-                             f'{client.namespace!r} {episode.status}, fitness +inf: '
-                             f'{episode.reason}')
+                             f'{client.namespace!r} {episode.status} ({episode.ending}), '
+                             f'fitness +inf: {episode.reason}')
 
     def _score(self, gains, episodes, errors):
         itae = np.array([[math.inf if e is None else e.itae for e in episodes]])
