@@ -348,7 +348,9 @@ class RealtimeControl:
                 message += ': missed periods above the degraded threshold'
         return level, message, {
             'armed': loop.armed, 'disarm_cause': loop.disarm_cause,
-            'disarm_reason': loop.disarm_reason, 'rules': self.node.settings.rule_base,
+            'disarm_reason': loop.disarm_reason,
+            'feedback_timeout': self.node.settings.feedback_timeout,
+            'rules': self.node.settings.rule_base,
             'scheduling': self.scheduling,
             'periods': periods, 'missed_periods': missed,
             'law_steps': counts.law_steps, 'late_samples': counts.late_samples,

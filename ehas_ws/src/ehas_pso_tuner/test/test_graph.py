@@ -281,24 +281,20 @@ class _FinishedRealtimeClient(_FinishedSimClient):
 
     mode = 'realtime'
 
-    def __init__(self, controller=(), now_ns=10**12, feedback_timeout=0.05):
+    def __init__(self, controller=(), now_ns=10**12):
         from ehas_pso_tuner.graph.loop_report import NodeStatuses
         super().__init__()
         self.loop_reports = NodeStatuses('/late/')
         for stamp, values in controller:
             self.loop_reports.add(stamp, '/late/fuzzy_controller', 'OK', '', values)
-        self.feedback_timeout = feedback_timeout
         clock = type('Clock', (), {'now': staticmethod(
             lambda: type('Time', (), {'nanoseconds': now_ns})())})()
         self.node.get_clock = lambda: clock
 
-    def get_parameters(self, node_name, names):
-        assert (node_name, names) == ('fuzzy_controller', ['feedback_timeout'])
-        return {'feedback_timeout': self.feedback_timeout}
-
 
 #: The controller's report after an episode: armed, its latency over the episode.
 ARMED_REPORT = {'armed': 'True', 'disarm_cause': '', 'disarm_reason': '',
+                'feedback_timeout': 0.05,
                 'episode_sample_to_command_median_s': 4e-4,
                 'episode_sample_to_command_p99_s': 1.2e-3,
                 'episode_sample_to_command_max_s': 2e-3,
@@ -427,8 +423,9 @@ def test_start_graph_refuses_a_bad_pin_cpu_before_starting_anything(tmp_path, pi
     assert not list(tmp_path.iterdir())
 
 
-def _disarmed(cause, reason):
-    return {**ARMED_REPORT, 'armed': 'False', 'disarm_cause': cause, 'disarm_reason': reason}
+def _disarmed(cause, reason, feedback_timeout):
+    return {**ARMED_REPORT, 'armed': 'False', 'disarm_cause': cause, 'disarm_reason': reason,
+            'feedback_timeout': feedback_timeout}
 
 
 @pytest.mark.parametrize('cause, feedback_timeout, error_at, expected', [
@@ -448,9 +445,9 @@ def test_a_realtime_episode_names_the_controllers_disarm(cause, feedback_timeout
     from ehas_pso_tuner.graph.recording import Recording
     period_ns = 1_000_000
     reason = f'the {cause} reason'
-    client = _FinishedRealtimeClient([(5 * period_ns, _disarmed(cause, reason)),
-                                      (10**12, _disarmed(cause, reason))],
-                                     feedback_timeout=feedback_timeout)
+    client = _FinishedRealtimeClient(
+        [(5 * period_ns, _disarmed(cause, reason, feedback_timeout)),
+         (10**12, _disarmed(cause, reason, feedback_timeout))])
     recorder = Recording()
     run = EpisodeRun(client, {'episode': 6, 'control_period': 1e-3, 'start_time_ns': 0,
                               'mode': 'realtime'}, 10e-3, EpisodeLimits(error_limit=1e-3),

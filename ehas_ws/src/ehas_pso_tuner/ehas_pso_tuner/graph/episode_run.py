@@ -232,8 +232,6 @@ class EpisodeRun:
         #: the controller's report after it.
         self.ended_ns = None
         self._report_deadline = None
-        self.feedback_timeout_ns = None if self.mode == 'sim' else seconds_to_ns(
-            client.get_parameters(CONTROLLER, ['feedback_timeout'])['feedback_timeout'])
 
     @property
     def steps_recorded(self):
@@ -282,9 +280,10 @@ class EpisodeRun:
         disarm = self.client.loop_reports.controller_disarm(self.start_ns, until_ns)
         if disarm is None:
             return None
-        stamp, cause, reason = disarm
+        stamp, cause, reason, feedback_timeout = disarm
+        # The watchdog's timeout when it fired (it may be changed at run time).
         silent = has_silence(sorted(self.recorder.state), self.start_ns, stamp,
-                             self.feedback_timeout_ns)
+                             seconds_to_ns(feedback_timeout))
         ending = disarm_ending(cause, silent)
         return ending, f'{ending}: {CONTROLLER} disarmed ({cause}): {reason}'
 

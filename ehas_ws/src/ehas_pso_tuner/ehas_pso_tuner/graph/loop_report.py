@@ -99,10 +99,11 @@ class NodeStatuses:
 
     def controller_disarm(self, start_ns, end_ns):
         """The controller's first disarmed status stamped within ``[start_ns, end_ns]`` (ns):
-        ``(stamp ns, disarm_cause, disarm_reason)``, or None."""
+        ``(stamp ns, disarm_cause, disarm_reason, feedback_timeout s)``, or None."""
         for stamp, _, _, values in self.statuses.get(self._controller, ()):
             if start_ns <= stamp <= end_ns and str(values.get('armed')) == 'False':
-                return stamp, values.get('disarm_cause'), values.get('disarm_reason')
+                return (stamp, values.get('disarm_cause'), values.get('disarm_reason'),
+                        float(values.get('feedback_timeout', 0.0)))
         return None
 
     def controller_status_after(self, stamp_ns):
