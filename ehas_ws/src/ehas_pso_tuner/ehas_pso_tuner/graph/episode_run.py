@@ -24,8 +24,9 @@ POLL_S = 0.005
 #: deterministic, so a re-run records the same episode).
 RECORD_RETRIES = 2
 #: Realtime episodes: longest wait (s) after the end for the controller's next ``/diagnostics``
-#: status, which holds its latency over the whole episode (it reports once a second).
-REPORT_WAIT_S = DIAGNOSTICS_PERIOD + 0.5
+#: status, which holds its latency over the whole episode (it reports once a second; with 1.5 s
+#: a client at a load of 12 on 2 cores missed it twice in five episodes).
+REPORT_WAIT_S = DIAGNOSTICS_PERIOD + 1.5
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -268,9 +269,12 @@ class EpisodeRun:
         return self._sim_complete() if self.mode == 'sim' else self._realtime_covered()
 
     def _reported(self):
-        # The controller's status after the end holds its latency over the whole episode.
+        # The controller's status after the end holds its latency over the whole episode; the
+        # end is the window's end at the latest (a lagging client sees it late).
         if self.ended_ns is None:
-            self.ended_ns = self.client.node.get_clock().now().nanoseconds
+            now_ns = self.client.node.get_clock().now().nanoseconds
+            self.ended_ns = now_ns if self.start_ns is None else min(
+                now_ns, self.start_ns + self.steps_total * self.period_ns)
             self._report_deadline = time.monotonic() + REPORT_WAIT_S
         return (self.client.loop_reports.controller_status_after(self.ended_ns) is not None
                 or time.monotonic() > self._report_deadline)
