@@ -206,6 +206,15 @@ def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_no
         assert series.settings['mode'] == 'realtime'
         assert series.time.size == evaluator.best.episodes[0].steps or not math.isfinite(
             fitness[0])
+        if math.isfinite(fitness[0]):
+            # The realtime plant and controller measured the loop in the episode.
+            episode = evaluator.best.episodes[0]
+            assert episode.ending == 'completed'
+            for name in ('sample_to_command', 'sample_to_apply', 'arrival_to_apply'):
+                summary = episode.latency[name]
+                assert summary is not None and summary['samples'] > 0, name
+                assert 0.0 < summary['median_s'] <= summary['p99_s'] < 5.0, (name, summary)
+            assert series.settings['ending'] == 'completed'
         client.close()
     finally:
         for proc in reversed(processes):

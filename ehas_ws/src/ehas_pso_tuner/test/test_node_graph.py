@@ -409,6 +409,9 @@ def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
     published = []
     node.publish_command = lambda stamp, command: published.append((stamp, command))
     mode = node.mode
+    # What the controller publishes on /diagnostics at once (arming, disarming, reset).
+    reports = []
+    mode._diagnostics.publish = lambda: reports.append(mode.diagnostics()[2])
     now = node.get_clock().now().nanoseconds
     try:
         mode.tick()                       # no feedback yet: disarmed, 0 V stamped now
@@ -425,6 +428,13 @@ def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
         mode.tick()
         first = published[-1]
         assert first[0] == 8 and first[1] > 0.0
+        assert reports[-1]['armed'] and reports[-1]['episode_sample_to_command_samples'] == 0
+        # One latency per law step (samples 7 and 8), sample stamp to publish on the ROS clock.
+        values = mode.diagnostics()[2]
+        assert values['sample_to_command_samples'] == values['law_steps'] == 2
+        assert values['episode_sample_to_command_samples'] == 2
+        assert values['sample_to_command_max_s'] >= (now - 8) * 1e-9
+        assert values['scheduling'].startswith('SCHED_')
         mode.tick()                       # no fresh sample: the command is held, no law step
         assert published[-1] == first and mode.loop.counts.late_samples == 1
         mode.on_state(_state(0.05, 8))    # the same stamp again: ignored
@@ -434,6 +444,8 @@ def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
         mode.tick()
         assert published[-1][1] == 0.0 and published[-1][0] > 8 and not mode.loop.armed
         assert 'feedback_timeout 0.5 s' in mode.loop.disarm_reason
+        assert reports[-1]['armed'] is False and reports[-1]['disarm_cause'] == 'watchdog'
+        assert reports[-1]['feedback_timeout'] == 0.5
         mode.on_state(_state(0.05, 9))    # feedback returns: still disarmed until armed
         mode.tick()
         assert published[-1] == (9, 0.0)
@@ -445,8 +457,42 @@ def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
         assert 'not finite' in mode.loop.disarm_reason and mode.loop.faulted
         level, text, values = mode.diagnostics()
         assert level == 'ERROR' and 'not finite' in text and values['faults'] == 2
+        assert values['disarm_cause'] == 'feedback' and reports[-1]['disarm_cause'] == 'feedback'
         mode.on_state(_state(0.4, 11))    # beyond max_position + tolerance
         assert mode.arm() == (False, 'not armed: feedback position 0.4 m is outside the stroke '
                                      'limits [0.0, 0.3] m (tolerance 0.005 m)')
+    finally:
+        node.destroy_node()
+
+
+def test_realtime_plant_measures_each_command_until_the_tick_that_applies_it(context):
+    from ehas_graph.contract import VALVE_JOINT, decode_status
+    from ehas_graph.messages import JointStateLayout
+    node = PlantNode(context=context, parameter_overrides=[
+        Parameter('time_mode', value='realtime'),
+        # In this test process: no SCHED_FIFO for pytest and everything it runs after this.
+        Parameter('realtime_priority', value=0), Parameter('lock_memory', value=False)])
+    statuses = []
+    node._status_publisher.publish = lambda msg: statuses.append(decode_status(msg.data))
+    mode = node.mode
+    command = JointStateLayout([VALVE_JOINT], (0, 0, 1))
+    try:
+        mode.tick()
+        assert mode.start() is None and statuses[-1]['latency']['sample_to_apply']['samples'] == 0
+        sample_ns = node.get_clock().now().nanoseconds - 3_000_000   # a sample 3 ms old
+        mode.on_command(command.encode(sample_ns, 0.5))
+        mode.on_command(command.encode(sample_ns + 1, 0.6))   # replaced before any tick
+        time.sleep(0.002)
+        mode.tick()                                  # applies the newest command
+        mode.tick()                                  # no new command: nothing to count
+        node.abort('reset')
+        latency = statuses[-1]['latency']
+        assert statuses[-1]['status'] == 'aborted'
+        assert latency['sample_to_apply']['samples'] == latency['arrival_to_apply']['samples'] == 1
+        # The sample was 3 ms old on arrival and the tick came at least 2 ms later.
+        applied = latency['sample_to_apply']['max_s']
+        assert 5.0 > applied > latency['arrival_to_apply']['max_s'] >= 2e-3 and applied >= 5e-3
+        values = mode.diagnostics()[2]
+        assert values['sample_to_apply_samples'] == 1 and values['scheduling'].startswith('SCHED_')
     finally:
         node.destroy_node()
