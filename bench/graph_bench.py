@@ -16,8 +16,9 @@ process, and every process is stopped by its PID.
 * :func:`realtime_figures`: ``realtime_period_jitter_p99_us``, ``realtime_missed_periods``
   and ``realtime_missed_period_fraction`` of the controller's 1 kHz timer over 30 s in
   realtime mode, then ``realtime_missed_period_fraction_loaded`` (and the loaded p99) over 30 s
-  more with one CPU burner; the controller runs with ``REALTIME_CONTROLLER`` (SCHED_FIFO and
-  mlockall where permitted).
+  more with one CPU burner; the controller runs with ``REALTIME_CONTROLLER`` (SCHED_FIFO 80 and
+  mlockall where permitted), the plant with the realtime default (SCHED_FIFO 50 and mlockall;
+  normal scheduling before issue 21).
 * :func:`startup_figures`: ``graph_startup_s``, from launching ``scripts/run_sim.sh --episode``
   to the first valve command (the first control step).
 * :func:`codec_figures`: per-sample cost of the lockstep CDR codecs of
