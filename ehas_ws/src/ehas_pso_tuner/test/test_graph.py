@@ -502,3 +502,24 @@ def test_a_plant_abort_is_interrupted_only_when_someone_stopped_it(reason, endin
     assert episode.latency['arrival_to_apply'] is None
     assert episode.summary().startswith(
         'episode 7 aborted: ' if ending == 'aborted' else f'episode 7 aborted ({ending}): ')
+
+
+def test_a_disarm_after_the_realtime_window_ends_nothing():
+    # The controller stopped (disarm cause 'stopped') after the window, before this client saw
+    # the plant's 'completed': the episode completed.
+    from ehas_pso_tuner.graph.episode_run import EpisodeRun
+    from ehas_pso_tuner.graph.recording import Recording
+    client = _FinishedRealtimeClient([(20_000_000, _disarmed('stopped', 'stopped', 0.05)),
+                                      (10**12, ARMED_REPORT)])
+    recorder = Recording()
+    run = EpisodeRun(client, {'episode': 8, 'control_period': 1e-3, 'start_time_ns': 0,
+                              'mode': 'realtime'}, 10e-3, EpisodeLimits(), None, recorder)
+    for stamp in range(0, 10_000_000, 1_000_000):
+        recorder.put(recorder.state, stamp, (0.05, 0.0, 0.0))
+        recorder.put(recorder.reference, stamp, (0.05, 0.0))
+        recorder.latest_reference = (stamp, 0.05)
+    run._check_controller()
+    assert run.end_status is None
+    assert run.poll() is True
+    episode = run.result()
+    assert episode.status == episode.ending == 'completed' and episode.ok

@@ -294,7 +294,9 @@ class EpisodeRun:
     def _check_controller(self):
         if self.start_ns is None:
             return
-        ending = self._disarm_ending(self.client.node.get_clock().now().nanoseconds)
+        # A disarm after the window's end (e.g. the controller stopped) ends nothing.
+        ending = self._disarm_ending(min(self.client.node.get_clock().now().nanoseconds,
+                                         self.start_ns + self.steps_total * self.period_ns))
         if ending is not None:
             self._abort(*ending)
 
