@@ -48,7 +48,9 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
         row = summary['runs'][label]
         # The lockstep episode with the nominal loop delay equals the batch one bit for bit.
         assert row['itae_relative_difference'] == 0.0, row
-        assert row['graph_status'] == ['completed']
+        assert row['graph_status'] == row['graph_ending'] == ['completed']
+        # Sim mode: a lockstep has no latency to report.
+        assert row['graph_reason'] == [''] and row['graph_latency'] == [None]
         assert row['max_error_m'] > 0.0 and isinstance(row['chattering_s'], list)
         assert len(row['realtime_itae']) == 3 and len(row['realtime_logs']) == 3, row
         assert verification[label]['episodes'] == 3
