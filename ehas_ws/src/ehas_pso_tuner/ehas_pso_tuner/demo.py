@@ -195,7 +195,7 @@ def _format_table(summary):
     rows = summary['runs']
     header = ('run', 'KI 1/m', 'KP s/m', 'KU V', 'ITAE batch', 'ITAE graph', 'rel diff',
               'overshoot', 'max error', 'chattering (s)', 'RT ITAE median', 'RT chatter s',
-              'RT TV V')
+              'RT TV V', 'RT delay ms')
     verification = summary['realtime_verification']
     lines = []
     for label, row in rows.items():
@@ -208,13 +208,16 @@ def _format_table(summary):
                       f"{row['overshoot_percent']:.2f} %", f"{row['max_error_m'] * 1e6:.3f} um",
                       chatter, _format_number(realtime.get('itae_median'), '.4e'),
                       _format_number(realtime.get('chattering_time_median'), '.2f'),
-                      _format_number(realtime.get('total_variation_median'), '.1f')))
+                      _format_number(realtime.get('total_variation_median'), '.1f'),
+                      _format_number(1e3 * realtime.get('sample_to_apply_median_s', math.nan),
+                                     '.2f')))
     widths = [max(len(str(c)) for c in column) for column in zip(header, *lines)]
     text = ['  '.join(str(c).ljust(w) for c, w in zip(line, widths)) for line in [header] + lines]
     text.insert(1, '  '.join('-' * w for w in widths))
     text.append(f"(ITAE batch/graph: lockstep at X0 = {summary['leakage_opening_m']:g} m, loop "
                 f"delay {summary['loop_delay_s']:g} s; RT: the realtime graph, median of "
-                f"{verification['episodes_per_gain_set']} episodes per gain set)")
+                f"{verification['episodes_per_gain_set']} episodes per gain set; RT delay: "
+                "its measured sample-to-valve latency)")
     times = summary['wall_times_s']
     text.append('')
     text.append('wall times: ' + ', '.join(f'{name} {value:.1f} s' for name, value in
@@ -347,6 +350,9 @@ def _realtime_rows(runs, label):
     episodes = runs[label]
     return {'realtime_itae': [run.itae for run in episodes],
             'realtime_status': [run.status for run in episodes],
+            'realtime_ending': [run.ending for run in episodes],
+            'realtime_reason': [run.reason for run in episodes],
+            'realtime_latency': [run.latency for run in episodes],
             'realtime_total_variation_V': [run.total_variation for run in episodes],
             'realtime_chattering_time_s': [run.chattering_time for run in episodes],
             'realtime_missed_fraction': [run.missed_fraction for run in episodes],

@@ -74,6 +74,9 @@ class RealtimeRun:
         ``(KI, KP, KU)``.
     status, reason : str
         How the episode ended (``'completed'``, a limit, ``'failed'``) and why.
+    ending : str
+        Why it ended, from the nodes' own accounting (``GraphEpisode.ending``; ``'failed'``
+        when no episode result came back).
     itae : float
         ITAE on the wall-clock grid (m s^2), ``inf`` unless completed.
     total_variation : float
@@ -84,6 +87,10 @@ class RealtimeRun:
         Their total duration (s).
     missed_fraction : float
         Largest missed share of the plant's and the controller's periods.
+    latency : dict
+        The loop's latencies in the episode (``GraphEpisode.latency``: ``sample_to_command``,
+        ``sample_to_apply``, ``arrival_to_apply``, each with ``median_s`` and ``p99_s``), the
+        delay the gains really met; empty when none was reported.
     log : str
         File name of the episode's MCAP log ('' if none was written).
     """
@@ -92,11 +99,13 @@ class RealtimeRun:
     gains: tuple
     status: str
     reason: str
+    ending: str
     itae: float
     total_variation: float
     chattering: list
     chattering_time: float
     missed_fraction: float
+    latency: dict
     log: str
 
     def to_dict(self):
@@ -106,8 +115,8 @@ class RealtimeRun:
 
 def _measure(label, gains, episode, error, log_name):
     if episode is None:
-        return RealtimeRun(label, gains, 'failed', error, math.inf, math.nan, [], math.nan,
-                           math.nan, '')
+        return RealtimeRun(label, gains, 'failed', error, 'failed', math.inf, math.nan, [],
+                           math.nan, math.nan, {}, '')
     command = np.asarray(episode.command, dtype=np.float64)
     finite = np.isfinite(command)
     total_variation, intervals, chattering_time = math.nan, [], math.nan
@@ -117,9 +126,9 @@ def _measure(label, gains, episode, error, log_name):
         total_variation = metrics['total_variation']
         intervals = [list(interval) for interval in metrics['chattering']]
         chattering_time = metrics['chattering_time']
-    return RealtimeRun(label, gains, episode.status, episode.reason, float(episode.itae),
-                       total_variation, intervals, chattering_time,
-                       float(episode.missed_fraction), log_name)
+    return RealtimeRun(label, gains, episode.status, episode.reason, episode.ending,
+                       float(episode.itae), total_variation, intervals, chattering_time,
+                       float(episode.missed_fraction), dict(episode.latency or {}), log_name)
 
 
 def run_alternating(graph_evaluator, gain_sets, episodes, record_dir=None, announce=None):
@@ -208,6 +217,10 @@ def verdict(runs, default_label='FLC', tuned_label='PSO-FLC'):
             'chattering_time_median': _median([run.chattering_time for run in runs[label]]),
             'total_variation_median': _median([run.total_variation for run in runs[label]]),
             'completed': sum(run.status == 'completed' for run in runs[label]),
+            # The delay these episodes met: the median over episodes of each one's median.
+            'sample_to_apply_median_s': _median(
+                [(run.latency.get('sample_to_apply') or {}).get('median_s', math.nan)
+                 for run in runs[label]]),
             'episodes': len(values),
         }
     default, tuned = summary[default_label], summary[tuned_label]

@@ -56,6 +56,10 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
         assert verification[label]['episodes'] == 3
         for log in row['realtime_logs']:
             assert BagReader(out / log).settings['mode'] == 'realtime'
+        # Each realtime episode says why it ended and which loop delay the gains met.
+        assert len(row['realtime_ending']) == 3
+        for latency in row['realtime_latency']:
+            assert latency['sample_to_apply']['median_s'] > 0.0, latency
     if not verification['tuned_better']:
         assert 'WARNING: the tuned gains are NOT better' in text
     assert 'realtime verification: tuned gains' in text
