@@ -35,7 +35,8 @@ def episode_batch(repeats=5):
     -------
     list of (str, float, str)
         ``episode_batch_s`` (wall s per 25-episode batch), ``episode_batch_cpu_s`` (CPU s of
-        all threads for it: less sensitive to other jobs), ``episode_batch_ms_per_episode`` (ms),
+        all threads for it: less sensitive to other jobs), ``episode_cpu_ms`` (CPU ms per 20 s
+        episode), ``episode_batch_ms_per_episode`` (ms),
         ``episode_paper_scale_estimate_s`` (500 batches, the paper's APSO budget, s),
         ``episode_single_ms`` (one ``run_episode`` with traces, ms) and
         ``closed_loop_itae_x0_8e-5`` (ITAE with ``DEFAULT_GAINS``, m s^2).
@@ -65,6 +66,7 @@ def episode_batch(repeats=5):
     return [
         ('episode_batch_s', round(batch, 4), 's'),
         ('episode_batch_cpu_s', round(float(np.median(cpu_seconds)), 4), 's'),
+        ('episode_cpu_ms', round(1e3 * float(np.median(cpu_seconds)) / 25, 3), 'ms'),
         ('episode_batch_ms_per_episode', round(1e3 * batch / 25, 3), 'ms'),
         ('episode_paper_scale_estimate_s', round(500 * batch, 1), 's'),
         ('episode_single_ms', round(1e3 * single, 2), 'ms'),
