@@ -15,24 +15,34 @@ import statistics
 
 import numpy as np
 
+from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import analysis
 from ehas_pso_tuner.errors import GraphError, TunerError, check_integer
 
+#: A gain margin: the valve gain k_v (flow per volt: the valve, the supply, the oil's
+#: temperature) up to this factor above Table 2. Without it the worst case pushes the gains to
+#: the edge of the ideal corner's limit cycle, where 5 % more loop gain made them chatter
+#: (docs/rig-tuning.md).
+RIG_VALVE_GAIN_MARGIN = 1.3
+_HIGH_VALVE_GAIN = RIG_VALVE_GAIN_MARGIN * PlantParameters().valve_gain
 #: The rig-like uncertainty set of the main job: the ideal static valve and a second-order
 #: servo valve of 50-200 Hz (314-1257 rad/s), a loop delay from none to two control periods
-#: (the realtime graph's measured sample-to-valve latency lies inside it) and the leakage
+#: (the realtime graph's measured sample-to-valve latency lies inside it), the leakage
 #: opening X0 from new (8e-5 m) to worn (300e-5 m), log-uniform because chattering sets in at
-#: small X0 and the paper's phenomenon at large X0.
+#: small X0 and the paper's phenomenon at large X0, and the valve gain up to the margin.
 RIG_UNCERTAINTY = ('valve_dynamics choice static second_order',
                    'valve_natural_frequency loguniform 314 1257',
                    'loop_delay uniform 0 2e-3',
-                   'leakage_opening loguniform 8e-5 300e-5')
+                   'leakage_opening loguniform 8e-5 300e-5',
+                   f'valve_gain uniform {PlantParameters().valve_gain!r} {_HIGH_VALVE_GAIN!r}')
 #: Variants sampled from the rig set: 8 per valve model.
 RIG_VARIANTS = 16
-#: The ideal loop (no delay, static valve) at the smallest and the largest X0 of the set are
-#: variants too: the design rarely lands in that corner, where the stiffest gains chatter
-#: first (at 8e-5 m), and the paper's own case lies at the large end.
+#: The ideal loop (no delay, static valve) at the smallest and the largest X0 of the set, at
+#: the high valve gain, are variants too: the design rarely lands in that corner, where the
+#: stiffest gains chatter first (at 8e-5 m), and the paper's own case lies at the large end.
 RIG_NOMINAL_LEAKAGE_OPENINGS = (8e-5, 300e-5)
+#: The nominal plant of the rig set (the corners): Table 2 with the high valve gain.
+RIG_PLANT = f'valve_gain {_HIGH_VALVE_GAIN!r}'
 #: A tuned episode is chattering (infeasible) past this many times the default gains' command
 #: total variation on the same variant: tracking gains stay within 1.0-1.7 x of it, gains at
 #: a limit cycle reach 15-1000 x (docs/rig-tuning.md).
@@ -56,7 +66,7 @@ def rig_settings(**settings):
     -------
     dict
     """
-    return dict(uncertainty='; '.join(RIG_UNCERTAINTY), n_variants=RIG_VARIANTS,
+    return dict(plant=RIG_PLANT, uncertainty='; '.join(RIG_UNCERTAINTY), n_variants=RIG_VARIANTS,
                 include_nominal_plant=True, leakage_openings=RIG_NOMINAL_LEAKAGE_OPENINGS,
                 aggregate='worst', cost='relative_itae', chattering_limit=RIG_CHATTERING_LIMIT,
                 **settings)
