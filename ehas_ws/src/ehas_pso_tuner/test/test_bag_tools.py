@@ -34,9 +34,14 @@ def test_info_lists_topics_counts_and_metadata(tmp_path, capsys):
     broken = tmp_path / 'broken.mcap'
     broken.write_bytes(path.read_bytes()[:len(path.read_bytes()) // 2])
     assert info.main([str(broken)]) == 1
-    assert 'truncated' in capsys.readouterr().err
+    refusal = capsys.readouterr().err
+    assert 'truncated' in refusal and '--recover' in refusal
+    # --recover reads past the damage in these tools only; the repair is what others open.
+    assert 'scripts/repair IN OUT' in refusal
     assert info.main(['--recover', str(broken)]) == 0
-    assert 'Damage:' in capsys.readouterr().out
+    described = capsys.readouterr().out
+    assert 'Damage:' in described
+    assert f'Repair:            scripts/repair {broken} OUT' in described
 
 
 def test_plot_writes_the_figures_with_runs_overlaid(tmp_path):

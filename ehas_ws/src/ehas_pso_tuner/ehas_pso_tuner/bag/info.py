@@ -4,7 +4,7 @@ Usage: ``scripts/info LOG [LOG ...] [--recover]`` (.mcap files or rosbag2 bag di
 size, header profile and library,
 duration, start and end, message count, chunk count and compression, per topic type, count and
 QoS reliability/durability of the recorded publishers, and the metadata records (the run's
-settings). A damaged file is reported with what can be recovered.
+settings). A damaged file is reported with what can be recovered and how to repair it.
 """
 import argparse
 import datetime
@@ -61,6 +61,9 @@ def describe(reader):
                      f'{reader.orphan_messages} message(s) without channel')
     for problem in reader.damage:
         lines.append(f'Damage:            {problem}')
+    if reader.damage or not reader.finalised:
+        lines.append(f'Repair:            scripts/repair {reader.path} OUT writes a finalised '
+                     f'file other tools open')
     lines.append('Topic information:')
     width = max((len(name) for name in reader.topics), default=0)
     for name, topic in reader.topics.items():

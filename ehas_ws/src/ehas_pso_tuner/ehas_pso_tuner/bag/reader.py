@@ -38,6 +38,10 @@ from .writer import EHAS_METADATA_NAME, MESSAGE_ENCODING, ROSBAG2_METADATA_NAME,
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 DECODERS = ('rclpy', 'mcap_ros2', None)
+#: The refusals of a damaged file name the repair too: --recover only reads past the damage in
+#: these tools, while a repaired file opens in Foxglove, PlotJuggler and ros2 bag as well.
+REPAIR_HINT = ('rewrite it into a finalised file other tools open with scripts/repair IN OUT '
+               '(ehas_pso_tuner.bag.repair)')
 # Errors the mcap record parsers raise on damaged bytes (short reads, garbage lengths or text)
 # and the decompressors on damaged chunk data (lz4 raises RuntimeError).
 DAMAGE_ERRORS = (McapError, struct.error, UnicodeDecodeError, ValueError, IndexError,
@@ -344,7 +348,8 @@ class BagReader:
         raise BagDamagedError(
             f'{self.path}: {"; ".join(damage[:3])}{" ..." if len(damage) > 3 else ""}. '
             f'{messages} messages in {chunks} intact chunks are recoverable: open with '
-            "BagReader(path, recover=True) or the tools' --recover option", messages)
+            f"BagReader(path, recover=True) or the tools' --recover option, or {REPAIR_HINT}",
+            messages)
 
     def verify(self):
         """Read the whole file now; return the damage list (empty if intact).
@@ -556,7 +561,7 @@ class BagReader:
                 raise BagDamagedError(
                     f'{self.path}: {text}. {scan.message_count} messages were read before the '
                     'damage; open with BagReader(path, recover=True) or the tools\' --recover '
-                    'option to skip the damaged parts', scan.message_count)
+                    f'option to skip the damaged parts, or {REPAIR_HINT}', scan.message_count)
 
         for schema, channel, record in _iterate(self.path, scan, on_damage, self._summary):
             if selected is not None and channel.topic not in selected:
