@@ -111,7 +111,8 @@ class FuzzyControllerNode(Node):
         self.create_service(SetBool, contract.ARM_SERVICE, self._on_arm)
         self.scheduling = declare_scheduling(self)
         self.mode = CONTROL_MODES[time_mode](self)
-        self.get_logger().info(
+        #: Logged by run_node once the command line is checked (never by a refused node).
+        self.ready_message = (
             f'fuzzy controller ready ({time_mode} mode, KI={self.settings.error_gain}, '
             f'KP={self.settings.error_rate_gain}, KU={self.settings.output_gain}, '
             f'rules: {self.settings.rule_base})')

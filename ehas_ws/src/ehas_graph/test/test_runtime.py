@@ -86,7 +86,8 @@ def test_run_nodes_lets_every_node_say_its_last_words_even_after_one_fails(ros_e
 
 
 class _DeclaredNode:
-    """What undeclared_parameters_error asks of a node: its name and declared parameters."""
+    """What undeclared_parameters_error asks of a node: its name and declared parameters
+    (``parameters``: name -> value, whose type is the declared type)."""
 
     def __init__(self, name, parameters):
         self._name = name
@@ -97,6 +98,10 @@ class _DeclaredNode:
 
     def has_parameter(self, name):
         return name in self._parameters
+
+    def get_parameter(self, name):
+        from rclpy.parameter import Parameter
+        return Parameter(name, value=self._parameters[name])
 
     def list_parameters(self, prefixes, depth):
         return type('Listed', (), {'names': list(self._parameters)})()
@@ -121,7 +126,7 @@ def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fr
     from ehas_graph.runtime import undeclared_parameters_error
     path = tmp_path / 'params.yaml'
     path.write_text(text)
-    node = _DeclaredNode('/g1/plant', ['gain', 'use_sim_time'])
+    node = _DeclaredNode('/g1/plant', {'gain': 1.0, 'use_sim_time': False})
     message = undeclared_parameters_error(node, ['plant_node', '--ros-args', '--params-file',
                                                  str(path)])
     if fragment is None:
@@ -130,6 +135,26 @@ def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fr
         assert message.startswith(f'--params-file {str(path)!r} ') and fragment in message
         assert "its parameters: ['gain', 'use_sim_time']" in message or 'no section' in message
 
+
+@pytest.mark.parametrize('value, given', [
+    ('8e-5', None), ('-1.5E+3', None), ('.inf', None), ('nan', None), ('abc', 'STRING'),
+    ("'1.0'", 'STRING'), ('!!str 1.0', 'STRING'), ('3', 'INTEGER'), ('0x10', 'INTEGER'),
+    ('on', 'BOOL'), ('[1.0, 2.0]', 'DOUBLE_ARRAY'),
+])
+def test_a_file_value_is_typed_as_rcl_types_it(tmp_path, value, given):
+    # Checked in every file, since rcl's merge of several files would hide a wrong type.
+    from ehas_graph.runtime import undeclared_parameters_error
+    path = tmp_path / 'params.yaml'
+    path.write_text(f'/**:\n  ros__parameters:\n    gain: {value}\n    flag: yes\n'
+                    f'    count: 010\n    names: [a, "b"]\n')
+    node = _DeclaredNode('/plant', {'gain': 1.0, 'flag': False, 'count': 2, 'names': ['x']})
+    message = undeclared_parameters_error(node, ['--ros-args', '--params-file', str(path)])
+    if given is None:
+        assert message is None
+    else:
+        assert message.startswith(f'--params-file {str(path)!r} sets gain to ')
+        assert message.endswith(f'(type {given}), which node /plant declares as DOUBLE: give a '
+                                'DOUBLE value')
 
 
 @pytest.mark.parametrize('args, fragment', [

@@ -149,8 +149,9 @@ class LoadProfileNode(Node):
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
         self.create_service(Trigger, contract.START_EPISODE_SERVICE, self._on_start_episode)
         self.mode = STREAM_MODES[time_mode](self)
-        self.get_logger().info(f'load profile ready ({time_mode} mode, scenario '
-                               f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
+        #: Logged by run_node once the command line is checked (never by a refused node).
+        self.ready_message = (f'load profile ready ({time_mode} mode, scenario '
+                              f'{self._scenario_name!r}, duration {self.scenario.duration} s)')
 
     # --- parameters -------------------------------------------------------------------------
 

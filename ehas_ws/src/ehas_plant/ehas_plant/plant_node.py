@@ -131,7 +131,8 @@ class PlantNode(Node):
         # Declared in both modes (one parameter file for both); applied in realtime mode.
         self.scheduling = declare_scheduling(self)
         self.mode = SIMULATION_MODES[time_mode](self)
-        self.get_logger().info(
+        #: Logged by run_node once the command line is checked (never by a refused node).
+        self.ready_message = (
             f'plant ready ({time_mode} mode, X0 = {self.parameters.leakage_opening} m, '
             f'T = {self.settings.control_period} s, {self.settings.n_substeps} substeps)')
 

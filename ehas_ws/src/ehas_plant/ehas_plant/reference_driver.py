@@ -80,8 +80,9 @@ class ReferenceDriver(Node):
         # No pressure sensors here: effort stays empty, as the contract allows.
         self._message = JointState(name=[contract.PISTON_JOINT], position=[0.0], velocity=[0.0])
         self.create_timer(TICK_PERIOD, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'reference driver ready at {self.cylinder.position} m '
-                               f'({values["publish_rate"]} Hz, fault {values["fault"]!r})')
+        #: Logged by run_node once the command line is checked (never by a refused node).
+        self.ready_message = (f'reference driver ready at {self.cylinder.position} m '
+                              f'({values["publish_rate"]} Hz, fault {values["fault"]!r})')
 
     @staticmethod
     def _schedule(values):

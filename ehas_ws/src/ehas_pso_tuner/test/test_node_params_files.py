@@ -9,15 +9,20 @@ import sys
 
 import pytest
 
+from ehas_pso_tuner.launcher import config_file
 
-def start_node(ros_env, module, params_text, tmp_path):
+
+def start_node(ros_env, module, params_text, tmp_path, before=(), after=()):
+    """Run ``module`` with a parameter file of ``params_text`` between the ROS arguments
+    ``before`` and ``after``; return the finished process and the file's path."""
     path = tmp_path / 'params.yaml'
     path.write_text(params_text)
     env = {key: value for key, value in ros_env.items()
            if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
     # A node that accepted the file would run until the timeout, which subprocess.run enforces
     # by killing it.
-    done = subprocess.run([sys.executable, '-m', module, '--ros-args', '--params-file', str(path)],
+    done = subprocess.run([sys.executable, '-m', module, '--ros-args', *before, '--params-file',
+                           str(path), *after],
                           env=env, capture_output=True, text=True, timeout=120, check=False)
     return done, str(path)
 
@@ -38,7 +43,9 @@ def test_node_refuses_a_params_file_that_does_not_fit(ros_env, tmp_path, module,
     done, path = start_node(ros_env, module, text, tmp_path)
     assert done.returncode == 1, done.stderr
     assert 'Traceback' not in done.stderr
-    # The node's own start-up log lines come first; the refusal is the last line.
+    # The node's own start-up log lines come first; the refusal is the last line. A refused
+    # node never says it is ready.
+    assert ' ready' not in done.stderr, done.stderr
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith(f'{node}: ') and fragment in last, last
     if 'sets' in fragment or 'no section' in fragment:
@@ -54,3 +61,52 @@ def test_params_file_refused_by_rcl_is_one_line(ros_env, tmp_path):
         f'load_profile: --params-file {path!r} is refused by rcl (Sequence should be of same '
         "type. Value type 'string' do not belong at line_num 3): use a YAML file \"<node>: "
         '{ros__parameters: {name: value}}"']
+
+
+@pytest.mark.parametrize('section', ['/**', 'plant'])
+def test_override_file_of_the_wrong_type_after_the_config_is_refused(ros_env, tmp_path, section):
+    # The launcher's order: the package's config, then the user's file. rcl merges a name of
+    # both into one value that kept the config's double, so the typo started the default X0.
+    config = str(config_file('ehas_plant', 'plant_node'))
+    done, path = start_node(ros_env, 'ehas_plant.plant_node',
+                            f'{section}:\n  ros__parameters:\n    leakage_opening: abc\n',
+                            tmp_path, before=['--params-file', config])
+    assert done.returncode == 1, done.stderr
+    assert 'Traceback' not in done.stderr and ' ready' not in done.stderr, done.stderr
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith('plant: ') and 'leakage_opening' in last and "'abc'" in last, last
+
+
+def test_override_file_of_the_right_types_starts(ros_env, tmp_path):
+    # rcl's scalars, not PyYAML's: 8e-5 is a double (PyYAML reads a string), 0x10 an integer,
+    # on a bool; so a correct override file is not refused by the type check.
+    config = str(config_file('ehas_plant', 'plant_node'))
+    path = tmp_path / 'params.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    leakage_opening: 8e-5\n'
+                    '    clock_decimation: 0x10\n    lock_memory: off\n')
+    env = {key: value for key, value in ros_env.items()
+           if key != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+    line = ''
+    with subprocess.Popen([sys.executable, '-m', 'ehas_plant.plant_node', '--ros-args',
+                           '--params-file', config, '--params-file', str(path)],
+                          env=env, stderr=subprocess.PIPE, text=True) as process:
+        try:
+            for line in process.stderr:
+                if 'plant ready' in line or line.startswith('plant: '):
+                    break
+        finally:
+            process.terminate()
+            process.wait(timeout=30)
+    assert 'plant ready (sim mode, X0 = 8e-05 m' in line, line
+
+
+def test_unknown_override_name_is_refused_without_ready(ros_env, tmp_path):
+    done, _ = start_node(ros_env, 'ehas_fuzzy_controller.controller_node',
+                         '/**:\n  ros__parameters:\n    error_gain: 2000.0\n', tmp_path,
+                         after=['-p', 'eror_gain:=1.0'])
+    assert done.returncode == 1, done.stderr
+    assert ' ready' not in done.stderr, done.stderr
+    # The controller's last words (0 V) follow its refusal.
+    refusals = [line for line in done.stderr.splitlines() if line.startswith('fuzzy_controller: ')]
+    assert len(refusals) == 1 and refusals[0].startswith(
+        "fuzzy_controller: -p sets ['eror_gain'], which node /fuzzy_controller does not have")
