@@ -30,10 +30,21 @@ from ehas_pso_tuner.fitness import BatchEvaluator
 from ehas_pso_tuner.outputs import gain_mapping, write_outputs
 from ehas_pso_tuner.progress import ProgressBar, ProgressInfo
 from ehas_pso_tuner.tuning_settings import TuningSettings
-from ehas_pso_tuner.uncertainty import variant_table
+from ehas_pso_tuner.uncertainty import check_something_moves, variant_table
 
 __all__ = ['ProgressBar', 'ProgressInfo', 'TuningResult', 'TuningSettings', 'main',
            'make_batch_evaluator', 'make_evaluator', 'run_tuning', 'write_outputs']
+
+
+def _variants(settings, plant_params):
+    # The scenario and variant table of a run (the ROS-free episodes' inputs).
+    try:
+        scenario = load_scenario(settings.scenario)
+        return scenario, variant_table(plant_params, scenario, settings.control_period,
+                                       settings.duration, settings.leakage_openings,
+                                       settings.uncertainty_set())
+    except ScenarioError as error:
+        raise TunerError(f'scenario={settings.scenario!r} is not allowed: {error}') from None
 
 
 def make_batch_evaluator(settings, plant_params=None):
@@ -53,13 +64,7 @@ def make_batch_evaluator(settings, plant_params=None):
     """
     if plant_params is None:
         plant_params = PlantParameters()
-    try:
-        scenario = load_scenario(settings.scenario)
-        variants = variant_table(plant_params, scenario, settings.control_period,
-                                 settings.duration, settings.leakage_openings,
-                                 settings.uncertainty_set())
-    except ScenarioError as error:
-        raise TunerError(f'scenario={settings.scenario!r} is not allowed: {error}') from None
+    _, variants = _variants(settings, plant_params)
     return BatchEvaluator(plant_params, None, None, settings.fitness_settings(),
                           control_period=settings.control_period,
                           n_substeps=settings.n_substeps, rules=settings.rules,
@@ -151,6 +156,12 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     -------
     TuningResult
 
+    Raises
+    ------
+    TunerError
+        Also before any evaluation when no episode of the settings would move (the reference
+        holds and no load acts for the whole ``duration``): every gain would score 0.
+
     Notes
     -----
     An exception from the evaluator (also ``KeyboardInterrupt``) propagates; the checkpoint
@@ -162,6 +173,9 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     if not callable(getattr(evaluator, 'evaluate', None)):
         raise TunerError(f'evaluator={evaluator!r} is not allowed: use an object with '
                          'evaluate(particles) -> fitness')
+    # Whatever the evaluator, the settings' episodes must have something to score.
+    scenario, variants = _variants(settings, PlantParameters())
+    check_something_moves(variants, scenario, settings.control_period, settings.duration)
     elapsed_before = 0.0
     resumed_at = None
     if checkpoint_path is not None and Path(checkpoint_path).exists():

@@ -174,6 +174,8 @@ class TuningSettings:
         fitness = self.fitness_settings()
         for name in ('leakage_openings', 'aggregate', 'variation_weight', 'cvar_level'):
             set_(name, getattr(fitness, name))
+        # Also without an uncertainty set: a count that would sample nothing is never ignored.
+        set_('n_variants', check_integer('n_variants', self.n_variants, 1, 10**6))
         uncertainty = self.uncertainty_set()
         if uncertainty is not None:
             set_('uncertainty', '; '.join(p.to_text() for p in uncertainty.parameters))

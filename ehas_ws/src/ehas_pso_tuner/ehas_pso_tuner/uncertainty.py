@@ -254,6 +254,38 @@ def _plant_variant(plant_params, changes):
                          'plant ranges') from None
 
 
+def check_something_moves(variants, scenario, control_period, duration):
+    """Refuse a tuning run in which no variant's reference or load ever changes.
+
+    A plant that starts at rest at r_0 stays there while the reference holds and no load acts:
+    every gain would score ITAE 0, and the "best" gains would be the first ones evaluated.
+
+    Parameters
+    ----------
+    variants : VariantTable
+        The run's variants (:func:`variant_table`).
+    scenario : ExcavatorScenario or FileScenario
+        Nominal scenario, for the time at which it first moves (the message).
+    control_period, duration : float
+        The run's control grid (s).
+
+    Raises
+    ------
+    TunerError
+        Naming the duration and the time at which the scenario first moves.
+    """
+    for reference, load in zip(variants.references, variants.loads):
+        if np.ptp(reference) > 0.0 or np.any(load != 0.0):
+            return
+    _, reference, load = sample(scenario, control_period)
+    moving = np.flatnonzero((reference != reference[0]) | (load != 0.0))
+    where = (f'use a duration over {moving[0] * control_period:g} s, where the scenario first '
+             f'moves' if moving.size else 'use a scenario whose reference or load changes')
+    raise TunerError(f'duration={duration!r} s is not allowed with this scenario: its reference '
+                     f'holds {float(reference[0])!r} m and no load acts for the whole episode, '
+                     f'so every gain would score ITAE 0 and nothing would be tuned; {where}')
+
+
 def variant_table(plant_params, scenario, control_period, duration, leakage_openings,
                   uncertainty=None):
     """Build the variants of a tuning run.

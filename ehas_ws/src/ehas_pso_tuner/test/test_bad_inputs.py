@@ -19,7 +19,7 @@ from ehas_pso_tuner.checkpoint import atomic_write_text
 from ehas_pso_tuner.tuning import TuningSettings, run_tuning
 
 # Small enough that a run costs well under a second once the episode code is compiled.
-SMALL = {'n_particles': 3, 'n_iterations': 2, 'duration': 0.5}
+SMALL = {'n_particles': 3, 'n_iterations': 2, 'duration': 1.5}
 
 
 class SquareEvaluator:
@@ -148,6 +148,19 @@ def test_scenario_that_fails_every_episode_stops_without_gains(tmp_path, capsys)
                           'error_limit')
     for name in ('results.yaml', 'best_gains.yaml', 'checkpoint.json'):
         assert not (tmp_path / 'o' / name).exists()
+
+
+@pytest.mark.parametrize('settings, fragments', [
+    ({'n_variants': 0}, ('n_variants=0 is not allowed',)),
+    ({'duration': 0.5}, ('duration=0.5 s is not allowed', 'nothing would be tuned')),
+], ids=['no variants', 'nothing moves'])
+def test_settings_that_leave_nothing_to_evaluate_are_refused(tmp_path, capsys, settings,
+                                                             fragments):
+    config = tmp_path / 'tuning.yaml'
+    config.write_text(''.join(f'{key}: {value}\n' for key, value in {**SMALL, **settings}.items()))
+    assert_one_line_error(capsys, ['--config', str(config), '--output-dir', str(tmp_path / 'o')],
+                          *fragments)
+    assert not (tmp_path / 'o' / 'results.yaml').exists()
 
 
 @pytest.mark.parametrize('output_dir, fragment', [

@@ -156,6 +156,8 @@ def test_settings_yaml_round_trip_and_ros_parameter_form(tmp_path):
 
 @pytest.mark.parametrize('changes, match', [
     (dict(n_particles=0), '^n_particles=0'),
+    # Without an uncertainty set too: a count that samples nothing is refused, not ignored.
+    (dict(n_variants=0), r'^n_variants=0 is not allowed: use an integer in \[1, '),
     (dict(algorithm='de'), '^algorithm='),
     (dict(error_gain_bounds=(10.0, 1.0)), '^error_gain_bounds='),
     (dict(error_rate_gain_bounds=(0.0, 1.0), initial_gains=(1000.0, 0.5, 0.01)),
@@ -284,8 +286,18 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ['file.txt']
 
 
+def test_an_episode_in_which_nothing_moves_is_refused_not_scored_zero():
+    # The excavator reference holds r_0 for its first second without load: every gain would
+    # score ITAE 0, and the default gains would be reported as the best.
+    # Refused whatever the evaluator, before anything is evaluated.
+    with pytest.raises(TunerError, match=r'^duration=0.5 s is not allowed with this scenario: '
+                       r'its reference holds 0.05 m and no load acts .* nothing would be tuned; '
+                       r'use a duration over 1.001 s'):
+        run_tuning(small_settings(duration=0.5), QuadraticEvaluator())
+
+
 def test_batch_evaluator_from_settings_runs_real_episodes():
-    settings = small_settings(n_particles=4, n_iterations=2, duration=1.0,
+    settings = small_settings(n_particles=4, n_iterations=2, duration=1.5,
                               leakage_openings=(8e-5, 235e-5))
     evaluator = make_batch_evaluator(settings)
     result = run_tuning(settings, evaluator)
@@ -295,7 +307,7 @@ def test_batch_evaluator_from_settings_runs_real_episodes():
 
 def test_command_line_runs_resumes_and_refuses_bad_config(tmp_path, capsys):
     config = tmp_path / 'tuning.yaml'
-    small_settings(n_particles=3, n_iterations=2, duration=0.5,
+    small_settings(n_particles=3, n_iterations=2, duration=1.5,
                    output_dir=str(tmp_path / 'run')).to_yaml(config)
     assert tuning.main(['--config', str(config), '--quiet']) == 0
     for name in ('settings.yaml', 'checkpoint.json', 'results.yaml', 'best_gains.yaml'):
