@@ -2,9 +2,10 @@
 
 Every node parameter is described by a spec (:class:`FieldSpec`, or any object with the same
 attributes, such as the plant's ``ParameterSpec``); :func:`declare` turns the specs into
-descriptors with the unit in the description, a range and ``read_only``. :class:`SettingsBinding`
-validates a change in the on-set-parameters callback (a refused change alters nothing) and
-applies the validated value in the post-set callback, the split rclpy's parameter API makes.
+descriptors with the unit in the description, a range and ``read_only``; range ends are exact,
+at start and on set (:func:`outside_range`). :class:`SettingsBinding` validates a change in the
+on-set-parameters callback (a refused change alters nothing) and applies the validated value in
+the post-set callback, the split rclpy's parameter API makes.
 rclpy is imported when these are called.
 """
 import dataclasses
@@ -61,6 +62,31 @@ def descriptor(spec, integer=False):
     return result
 
 
+def outside_range(name, value, minimum, maximum):
+    """Why ``value`` of parameter ``name`` lies outside ``[minimum, maximum]``, or None.
+
+    The ends are exact. rclpy's own range check accepts any value within a relative 1e-6 of an
+    end (``Node.PARAM_REL_TOL``), so ``error_gain 1000001.0`` passed a 1e6 maximum: for the gains,
+    the output limit, the stroke limits and the timeouts a documented limit is a limit.
+
+    Parameters
+    ----------
+    name : str
+    value : float
+    minimum, maximum : float
+        The range (the descriptor's ``from_value`` and ``to_value``).
+
+    Returns
+    -------
+    str or None
+        One line naming the parameter, the value and the range.
+    """
+    if minimum <= value <= maximum:
+        return None
+    return (f'{name} = {value!r} is not allowed: use a value in [{minimum!r}, {maximum!r}] (the '
+            f'ends of the range are exact)')
+
+
 def declare(node, specs, defaults):
     """Declare one parameter per spec with its default; return ``{name: value}`` as set.
 
@@ -71,18 +97,38 @@ def declare(node, specs, defaults):
     defaults : mapping
         name -> default value (its type is the parameter's type; a float default makes an int
         given in a parameter file a float).
+
+    Raises
+    ------
+    rclpy.exceptions.InvalidParameterValueException
+        If a value given at start (parameter file, ``-p``) is beyond an end of its range, also
+        within rclpy's tolerance (:func:`outside_range`).
     """
+    from rclpy.exceptions import InvalidParameterValueException
     values = {}
     for spec in specs:
         default = defaults[spec.name]
         integer = isinstance(default, int) and not isinstance(default, bool)
         node.declare_parameter(spec.name, default, descriptor(spec, integer))
-        values[spec.name] = node.get_parameter(spec.name).value
+        value = node.get_parameter(spec.name).value
+        if (spec.minimum is not None and isinstance(value, (int, float))
+                and not isinstance(value, bool)):
+            problem = outside_range(spec.name, value, spec.minimum, spec.maximum)
+            if problem is not None:
+                raise InvalidParameterValueException(spec.name, value, problem)
+        values[spec.name] = value
     return values
+
+
+#: Parameters that change a node's time base, fixed in realtime mode once the node has started.
+TIME_BASE_PARAMETERS = ('use_sim_time',)
 
 
 def declare_time_mode(node, description, error_type):
     """Declare the read-only ``time_mode`` parameter of ``node`` and return its value.
+
+    In realtime mode every parameter of :data:`TIME_BASE_PARAMETERS` is read-only from then on
+    (:func:`freeze_time_base`).
 
     Raises
     ------
@@ -94,7 +140,30 @@ def declare_time_mode(node, description, error_type):
     if time_mode not in TIME_MODES:
         raise error_type(f'time_mode = {time_mode!r} is not allowed; use one of '
                          f'{list(TIME_MODES)}')
+    if time_mode == 'realtime':
+        freeze_time_base(node)
     return time_mode
+
+
+def freeze_time_base(node):
+    """Refuse every later set of :data:`TIME_BASE_PARAMETERS` on ``node``, with the reason.
+
+    rclpy declares ``use_sim_time`` writable on every node. On a realtime node a change would
+    switch the clock that stamps the commands and the status under a running cylinder (to a
+    ``/clock`` nobody publishes in realtime mode); the value given at start stays.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+
+    def refuse(parameters):
+        names = sorted({p.name for p in parameters} & set(TIME_BASE_PARAMETERS))
+        if not names:
+            return SetParametersResult(successful=True)
+        return SetParametersResult(successful=False, reason=(
+            f'{names[0]} is read-only in realtime mode after start: it sets the clock that '
+            f'stamps the commands and drives the watchdog and the episode windows; restart the '
+            f'node to change it'))
+
+    node.add_on_set_parameters_callback(refuse)
 
 
 def use_sim_time(node, value, reason):
@@ -134,6 +203,12 @@ class SettingsBinding:
         self._apply = apply
         self._errors = tuple(errors)
         self._pending = None
+        # The declared floating-point ranges, checked with exact ends (outside_range).
+        self._ranges = {}
+        for name, described in zip(sorted(self._names), node.describe_parameters(
+                sorted(self._names))):
+            for limits in described.floating_point_range:
+                self._ranges[name] = (limits.from_value, limits.to_value)
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
 
@@ -144,6 +219,11 @@ class SettingsBinding:
         from rcl_interfaces.msg import SetParametersResult
         changes = self._changes(parameters)
         self._pending = None
+        for name, value in changes.items():
+            if name in self._ranges and isinstance(value, float):
+                problem = outside_range(name, value, *self._ranges[name])
+                if problem is not None:
+                    return SetParametersResult(successful=False, reason=problem)
         if changes:
             try:
                 self._pending = (self._validate(changes), changes)

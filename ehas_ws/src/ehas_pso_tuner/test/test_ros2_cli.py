@@ -170,6 +170,15 @@ def test_param_list_get_describe_set_dump_load(ros2, graph, tmp_path):
                         ('rules_file', str(tmp_path / 'other.fis'))):
         text = _refused(param('set', CONTROLLER, name, value))
         assert text.startswith('Setting parameter failed'), (name, value, text)
+    # Within rclpy's 1e-6 relative tolerance of the 1e6 maximum, and the realtime time base:
+    # both refused by the node with its reason.
+    text = _refused(param('set', CONTROLLER, 'error_gain', '1000001.0'))
+    assert text.startswith('Setting parameter failed: error_gain = 1000001.0 is not allowed: '
+                           'use a value in [0.0, 1000000.0]'), text
+    text = _refused(param('set', CONTROLLER, 'use_sim_time', 'true'))
+    assert text.startswith('Setting parameter failed: use_sim_time is read-only in realtime '
+                           'mode after start'), text
+    assert 'Boolean value is: False' in _ok(param('get', CONTROLLER, 'use_sim_time'))
     assert 'Double value is: 2500.0' in _ok(param('get', CONTROLLER, 'error_gain'))
     dump = yaml.safe_load(_ok(param('dump', CONTROLLER)))
     assert dump[CONTROLLER]['ros__parameters']['error_gain'] == 2500.0
