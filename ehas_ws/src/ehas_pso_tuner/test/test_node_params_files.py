@@ -37,7 +37,13 @@ def start_node(ros_env, module, params_text, tmp_path, before=(), after=()):
     ('ehas_load_profile.load_profile_node', 'load_profile',
      'plant_node:\n  ros__parameters:\n    duration: 5.0\n',
      'has no section for node /load_profile'),
-], ids=['plant unknown name', 'plant wrong type', 'load profile section of another node'])
+    # Within rclpy's 1e-6 relative tolerance of the documented 60 s maximum.
+    ('ehas_fuzzy_controller.controller_node', 'fuzzy_controller',
+     '/**:\n  ros__parameters:\n    feedback_timeout: 60.00001\n',
+     'feedback_timeout = 60.00001 is not allowed: use a value in [0.0001, 60.0] (the ends of '
+     'the range are exact)'),
+], ids=['plant unknown name', 'plant wrong type', 'load profile section of another node',
+        'controller timeout beyond its range'])
 def test_node_refuses_a_params_file_that_does_not_fit(ros_env, tmp_path, module, node, text,
                                                       fragment):
     done, path = start_node(ros_env, module, text, tmp_path)
