@@ -18,6 +18,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
+from ehas_fuzzy_controller.fis_io import rules_to_json
 from ehas_fuzzy_controller.realtime_loop import RealtimeLoop
 from ehas_fuzzy_controller.safety import ControllerSettings, SafeFuzzyPI
 from ehas_graph import contract
@@ -109,6 +110,7 @@ class FuzzyControllerNode(Node):
             JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
         self.create_service(SetBool, contract.ARM_SERVICE, self._on_arm)
+        self.create_service(Trigger, contract.RULES_SERVICE, self._on_rules)
         self.scheduling = declare_scheduling(self)
         self.mode = CONTROL_MODES[time_mode](self)
         #: Logged by run_node once the command line is checked (never by a refused node).
@@ -130,6 +132,13 @@ class FuzzyControllerNode(Node):
         response.success = True
         response.message = f'controller state reset; {self.mode.reset()}'
         self.get_logger().info(response.message)
+        return response
+
+    def _on_rules(self, request, response):
+        # The table the law runs now: a client need not (and cannot, from another host or
+        # another working directory) read rules_file itself.
+        response.success = True
+        response.message = rules_to_json(self.settings.rules, self.settings.rule_base)
         return response
 
     def _on_arm(self, request, response):

@@ -88,6 +88,25 @@ def builtin_table_name(rules):
     return None
 
 
+def rules_sha256(rules):
+    """SHA-256 (64 hex digits) of a rule table's 49 entries as little-endian int64, row-major.
+
+    What identifies a table wherever it travels (the controller's ``rules`` service, tuning
+    checkpoints, the phrase of :func:`describe_rules`): two tables are the same table exactly
+    when their hashes are equal, whatever file or name they came from.
+
+    Parameters
+    ----------
+    rules : array_like of int, shape (7, 7)
+        Rule table (``validate_rules`` is applied).
+
+    Returns
+    -------
+    str
+    """
+    return hashlib.sha256(validate_rules(rules).astype('<i8').tobytes()).hexdigest()
+
+
 def describe_rules(rules):
     """One phrase that identifies a rule table in logs, diagnostics and recordings.
 
@@ -106,7 +125,7 @@ def describe_rules(rules):
     """
     table = validate_rules(rules)
     name = builtin_table_name(table)
-    digest = hashlib.sha256(table.astype('<i8').tobytes()).hexdigest()[:12]
+    digest = rules_sha256(table)[:12]
     return (f'{int(np.sum(table != NO_RULE))} rules, '
             f'{"not a built-in table" if name is None else f"the {name} table"}, sha256 {digest}')
 

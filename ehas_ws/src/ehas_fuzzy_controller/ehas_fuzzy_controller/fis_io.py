@@ -12,7 +12,13 @@ Version is accepted (the format did not change), and integral numbers stand for 
 Anything this package cannot evaluate identically (other methods, membership functions, ranges,
 rule weights, hedges, OR / NOT / don't-care antecedents) is rejected with the line number,
 instead of being evaluated differently from MATLAB.
+
+``rules_to_json`` / ``rules_from_json`` are the table's form on the graph: the controller node
+answers its ``rules`` service with the table it runs, its SHA-256 and its phrase, and a client
+reads the table from there instead of opening the controller's ``rules_file`` itself (a relative
+path, another host or an edited file would give another table or none).
 """
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FuzzyControllerError
-from .fis import LITERAL_RULES, MF_PARAMETERS, N_TERMS, NO_RULE, TERMS, validate_rules
+from .fis import (LITERAL_RULES, MF_PARAMETERS, N_TERMS, NO_RULE, TERMS, rules_sha256,
+                  validate_rules)
 
 MF_TOLERANCE = 5e-4
 """Largest accepted deviation of an imported trimf parameter from the design value."""
@@ -347,3 +354,57 @@ def read_fis(path):
     except (OSError, UnicodeDecodeError) as exc:
         raise FuzzyControllerError(f'{path}: cannot be read as a .fis text file ({exc})') from exc
     return parse_fis(text, source=str(path))
+
+
+def rules_to_json(rules, rule_base):
+    """The JSON text of a running rule table: ``{"sha256", "rules", "rule_base"}``.
+
+    Parameters
+    ----------
+    rules : array_like of int, shape (7, 7)
+        The table (``validate_rules`` is applied).
+    rule_base : str
+        Where it came from, as ``ControllerSettings.rule_base`` says it.
+
+    Returns
+    -------
+    str
+    """
+    table = validate_rules(rules)
+    return json.dumps({'sha256': rules_sha256(table), 'rules': table.tolist(),
+                       'rule_base': rule_base})
+
+
+def rules_from_json(text, source='rules'):
+    """Read :func:`rules_to_json`'s text back; check that the table matches its hash.
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Where the text came from (e.g. the service's full name), for messages.
+
+    Returns
+    -------
+    rules : numpy.ndarray of int64, shape (7, 7)
+    sha256 : str
+    rule_base : str
+
+    Raises
+    ------
+    FuzzyControllerError
+        If the text is not such a document, the table is not a valid rule table or its hash
+        differs from ``sha256``.
+    """
+    try:
+        document = json.loads(text)
+        table = validate_rules(np.asarray(document['rules']))
+        sha256, rule_base = document['sha256'], document['rule_base']
+    except (ValueError, TypeError, KeyError, FuzzyControllerError) as error:
+        raise FuzzyControllerError(f'{source}: {text!r:.80} is not allowed ({error}); expected '
+                                   '{"sha256": ..., "rules": 7 x 7 term indices, "rule_base": '
+                                   '...}') from None
+    if sha256 != rules_sha256(table):
+        raise FuzzyControllerError(f'{source}: sha256 {sha256!r} is not the hash of the table '
+                                   f'sent with it ({rules_sha256(table)})')
+    return table, sha256, rule_base

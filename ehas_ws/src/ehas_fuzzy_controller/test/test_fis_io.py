@@ -190,3 +190,20 @@ def test_fis_command_exports_and_imports(tmp_path, capsys):
     assert fis_cli.main(['import', str(foreign)]) == 2
     assert capsys.readouterr().err.startswith(
         f'fis: {foreign}:6: [System] Version=x is not allowed; expected a version number')
+
+
+def test_rules_json_round_trips_and_refuses_a_table_that_is_not_its_hash():
+    import json
+    from ehas_fuzzy_controller.fis_io import rules_from_json, rules_to_json
+    text = rules_to_json(fis.ODD_SYMMETRIC_RULES, 'the phrase')
+    table, sha256, rule_base = rules_from_json(text)
+    np.testing.assert_array_equal(table, fis.ODD_SYMMETRIC_RULES)
+    assert sha256 == fis.rules_sha256(fis.ODD_SYMMETRIC_RULES) and len(sha256) == 64
+    assert rule_base == 'the phrase'
+    assert sha256.startswith(fis.describe_rules(table).rsplit(' ', 1)[1])
+    document = json.loads(text)
+    document['rules'][0][0] = 6 - document['rules'][0][0]
+    with pytest.raises(FuzzyControllerError, match="^/c/rules: sha256 '.*' is not the hash of "):
+        rules_from_json(json.dumps(document), '/c/rules')
+    with pytest.raises(FuzzyControllerError, match='^rules: .* is not allowed'):
+        rules_from_json('{"sha256": "x"}')

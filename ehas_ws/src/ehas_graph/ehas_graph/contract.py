@@ -31,6 +31,10 @@ RESET_SERVICE = '~/reset'
 #: The controller's arming service (std_srvs/SetBool: true arms, false disarms; docs/driver.md).
 ARM_SERVICE = '~/arm'
 START_EPISODE_SERVICE = '~/start_episode'
+#: The controller's running rule table (std_srvs/Trigger; the message is the JSON of
+#: ``ehas_fuzzy_controller.fis_io.rules_to_json``: sha256, the 7 x 7 table, its phrase), what a
+#: client compares with instead of reading the controller's ``rules_file`` itself.
+RULES_SERVICE = '~/rules'
 
 #: Joint names: the rod on actuator/state, scenario/reference and scenario/load (frame_id), the
 #: valve on actuator/valve_command.

@@ -4,8 +4,10 @@ A checkpoint holds the settings that define the run, the wall time so far and th
 complete state (:meth:`~ehas_pso_tuner.apso.SwarmOptimizer.state_dict`), so a run started again
 with it continues with the next iteration and ends exactly as an uninterrupted run would.
 
-Format (JSON): ``{"format": "ehas_pso_tuner.checkpoint", "version": 1, "settings": {...},
-"elapsed_s": float, "optimizer": {...}}``; an infinite fitness is written as ``Infinity``
+Format (JSON): ``{"format": "ehas_pso_tuner.checkpoint", "version": 2, "settings": {...},
+"rules_sha256": str, "elapsed_s": float, "optimizer": {...}}``; ``rules_sha256`` is the hash of
+the rule table the run evaluates (``ehas_fuzzy_controller.fis.rules_sha256``), since the settings
+hold only the ``rules_file`` path, under which another table may be found on resume; an infinite fitness is written as ``Infinity``
 (Python's ``json`` extension, read back by Python's ``json``). Every field's key and type is
 checked before use. The package's other file input and output share this module:
 :func:`atomic_write_text` (atomic, mode from the umask) and :func:`read_yaml` (regular UTF-8
@@ -20,10 +22,12 @@ from pathlib import Path
 
 import yaml
 
+from ehas_fuzzy_controller.fis import rules_sha256
 from ehas_pso_tuner.errors import TunerError, os_error_reason
 
 CHECKPOINT_FORMAT = 'ehas_pso_tuner.checkpoint'
-CHECKPOINT_VERSION = 1
+#: 2: the rule table's hash (``rules_sha256``) was added.
+CHECKPOINT_VERSION = 2
 
 _LIST = (list, 'a list')
 _MAPPING = (dict, 'a mapping')
@@ -33,7 +37,8 @@ _OPTIONAL_LIST = ((list, type(None)), 'a list or null')
 #: Key and type of every field a checkpoint must have, checked before any is used, so a damaged
 #: or hand-edited file gives one message naming the field instead of a KeyError deep inside.
 _CHECKPOINT_SCHEMA = {'format': (str, 'a string'), 'version': _INTEGER, 'settings': _MAPPING,
-                      'elapsed_s': _NUMBER, 'optimizer': _MAPPING}
+                      'rules_sha256': (str, 'a string'), 'elapsed_s': _NUMBER,
+                      'optimizer': _MAPPING}
 _OPTIMIZER_SCHEMA = {'algorithm': (str, 'a string'), 'settings': _MAPPING, 'bounds': _LIST,
                      'seed': _INTEGER, 'iteration': _INTEGER, 'unit_positions': _LIST,
                      'positions': _LIST, 'best_fitness': _NUMBER, 'best_position': _OPTIONAL_LIST,
@@ -172,7 +177,8 @@ def write_checkpoint(path, settings, elapsed_s, optimizer):
     """
     atomic_write_text(path, json.dumps({
         'format': CHECKPOINT_FORMAT, 'version': CHECKPOINT_VERSION,
-        'settings': settings.to_dict(), 'elapsed_s': elapsed_s,
+        'settings': settings.to_dict(), 'rules_sha256': rules_sha256(settings.rules),
+        'elapsed_s': elapsed_s,
         'optimizer': optimizer.state_dict()}))
 
 
@@ -194,8 +200,8 @@ def read_checkpoint(path, settings):
     ------
     TunerError
         If the file cannot be read, is not a checkpoint of this format and version, lacks a
-        field or has one of the wrong type, or was written with other settings (the message
-        names the first missing, mistyped or differing field).
+        field or has one of the wrong type, or was written with other settings or another rule
+        table (the message names the first missing, mistyped or differing field).
     """
     if not Path(path).is_file():
         raise TunerError(f'checkpoint {str(path)!r} is not allowed: it is not a regular file; '
@@ -226,4 +232,10 @@ def read_checkpoint(path, settings):
                              f'{saved.get(key)!r}, which is not allowed to change on resume '
                              f'(now {value!r}): use the same settings or another checkpoint '
                              'path')
+    running = rules_sha256(settings.rules)
+    if checkpoint['rules_sha256'] != running:
+        raise TunerError(f'checkpoint {str(path)!r} was written with the rule table sha256 '
+                         f'{checkpoint["rules_sha256"][:12]}, which is not allowed to change on '
+                         f'resume (now {settings.rule_base}): use the table of the run or '
+                         'another checkpoint path')
     return checkpoint

@@ -150,6 +150,23 @@ def test_scenario_that_fails_every_episode_stops_without_gains(tmp_path, capsys)
         assert not (tmp_path / 'o' / name).exists()
 
 
+def test_resume_with_another_table_under_the_same_rules_file_is_refused(tmp_path, capsys):
+    # The settings keep only the path; the checkpoint keeps the table's hash.
+    from ehas_fuzzy_controller import fis, fis_io
+    rules = tmp_path / 'rules.fis'
+    fis_io.write_fis(rules, fis.LITERAL_RULES)
+    config = _config(tmp_path, rules_file=str(rules), output_dir=str(tmp_path / 'o'))
+    code, lines = run_cli(capsys, '--config', str(config))
+    assert code == 0, lines
+    checkpoint = json.loads((tmp_path / 'o' / 'checkpoint.json').read_text())
+    assert checkpoint['rules_sha256'] == fis.rules_sha256(fis.LITERAL_RULES)
+    fis_io.write_fis(rules, fis.ODD_SYMMETRIC_RULES)
+    line = assert_one_line_error(capsys, ['--config', str(config)], 'checkpoint.json',
+                                 f'rule table sha256 {checkpoint["rules_sha256"][:12]}',
+                                 'not allowed to change on resume', 'the odd_symmetric table')
+    assert str(rules) in line
+
+
 @pytest.mark.parametrize('settings, fragments', [
     ({'n_variants': 0}, ('n_variants=0 is not allowed',)),
     ({'duration': 0.5}, ('duration=0.5 s is not allowed', 'nothing would be tuned')),

@@ -220,6 +220,41 @@ def test_graph_evaluator_equals_the_batch_of_the_controllers_rules_file(context,
     assert batch[0] != make_batch_evaluator(settings.replace(rules_file='')).evaluate(gains)[0]
 
 
+def test_client_and_evaluator_take_the_table_from_the_controller_not_its_path(
+        context, tmp_path, monkeypatch):
+    # A relative rules_file, read by the controller in its own working directory and edited
+    # after its start: reading the path again here would give no table or another one.
+    controller_dir, client_dir = tmp_path / 'controller', tmp_path / 'client'
+    controller_dir.mkdir()
+    client_dir.mkdir()
+    fis_io.write_fis(controller_dir / 'rules.fis', FULL_RATE_RULES)
+    monkeypatch.chdir(controller_dir)
+    graph = Graph(context, controller_overrides=[Parameter('rules_file', value='rules.fis')])
+    monkeypatch.chdir(client_dir)
+    (controller_dir / 'rules.fis').write_text('edited after the start\n')
+    # The tuner's own copy of the table, under another path.
+    fis_io.write_fis(client_dir / 'copy.fis', FULL_RATE_RULES)
+    settings = TuningSettings(duration=DURATION, rules_file=str(client_dir / 'copy.fis'))
+    client = GraphClient(graph.client, timeout=20.0)
+    try:
+        answer = graph.trigger('fuzzy_controller/rules')
+        assert answer.success
+        table, sha256, rule_base = fis_io.rules_from_json(answer.message)
+        np.testing.assert_array_equal(table, FULL_RATE_RULES)
+        assert sha256 == fis.rules_sha256(FULL_RATE_RULES)
+        assert rule_base == graph.controller.settings.rule_base
+        running = client.running_rules()
+        assert running.sha256 == sha256 and running.rule_base.startswith("rules_file 'rules.fis'")
+        np.testing.assert_array_equal(client.settings().controller.rules, FULL_RATE_RULES)
+        GraphEvaluator([client], settings)
+        with pytest.raises(TunerError, match="runs rules_file 'rules.fis' .*the batch "
+                                             "evaluation rule_table 'literal'"):
+            GraphEvaluator([client], settings.replace(rules_file=''))
+    finally:
+        client.close()
+        graph.close()
+
+
 def test_controller_refuses_a_rules_file_it_cannot_run(context, tmp_path):
     fis_io.write_fis(tmp_path / 'good.fis', fis.LITERAL_RULES)
     good = (tmp_path / 'good.fis').read_text().splitlines()

@@ -27,6 +27,8 @@ import time
 
 from std_srvs.srv import SetBool, Trigger
 
+from ehas_fuzzy_controller.errors import FuzzyControllerError
+from ehas_fuzzy_controller.fis_io import rules_from_json
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
@@ -52,9 +54,9 @@ class GraphSettings:
     plant_params : ehas_plant.parameters.PlantParameters
         Every PlantParameters field, read from the plant node.
     controller : ehas_fuzzy_controller.safety.ControllerSettings
-        Gains, output limit, control rate, rule table and limits, read from the controller (a
-        ``rules_file`` is read here again: the same path must give the same table in this
-        process).
+        Gains, output limit, control rate, rule table and limits, read from the controller; the
+        table of a ``rules_file`` is the one the controller answers on its ``rules`` service
+        (:meth:`GraphClient.running_rules`), never the path read again in this process.
     scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
         Built from the load profile's parameters as the node builds it.
     n_substeps : int
@@ -74,6 +76,24 @@ class GraphSettings:
         """Run ``episode.run_episode`` with these settings; return its ``EpisodeResult``."""
         return run_episode(self.plant_params, self.controller.gains, self.scenario, duration,
                            n_substeps=self.n_substeps, rules=self.controller.rules)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunningRules:
+    """The rule table a controller runs, as its ``rules`` service answers.
+
+    Attributes
+    ----------
+    rules : numpy.ndarray of int64, shape (7, 7)
+    sha256 : str
+        ``ehas_fuzzy_controller.fis.rules_sha256(rules)``.
+    rule_base : str
+        The controller's phrase for it (``ControllerSettings.rule_base``).
+    """
+
+    rules: object
+    sha256: str
+    rule_base: str
 
 
 #: Refusals of ``fuzzy_controller/arm`` that end once samples arrive (the controller's
@@ -225,6 +245,10 @@ class GraphClient:
         controller_names = ControllerSettings.parameter_names()
         plant = self.get_parameters(PLANT, plant_names + ['n_substeps', 'initial_position'])
         controller = self.get_parameters(CONTROLLER, controller_names)
+        if controller['rules_file']:
+            # The path is the controller's (its host, its working directory, the file as it
+            # was at its start): the table comes from the controller.
+            controller['file_rules'] = tuple(map(tuple, self.running_rules().rules.tolist()))
         scenario = self.scenario()
         try:
             return GraphSettings(
@@ -234,6 +258,25 @@ class GraphClient:
         except (ValueError, TypeError) as exc:
             raise GraphError(f'the graph in namespace {self.namespace!r} runs settings the '
                              f'cores refuse: {exc}') from None
+
+    def running_rules(self):
+        """The rule table the controller runs now (its ``rules`` service).
+
+        Returns
+        -------
+        RunningRules
+
+        Raises
+        ------
+        GraphError
+            If the controller does not answer or its answer is not a valid table with its hash.
+        """
+        service = f'{CONTROLLER}/rules'
+        text = self.trigger(service)
+        try:
+            return RunningRules(*rules_from_json(text, self.full_name(service)))
+        except FuzzyControllerError as error:
+            raise GraphError(str(error)) from None
 
     def scenario(self):
         """Return the load profile's scenario, built from its parameters as the node builds it.

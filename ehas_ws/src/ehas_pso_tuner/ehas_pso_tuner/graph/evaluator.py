@@ -28,9 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ehas_fuzzy_controller.errors import FuzzyControllerError
-from ehas_fuzzy_controller.fis import builtin_table_name
-from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_fuzzy_controller.fis import builtin_table_name, rules_sha256
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
 from ehas_pso_tuner import analysis
@@ -233,7 +231,11 @@ class GraphEvaluator:
     def _match_rules(self, client):
         """The controller parameters that make ``client``'s controller run the settings' rule
         table (``{'rule_table': name}`` or none); raise TunerError if it cannot, since graph
-        and batch fitness of two tables are not comparable."""
+        and batch fitness of two tables are not comparable.
+
+        A controller with a ``rules_file`` is compared by the hash of the table it answers on
+        its ``rules`` service, never by reading its path here (a relative path, another host,
+        a file edited since the controller started)."""
         settings = self.settings
         rules_file = client.get_parameters(CONTROLLER, ['rules_file'])['rules_file']
         if not rules_file:
@@ -242,13 +244,8 @@ class GraphEvaluator:
                 return {'rule_table': name}
             graph = "rule_table (no rules_file, which is read-only: it is set at start-up)"
         else:
-            try:
-                running = ControllerSettings(rules_file=rules_file)
-            except FuzzyControllerError as error:
-                raise TunerError(f'the controller in namespace {client.namespace!r} runs a '
-                                 f'rules_file this process cannot read to compare it with the '
-                                 f'batch table: {error}') from None
-            if np.array_equal(running.rules, settings.rules):
+            running = client.running_rules()
+            if running.sha256 == rules_sha256(settings.rules):
                 return {}
             graph = running.rule_base
         raise TunerError(
