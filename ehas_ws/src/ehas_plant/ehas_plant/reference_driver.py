@@ -26,7 +26,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from ehas_graph import contract
-from ehas_graph.parameters import FieldSpec, SettingsBinding, declare
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, freeze_time_base
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_plant.driver_support import FAULTS, EmulatedCylinder, FeedbackSchedule
 from ehas_plant.errors import PlantError
@@ -59,6 +59,8 @@ class ReferenceDriver(Node):
 
     def __init__(self, **kwargs):
         super().__init__('reference_driver', **kwargs)
+        # Always realtime: its stamps come from the node clock, as a driver's do.
+        freeze_time_base(self)
         values = declare(self, PARAMETERS, DEFAULTS)
         # A driver's loop is as time-critical as the controller's (docs/driver.md).
         apply_scheduling(self, declare_scheduling(self))

@@ -255,6 +255,32 @@ def test_client_and_evaluator_take_the_table_from_the_controller_not_its_path(
         graph.close()
 
 
+def test_realtime_nodes_keep_their_time_base_and_exact_ranges(context):
+    from ehas_plant.reference_driver import ReferenceDriver
+    realtime = [Parameter('time_mode', value='realtime')]
+    nodes = [PlantNode(context=context, parameter_overrides=realtime),
+             FuzzyControllerNode(context=context, parameter_overrides=realtime),
+             LoadProfileNode(context=context, parameter_overrides=realtime),
+             ReferenceDriver(context=context)]
+    try:
+        for node in nodes:
+            result, = node.set_parameters([Parameter('use_sim_time', value=True)])
+            assert not result.successful, node.get_name()
+            assert 'read-only in realtime mode after start' in result.reason
+            assert node.get_parameter('use_sim_time').value is False
+        plant, controller = nodes[:2]
+        # Within rclpy's 1e-6 relative tolerance beyond the ends: refused all the same.
+        for node, name, value in ((controller, 'error_gain', 1000001.0),
+                                  (controller, 'max_position', 10.000001),
+                                  (controller, 'feedback_timeout', 60.00001),
+                                  (plant, 'lockstep_timeout', 3600.001)):
+            result, = node.set_parameters([Parameter(name, value=value)])
+            assert not result.successful and 'the ends of the range are exact' in result.reason
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
 def test_controller_refuses_a_rules_file_it_cannot_run(context, tmp_path):
     fis_io.write_fis(tmp_path / 'good.fis', fis.LITERAL_RULES)
     good = (tmp_path / 'good.fis').read_text().splitlines()
