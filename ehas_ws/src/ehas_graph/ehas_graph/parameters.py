@@ -149,7 +149,7 @@ def freeze_time_base(node):
     """Refuse every later set of :data:`TIME_BASE_PARAMETERS` on ``node``, with the reason.
 
     rclpy declares ``use_sim_time`` writable on every node. On a realtime node a change would
-    switch the clock that stamps the commands and the status under a running cylinder (to a
+    switch the clock of its stamps and episode windows under a running cylinder (to a
     ``/clock`` nobody publishes in realtime mode); the value given at start stays.
     """
     from rcl_interfaces.msg import SetParametersResult
@@ -159,9 +159,9 @@ def freeze_time_base(node):
         if not names:
             return SetParametersResult(successful=True)
         return SetParametersResult(successful=False, reason=(
-            f'{names[0]} is read-only in realtime mode after start: it sets the clock that '
-            f'stamps the commands and drives the watchdog and the episode windows; restart the '
-            f'node to change it'))
+            f'{names[0]} is read-only in realtime mode after start: it sets the clock of the '
+            f"node's stamps (states, commands, references) and of the episode windows; restart "
+            f'the node to change it'))
 
     node.add_on_set_parameters_callback(refuse)
 

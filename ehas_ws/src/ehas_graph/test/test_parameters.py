@@ -113,7 +113,7 @@ def test_use_sim_time_is_read_only_in_realtime_mode(ros_env, time_mode):
         else:
             assert not result.successful
             assert result.reason.startswith('use_sim_time is read-only in realtime mode after '
-                                            'start: it sets the clock that stamps the commands')
+                                            "start: it sets the clock of the node's stamps")
             assert node.get_parameter('use_sim_time').value is False
     finally:
         node.destroy_node()
