@@ -487,7 +487,8 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
     int
         Exit status: 0, or 1 after a configuration error, one line on stderr (also a
         ``--params-file`` that is missing, not a regular file, not UTF-8, not a YAML mapping,
-        refused by rcl, without a section for the node or with a name the node does not have,
+        refused by rcl, without a section for the node, with a name the node does not have or
+        a value of the wrong type (in any of several files),
         and ROS arguments that rcl refuses).
     """
     return run_nodes(name, [HostedNode(make_node, on_shutdown)], errors, args)
