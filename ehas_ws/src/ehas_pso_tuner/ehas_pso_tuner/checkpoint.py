@@ -5,13 +5,13 @@ complete state (:meth:`~ehas_pso_tuner.apso.SwarmOptimizer.state_dict`), so a ru
 with it continues with the next iteration and ends exactly as an uninterrupted run would.
 
 Format (JSON): ``{"format": "ehas_pso_tuner.checkpoint", "version": 2, "settings": {...},
-"rules_sha256": str, "elapsed_s": float, "optimizer": {...}}``; ``rules_sha256`` is the hash of
-the rule table the run evaluates (``ehas_fuzzy_controller.fis.rules_sha256``), since the settings
-hold only the ``rules_file`` path, under which another table may be found on resume; an infinite fitness is written as ``Infinity``
-(Python's ``json`` extension, read back by Python's ``json``). Every field's key and type is
-checked before use. The package's other file input and output share this module:
-:func:`atomic_write_text` (atomic, mode from the umask) and :func:`read_yaml` (regular UTF-8
-files only, duplicate keys refused).
+"rules_sha256": str, "elapsed_s": float, "optimizer": {...}}``; ``rules_sha256`` is the hash of the
+rule table the run evaluates (``ehas_fuzzy_controller.fis.rules_sha256``), since the settings hold
+only the ``rules_file`` path, under which another table may be found on resume; an infinite fitness
+is written as ``Infinity`` (Python's ``json`` extension, read back by Python's ``json``). Every
+field's key and type is checked before use. The package's other file input and output share this
+module: :func:`atomic_write_text` (atomic, mode from the umask) and :func:`read_yaml` (regular
+UTF-8 files only, duplicate keys refused).
 """
 import json
 import math
