@@ -79,8 +79,9 @@ def test_override_file_of_the_wrong_type_after_the_config_is_refused(ros_env, tm
                             tmp_path, before=['--params-file', config])
     assert done.returncode == 1, done.stderr
     assert 'Traceback' not in done.stderr and ' ready' not in done.stderr, done.stderr
-    last = done.stderr.strip().splitlines()[-1]
-    assert last.startswith('plant: ') and 'leakage_opening' in last and "'abc'" in last, last
+    refusals = [line for line in done.stderr.splitlines() if line.startswith('plant: ')]
+    assert len(refusals) == 1 and refusals[0] == done.stderr.strip().splitlines()[-1]
+    assert 'leakage_opening' in refusals[0] and "'abc'" in refusals[0], refusals
 
 
 def test_override_file_of_the_right_types_starts(ros_env, tmp_path):
