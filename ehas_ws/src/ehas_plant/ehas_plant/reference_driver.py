@@ -30,7 +30,7 @@ from sensor_msgs.msg import JointState
 from ehas_graph import contract
 from ehas_graph.accounting import CommandLatency
 from ehas_graph.diagnostics import DiagnosticsReporter
-from ehas_graph.parameters import FieldSpec, SettingsBinding, declare
+from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, freeze_time_base
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_plant.driver_support import FAULTS, EmulatedCylinder, FeedbackSchedule
 from ehas_plant.errors import PlantError
@@ -63,6 +63,8 @@ class ReferenceDriver(Node):
 
     def __init__(self, **kwargs):
         super().__init__('reference_driver', **kwargs)
+        # Always realtime: its stamps come from the node clock, as a driver's do.
+        freeze_time_base(self)
         values = declare(self, PARAMETERS, DEFAULTS)
         # A driver's loop is as time-critical as the controller's (docs/driver.md).
         self.scheduling = apply_scheduling(self, declare_scheduling(self))
@@ -87,8 +89,9 @@ class ReferenceDriver(Node):
         self._message = JointState(name=[contract.PISTON_JOINT], position=[0.0], velocity=[0.0])
         self.create_timer(TICK_PERIOD, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._diagnostics = DiagnosticsReporter(self, self._report)
-        self.get_logger().info(f'reference driver ready at {self.cylinder.position} m '
-                               f'({values["publish_rate"]} Hz, fault {values["fault"]!r})')
+        #: Logged by run_node once the command line is checked (never by a refused node).
+        self.ready_message = (f'reference driver ready at {self.cylinder.position} m '
+                              f'({values["publish_rate"]} Hz, fault {values["fault"]!r})')
 
     @staticmethod
     def _schedule(values):

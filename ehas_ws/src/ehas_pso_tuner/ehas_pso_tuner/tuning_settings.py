@@ -200,6 +200,8 @@ class TuningSettings:
         set_('plant', '; '.join(f'{name} {value!r}' if not isinstance(value, str)
                                 else f'{name} {value}'
                                 for name, value in self._plant_changes().items()))
+        # Also without an uncertainty set: a count that would sample nothing is never ignored.
+        set_('n_variants', check_integer('n_variants', self.n_variants, 1, 10**6))
         uncertainty = self.uncertainty_set()
         if uncertainty is not None:
             set_('uncertainty', '; '.join(p.to_text() for p in uncertainty.parameters))

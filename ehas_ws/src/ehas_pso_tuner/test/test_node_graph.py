@@ -247,6 +247,67 @@ def test_graph_evaluator_equals_the_batch_of_the_controllers_rules_file(context,
     assert batch[0] != make_batch_evaluator(settings.replace(rules_file='')).evaluate(gains)[0]
 
 
+def test_client_and_evaluator_take_the_table_from_the_controller_not_its_path(
+        context, tmp_path, monkeypatch):
+    # A relative rules_file, read by the controller in its own working directory and edited
+    # after its start: reading the path again here would give no table or another one.
+    controller_dir, client_dir = tmp_path / 'controller', tmp_path / 'client'
+    controller_dir.mkdir()
+    client_dir.mkdir()
+    fis_io.write_fis(controller_dir / 'rules.fis', FULL_RATE_RULES)
+    monkeypatch.chdir(controller_dir)
+    graph = Graph(context, controller_overrides=[Parameter('rules_file', value='rules.fis')])
+    monkeypatch.chdir(client_dir)
+    (controller_dir / 'rules.fis').write_text('edited after the start\n')
+    # The tuner's own copy of the table, under another path.
+    fis_io.write_fis(client_dir / 'copy.fis', FULL_RATE_RULES)
+    settings = TuningSettings(duration=DURATION, rules_file=str(client_dir / 'copy.fis'))
+    client = GraphClient(graph.client, timeout=20.0)
+    try:
+        answer = graph.trigger('fuzzy_controller/rules')
+        assert answer.success
+        table, sha256, rule_base = fis_io.rules_from_json(answer.message)
+        np.testing.assert_array_equal(table, FULL_RATE_RULES)
+        assert sha256 == fis.rules_sha256(FULL_RATE_RULES)
+        assert rule_base == graph.controller.settings.rule_base
+        running = client.running_rules()
+        assert running.sha256 == sha256 and running.rule_base.startswith("rules_file 'rules.fis'")
+        np.testing.assert_array_equal(client.settings().controller.rules, FULL_RATE_RULES)
+        GraphEvaluator([client], settings)
+        with pytest.raises(TunerError, match="runs rules_file 'rules.fis' .*the batch "
+                                             "evaluation rule_table 'literal'"):
+            GraphEvaluator([client], settings.replace(rules_file=''))
+    finally:
+        client.close()
+        graph.close()
+
+
+def test_realtime_nodes_keep_their_time_base_and_exact_ranges(context):
+    from ehas_plant.reference_driver import ReferenceDriver
+    realtime = [Parameter('time_mode', value='realtime')]
+    nodes = [PlantNode(context=context, parameter_overrides=realtime),
+             FuzzyControllerNode(context=context, parameter_overrides=realtime),
+             LoadProfileNode(context=context, parameter_overrides=realtime),
+             ReferenceDriver(context=context)]
+    try:
+        for node in nodes:
+            result, = node.set_parameters([Parameter('use_sim_time', value=True)])
+            assert not result.successful, node.get_name()
+            assert 'read-only in realtime mode after start' in result.reason
+            assert node.get_parameter('use_sim_time').value is False
+        plant, controller = nodes[:2]
+        # Within rclpy's 1e-6 relative tolerance beyond the ends: refused all the same.
+        for node, name, value in ((controller, 'error_gain', 1000001.0),
+                                  (controller, 'max_position', 10.000001),
+                                  (controller, 'feedback_timeout', 60.00001),
+                                  (plant, 'lockstep_timeout', 3600.001)):
+            result, = node.set_parameters([Parameter(name, value=value)])
+            assert not result.successful and 'the ends of the range are exact' in result.reason
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
 def test_controller_refuses_a_rules_file_it_cannot_run(context, tmp_path):
     fis_io.write_fis(tmp_path / 'good.fis', fis.LITERAL_RULES)
     good = (tmp_path / 'good.fis').read_text().splitlines()
