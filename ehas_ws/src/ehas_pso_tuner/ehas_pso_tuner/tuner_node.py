@@ -235,6 +235,15 @@ class TunerNode(Node):
 
     def __init__(self):
         super().__init__('tuner')
+        try:
+            self._configure()
+        except TunerError:
+            # Destroyed here, not by the garbage collector after rclpy's shutdown: a refused
+            # node's handles (parameter services) must go while its context is alive.
+            self.destroy_node()
+            raise
+
+    def _configure(self):
         defaults = TuningSettings()
         for name, (description, unit, lower, upper) in _SETTINGS.items():
             self._declare(name, _parameter_default(getattr(defaults, name)),
