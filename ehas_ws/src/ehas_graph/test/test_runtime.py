@@ -123,7 +123,7 @@ class _DeclaredNode:
         'misspelt', 'nested name', 'other node', 'other namespace',
         'name without namespace'])
 def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fragment):
-    from ehas_graph.runtime import undeclared_parameters_error
+    from ehas_graph.node_arguments import undeclared_parameters_error
     path = tmp_path / 'params.yaml'
     path.write_text(text)
     node = _DeclaredNode('/g1/plant', {'gain': 1.0, 'use_sim_time': False})
@@ -143,7 +143,7 @@ def test_params_file_names_that_do_not_fit_the_node_are_named(tmp_path, text, fr
 ])
 def test_a_file_value_is_typed_as_rcl_types_it(tmp_path, value, given):
     # Checked in every file, since rcl's merge of several files would hide a wrong type.
-    from ehas_graph.runtime import undeclared_parameters_error
+    from ehas_graph.node_arguments import undeclared_parameters_error
     path = tmp_path / 'params.yaml'
     path.write_text(f'/**:\n  ros__parameters:\n    gain: {value}\n    flag: yes\n'
                     f'    count: 010\n    names: [a, "b"]\n')
@@ -167,7 +167,7 @@ def test_a_file_value_is_typed_as_rcl_types_it(tmp_path, value, given):
     (['--ros-args', '-r', '__ns:=/g1', '--', '-p', 'gian:=2.0'], None),
 ], ids=['declared', 'misspelt', 'long form', 'other node', 'program argument'])
 def test_parameter_overrides_the_node_does_not_have_are_named(args, fragment):
-    from ehas_graph.runtime import undeclared_parameters_error
+    from ehas_graph.node_arguments import undeclared_parameters_error
     node = _DeclaredNode('/g1/plant', ['gain', 'use_sim_time'])
     message = undeclared_parameters_error(node, ['plant_node', *args])
     if fragment is None:

@@ -16,8 +16,9 @@ Model (docs/model.md maps every line to the paper):
 - friction: LuGre, eqs 16-18;
 - spool: ``X_v = k_v u`` (eq 12), or first-order (eq 9) or second-order (eq 10) dynamics;
 - loop timing: the command reaches the valve ``loop_delay`` after the sample it was computed
-  from (:func:`loop_delay_split`, :func:`delayed_commands`, :func:`advance_switching`); 0 is
-  the paper's ideal loop.
+  from (:mod:`ehas_plant.loop_delay` says which command the valve sees when,
+  :func:`advance_switching` integrates a period whose command changes); 0 is the paper's
+  ideal loop.
 
 Integration (:func:`advance`): fixed steps of classical RK4 (the default) or of explicit Euler,
 the integrators a fixed-step Simulink model might use (``P_INTEGRATOR``); both call the same
@@ -460,7 +461,7 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
 
     The valve sees ``first_command`` over the first ``first_substeps`` substeps and
     ``command_voltage`` over the rest: a command that arrives part-way through the period (see
-    :func:`loop_delay_split`). With ``first_substeps = 0`` this is :func:`advance`, bit for bit.
+    :func:`ehas_plant.loop_delay.loop_delay_split`). With ``first_substeps = 0`` this is :func:`advance`, bit for bit.
 
     Parameters
     ----------
@@ -526,68 +527,6 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
     state[4] = x4
     state[5] = x5
     state[6] = x6
-
-
-@njit(**_JIT)
-def loop_delay_split(pvec, control_period, n_substeps):
-    """The loop delay ``pvec[P_LOOP_DELAY]`` as whole periods and delayed substeps.
-
-    The command computed from the sample at ``t_k`` reaches the valve at ``t_k + D``. With
-    ``D = q T + m T / n`` (``m`` rounded to the nearest substep, ``0 <= m < n``) the valve
-    sees ``u_{k-q-1}`` over the first ``m`` substeps of period k and ``u_{k-q}`` over the rest;
-    ``D = 0`` is the ideal loop of the paper (``u_k`` over the whole period).
-
-    Parameters
-    ----------
-    pvec : ndarray
-        Parameter vector.
-    control_period : float
-        T, s.
-    n_substeps : int
-        Substeps n per period.
-
-    Returns
-    -------
-    tuple of int
-        ``(q, m)``: whole control periods and delayed substeps of the following period.
-    """
-    substeps = int(round(pvec[P_LOOP_DELAY] * n_substeps / control_period))
-    return substeps // n_substeps, substeps % n_substeps
-
-
-@njit(**_JIT)
-def delay_history_length(whole_periods):
-    """Length of the command history :func:`delayed_commands` needs for ``q`` whole periods."""
-    return whole_periods + 2
-
-
-@njit(**_JIT)
-def delayed_commands(history, step, command, whole_periods):
-    """Store ``u_k`` and return the commands the valve sees in period ``k`` (ring buffer).
-
-    Parameters
-    ----------
-    history : ndarray
-        Zero-initialised buffer of :func:`delay_history_length` entries, kept across the
-        periods of one episode (commands before the first one are 0 V).
-    step : int
-        Control step k >= 0.
-    command : float
-        ``u_k``, V.
-    whole_periods : int
-        q of :func:`loop_delay_split`.
-
-    Returns
-    -------
-    tuple of float
-        ``(u_{k-q-1}, u_{k-q})``, V: the first and the second command of
-        :func:`advance_switching`.
-    """
-    length = history.shape[0]
-    history[step % length] = command
-    # Slots of negative indices have not been written yet in this episode, so they hold 0 V.
-    return (history[(step + length - whole_periods - 1) % length],
-            history[(step + length - whole_periods) % length])
 
 
 @njit(**_JIT)

@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from ehas_graph.stamps import StampBuffer, seconds_to_ns
-from ehas_plant import model
+from ehas_plant import loop_delay, model
 from ehas_plant.errors import PlantError, check_number
 
 
@@ -169,9 +169,9 @@ class LockstepEpisode:
         #: Command the valve saw at the end of the last period (``last_command`` delayed).
         self.applied_command = 0.0
         self.last_load = 0.0
-        self._whole_periods, self._delayed_substeps = model.loop_delay_split(
+        self._whole_periods, self._delayed_substeps = loop_delay.loop_delay_split(
             pvec, self.control_period, self.n_substeps)
-        self._history = np.zeros(model.delay_history_length(self._whole_periods))
+        self._history = np.zeros(loop_delay.delay_history_length(self._whole_periods))
         #: States re-sent (``state_retransmit_interval``) and repeated commands dropped.
         self.retransmissions = 0
         self.repeated_commands = 0
@@ -224,7 +224,7 @@ class LockstepEpisode:
             return False
         self.last_command = self.commands.take(stamp)
         self.last_load = self.loads.take(stamp)
-        in_flight, self.applied_command = model.delayed_commands(
+        in_flight, self.applied_command = loop_delay.delayed_commands(
             self._history, self.step, self.last_command, self._whole_periods)
         model.advance_switching(self.state, pvec, in_flight, self._delayed_substeps,
                                 self.applied_command, self.last_load, self.control_period,

@@ -11,7 +11,7 @@ with ``t_k = k T``:
    ``u_k`` in the paper's ideal loop (``loop_delay = 0``). A real loop delivers the command
    ``loop_delay = D`` after its sample (sampling, computation, bus, driver): with
    ``D = q T + m T / n`` the valve sees ``u_{k-q-1}`` over the first m substeps and ``u_{k-q}``
-   over the rest (``ehas_plant.model.loop_delay_split``), 0 V before the first command.
+   over the rest (``ehas_plant.loop_delay.loop_delay_split``), 0 V before the first command.
 
 The fitness is eq 37 on the control grid by the rectangle rule,
 ``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
@@ -31,10 +31,10 @@ from numba import njit, prange
 from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
 from ehas_load_profile.scenario import sample
+from ehas_plant.loop_delay import delay_history_length, delayed_commands, loop_delay_split
 from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
                               N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
-                              advance_switching, delay_history_length, delayed_commands,
-                              loop_delay_split, set_initial_state)
+                              advance_switching, set_initial_state)
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_integer, check_real
 

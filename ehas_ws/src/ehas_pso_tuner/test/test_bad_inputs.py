@@ -240,7 +240,7 @@ def test_demo_refuses_an_unwritable_out_before_starting_anything():
     (b'- 1\n', 'holds a list'),
 ], ids=['missing', 'fifo', 'binary', 'malformed', 'a list'])
 def test_bad_params_file_of_a_node_is_named_before_rclpy_init(tmp_path, content, fragment):
-    from ehas_graph.runtime import params_file_error
+    from ehas_graph.node_arguments import params_file_error
     path = tmp_path / 'params.yaml'
     if content == 'fifo':
         os.mkfifo(path)

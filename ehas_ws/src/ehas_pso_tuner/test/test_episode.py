@@ -8,6 +8,7 @@ from ehas_fuzzy_controller.control_law import FuzzyPIGains, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant import model
+from ehas_plant.loop_delay import loop_delay_split
 from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner import analysis, episode
@@ -85,7 +86,7 @@ def test_loop_delay_gives_the_valve_the_command_that_has_arrived(loop_delay, who
     result = episode.run_episode(plant, gains, SCENARIO, MOVING, n_substeps=8)
     _, reference, load = sample(SCENARIO, PERIOD, MOVING)
     pvec = plant.to_vector()
-    assert model.loop_delay_split(pvec, PERIOD, 8) == (whole, delayed_substeps)
+    assert loop_delay_split(pvec, PERIOD, 8) == (whole, delayed_substeps)
     state = model.initial_state(pvec, reference[0])
     previous_error, commands = None, [0.0] * (whole + 1) + [0.0]
     for k in range(reference.size):

@@ -1,0 +1,244 @@
+"""What a node's command line and parameter files give it, checked before it runs.
+
+rcl refuses a malformed ``--params-file`` with a multi-line parser error and silently keeps an
+unknown ``-p`` name or a wrongly typed file value; :func:`run_node` uses these checks to refuse
+each in one line that names the file or the parameter (``ehas_graph.runtime``).
+"""
+import os
+import re
+
+import yaml
+
+
+#: What a ``--params-file`` must look like (every refusal of one says it).
+PARAMS_FILE_FORM = 'use a YAML file "<node>: {ros__parameters: {name: value}}"'
+
+
+def _params_files(args):
+    return [path for flag, path in zip(args, args[1:]) if flag == '--params-file']
+
+
+def _parameter_overrides(args):
+    """Names set with ``-p NAME:=VALUE`` (or ``--param``) among the ROS arguments of ``args``.
+
+    A rule for a named node (``NODE:NAME:=VALUE``) is left to rcl: it may be for another node.
+    """
+    names, in_ros_args = [], False
+    for flag, rule in zip(args, args[1:] + ['']):
+        if flag == '--ros-args':
+            in_ros_args = True
+        elif flag == '--':
+            in_ros_args = False
+        elif in_ros_args and flag in ('-p', '--param') and ':=' in rule:
+            name = rule.split(':=', 1)[0]
+            if ':' not in name:
+                names.append(name)
+    return names
+
+
+def params_file_error(args):
+    """Why a ``--params-file`` of ``args`` cannot be loaded, or None if every one can.
+
+    rcl refuses such a file inside ``rclpy.init`` with an ``RCLError`` traceback and log lines
+    that name neither the problem nor what is allowed; this check comes first.
+
+    Parameters
+    ----------
+    args : list of str
+        Command line (``sys.argv``).
+
+    Returns
+    -------
+    str or None
+        One-line message naming the file, what is wrong and what is allowed.
+    """
+    allowed = PARAMS_FILE_FORM
+    for path in _params_files(args):
+        if not os.path.isfile(path):
+            problem = 'does not exist' if not os.path.exists(path) else 'is not a regular file'
+            return f'--params-file {path!r} {problem}: {allowed}'
+        try:
+            with open(path, encoding='utf-8') as stream:
+                document = yaml.safe_load(stream)
+        except OSError as error:
+            return f'--params-file {path!r} cannot be read: {error.strerror}'
+        except UnicodeDecodeError:
+            return f'--params-file {path!r} is not UTF-8 text: {allowed}'
+        except yaml.YAMLError as error:
+            detail = ' '.join(str(error).split())
+            return f'--params-file {path!r} is not valid YAML ({detail}): {allowed}'
+        if not isinstance(document, dict):
+            return f'--params-file {path!r} holds a {type(document).__name__}: {allowed}'
+    return None
+
+
+def _sections(document, prefix=''):
+    # (node name pattern, parameters) per section; rcl lets a node name be split over nested
+    # keys ("g1: {plant: {ros__parameters: ...}}" is /g1/plant).
+    for key, value in document.items():
+        if key == 'ros__parameters':
+            yield prefix or '/', value
+        elif isinstance(value, dict):
+            yield from _sections(value, f"{prefix}/{str(key).strip('/')}")
+
+
+def _section_applies(pattern, node_name):
+    # rcl's node-name wildcards: '*' is one name token, '**' any number of them.
+    regex = ''.join('(/[^/]+)*' if token == '**' else '/[^/]+' if token == '*'
+                    else '/' + re.escape(token) for token in pattern.split('/')[1:])
+    return re.fullmatch(regex, node_name) is not None
+
+
+def _flat_names(parameters, prefix=''):
+    # Nested mappings under ros__parameters are dotted names, as rcl reads them.
+    for key, value in parameters.items():
+        if isinstance(value, dict):
+            yield from _flat_names(value, f'{prefix}{key}.')
+        else:
+            yield f'{prefix}{key}'
+
+
+#: rcl's YAML scalars (rcl_yaml_param_parser's get_value): an unquoted scalar is a bool if it is
+#: one of these words, else an integer if strtol(value, 0) reads all of it, else a double if
+#: strtod does (or a YAML .nan/.inf), else a string. PyYAML's own resolver differs (it reads
+#: 8e-5 as a string, yes as a bool only in YAML 1.1 spellings), so the types a file gives are
+#: worked out here as rcl works them out.
+_RCL_BOOLS = frozenset('y Y yes Yes YES true True TRUE on On ON '
+                       'n N no No NO false False FALSE off Off OFF'.split())
+_RCL_INTEGER = re.compile(r'\s*[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
+_RCL_DOUBLE = re.compile(
+    r'\s*[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)'
+    r'([pP][+-]?\d+)?|inf(inity)?|nan(\([0-9A-Za-z_]*\))?)', re.IGNORECASE)
+_RCL_YAML_SPECIALS = frozenset('.nan .NaN .NAN .inf .Inf .INF +.inf +.Inf +.INF -.inf -.Inf '
+                               '-.INF'.split())
+
+
+class _UnresolvedLoader(yaml.SafeLoader):
+    """Composes without resolving plain scalars: a scalar's tag stays empty unless the file
+    gives one (``!!str``), so rcl's own typing can be applied."""
+
+    def resolve(self, kind, value, implicit):
+        return '' if kind is yaml.ScalarNode else super().resolve(kind, value, implicit)
+
+
+def _rcl_scalar_type(scalar):
+    """The parameter type name rcl gives the composed YAML ``scalar`` (a ``yaml.ScalarNode``)."""
+    if scalar.style in ("'", '"') or scalar.tag == 'tag:yaml.org,2002:str':
+        return 'STRING'
+    text = scalar.value
+    if text in _RCL_BOOLS:
+        return 'BOOL'
+    if _RCL_INTEGER.fullmatch(text):
+        return 'INTEGER'
+    if text in _RCL_YAML_SPECIALS or _RCL_DOUBLE.fullmatch(text):
+        return 'DOUBLE'
+    return 'STRING'
+
+
+def _composed_sections(document, prefix=''):
+    # _sections on the composed tree (_UnresolvedLoader), which keeps how each scalar was written.
+    for key, value in document.value:
+        if key.value == 'ros__parameters':
+            yield prefix or '/', value
+        elif isinstance(value, yaml.MappingNode):
+            yield from _composed_sections(value, f"{prefix}/{str(key.value).strip('/')}")
+
+
+def _file_types(parameters, prefix=''):
+    # (dotted name, rcl type name, value as written) of every value of a composed
+    # ros__parameters mapping; a sequence is typed by its first item (rcl refuses mixed and
+    # empty ones itself).
+    for key, value in parameters.value:
+        name = f'{prefix}{key.value}'
+        if isinstance(value, yaml.MappingNode):
+            yield from _file_types(value, f'{name}.')
+        elif isinstance(value, yaml.SequenceNode):
+            items = value.value
+            if items and all(isinstance(item, yaml.ScalarNode) for item in items):
+                yield (name, f'{_rcl_scalar_type(items[0])}_ARRAY',
+                       '[' + ', '.join(repr(item.value) for item in items) + ']')
+        else:
+            yield name, _rcl_scalar_type(value), repr(value.value)
+
+
+def wrong_type_error(node, path):
+    """Why ``--params-file path`` gives ``node`` a value of a type it does not declare, or None.
+
+    rclpy refuses such a value when one file sets it. With several files rcl merges the values
+    of a name into one variant that keeps the earlier file's typed slot as well, so a later
+    ``leakage_opening: abc`` after the package's config file left the config's double in force
+    (the plant started at the config's X0 without a word); every file is checked here.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node, once every parameter is declared.
+    path : str
+        A parameter file that rcl has accepted.
+
+    Returns
+    -------
+    str or None
+        One-line message naming the file, the parameter, the value and the declared type.
+    """
+    with open(path, encoding='utf-8') as stream:
+        document = yaml.compose(stream, Loader=_UnresolvedLoader)
+    node_name = node.get_fully_qualified_name()
+    for pattern, parameters in _composed_sections(document):
+        if not (_section_applies(pattern, node_name) and isinstance(parameters, yaml.MappingNode)):
+            continue
+        for name, given, written in _file_types(parameters):
+            if not node.has_parameter(name):
+                continue
+            declared = node.get_parameter(name).type_.name
+            if declared != 'NOT_SET' and given != declared:
+                return (f'--params-file {path!r} sets {name} to {written} (type {given}), which '
+                        f'node {node_name} declares as {declared}: give a {declared} value')
+    return None
+
+
+def undeclared_parameters_error(node, args):
+    """Why a ``--params-file`` or ``-p`` of ``args`` does not fit ``node``, or None if all do.
+
+    rcl silently ignores a name the node never declares (a misspelt parameter would leave its
+    default in place) and a file whose sections name other nodes; both are refused here, and so
+    is a value of the wrong type in any of several files (:func:`wrong_type_error`; with one
+    file rclpy's ``declare_parameter`` refuses it, ``ParameterException``).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node, once every parameter is declared.
+    args : list of str
+        Command line (files that rcl has accepted).
+
+    Returns
+    -------
+    str or None
+        One-line message naming the file, the names and what is allowed.
+    """
+    node_name = node.get_fully_qualified_name()
+    for path in _params_files(args):
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+        sections = list(_sections(document))
+        applying = [parameters for pattern, parameters in sections
+                    if _section_applies(pattern, node_name)]
+        if not applying:
+            return (f'--params-file {path!r} has no section for node {node_name} (it has '
+                    f'{[pattern for pattern, _ in sections]}): use "{node_name}:" or "/**:"')
+        names = {name for parameters in applying if isinstance(parameters, dict)
+                 for name in _flat_names(parameters)}
+        unknown = sorted(name for name in names if not node.has_parameter(name))
+        if unknown:
+            known = sorted(node.list_parameters([], 0).names)
+            return (f'--params-file {path!r} sets {unknown}, which node {node_name} does not '
+                    f'have; its parameters: {known}')
+        problem = wrong_type_error(node, path)
+        if problem is not None:
+            return problem
+    unknown = sorted({name for name in _parameter_overrides(args) if not node.has_parameter(name)})
+    if unknown:
+        known = sorted(node.list_parameters([], 0).names)
+        return f'-p sets {unknown}, which node {node_name} does not have; its parameters: {known}'
+    return None
