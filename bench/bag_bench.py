@@ -5,9 +5,9 @@ import time
 
 import numpy as np
 
-from ehas_pso_tuner import analysis
-from ehas_pso_tuner.bag.episode_log import write_run
-from ehas_pso_tuner.bag.reader import BagReader
+from ehas_log import analysis
+from ehas_log.bag.episode_log import write_run
+from ehas_log.bag.reader import BagReader
 
 #: A paper-length episode: 20 s on the 1 ms control grid, all contract topics.
 DURATION = 20.0

@@ -1,6 +1,6 @@
 """Benchmarks of the ROS 2 node graph (registered in scripts/bench.py).
 
-Every graph runs in its own isolated ROS domain (ehas_pso_tuner.launcher), each node in its own
+Every graph runs in its own isolated ROS domain (ehas_bringup.launcher), each node in its own
 process, and every process is stopped by its PID.
 
 * :func:`lockstep_figures`: ``lockstep_realtime_factor`` (simulated seconds per wall second of a
@@ -48,7 +48,8 @@ from ehas_graph.runtime import make_executor
 from ehas_graph.stamps import seconds_to_ns
 from ehas_load_profile.scenario import ExcavatorScenario
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import launcher, ros_domain
+from ehas_bringup import launcher
+from ehas_graph import ros_domain
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.graph.client import arm_may_succeed_later

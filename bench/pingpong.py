@@ -19,7 +19,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from ehas_pso_tuner import launcher, ros_domain
+from ehas_bringup import launcher
+from ehas_graph import ros_domain
 from ehas_pso_tuner.errors import GraphError
 
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -22,7 +22,9 @@ from rclpy.context import Context
 from ehas_fuzzy_controller.control_law import DEFAULT_GAINS
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import launcher, rig, ros_domain
+from ehas_bringup import launcher
+from ehas_graph import ros_domain
+from ehas_pso_tuner import rig
 from ehas_pso_tuner.episode import STATUS_OK, run_episode_batch
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.graph.evaluator import GraphEvaluator

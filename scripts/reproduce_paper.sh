@@ -8,4 +8,6 @@ set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$repo/scripts/setup.sh"
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
-exec "$repo/.venv/bin/python" -m ehas_pso_tuner.study.run "$@"
+# The study is a program beside the packages (study/ at the top), not one of them.
+export PYTHONPATH="$repo${PYTHONPATH:+:$PYTHONPATH}"
+exec "$repo/.venv/bin/python" -m study.run "$@"

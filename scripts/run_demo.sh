@@ -8,4 +8,4 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$repo/scripts/setup.sh"
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 # exec: Ctrl-C and SIGTERM reach the demo itself, which stops every node it started by PID.
-exec "$repo/.venv/bin/python" -m ehas_pso_tuner.demo "$@"
+exec "$repo/.venv/bin/python" -m ehas_bringup.demo "$@"

@@ -7,9 +7,9 @@
 #                      [--composed]
 #                      [-p NODE:NAME:=VALUE ...]
 #
-# The graph starts through the project's one launcher (ehas_pso_tuner.launcher.start_graph,
-# via the run_graph tool; `ros2 run ehas_pso_tuner run_graph` on an install, or
-# `ros2 launch ehas_pso_tuner sim_graph.launch.py`). Each node's log goes to
+# The graph starts through the project's one launcher (ehas_bringup.launcher.start_graph,
+# via the run_graph tool; `ros2 run ehas_bringup run_graph` on an install, or
+# `ros2 launch ehas_bringup sim_graph.launch.py`). Each node's log goes to
 # DIR/<node>_node.log (default: a new directory under ~/.local/state/ehas/run_graph, or
 # $XDG_STATE_HOME/ehas/run_graph; printed) and to the terminal, prefixed with the node name.
 # Bad options exit with status 2, also a value a node refuses at start. Ctrl-C (or SIGTERM)
@@ -28,4 +28,4 @@ bash "$repo/scripts/setup.sh" >/dev/null
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 source "$repo/scripts/ros_env.sh"
 export PYTHONUNBUFFERED=1 RCUTILS_LOGGING_BUFFERED_STREAM=0
-exec "$repo/.venv/bin/python" -m ehas_pso_tuner.tools.run_graph "$@"
+exec "$repo/.venv/bin/python" -m ehas_bringup.run_graph "$@"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Creates .venv at the repository root and installs the pinned requirements and the five
+# Creates .venv at the repository root and installs the pinned requirements and the seven
 # ament_python packages (editable). Idempotent: when nothing changed it returns in about a second.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -33,11 +33,13 @@ inputs_hash() {  # what the installation depends on: pins, setup files, the inst
 
 # What colcon would install besides the Python code, so that the real `ros2 run`, `ros2 pkg` and
 # `ros2 launch` find the packages with AMENT_PREFIX_PATH at the venv: the ament index marker,
-# share/<pkg>/package.xml, config/ and launch/ (links into the source tree, so edits apply as with
-# the editable install). The executables are already in lib/<pkg>/: pip follows the script_dir
-# of each setup.cfg.
+# share/<pkg>/package.xml, config/ and launch/. Like colcon's --symlink-install: real directories
+# holding a link per file into the source tree (edits apply as with the editable install; a link
+# to a whole directory would hide its files from ros2launch, whose os.walk does not follow
+# directory links). The executables are already in lib/<pkg>/: pip follows the script_dir of
+# each setup.cfg.
 install_ament_layout() {
-  local pkg src index="$venv/share/ament_index/resource_index/packages"
+  local pkg src file index="$venv/share/ament_index/resource_index/packages"
   mkdir -p "$index"
   for pkg in "${packages[@]}"; do
     src="$repo/ehas_ws/src/$pkg"
@@ -46,7 +48,11 @@ install_ament_layout() {
     mkdir -p "$venv/share/$pkg"
     ln -s "$src/package.xml" "$venv/share/$pkg/package.xml"
     for dir in config launch; do
-      if [ -d "$src/$dir" ]; then ln -s "$src/$dir" "$venv/share/$pkg/$dir"; fi
+      [ -d "$src/$dir" ] || continue
+      mkdir -p "$venv/share/$pkg/$dir"
+      for file in "$src/$dir"/*; do
+        if [ -f "$file" ]; then ln -s "$file" "$venv/share/$pkg/$dir/$(basename "$file")"; fi
+      done
     done
   done
 }
@@ -64,7 +70,7 @@ if [ ! -f "$numba_stamp" ] || [ "$(cat "$numba_stamp")" != "$sources" ]; then
   echo "$sources" > "$numba_stamp"
 fi
 
-packages=(ehas_graph ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_pso_tuner)
+packages=(ehas_graph ehas_plant ehas_fuzzy_controller ehas_load_profile ehas_log ehas_pso_tuner ehas_bringup)
 want="$(inputs_hash)"
 # Fast path (every wrapper in scripts/ runs this first): the stamp is written only after the
 # environment imported, and the hash covers everything installed, so no interpreter is started.
@@ -90,11 +96,14 @@ if ! "${pip[@]}" install -q -r "$repo/requirements.txt"; then
   echo "          the index in PIP_INDEX_URL) is reachable from this machine, then run this again." >&2
   exit 1
 fi
-echo "setup.sh: installing the five packages in editable mode"
+echo "setup.sh: installing the seven packages in editable mode"
 for pkg in "${packages[@]}"; do
+  # pip adds executables but never removes one a package no longer has (e.g. after a tool moved
+  # to another package): lib/<pkg> must list exactly what `ros2 run <pkg>` offers.
+  rm -rf "$venv/lib/$pkg"
   "${pip[@]}" install -q --no-deps --no-build-isolation -e "$repo/ehas_ws/src/$pkg"
 done
 install_ament_layout
-"$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_pso_tuner' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
+"$venv/bin/python" -c 'import rclpy, numba, mcap_ros2, ehas_graph, ehas_plant, ehas_fuzzy_controller, ehas_load_profile, ehas_log, ehas_pso_tuner, ehas_bringup' || { echo "setup.sh: the installed environment does not import; see the errors above" >&2; exit 1; }
 echo "$want" > "$stamp"
 echo "setup.sh: done ($venv)"

@@ -9,4 +9,5 @@ cd "$repo"
 # importlib mode: the packages have test files of the same basename.
 exec "$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider \
   ehas_ws/src/ehas_graph/test ehas_ws/src/ehas_plant/test ehas_ws/src/ehas_fuzzy_controller/test \
-  ehas_ws/src/ehas_load_profile/test ehas_ws/src/ehas_pso_tuner/test "$@"
+  ehas_ws/src/ehas_load_profile/test ehas_ws/src/ehas_log/test ehas_ws/src/ehas_pso_tuner/test \
+  ehas_ws/src/ehas_bringup/test study/test "$@"

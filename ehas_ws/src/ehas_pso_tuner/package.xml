@@ -3,7 +3,7 @@
 <package format="3">
   <name>ehas_pso_tuner</name>
   <version>0.1.0</version>
-  <description>Accelerated PSO tuner of the fuzzy PI scaling factors (ITAE), ROS-free closed-loop episodes, MCAP recording/replay/analysis and command-line tools.</description>
+  <description>Accelerated PSO tuner of the fuzzy PI scaling factors: ROS-free closed-loop episodes, fitness (ITAE, relative ITAE, chattering), robust tuning over plant uncertainty, batch, Dask and graph evaluators and the tuner node.</description>
   <maintainer email="maintainers@ehas.invalid">EHAS maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,9 +11,8 @@
   <exec_depend>ehas_plant</exec_depend>
   <exec_depend>ehas_fuzzy_controller</exec_depend>
   <exec_depend>ehas_load_profile</exec_depend>
+  <exec_depend>ehas_log</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>launch</exec_depend>
-  <exec_depend>launch_ros</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -21,23 +20,12 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>rosidl_parser</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
-  <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-distributed</exec_depend>
-  <!-- CMA-ES of the reproduction study's optimiser comparison (ehas_pso_tuner.study) -->
-  <exec_depend>python3-cma-pip</exec_depend>
-
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-rosbags-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -26,6 +26,19 @@ STATUS_TOPIC = 'episode/status'
 #: The ROS convention's diagnostics topic (diagnostic_msgs/DiagnosticArray), global: every node
 #: of every graph copy reports its loop there, under its fully qualified name.
 ROS_DIAGNOSTICS_TOPIC = '/diagnostics'
+
+
+def clock_remappings(namespace):
+    """``[(from, to)]`` for a graph copy in ``namespace``: its own ``/<namespace>/clock``.
+
+    /clock is absolute: copies sharing a domain would each follow every plant's clock (a load
+    profile refilling on another copy's time stalls its lockstep). The remap covers rclpy's
+    TimeSource subscription too.
+    """
+    ns = namespace.strip('/')
+    return [(CLOCK_TOPIC, f'/{ns}{CLOCK_TOPIC}')] if ns else []
+
+
 #: Private services of the nodes (``<node>/reset``, ``<node>/start_episode`` seen from outside).
 RESET_SERVICE = '~/reset'
 #: The controller's arming service (std_srvs/SetBool: true arms, false disarms; docs/driver.md).

@@ -9,6 +9,8 @@ import re
 
 import yaml
 
+from ehas_graph import parameter_files
+
 
 #: What a ``--params-file`` must look like (every refusal of one says it).
 PARAMS_FILE_FORM = 'use a YAML file "<node>: {ros__parameters: {name: value}}"'
@@ -72,32 +74,6 @@ def params_file_error(args):
     return None
 
 
-def _sections(document, prefix=''):
-    # (node name pattern, parameters) per section; rcl lets a node name be split over nested
-    # keys ("g1: {plant: {ros__parameters: ...}}" is /g1/plant).
-    for key, value in document.items():
-        if key == 'ros__parameters':
-            yield prefix or '/', value
-        elif isinstance(value, dict):
-            yield from _sections(value, f"{prefix}/{str(key).strip('/')}")
-
-
-def _section_applies(pattern, node_name):
-    # rcl's node-name wildcards: '*' is one name token, '**' any number of them.
-    regex = ''.join('(/[^/]+)*' if token == '**' else '/[^/]+' if token == '*'
-                    else '/' + re.escape(token) for token in pattern.split('/')[1:])
-    return re.fullmatch(regex, node_name) is not None
-
-
-def _flat_names(parameters, prefix=''):
-    # Nested mappings under ros__parameters are dotted names, as rcl reads them.
-    for key, value in parameters.items():
-        if isinstance(value, dict):
-            yield from _flat_names(value, f'{prefix}{key}.')
-        else:
-            yield f'{prefix}{key}'
-
-
 #: rcl's YAML scalars (rcl_yaml_param_parser's get_value): an unquoted scalar is a bool if it is
 #: one of these words, else an integer if strtol(value, 0) reads all of it, else a double if
 #: strtod does (or a YAML .nan/.inf), else a string. PyYAML's own resolver differs (it reads
@@ -136,7 +112,7 @@ def _rcl_scalar_type(scalar):
 
 
 def _composed_sections(document, prefix=''):
-    # _sections on the composed tree (_UnresolvedLoader), which keeps how each scalar was written.
+    # parameter_files.sections on the composed tree (_UnresolvedLoader), which keeps how each scalar was written.
     for key, value in document.value:
         if key.value == 'ros__parameters':
             yield prefix or '/', value
@@ -185,7 +161,7 @@ def wrong_type_error(node, path):
         document = yaml.compose(stream, Loader=_UnresolvedLoader)
     node_name = node.get_fully_qualified_name()
     for pattern, parameters in _composed_sections(document):
-        if not (_section_applies(pattern, node_name) and isinstance(parameters, yaml.MappingNode)):
+        if not (parameter_files.section_applies(pattern, node_name) and isinstance(parameters, yaml.MappingNode)):
             continue
         for name, given, written in _file_types(parameters):
             if not node.has_parameter(name):
@@ -221,14 +197,14 @@ def undeclared_parameters_error(node, args):
     for path in _params_files(args):
         with open(path, encoding='utf-8') as stream:
             document = yaml.safe_load(stream)
-        sections = list(_sections(document))
+        sections = list(parameter_files.sections(document))
         applying = [parameters for pattern, parameters in sections
-                    if _section_applies(pattern, node_name)]
+                    if parameter_files.section_applies(pattern, node_name)]
         if not applying:
             return (f'--params-file {path!r} has no section for node {node_name} (it has '
                     f'{[pattern for pattern, _ in sections]}): use "{node_name}:" or "/**:"')
         names = {name for parameters in applying if isinstance(parameters, dict)
-                 for name in _flat_names(parameters)}
+                 for name in parameter_files.flatten(parameters)}
         unknown = sorted(name for name in names if not node.has_parameter(name))
         if unknown:
             known = sorted(node.list_parameters([], 0).names)

@@ -298,7 +298,7 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
 
 def run_nodes(name, hosted, errors, args=None):
     """Run several nodes in one process on one :func:`make_executor`, as :func:`run_node` runs
-    one (the composed lockstep pair, ``ehas_pso_tuner.lockstep_pair``).
+    one (the composed lockstep pair, ``ehas_bringup.lockstep_pair``).
 
     The nodes are made in the order of ``hosted`` and say their last words in that order.
 

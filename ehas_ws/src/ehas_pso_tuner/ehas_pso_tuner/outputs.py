@@ -6,6 +6,7 @@ from pathlib import Path
 
 import yaml
 
+from ehas_graph import parameter_files
 from ehas_pso_tuner.checkpoint import atomic_write_text
 from ehas_pso_tuner.errors import TunerError
 
@@ -67,8 +68,8 @@ def results_document(result):
     }
 
 
-def controller_parameters_document(gains, node_name='/**'):
-    """A ROS parameter file mapping that sets the controller's gains.
+def controller_parameters_text(gains, node_name='/**'):
+    """The text of a ROS parameter file that sets the controller's gains.
 
     Parameters
     ----------
@@ -82,14 +83,14 @@ def controller_parameters_document(gains, node_name='/**'):
 
     Returns
     -------
-    dict
-        ``{node_name: {'ros__parameters': {'error_gain': KI, 'error_rate_gain': KP,
-        'output_gain': KU}}}``.
+    str
+        YAML ``{node_name: {ros__parameters: {error_gain: KI, error_rate_gain: KP,
+        output_gain: KU}}}``.
     """
     if gains is None:
         raise TunerError('gains=None is not allowed: the run found no finite fitness, so there '
                          'are no gains to write')
-    return {node_name: {'ros__parameters': gain_mapping(gains)}}
+    return parameter_files.dump(node_name, gain_mapping(gains))
 
 
 def write_outputs(result, output_dir=None):
@@ -117,6 +118,6 @@ def write_outputs(result, output_dir=None):
                   f'seed {result.settings.seed}), fitness {result.best_fitness!r}.\n'
                   '# Use: fuzzy_controller_node --ros-args [-r __ns:=/NS] --params-file '
                   'best_gains.yaml\n')
-        atomic_write_text(paths['parameters'], header + yaml.safe_dump(
-            controller_parameters_document(result.best_gains), sort_keys=False))
+        atomic_write_text(paths['parameters'],
+                          header + controller_parameters_text(result.best_gains))
     return paths

@@ -16,7 +16,7 @@ import statistics
 import numpy as np
 
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import analysis
+from ehas_log import analysis
 from ehas_pso_tuner.errors import GraphError, TunerError, check_integer
 
 #: A gain margin: the valve gain k_v (flow per volt: the valve, the supply, the oil's

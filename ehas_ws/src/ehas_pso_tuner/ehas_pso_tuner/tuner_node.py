@@ -36,6 +36,7 @@ import yaml
 
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_graph.runtime import stop_signals
+from ehas_log.errors import LogError
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
 from ehas_pso_tuner.checkpoint import atomic_write_text, read_checkpoint
 from ehas_pso_tuner.errors import GraphError, TunerError
@@ -476,10 +477,14 @@ def main(args=None):
             spinner = threading.Thread(target=executor.spin, daemon=True)
             spinner.start()
             code = run(node)
-    except TunerError as error:
-        kind = 'graph error' if isinstance(error, GraphError) else 'error'
+    except (TunerError, LogError) as error:
+        # A graph or a log that fails during the run is a runtime failure (1); anything else is
+        # a configuration the tuner refused (2).
+        runtime = isinstance(error, (GraphError, LogError))
+        kind = 'graph error' if isinstance(error, GraphError) else (
+            'log error' if isinstance(error, LogError) else 'error')
         print(f'tuner_node: {kind}: {error}', file=sys.stderr)
-        code = 2 if not isinstance(error, GraphError) else 1
+        code = 1 if runtime else 2
     except KeyboardInterrupt:
         print('\ntuner_node: interrupted; start it again with the same parameters to resume '
               'from the checkpoint', file=sys.stderr)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.scenario import load_scenario
+from ehas_log.errors import LogError
 from ehas_pso_tuner.apso import SwarmOptimizer, make_optimizer
 from ehas_pso_tuner.checkpoint import read_checkpoint, write_checkpoint
 from ehas_pso_tuner.errors import TunerError
@@ -304,7 +305,7 @@ def main(argv=None):
         result = run_tuning(settings, evaluator, progress=None if args.quiet else ProgressBar(),
                             checkpoint_path=checkpoint)
         paths = write_outputs(result)
-    except TunerError as error:
+    except (TunerError, LogError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -12,6 +12,7 @@ import yaml
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_fuzzy_controller.fis import RULE_TABLES
 from ehas_fuzzy_controller.safety import ControllerSettings
+from ehas_graph import parameter_files
 from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES
 from ehas_plant.errors import PlantError
 from ehas_plant.model import DEFAULT_SUBSTEPS
@@ -430,10 +431,13 @@ class TuningSettings:
         """
         data = read_yaml(path)
         data = {} if data is None else data
-        if (isinstance(data, dict) and len(data) == 1
-                and isinstance(next(iter(data.values())), dict)
-                and 'ros__parameters' in next(iter(data.values()))):
-            data = next(iter(data.values()))['ros__parameters']
+        if isinstance(data, dict):
+            # A parameter file's sections, in file order, as the tuner node would take them.
+            ros_sections = list(parameter_files.sections(data))
+            if ros_sections:
+                data = {}
+                for _, parameters in ros_sections:
+                    data.update(parameter_files.flatten(parameters))
         return cls.from_dict(data, source=f'settings file {str(path)!r}')
 
     def to_yaml(self, path):

@@ -11,7 +11,8 @@ from ehas_plant import model
 from ehas_plant.loop_delay import loop_delay_split
 from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
-from ehas_pso_tuner import analysis, episode
+from ehas_log import analysis
+from ehas_pso_tuner import episode
 from ehas_pso_tuner.errors import TunerError
 
 PERIOD = 1e-3

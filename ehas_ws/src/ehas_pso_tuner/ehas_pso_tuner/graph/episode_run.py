@@ -92,7 +92,7 @@ class GraphEpisode:
         ``'sample_to_apply'`` and ``'arrival_to_apply'`` (the plant in this episode, or a
         driver since its start-up: the sample's stamp, and the command's arrival, to its
         application). None in sim mode (a lockstep has no latency).
-    log : ehas_pso_tuner.bag.capture.MessageLog or None
+    log : ehas_log.bag.capture.MessageLog or None
         The episode's messages as this client received them (bytes, reception and publish
         times, the publishers' offered QoS), from the reset to the end of the record (without a
         plant node: from the episode's start); :meth:`write_log` writes its MCAP log. The

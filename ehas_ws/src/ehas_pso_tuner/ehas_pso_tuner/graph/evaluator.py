@@ -31,7 +31,7 @@ import numpy as np
 from ehas_fuzzy_controller.fis import builtin_table_name, rules_sha256
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE
 from ehas_load_profile.scenario import SCENARIO_NAMES, load_scenario
-from ehas_pso_tuner import analysis
+from ehas_log import analysis
 from ehas_pso_tuner.errors import (GraphError, TunerError, check_choice, check_integer,
                                    check_real)
 from ehas_pso_tuner.fitness import combine_fitness

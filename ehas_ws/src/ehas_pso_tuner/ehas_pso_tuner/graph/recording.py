@@ -3,7 +3,7 @@
 :class:`EpisodeRecorder` owns the client's raw subscriptions (the contract topics of one
 namespace and ``/clock``) and takes their messages directly with their message info
 (``bag.capture``); during an episode each message goes into the :class:`Recording`'s
-:class:`~ehas_pso_tuner.bag.capture.MessageLog` as received (the episode's MCAP log) and the
+:class:`~ehas_log.bag.capture.MessageLog` as received (the episode's MCAP log) and the
 lockstep topics are also decoded by the CDR fast path into stamped samples (the ITAE's arrays).
 """
 import bisect
@@ -17,13 +17,12 @@ from geometry_msgs.msg import WrenchStamped
 from std_msgs.msg import String
 
 from ehas_graph import contract
-from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, qos
+from ehas_graph.contract import PISTON_JOINT, VALVE_JOINT, clock_remappings, qos
 from ehas_graph.messages import JOINT_STATE_FIELDS, JointStateLayout, WrenchStampedLayout, \
     joint_value, read_force_x
 from ehas_graph.stamps import stamp_to_ns
-from ehas_pso_tuner.bag.capture import MessageLog, take_all
+from ehas_log.bag.capture import MessageLog, take_all
 from ehas_pso_tuner.errors import GraphError
-from ehas_pso_tuner.launcher import clock_remappings
 
 
 class RecordingIncomplete(GraphError):

@@ -1,0 +1,16 @@
+"""The graph without the plant: controller and load profile for a real actuator
+driver (docs/driver.md; realtime mode).
+
+    ros2 launch ehas_bringup driver_graph.launch.py
+
+The nodes, their config files and parameters come from :mod:`ehas_bringup.launcher`, the
+launcher ``scripts/run_sim.sh`` and the tests use.
+"""
+from launch import LaunchDescription
+from launch_ros.actions import Node
+
+from ehas_bringup.launcher import launch_nodes
+
+
+def generate_launch_description():
+    return LaunchDescription(launch_nodes(Node, 'realtime', with_plant=False))

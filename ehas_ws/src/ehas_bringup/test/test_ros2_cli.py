@@ -1,0 +1,258 @@
+"""The graph as users drive it: the real ``ros2`` command line (ros2cli 0.32.2, the Jazzy release).
+
+ros2cli is built once into the test venv by ``../shared/vendor/install-ros2cli.sh`` (about 1.5 min
+the first time, then a check of a few ms); without that folder (a clone outside this workspace)
+these tests are skipped. One realtime graph in namespace ``/cli`` serves every check; the ros2
+daemon started by the first command is stopped at the end (same domain id).
+"""
+import hashlib
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ehas_bringup import launcher
+from ehas_log.bag.episode_log import write_run
+
+REPO = Path(__file__).resolve().parents[4]
+VENDOR = REPO.parent / 'shared' / 'vendor'
+INSTALL_SCRIPT = VENDOR / 'install-ros2cli.sh'
+BUILD_TIMEOUT = 900.0  # s; about 90 s on an idle machine
+COMMAND_TIMEOUT = 60.0  # s; a ros2 command takes 1-3 s here, much longer under load
+NAMESPACE = 'cli'
+CONTROLLER = f'/{NAMESPACE}/fuzzy_controller'
+#: ros2 param waits 1 s for the node by default; a loaded machine needs longer.
+WAIT = ('--timeout', '10')
+#: What ros2param prints when its own participant did not discover a node's services in 5 s.
+CLI_DISCOVERY_TIMEOUT = 'Wait for service timed out waiting for parameter services'
+
+
+def _ros2cli_dir():
+    # Keyed by the vendored sources, so a new ros2cli archive builds a new venv.
+    digest = hashlib.sha256()
+    for archive in sorted(VENDOR.glob('*.tar.gz')):
+        digest.update(archive.read_bytes())
+    return Path(sys.prefix) / f'ros2cli-{digest.hexdigest()[:12]}'
+
+
+@pytest.fixture(scope='module')
+def ros2(ros_env, tmp_path_factory):
+    """``ros2(*args) -> CompletedProcess`` of the real CLI on the test run's domain."""
+    if not INSTALL_SCRIPT.is_file():
+        pytest.skip(f'{INSTALL_SCRIPT} is absent (a clone outside the workspace): the real ros2 '
+                    'CLI cannot be built, so the ros2cli checks are skipped')
+    directory = _ros2cli_dir()
+    env = {key: value for key, value in os.environ.items()
+           if key not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'LD_LIBRARY_PATH')}
+    build = subprocess.run(['bash', str(INSTALL_SCRIPT), str(directory)], env=env,
+                           capture_output=True, text=True, timeout=BUILD_TIMEOUT)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    # The packages as scripts/setup.sh installed them into this venv (README: ros2 run).
+    cli_env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix,
+                   ROS_HOME=str(tmp_path_factory.mktemp('ros_home')))
+
+    def run(*args, timeout=COMMAND_TIMEOUT):
+        def once():
+            return subprocess.run([str(directory / 'bin' / 'ros2-clean'), *args], env=cli_env,
+                                  capture_output=True, text=True, timeout=timeout)
+        result = once()
+        # ros2param's verbs find the node through the daemon, then discover its parameter
+        # services from a new participant within a fixed 5 s (not --timeout); on an idle machine
+        # that discovery once took longer (nothing was asked of the node then; dump exits 0 on
+        # it). A second try still fails if the services are absent.
+        if CLI_DISCOVERY_TIMEOUT in result.stderr:
+            result = once()
+        return result
+
+    run.env = cli_env
+    run.executable = directory / 'bin' / 'ros2-clean'
+    try:
+        yield run
+    finally:
+        run('daemon', 'stop')
+
+
+@pytest.fixture(scope='module')
+def graph(ros2, ros_env, tmp_path_factory):
+    """A realtime graph in /cli (its plant publishes the state continuously, for hz and echo).
+
+    At 100 Hz instead of 1 kHz: three Python loops at 1 kHz on a loaded machine starve the
+    parameter services the checks call.
+    """
+    processes = launcher.start_graph(tmp_path_factory.mktemp('cli_graph'), NAMESPACE, ros_env,
+                                     time_mode='realtime', controller={'control_rate': 100.0},
+                                     load_profile={'control_rate': 100.0},
+                                     plant={'control_period': 0.01})
+    try:
+        launcher.wait_until(
+            lambda: {f'/{NAMESPACE}/{name}' for name in ('fuzzy_controller', 'plant',
+                                                         'load_profile')}
+            <= set(ros2('node', 'list').stdout.split()), 120, 'ros2 node list to show the graph',
+            poll=0.5, processes=processes)
+        yield processes
+    finally:
+        for proc in reversed(processes):
+            proc.stop(timeout=5.0)
+
+
+def _ok(result):
+    assert result.returncode == 0, f'{result.args}: {result.stdout}\n{result.stderr}'
+    return result.stdout
+
+
+def _refused(result):
+    # ros2 param set/load exit 0 when the node refuses; the reason goes to stderr.
+    assert result.returncode == 0, f'{result.args}: {result.stdout}\n{result.stderr}'
+    return result.stderr
+
+
+def test_node_list_and_info(ros2, graph):
+    text = _ok(ros2('node', 'info', CONTROLLER))
+    subscribers = text.split('Subscribers:')[1].split('Publishers:')[0]
+    publishers = text.split('Publishers:')[1].split('Service Servers:')[0]
+    assert f'/{NAMESPACE}/actuator/state: sensor_msgs/msg/JointState' in subscribers
+    assert f'/{NAMESPACE}/actuator/valve_command: sensor_msgs/msg/JointState' in publishers
+    assert f'{CONTROLLER}/reset: std_srvs/srv/Trigger' in text
+    assert f'{CONTROLLER}/set_parameters: rcl_interfaces/srv/SetParameters' in text
+
+
+def test_topic_list_info_echo_and_hz(ros2, graph):
+    topics = _ok(ros2('topic', 'list', '-t')).splitlines()
+    assert f'/{NAMESPACE}/actuator/state [sensor_msgs/msg/JointState]' in topics
+    assert f'/{NAMESPACE}/scenario/load [geometry_msgs/msg/WrenchStamped]' in topics
+    text = _ok(ros2('topic', 'info', '-v', f'/{NAMESPACE}/scenario/reference'))
+    assert 'Type: sensor_msgs/msg/JointState' in text and 'Publisher count: 1' in text
+    assert 'Reliability: RELIABLE' in text and 'Durability: TRANSIENT_LOCAL' in text
+    text = _ok(ros2('topic', 'echo', '--once', f'/{NAMESPACE}/actuator/state'))
+    message = yaml.safe_load(text.split('---')[0])
+    assert message['name'] == ['piston'] and len(message['position']) == 1
+    # hz runs until stopped: its first report comes after a window of samples.
+    proc = subprocess.Popen([str(ros2.executable), 'topic', 'hz', '--window', '200',
+                             f'/{NAMESPACE}/actuator/state'], env=ros2.env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        line = ''
+        for line in proc.stdout:
+            if 'average rate' in line:
+                break
+    finally:
+        proc.kill()
+        proc.wait()
+    rate = float(re.search(r'average rate: ([0-9.]+)', line).group(1))
+    # 100 Hz nominal; a loaded machine stretches the plant's wall timer, never speeds it up.
+    assert 10.0 < rate < 110.0, line
+
+
+def test_param_list_get_describe_set_dump_load(ros2, graph, tmp_path):
+    def param(verb, *args):
+        # list has no --timeout (it waits for the node itself).
+        return ros2('param', verb, *(WAIT if verb != 'list' else ()), *args)
+
+    names = _ok(param('list', CONTROLLER)).split()
+    assert {'error_gain', 'error_rate_gain', 'output_gain', 'time_mode'} <= set(names)
+    assert 'Double value is: 2000.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    text = _ok(param('describe', CONTROLLER, 'error_gain'))
+    assert 'Type: double' in text and 'Description:' in text and 'Min value:' in text
+    assert 'Read only: true' in _ok(param('describe', CONTROLLER, 'time_mode'))
+    text = _ok(param('describe', CONTROLLER, 'rules_file'))
+    assert 'Type: string' in text and 'Read only: true' in text and 'read once at start-up' \
+        in text, text
+    assert 'Set parameter successful' in _ok(param('set', CONTROLLER, 'error_gain',
+                                                  '2500.0'))
+    # Refused values: the tool still exits 0 and prints the node's reason.
+    for name, value in (('error_gain', '-1.0'), ('error_gain', 'nan'), ('time_mode', 'sim'),
+                        ('rules_file', str(tmp_path / 'other.fis'))):
+        text = _refused(param('set', CONTROLLER, name, value))
+        assert text.startswith('Setting parameter failed'), (name, value, text)
+    # Within rclpy's 1e-6 relative tolerance of the 1e6 maximum, and the realtime time base:
+    # both refused by the node with its reason.
+    text = _refused(param('set', CONTROLLER, 'error_gain', '1000001.0'))
+    assert text.startswith('Setting parameter failed: error_gain = 1000001.0 is not allowed: '
+                           'use a value in [0.0, 1000000.0]'), text
+    text = _refused(param('set', CONTROLLER, 'use_sim_time', 'true'))
+    assert text.startswith('Setting parameter failed: use_sim_time is read-only in realtime '
+                           'mode after start'), text
+    assert 'Boolean value is: False' in _ok(param('get', CONTROLLER, 'use_sim_time'))
+    assert 'Double value is: 2500.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    dump = yaml.safe_load(_ok(param('dump', CONTROLLER)))
+    assert dump[CONTROLLER]['ros__parameters']['error_gain'] == 2500.0
+    good, bad = tmp_path / 'good.yaml', tmp_path / 'bad.yaml'
+    good.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'error_gain': 1800.0}}}))
+    bad.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'output_gain': -3.0}}}))
+    assert 'Set parameter error_gain successful' in _ok(param('load', CONTROLLER,
+                                                             str(good)))
+    assert 'Set parameter output_gain failed' in _refused(param('load', CONTROLLER,
+                                                               str(bad)))
+    assert 'Double value is: 1800.0' in _ok(param('get', CONTROLLER, 'error_gain'))
+    assert 'Double value is: 0.5' in _ok(param('get', CONTROLLER, 'output_gain'))
+
+
+def test_service_calls_run_an_episode(ros2, graph):
+    trigger = 'std_srvs/srv/Trigger'
+    assert 'success=True' in _ok(ros2('service', 'call', f'/{NAMESPACE}/plant/reset', trigger))
+    status = _ok(ros2('topic', 'echo', '--once', '--field', 'data',
+                      f'/{NAMESPACE}/episode/status'))
+    assert '"status": "ready"' in status
+    assert 'success=True' in _ok(ros2('service', 'call', f'/{NAMESPACE}/plant/start_episode',
+                                      trigger))
+    # A second start without a reset is refused, with the reason.
+    text = _ok(ros2('service', 'call', f'/{NAMESPACE}/plant/start_episode', trigger))
+    assert 'success=False' in text and "message='" in text
+    assert 'success=True' in _ok(ros2('service', 'call', f'/{NAMESPACE}/plant/reset', trigger))
+
+
+def test_pkg_executables_and_run_from_the_venv(ros2, tmp_path):
+    executables = _ok(ros2('pkg', 'executables')).splitlines()
+    for line in ('ehas_plant plant_node', 'ehas_fuzzy_controller fuzzy_controller_node',
+                 'ehas_load_profile load_profile_node', 'ehas_pso_tuner tuner_node',
+                 'ehas_log record', 'ehas_bringup run_graph', 'ehas_bringup demo'):
+        assert line in executables
+    time = np.arange(0.0, 0.01, 1e-3)
+    write_run(tmp_path / 'run.mcap', time, time, time, time)
+    text = _ok(ros2('run', 'ehas_log', 'info', str(tmp_path / 'run.mcap')))
+    assert 'Messages:          40' in text
+    assert 'No executable found' in ros2('run', 'ehas_plant', 'no_such_tool').stderr
+
+
+def test_the_composed_lockstep_pair_under_ros2_run_and_ros2_param(ros2, tmp_path):
+    """``ros2 run ehas_bringup lockstep_pair``: two nodes in one process, each with its own
+    parameters as ``ros2 param`` sees them; SIGINT to the pair's PID gives both last words."""
+    namespace = 'cli_pair'
+    arguments = launcher.lockstep_pair_arguments({
+        node: [launcher.config_file(node.package, node.config)]
+        for node in launcher.GRAPH_NODES if node.lockstep})
+    run = launcher.start_process(
+        [str(ros2.executable), 'run', *launcher.LOCKSTEP_PAIR[:2], *arguments, '--ros-args', '-r',
+         f'__ns:=/{namespace}', '-r', f'/clock:=/{namespace}/clock'], tmp_path / 'pair.log',
+        env=ros2.env, description='ros2 run lockstep_pair')
+    pair = None
+    try:
+        controller, plant = f'/{namespace}/fuzzy_controller', f'/{namespace}/plant'
+        launcher.wait_until(lambda: {controller, plant} <= set(ros2('node', 'list').stdout.split()),
+                            120, 'ros2 node list to show the pair', poll=0.5, processes=[run])
+        children = Path(f'/proc/{run.pid}/task/{run.pid}/children').read_text().split()
+        pair, = [int(pid) for pid in children]
+        assert 'Set parameter successful' in _ok(ros2('param', 'set', *WAIT, controller,
+                                                      'output_gain', '0.7'))
+        assert _refused(ros2('param', 'set', *WAIT, plant, 'leakage_opening', '-1.0')
+                        ).startswith('Setting parameter failed')
+        assert 'Double value is: 0.7' in _ok(ros2('param', 'get', *WAIT, controller,
+                                                  'output_gain'))
+        assert 'Double value is: 8e-05' in _ok(ros2('param', 'get', *WAIT, plant,
+                                                    'leakage_opening'))
+        assert 'leakage_opening' not in _ok(ros2('param', 'list', controller)).split()
+        os.kill(pair, signal.SIGINT)
+        assert run.popen.wait(20) == 0
+        log = run.read_log()
+        assert f'[{namespace}.fuzzy_controller]: shutdown: 0 V published' in log
+        assert 'Traceback' not in log
+    finally:
+        if pair is not None and launcher.pid_running(pair):
+            os.kill(pair, signal.SIGKILL)
+        run.stop(timeout=5.0)

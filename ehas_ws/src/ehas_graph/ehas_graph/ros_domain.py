@@ -1,0 +1,121 @@
+"""ROS domains of this host: which are in use, a free one, and the isolated environment of a graph.
+
+Every graph the project starts (tests, demo, benchmarks, ``scripts/run_sim.sh``) runs on its own
+``ROS_DOMAIN_ID`` with discovery limited to localhost, so that parallel runs and other users'
+ROS graphs on the machine never see each other (docs/interfaces.md).
+"""
+import os
+import time
+
+from ehas_graph.errors import GraphSetupError
+
+#: Every domain id ROS allows: DDS maps domain d to UDP ports 7400 + 250 d + (0..249), and above
+#: 232 they pass 65535 (the ROS 2 "Domain ID" concept page).
+MIN_DOMAIN_ID = 0
+MAX_DOMAIN_ID = 232
+#: Ids chosen automatically: 0 is every install's default; 102..214 put the ports in Linux's
+#: ephemeral range (32768..60999), where another program's socket can take them.
+AUTOMATIC_DOMAIN_IDS = tuple(range(1, 102)) + tuple(range(215, MAX_DOMAIN_ID + 1))
+_DOMAIN_PORT_BASE = 7400
+_DOMAIN_PORT_GAIN = 250
+
+
+def _bound_udp_ports():
+    ports = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            with open(table) as stream:
+                lines = stream.readlines()[1:]
+        except OSError:
+            continue
+        ports.update(int(line.split()[1].rsplit(':', 1)[1], 16) for line in lines)
+    return ports
+
+
+def domain_in_use(domain_id, bound_ports=None):
+    """True if a DDS participant of ``domain_id`` has a UDP port bound on this host.
+
+    Every participant binds ports of its domain's block ``7400 + 250 d + (0..249)``, so a graph
+    on this host (any user, with the shared network namespace) shows there.
+    """
+    ports = _bound_udp_ports() if bound_ports is None else bound_ports
+    first = _DOMAIN_PORT_BASE + _DOMAIN_PORT_GAIN * domain_id
+    return any(first <= port < first + _DOMAIN_PORT_GAIN for port in ports)
+
+
+def pick_domain_id(seed=None):
+    """Return a free ROS domain id of :data:`AUTOMATIC_DOMAIN_IDS`, different between runs.
+
+    The search starts at an id derived from ``seed`` and takes the first one no participant on
+    this host uses (:func:`domain_in_use`); if all are in use, the starting one.
+
+    Parameters
+    ----------
+    seed : int, optional
+        Value to derive the starting id from; default: this process's PID mixed with the wall
+        clock, so two runs started at the same time by different shells start apart.
+
+    Returns
+    -------
+    int
+        A domain id of :data:`AUTOMATIC_DOMAIN_IDS`.
+    """
+    if seed is None:
+        seed = os.getpid() * 7919 + int(time.time())
+    ports = _bound_udp_ports()
+    start = seed % len(AUTOMATIC_DOMAIN_IDS)
+    order = AUTOMATIC_DOMAIN_IDS[start:] + AUTOMATIC_DOMAIN_IDS[:start]
+    return next((d for d in order if not domain_in_use(d, ports)), order[0])
+
+
+def check_domain_id(domain_id, what='domain_id'):
+    """Return ``domain_id`` as an int in 0..232, or raise :class:`GraphSetupError` naming ``what``."""
+    try:
+        value = int(str(domain_id).strip()) if not isinstance(domain_id, bool) else None
+    except ValueError:
+        value = None
+    if value is None or not MIN_DOMAIN_ID <= value <= MAX_DOMAIN_ID:
+        raise GraphSetupError(f'{what}={domain_id!r} is not allowed: use an integer in '
+                         f'{MIN_DOMAIN_ID}..{MAX_DOMAIN_ID} (ids 102..214 use UDP ports in '
+                         "Linux's ephemeral range; docs/interfaces.md)")
+    return value
+
+
+def isolated_ros_env(domain_id=None, base=None):
+    """Return an environment for an isolated ROS graph on this host.
+
+    Parameters
+    ----------
+    domain_id : int, optional
+        ROS domain id (0..232); default: ``ROS_DOMAIN_ID`` of ``base`` when set (the user's
+        choice), else a free one from :func:`pick_domain_id`.
+    base : mapping, optional
+        Environment to start from (default ``os.environ``).
+
+    Returns
+    -------
+    dict
+        A copy of ``base`` with ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``,
+        ``PYTHONUNBUFFERED=1`` set and ``_ROS_WHEELS_BOOTSTRAP_COMPLETE`` removed (that marker,
+        inherited from another ROS wheel venv, would make ours skip its library bootstrap).
+
+    Raises
+    ------
+    GraphSetupError
+        If ``domain_id`` (or the exported ``ROS_DOMAIN_ID``) is outside 0..232.
+    """
+    env = dict(os.environ if base is None else base)
+    if domain_id is not None:
+        domain_id = check_domain_id(domain_id)
+    elif env.get('ROS_DOMAIN_ID', '').strip():
+        domain_id = check_domain_id(env['ROS_DOMAIN_ID'], 'ROS_DOMAIN_ID')
+    else:
+        domain_id = pick_domain_id()
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    # Line-buffered ROS logging so that a log file is complete when a process is killed.
+    env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
+    return env

@@ -1,0 +1,1 @@
+"""MCAP logs of the EHA graph: writer, reader, recorder, player, repair, plots and analysis."""
