@@ -9,6 +9,8 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        # The Foxglove layout of the log topics (docs/logging.md).
+        ('share/' + package_name + '/foxglove', ['foxglove/ehas_layout.json']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

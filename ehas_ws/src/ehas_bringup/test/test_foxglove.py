@@ -1,6 +1,6 @@
 """Foxglove opens every kind of log the project writes, and the shipped layout's plots resolve.
 
-``foxglove/check_mcap.mjs`` reads each log with Foxglove's own reader stack (``@mcap/core``'s
+``ehas_log/foxglove/check_mcap.mjs`` reads each log with Foxglove's own reader stack (``@mcap/core``'s
 indexed or stream reader, ``@mcap/support``'s decompression, ``@foxglove/rosmsg`` for the schema,
 ``@foxglove/rosmsg2-serialization`` for the CDR) and writes out every decoded message; each must
 equal what our reader decodes with rclpy. The pinned packages are installed once with ``npm ci``
@@ -31,10 +31,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ehas_pso_tuner.bag import BagReader, BagWriter, msgdefs, repair
-from ehas_pso_tuner.bag.episode_log import write_episode_result
+from ehas_log.bag import BagReader, BagWriter, msgdefs, repair
+from ehas_log.bag.episode_log import write_episode_result
 
-FOXGLOVE = Path(__file__).resolve().parents[1] / 'foxglove'
+FOXGLOVE = Path(__file__).resolve().parents[2] / 'ehas_log' / 'foxglove'
 LAYOUT = FOXGLOVE / 'ehas_layout.json'
 #: Seconds npm may take to install the pinned packages (5 s here with an empty npm cache).
 NPM_TIMEOUT = 300
@@ -382,7 +382,8 @@ def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
     from rclpy.context import Context
 
     from ehas_graph.runtime import make_executor
-    from ehas_pso_tuner import launcher, ros_domain
+    from ehas_bringup import launcher
+    from ehas_graph import ros_domain
     from ehas_pso_tuner.graph.client import GraphClient
 
     # A free domain of its own, discovery on localhost only: this graph meets nobody else's.
@@ -396,7 +397,7 @@ def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
     recording = tmp_path / 'recording'
     episode_log = tmp_path / 'episode.mcap'
     processes = [launcher.start_process(
-        [sys.executable, '-m', 'ehas_pso_tuner.bag.record', '-a', '-o', str(recording),
+        [sys.executable, '-m', 'ehas_log.bag.record', '-a', '-o', str(recording),
          '--discovery-interval', '0.1'], tmp_path / 'record.log', env=env,
         description='recorder')]
     recorder = processes[0]
