@@ -81,9 +81,18 @@ class _TimedEvaluator:
         self._evaluator = evaluator
         self.seconds = 0.0
 
+    prunes = True
+
     @property
     def last_periods(self):
         return self._evaluator.last_periods
+
+    @property
+    def episodes_per_particle(self):
+        return self._evaluator.episodes_per_particle
+
+    def close(self):
+        self._evaluator.close()
 
     def evaluate(self, particles, bounds=None):
         start = time.perf_counter()

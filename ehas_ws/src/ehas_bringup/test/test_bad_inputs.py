@@ -23,8 +23,13 @@ SMALL = {'n_particles': 3, 'n_iterations': 2, 'duration': 1.5}
 
 
 class SquareEvaluator:
-    def evaluate(self, particles):
+    episodes_per_particle, prunes, last_periods = 1, False, None
+
+    def evaluate(self, particles, bounds=None):
         return np.sum(np.asarray(particles) ** 2, axis=1)
+
+    def close(self):
+        pass
 
 
 def run_cli(capsys, *args):

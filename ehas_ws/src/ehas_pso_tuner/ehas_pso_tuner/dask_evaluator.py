@@ -129,6 +129,9 @@ class DaskEvaluator:
         As for the batch evaluator: ``periods_run`` and ``periods_saved`` of the last call.
     """
 
+    #: Exact pruning, as the batch evaluator it reproduces.
+    prunes = True
+
     def __init__(self, build, scheduler_address='', timeout=10.0, chunk_rows=0, client=None,
                  numba_threads=None):
         self._build = build

@@ -283,6 +283,10 @@ class BatchEvaluator:
         relative cost exists there.
     """
 
+    #: Exact pruning (:class:`~ehas_pso_tuner.evaluators.Evaluator`): ``evaluate`` takes
+    #: ``bounds``.
+    prunes = True
+
     def __init__(self, plant_params, reference, load, fitness=FitnessSettings(),
                  control_period=1e-3, n_substeps=DEFAULT_SUBSTEPS, rules=LITERAL_RULES,
                  output_limit=10.0, error_limit=episode.DEFAULT_ERROR_LIMIT, variants=None,
@@ -472,6 +476,9 @@ class BatchEvaluator:
             'periods_saved': int((periods - self.last_steps[stopped]).sum())}
         return combine_fitness(self.last_itae, self.last_total_variation, self._fitness,
                                self.reference_itae, self.reference_total_variation)
+
+    def close(self):
+        """Nothing to release: the episodes run in this process (the Evaluator interface)."""
 
     def evaluate(self, particles, bounds=None):
         """Fitness of each particle.

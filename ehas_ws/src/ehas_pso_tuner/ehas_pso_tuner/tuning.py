@@ -1,11 +1,11 @@
 """Tuning run of the fuzzy PI gains: evaluators, the ask/tell loop, the command line.
 
 ``run_tuning(settings, evaluator)`` drives a swarm optimiser (:mod:`ehas_pso_tuner.apso`) with
-any evaluator that has ``evaluate(particles (n, 3)) -> fitness (n,)``: the ROS-free
+an :class:`~ehas_pso_tuner.evaluators.Evaluator`: the ROS-free
 :class:`~ehas_pso_tuner.fitness.BatchEvaluator` (:func:`make_batch_evaluator`), the same
 episodes on a Dask cluster (:func:`make_evaluator` with ``evaluator: dask``) or a graph
-evaluator that runs episodes on live nodes; an evaluator whose ``evaluate`` also takes the
-optimiser's ``bounds`` prunes hopeless episodes (``pruning``, docs/tuner.md). The settings are
+evaluator that runs episodes on live nodes; an evaluator that ``prunes`` gets the optimiser's
+``bounds`` and stops hopeless episodes (``pruning``, docs/tuner.md). The settings are
 :class:`~ehas_pso_tuner.tuning_settings.TuningSettings`. After every iteration it writes a
 checkpoint (:mod:`ehas_pso_tuner.checkpoint`) atomically; started again with the same checkpoint
 it continues with the next iteration, so a crash or Ctrl-C loses nothing and repeats nothing.
@@ -17,7 +17,6 @@ Run without ROS: ``python -m ehas_pso_tuner.tuning --config tuning.yaml --output
 import argparse
 import dataclasses
 import functools
-import inspect
 import sys
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from ehas_log.errors import LogError
 from ehas_pso_tuner.apso import SwarmOptimizer, make_optimizer
 from ehas_pso_tuner.checkpoint import read_checkpoint, write_checkpoint
 from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.evaluators import Evaluator
 from ehas_pso_tuner.fitness import BatchEvaluator
 from ehas_pso_tuner.outputs import gain_mapping, write_outputs
 from ehas_pso_tuner.progress import ProgressBar, ProgressInfo
@@ -160,26 +160,17 @@ def _saved_fraction(periods_run, periods_saved):
     return periods_saved / full if full else 0.0
 
 
-def _accepts_bounds(evaluator):
-    try:
-        return 'bounds' in inspect.signature(evaluator.evaluate).parameters
-    except (TypeError, ValueError):
-        return False
-
-
 def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     """Run (or resume) a tuning run.
 
     Parameters
     ----------
     settings : TuningSettings
-    evaluator : object
-        Has ``evaluate(particles) -> fitness``: ``particles`` (n_particles, 3) columns
-        ``[KI, KP, KU]``, ``fitness`` (n_particles,) to minimise, ``+inf`` for a failed episode.
-        If ``evaluate`` takes ``bounds`` and ``settings.pruning`` is on, it gets the
-        optimiser's :meth:`~ehas_pso_tuner.apso.SwarmOptimizer.fitness_bounds`; a
-        ``last_periods`` attribute (``periods_run``, ``periods_saved``) goes into each
-        iteration's history record.
+    evaluator : ehas_pso_tuner.evaluators.Evaluator
+        ``fitness`` (n_particles,) to minimise, ``+inf`` for a failed episode. Where it
+        ``prunes`` and ``settings.pruning`` is on, it gets the optimiser's
+        :meth:`~ehas_pso_tuner.apso.SwarmOptimizer.fitness_bounds`; its ``last_periods``
+        (``periods_run``, ``periods_saved``) go into each iteration's history record.
     progress : callable, optional
         Called with a :class:`ProgressInfo` after each iteration (e.g. :class:`ProgressBar`).
     checkpoint_path : str or pathlib.Path, optional
@@ -205,9 +196,10 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
     """
     if not isinstance(settings, TuningSettings):
         raise TunerError(f'settings={settings!r} is not allowed: use a TuningSettings')
-    if not callable(getattr(evaluator, 'evaluate', None)):
-        raise TunerError(f'evaluator={evaluator!r} is not allowed: use an object with '
-                         'evaluate(particles) -> fitness')
+    if not isinstance(evaluator, Evaluator):
+        raise TunerError(f'evaluator={evaluator!r} is not allowed: use an Evaluator '
+                         '(ehas_pso_tuner.evaluators: evaluate, close, episodes_per_particle, '
+                         'prunes, last_periods)')
     # Whatever the evaluator, the settings' episodes must have something to score.
     scenario, variants = _variants(settings, settings.plant_parameters())
     check_something_moves(variants, scenario, settings.control_period, settings.duration)
@@ -223,8 +215,8 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
         optimizer = make_optimizer(settings.bounds, settings.swarm_settings(), settings.seed,
                                    initial)
     total = settings.n_iterations
-    episodes_per_iteration = settings.n_particles * getattr(evaluator, 'episodes_per_particle', 1)
-    prune = settings.pruning and _accepts_bounds(evaluator)
+    episodes_per_iteration = settings.n_particles * evaluator.episodes_per_particle
+    prune = settings.pruning and evaluator.prunes
     session_start = time.perf_counter()
     session_iterations = 0
     while not optimizer.done:
@@ -233,7 +225,7 @@ def run_tuning(settings, evaluator, progress=None, checkpoint_path=None):
             fitness = evaluator.evaluate(particles, bounds=optimizer.fitness_bounds())
         else:
             fitness = evaluator.evaluate(particles)
-        periods = getattr(evaluator, 'last_periods', None)
+        periods = evaluator.last_periods
         optimizer.tell(fitness, notes=None if periods is None else dict(periods))
         if optimizer.best_position is None and (settings.include_initial_gains or optimizer.done):
             # Not even the initial gains held the error within error_limit: the scenario (or
@@ -313,7 +305,7 @@ def main(argv=None):
         print(f'\ninterrupted: run the same command again to resume{where}', file=sys.stderr)
         return 130
     finally:
-        if evaluator is not None and hasattr(evaluator, 'close'):
+        if evaluator is not None:
             evaluator.close()
     gains = gain_mapping(result.best_gains)
     print(f'best fitness {result.best_fitness!r} with {gains}; wrote {paths["results"]}'

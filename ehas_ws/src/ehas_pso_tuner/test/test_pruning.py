@@ -50,9 +50,18 @@ class RecordingEvaluator:
         self.swarms = []
         self.fail_at_call = fail_at_call
 
+    prunes = True
+
     @property
     def last_periods(self):
         return self.inner.last_periods
+
+    @property
+    def episodes_per_particle(self):
+        return self.inner.episodes_per_particle
+
+    def close(self):
+        self.inner.close()
 
     def evaluate(self, particles, bounds=None):
         if self.fail_at_call is not None and len(self.swarms) + 1 == self.fail_at_call:

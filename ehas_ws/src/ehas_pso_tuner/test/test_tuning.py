@@ -30,11 +30,16 @@ def small_settings(**changes):
 class QuadraticEvaluator:
     """Analytic stand-in for the episodes: minimum 0 at OPTIMUM (log coordinates)."""
 
+    episodes_per_particle, prunes, last_periods = 1, False, None
+
     def __init__(self, fail_at_call=None):
         self.calls = []
         self.fail_at_call = fail_at_call
 
-    def evaluate(self, particles):
+    def close(self):
+        pass
+
+    def evaluate(self, particles, bounds=None):
         if self.fail_at_call is not None and len(self.calls) + 1 == self.fail_at_call:
             raise KeyboardInterrupt
         self.calls.append(np.array(particles))
@@ -343,3 +348,26 @@ def test_command_line_runs_resumes_and_refuses_bad_config(tmp_path, capsys):
     config.write_text('n_particles: -1\n')
     assert tuning.main(['--config', str(config)]) == 2
     assert 'n_particles=-1 is not allowed' in capsys.readouterr().err
+
+
+def test_the_three_evaluators_implement_the_one_interface():
+    from ehas_pso_tuner.dask_evaluator import DaskEvaluator
+    from ehas_pso_tuner.evaluators import Evaluator
+    from ehas_pso_tuner.graph.evaluator import GraphEvaluator
+    batch = make_batch_evaluator(small_settings(duration=0.5))
+    assert isinstance(batch, Evaluator) and batch.prunes and batch.episodes_per_particle == 1
+    # The other two need a cluster or a live graph to be built: their classes carry the
+    # interface (properties and class attributes), which every instance then has.
+    members = ('evaluate', 'close', 'episodes_per_particle', 'prunes', 'last_periods')
+    for cls in (DaskEvaluator, GraphEvaluator):
+        assert all(hasattr(cls, name) for name in members), cls
+    assert DaskEvaluator.prunes and not GraphEvaluator.prunes
+    assert GraphEvaluator.last_periods is None
+
+
+def test_an_object_that_is_not_an_evaluator_is_refused_naming_the_interface():
+    class EvaluateOnly:
+        def evaluate(self, particles):
+            return np.zeros(len(particles))
+    with pytest.raises(TunerError, match='use an Evaluator'):
+        run_tuning(small_settings(), EvaluateOnly())

@@ -165,6 +165,12 @@ class GraphEvaluator:
         If a graph node does not answer or refuses the configuration.
     """
 
+    #: Live episodes are not cut short: an episode stopped on a cost bound would leave the
+    #: graph mid-cycle, and the recorded episodes are what a user inspects.
+    prunes = False
+    #: Live nodes report no control-period counts to the tuning history.
+    last_periods = None
+
     def __init__(self, clients, settings, record_dir=None, record='initial_and_best',
                  timeout=None, max_consecutive_errors=DEFAULT_MAX_CONSECUTIVE_ERRORS,
                  transport_retries=DEFAULT_TRANSPORT_RETRIES, logger=None):
@@ -273,13 +279,23 @@ class GraphEvaluator:
 
     # --- evaluation -------------------------------------------------------------------------
 
-    def evaluate(self, particles):
+    @property
+    def episodes_per_particle(self):
+        """Episodes per particle: one per leakage opening of the settings."""
+        return len(self.settings.leakage_openings)
+
+    def close(self):
+        """Nothing to release: the clients and their node belong to the caller."""
+
+    def evaluate(self, particles, bounds=None):
         """Fitness of each particle from graph episodes.
 
         Parameters
         ----------
         particles : array_like, shape (n_particles, 3)
             Columns ``[KI, KP, KU]``: error gain (1/m), error-rate gain (s/m), output gain (V).
+        bounds : None
+            The graph evaluator does not prune (:attr:`prunes`); anything else is refused.
 
         Returns
         -------
@@ -292,6 +308,9 @@ class GraphEvaluator:
             After ``max_consecutive_errors`` episodes in a row failed with a service or
             transport error.
         """
+        if bounds is not None:
+            raise TunerError('bounds are not allowed with the graph evaluator: it runs every '
+                             'episode in full (set pruning false)')
         particles = np.asarray(particles, dtype=np.float64)
         if particles.ndim != 2 or particles.shape[1] != 3 or particles.shape[0] < 1:
             raise TunerError(f'particles shape {particles.shape} is not allowed: use '
