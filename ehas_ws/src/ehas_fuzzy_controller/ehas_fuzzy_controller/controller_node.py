@@ -87,7 +87,6 @@ class FuzzyControllerNode(Node):
         defaults = ControllerSettings()
         self.settings = ControllerSettings(**declare(self, PARAMETERS, {
             spec.name: getattr(defaults, spec.name) for spec in PARAMETERS}))
-        self.law = SafeFuzzyPI(self.settings)
         # The first call of the numba kernel compiles or loads it (up to a second); do it now,
         # not in the first control period. Every table is a read-only int64 array (one
         # specialisation), the built-in ones because rule_table may change at run time.
@@ -127,6 +126,12 @@ class FuzzyControllerNode(Node):
             self.get_logger().info(f'rules: {settings.rule_base} from the next control step')
         self.settings = settings
         self.law.settings = settings
+
+    @property
+    def law(self):
+        """The running :class:`~ehas_fuzzy_controller.safety.SafeFuzzyPI`: the time mode's
+        (realtime mode runs the one inside its :class:`RealtimeLoop`)."""
+        return self.mode.law
 
     def _on_reset(self, request, response):
         response.success = True
@@ -187,6 +192,8 @@ class LockstepControl:
     def __init__(self, node):
         self.node = node
         use_sim_time(node, True, 'the plant owns time')
+        #: The fuzzy PI law this mode steps once per matching state and reference.
+        self.law = SafeFuzzyPI(node.settings)
         self.states = StampBuffer()
         self.references = StampBuffer()
         #: CDR bytes of the last command computed; sent again for a re-sent state.
@@ -238,7 +245,7 @@ class LockstepControl:
                     f'disarmed ({self.disarm_reason}): 0 V; fuzzy_controller/reset or '
                     f'fuzzy_controller/arm arms', throttle_duration_sec=THROTTLE)
             else:
-                command, _, fault = node.law.step(reference, position)
+                command, _, fault = self.law.step(reference, position)
                 if fault is not None:
                     self.disarm(fault, 'feedback')
                     node.report_disarm(fault)
@@ -248,7 +255,7 @@ class LockstepControl:
     def reset(self):
         """Forget the law's state, the buffered samples and the last answer (a new episode
         follows) and arm; return what was done."""
-        self.node.law.reset()
+        self.law.reset()
         self.states.clear()
         self.references.clear()
         self.answer = b''
@@ -257,7 +264,7 @@ class LockstepControl:
 
     def arm(self):
         """Arm from a fresh law; return (True, message)."""
-        self.node.law.reset()
+        self.law.reset()
         self.disarm_reason = ''
         return True, 'armed (sim mode: no reference ramp)'
 
@@ -265,7 +272,7 @@ class LockstepControl:
         """0 V and no law step from now on until armed; ``cause`` (contract.DISARM_CAUSES) is
         for the realtime mode's diagnostics, which sim mode does not publish."""
         self.disarm_reason = reason
-        self.node.law.reset()
+        self.law.reset()
 
     def shutdown(self):
         """Nothing to report in sim mode."""
@@ -290,7 +297,8 @@ class RealtimeControl:
         # Before the executor exists: its threads inherit the policy (ehas_graph.runtime).
         self.scheduling = apply_scheduling(node, node.scheduling)
         self.loop = RealtimeLoop(node.settings)
-        node.law = self.loop.law
+        #: The loop's law (the node's ``law``: parameter changes reach it).
+        self.law = self.loop.law
         #: Sample stamp to command publish, for every law step: since start-up and since the
         #: last reset or arming (an episode).
         self.latency = LatencyStatistics()

@@ -171,7 +171,7 @@ class PlantNode(Node):
         if self.running:
             self.abort('reset')
         self.episode_number += 1
-        self.state = model.initial_state(self.pvec, self.settings.initial_position)
+        self.restore_initial_state()
         self.mode.reset()
         self.publish_status('ready')
         response.success = True
@@ -185,6 +185,23 @@ class PlantNode(Node):
         response.success = problem is None
         response.message = problem or f'episode {self.episode_number} started'
         return response
+
+    # The episode's lifecycle (running, the state array it integrates) is the node's: the time
+    # modes report what happened through these methods and never set the node's fields.
+
+    def begin_episode(self):
+        """The mode started the prepared episode: publish status ``started``."""
+        self.running = True
+        self.publish_status('started')
+
+    def complete_episode(self):
+        """The mode ran the episode to its end: publish status ``completed``."""
+        self.running = False
+        self.publish_status('completed')
+
+    def restore_initial_state(self):
+        """Put the plant back at its reset state (after a non-finite state)."""
+        self.state = model.initial_state(self.pvec, self.settings.initial_position)
 
     def abort(self, reason):
         """Stop the running episode and publish status ``aborted`` with ``reason``."""
@@ -289,10 +306,9 @@ class LockstepSimulation:
         """Start the prepared episode; return None, or why it cannot start."""
         if self.episode is None or self.episode.step != 0:
             return 'no episode is ready; call reset first'
-        self.node.running = True
         self._progress_wall = time.monotonic()
         self._first_state_pending = True
-        self.node.publish_status('started')
+        self.node.begin_episode()
         self._publish_first_state()
         return None
 
@@ -351,10 +367,9 @@ class LockstepSimulation:
                 node.abort(f'the plant state became non-finite at step {episode.step}')
                 return
             if episode.done:
-                node.running = False
                 self._next_start_ns = episode.end_time_ns
                 self._publish_clock(episode.end_time_ns)
-                node.publish_status('completed')
+                node.complete_episode()
                 return
             if episode.step % node.settings.clock_decimation == 0:
                 self._publish_clock(episode.stamp)
@@ -468,12 +483,11 @@ class RealtimeSimulation:
         """Start the episode window now; return None, or why it cannot start."""
         if self._start_ns is not None:
             return 'this episode has already run; call reset first'
-        self.node.running = True
         self._start_ns = self._now_ns = self.node.get_clock().now().nanoseconds
         self._steps = 0
         self.account.episode.restart()
         self.latency[1].restart()
-        self.node.publish_status('started')
+        self.node.begin_episode()
         return None
 
     def abort(self):
@@ -520,15 +534,14 @@ class RealtimeSimulation:
         if not _is_finite(node.state):
             node.get_logger().error('the plant state became non-finite; reset to the initial '
                                     'state', throttle_duration_sec=THROTTLE)
-            node.state = model.initial_state(node.pvec, node.settings.initial_position)
+            node.restore_initial_state()
             if node.running:
                 node.abort('the plant state became non-finite')
             return
         if node.running:
             self._now_ns = now_ns
             if now_ns - self._start_ns >= seconds_to_ns(node.settings.episode_duration):
-                node.running = False
-                node.publish_status('completed')
+                node.complete_episode()
 
 
 #: time_mode -> the plant's behaviour in it.
