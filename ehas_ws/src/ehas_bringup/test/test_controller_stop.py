@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from ehas_bringup import launcher
+from ehas_pso_tuner.graph.parameters import answer
 
 #: How each cycle ends; 30 in all.
 PLAN = ['sigint', 'sigterm'] * 12 + ['raise', 'context'] * 3
@@ -111,9 +112,13 @@ def test_final_zero_volts_in_30_of_30_stops(ros_env, ros_node, processes, tmp_pa
             spin_until(arm.service_is_ready, 60.0, f'cycle {cycle} arm service')
             armed_at = None
             while armed_at is None:
-                future = arm.call_async(SetBool.Request(data=True))
-                spin_until(future.done, 10.0, f'cycle {cycle} arm answer')
-                if future.result().success:
+                # Sent again after 1 s without an answer (arming is idempotent): Fast DDS drops
+                # the response to a client its server has not matched yet (rmw_fastrtps 842),
+                # which a loaded machine makes likely for this cycle's new service.
+                response = answer(executor, lambda: arm.call_async(SetBool.Request(data=True)),
+                                  30.0)
+                assert response is not None, f'cycle {cycle}: no arm answer in 30 s'
+                if response.success:
                     armed_at = time.monotonic()
                 else:   # no feedback yet: the new node is still being discovered
                     retry = time.monotonic() + 0.05

@@ -54,6 +54,8 @@ def test_demo_writes_every_output(ros_env, ros_node, tmp_path, processes, decode
         assert row['graph_reason'] == [''] and row['graph_latency'] == [None]
         assert row['max_error_m'] > 0.0 and isinstance(row['chattering_s'], list)
         assert len(row['realtime_itae']) == 3 and len(row['realtime_logs']) == 3, row
+        # Every realtime episode ran: the nodes answered each episode's parameter changes.
+        assert row['realtime_status'] == ['completed'] * 3, row['realtime_reason']
         assert verification[label]['episodes'] == 3
         for log in row['realtime_logs']:
             assert BagReader(out / log).settings['mode'] == 'realtime'

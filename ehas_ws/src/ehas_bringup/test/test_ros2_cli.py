@@ -95,10 +95,33 @@ def graph(ros2, ros_env, tmp_path_factory):
                                                          'load_profile')}
             <= set(ros2('node', 'list').stdout.split()), 120, 'ros2 node list to show the graph',
             poll=0.5, processes=processes)
+        # A node is listed once its participant is discovered; its topics and services follow
+        # endpoint by endpoint, seconds later on a loaded machine. The checks below read them,
+        # so they wait until the daemon has every endpoint they look at.
+        launcher.wait_until(_endpoints_discovered(ros2), 120,
+                            'the ros2 daemon to discover the graph\'s endpoints', poll=0.5,
+                            processes=processes)
         yield processes
     finally:
         for proc in reversed(processes):
             proc.stop(timeout=5.0)
+
+
+def _endpoints_discovered(ros2):
+    topics = {f'/{NAMESPACE}/{topic} [{kind}]' for topic, kind in (
+        ('actuator/state', 'sensor_msgs/msg/JointState'),
+        ('actuator/valve_command', 'sensor_msgs/msg/JointState'),
+        ('scenario/reference', 'sensor_msgs/msg/JointState'),
+        ('scenario/load', 'geometry_msgs/msg/WrenchStamped'))}
+
+    def discovered():
+        if not topics <= set(ros2('topic', 'list', '-t').stdout.splitlines()):
+            return False
+        info = ros2('node', 'info', CONTROLLER).stdout
+        return (f'/{NAMESPACE}/actuator/state: sensor_msgs/msg/JointState' in info
+                and f'/{NAMESPACE}/actuator/valve_command: sensor_msgs/msg/JointState' in info
+                and f'{CONTROLLER}/set_parameters:' in info)
+    return discovered
 
 
 def _ok(result):

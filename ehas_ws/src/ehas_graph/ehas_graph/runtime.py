@@ -102,15 +102,21 @@ _GRANT = ('run as root, give the interpreter CAP_SYS_NICE (and CAP_IPC_LOCK) wit
 #: that run a 1 kHz loop in realtime mode (controller, plant, reference driver).
 SCHEDULING_PARAMETERS = (
     FieldSpec('realtime_priority', 'realtime mode: SCHED_FIFO priority of the process (1..99) '
-              'where permitted, else normal scheduling with one warning; 0: normal scheduling',
+              'where permitted, else normal scheduling with one warning; 0 (default): normal '
+              'scheduling (docs/interfaces.md, "Realtime mode timers")',
               '', 0, 99, read_only=True),
-    FieldSpec('lock_memory', 'realtime mode: lock the process memory (mlockall) where permitted',
-              read_only=True),
+    FieldSpec('lock_memory', 'realtime mode: lock the process memory, current and future '
+              '(mlockall) where permitted', read_only=True),
 )
-#: On by default in realtime mode: without it the loop missed 10.8 % of its periods with two
-#: CPU burners (p99 interval jitter 3.1 ms), with it 42-46 us (issue 21). Where it is not
-#: permitted the node says so once and runs at normal priority. Sim mode never applies it.
-DEFAULT_SCHEDULING = {'realtime_priority': 50, 'lock_memory': True}
+#: Opt-in, both. SCHED_FIFO keeps the loop's timing on a loaded machine (two CPU burners: p99
+#: interval jitter 3.1 ms and 10.8 % of periods missed at normal priority, 42-46 us at FIFO 50;
+#: issue 21), but at SCHED_FIFO 50 the plant and the controller stopped answering the parameter
+#: requests of clients that joined after their start-up: the main job's realtime verification
+#: failed from its second episode on in 4 of 4 runs on this machine class (2026-12-22), and
+#: passed with normal scheduling in every run (docs/performance-log.md). A node whose gains
+#: cannot be read or set is worse than one with jitter, so a rig turns it on where it checked
+#: that ``ros2 param get`` from a fresh terminal still answers. Sim mode never applies it.
+DEFAULT_SCHEDULING = {'realtime_priority': 0, 'lock_memory': False}
 
 
 def declare_scheduling(node):

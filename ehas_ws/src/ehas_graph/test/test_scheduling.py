@@ -35,9 +35,9 @@ def _refuse(*args):
     raise PermissionError(errno.EPERM, os.strerror(errno.EPERM))
 
 
-def test_realtime_scheduling_is_the_default():
-    assert runtime.DEFAULT_SCHEDULING['realtime_priority'] > 0
-    assert runtime.DEFAULT_SCHEDULING['lock_memory'] is True
+def test_realtime_scheduling_is_opt_in():
+    # At SCHED_FIFO the nodes stopped answering the parameter requests of later clients.
+    assert runtime.DEFAULT_SCHEDULING == {'realtime_priority': 0, 'lock_memory': False}
 
 
 def test_not_permitted_is_one_warning_line_and_the_policy_is_logged(monkeypatch):

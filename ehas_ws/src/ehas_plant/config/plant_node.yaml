@@ -94,5 +94,7 @@
     # normal scheduling) and mlockall; without the permission the node logs one warning saying
     # how to grant it and runs normally; the log and /diagnostics name the policy it got
     # (docs/interfaces.md, "Realtime mode timers")
-    realtime_priority: 50
-    lock_memory: true
+    # Opt-in: at SCHED_FIFO the node stopped answering the parameter requests of clients that
+    # joined later (docs/interfaces.md); set e.g. 50 on a rig after checking `ros2 param get`.
+    realtime_priority: 0
+    lock_memory: false

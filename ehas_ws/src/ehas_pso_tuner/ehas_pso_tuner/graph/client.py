@@ -41,7 +41,7 @@ from ehas_pso_tuner.graph.actuator import DriverActuator, PlantActuator
 from ehas_pso_tuner.graph.episode_run import RECORD_RETRIES, EpisodeRun, spin_until
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.loop_report import LoopReports
-from ehas_pso_tuner.graph.parameters import NodeParameters
+from ehas_pso_tuner.graph.parameters import NodeParameters, answer
 from ehas_pso_tuner.graph.recording import EpisodeRecorder, RecordingIncomplete
 from ehas_pso_tuner.outputs import GAIN_NAMES
 
@@ -276,7 +276,7 @@ class GraphClient:
             If the controller does not answer or its answer is not a valid table with its hash.
         """
         service = f'{CONTROLLER}/rules'
-        text = self.trigger(service)
+        text = self.trigger(service, idempotent=True)
         try:
             return RunningRules(*rules_from_json(text, self.full_name(service)))
         except FuzzyControllerError as error:
@@ -312,8 +312,15 @@ class GraphClient:
 
     # --- services and status ----------------------------------------------------------------
 
-    def call(self, srv_type, service, request):
-        """Call ``service`` (relative) with ``request``; return the response or raise."""
+    def call(self, srv_type, service, request, idempotent=False):
+        """Call ``service`` (relative) with ``request``; return the response or raise.
+
+        ``idempotent``: the request may be sent again while no answer came. Fast DDS drops a
+        response when the server has not yet matched this client's response reader, which
+        happens to a client created shortly before its first call (rmw_fastrtps issue 842), so
+        a request that may be repeated is (:func:`~ehas_pso_tuner.graph.parameters.answer`);
+        one that may not (reset, start_episode) is sent once.
+        """
         full = self.full_name(service)
         client = self._service_clients.get(full)
         if client is None:
@@ -322,6 +329,11 @@ class GraphClient:
             raise GraphError(f'service {full} is not available after {self.timeout:g} s: is the '
                              f'graph running in namespace {self.namespace!r} on this '
                              f'ROS_DOMAIN_ID?')
+        if idempotent:
+            response = answer(self.executor, lambda: client.call_async(request), self.timeout)
+            if response is None:
+                raise GraphError(f'service {full} did not answer within {self.timeout:g} s')
+            return response
         future = client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=self.timeout)
         if not future.done():
@@ -329,9 +341,10 @@ class GraphClient:
             raise GraphError(f'service {full} did not answer within {self.timeout:g} s')
         return future.result()
 
-    def trigger(self, service):
-        """Call the Trigger service ``service`` (relative); return its message or raise."""
-        response = self.call(Trigger, service, Trigger.Request())
+    def trigger(self, service, idempotent=False):
+        """Call the Trigger service ``service`` (relative); return its message or raise
+        (``idempotent``: see :meth:`call`)."""
+        response = self.call(Trigger, service, Trigger.Request(), idempotent)
         if not response.success:
             raise GraphError(f'{self.full_name(service)} failed: {response.message}')
         return response.message
@@ -350,7 +363,9 @@ class GraphClient:
         """
         deadline = time.monotonic() + self.timeout
         while True:
-            response = self.call(SetBool, f'{CONTROLLER}/arm', SetBool.Request(data=True))
+            # Arming again re-arms from the newest sample: a repeated request is harmless.
+            response = self.call(SetBool, f'{CONTROLLER}/arm', SetBool.Request(data=True),
+                                 idempotent=True)
             if response.success:
                 return response.message
             if not arm_may_succeed_later(response.message) or time.monotonic() > deadline:
