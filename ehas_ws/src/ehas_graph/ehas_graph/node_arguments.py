@@ -5,7 +5,6 @@ unknown ``-p`` name or a wrongly typed file value; :func:`run_node` uses these c
 each in one line that names the file or the parameter (``ehas_graph.runtime``).
 """
 import os
-import re
 
 import yaml
 
@@ -74,45 +73,8 @@ def params_file_error(args):
     return None
 
 
-#: rcl's YAML scalars (rcl_yaml_param_parser's get_value): an unquoted scalar is a bool if it is
-#: one of these words, else an integer if strtol(value, 0) reads all of it, else a double if
-#: strtod does (or a YAML .nan/.inf), else a string. PyYAML's own resolver differs (it reads
-#: 8e-5 as a string, yes as a bool only in YAML 1.1 spellings), so the types a file gives are
-#: worked out here as rcl works them out.
-_RCL_BOOLS = frozenset('y Y yes Yes YES true True TRUE on On ON '
-                       'n N no No NO false False FALSE off Off OFF'.split())
-_RCL_INTEGER = re.compile(r'\s*[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
-_RCL_DOUBLE = re.compile(
-    r'\s*[+-]?((\d+\.?\d*|\.\d+)([eE][+-]?\d+)?|0[xX]([0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)'
-    r'([pP][+-]?\d+)?|inf(inity)?|nan(\([0-9A-Za-z_]*\))?)', re.IGNORECASE)
-_RCL_YAML_SPECIALS = frozenset('.nan .NaN .NAN .inf .Inf .INF +.inf +.Inf +.INF -.inf -.Inf '
-                               '-.INF'.split())
-
-
-class _UnresolvedLoader(yaml.SafeLoader):
-    """Composes without resolving plain scalars: a scalar's tag stays empty unless the file
-    gives one (``!!str``), so rcl's own typing can be applied."""
-
-    def resolve(self, kind, value, implicit):
-        return '' if kind is yaml.ScalarNode else super().resolve(kind, value, implicit)
-
-
-def _rcl_scalar_type(scalar):
-    """The parameter type name rcl gives the composed YAML ``scalar`` (a ``yaml.ScalarNode``)."""
-    if scalar.style in ("'", '"') or scalar.tag == 'tag:yaml.org,2002:str':
-        return 'STRING'
-    text = scalar.value
-    if text in _RCL_BOOLS:
-        return 'BOOL'
-    if _RCL_INTEGER.fullmatch(text):
-        return 'INTEGER'
-    if text in _RCL_YAML_SPECIALS or _RCL_DOUBLE.fullmatch(text):
-        return 'DOUBLE'
-    return 'STRING'
-
-
 def _composed_sections(document, prefix=''):
-    # parameter_files.sections on the composed tree (_UnresolvedLoader), which keeps how each scalar was written.
+    # parameter_files.sections on the composed tree (parameter_files.UnresolvedLoader), which keeps how each scalar was written.
     for key, value in document.value:
         if key.value == 'ros__parameters':
             yield prefix or '/', value
@@ -131,10 +93,10 @@ def _file_types(parameters, prefix=''):
         elif isinstance(value, yaml.SequenceNode):
             items = value.value
             if items and all(isinstance(item, yaml.ScalarNode) for item in items):
-                yield (name, f'{_rcl_scalar_type(items[0])}_ARRAY',
+                yield (name, f'{parameter_files.rcl_scalar_type(items[0])}_ARRAY',
                        '[' + ', '.join(repr(item.value) for item in items) + ']')
         else:
-            yield name, _rcl_scalar_type(value), repr(value.value)
+            yield name, parameter_files.rcl_scalar_type(value), repr(value.value)
 
 
 def wrong_type_error(node, path):
@@ -158,7 +120,7 @@ def wrong_type_error(node, path):
         One-line message naming the file, the parameter, the value and the declared type.
     """
     with open(path, encoding='utf-8') as stream:
-        document = yaml.compose(stream, Loader=_UnresolvedLoader)
+        document = yaml.compose(stream, Loader=parameter_files.UnresolvedLoader)
     node_name = node.get_fully_qualified_name()
     for pattern, parameters in _composed_sections(document):
         if not (parameter_files.section_applies(pattern, node_name) and isinstance(parameters, yaml.MappingNode)):
