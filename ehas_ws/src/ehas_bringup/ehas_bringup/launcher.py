@@ -3,7 +3,7 @@
 :data:`GRAPH_NODES` and :func:`node_parameters` / :func:`ehas_graph.contract.clock_remappings` say what a graph copy
 is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and
 ``scripts/run_sim.sh`` through ``ehas_bringup.run_graph``), and the launch files in ``launch/`` build
-their launch_ros ``Node`` actions from the same table (:func:`launch_nodes`). Every process
+their launch_ros ``Node`` actions from the same table (:mod:`ehas_bringup.launch_arguments`). Every process
 started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``, discovery limited
 to localhost) so that parallel test runs and other ROS graphs on the machine never see each
 other, and every process is stopped by its PID, never by name: other ROS processes of other
@@ -307,38 +307,6 @@ def node_parameters(node, time_mode):
     """
     return {'time_mode': time_mode,
             'use_sim_time': time_mode == 'sim' and node.package != 'ehas_plant'}
-
-
-def launch_nodes(node_action, time_mode, namespace='', with_plant=True, composed=False):
-    """launch_ros ``Node`` actions of one graph copy (the launch files in ``launch/``).
-
-    Parameters
-    ----------
-    node_action : type
-        ``launch_ros.actions.Node`` (passed in so that this module needs no launch framework).
-    time_mode : str
-        ``'sim'`` or ``'realtime'``.
-    namespace : str
-        Namespace of the copy (``''``: the root).
-    with_plant : bool
-        False: a driver takes the plant's place (realtime mode only).
-    composed : bool
-        True: plant and controller as one :data:`LOCKSTEP_PAIR` process (sim mode only); its
-        nodes get their config files as program arguments, which already say sim mode.
-    """
-    check_time_mode(time_mode, with_plant, composed)
-    common = dict(namespace=namespace.strip('/'), remappings=clock_remappings(namespace),
-                  output='screen', emulate_tty=True)
-    actions = [node_action(package=node.package, executable=node.executable,
-                           parameters=[str(config_file(node.package, node.config)),
-                                       node_parameters(node, time_mode)], **common)
-               for node in graph_nodes(with_plant) if not (composed and node.lockstep)]
-    if composed:
-        package, executable, _ = LOCKSTEP_PAIR
-        actions.append(node_action(package=package, executable=executable, arguments=(
-            lockstep_pair_arguments({node: [config_file(node.package, node.config)]
-                                     for node in GRAPH_NODES if node.lockstep})), **common))
-    return actions
 
 
 def check_time_mode(time_mode, with_plant=True, composed=False):

@@ -1,16 +1,15 @@
-"""The graph without the plant: controller and load profile for a real actuator
-driver (docs/driver.md; realtime mode).
+"""The graph without the plant: controller and load profile for a real actuator driver
+(docs/driver.md; realtime mode).
 
-    ros2 launch ehas_bringup driver_graph.launch.py
+    ros2 launch ehas_bringup driver_graph.launch.py [namespace:=NS] [params_file:=FILE]
+        [error_gain:=KI] [error_rate_gain:=KP] [output_gain:=KU] [scenario:=NAME_OR_FILE]
+        [log_level:=LEVEL]
 
-The nodes, their config files and parameters come from :mod:`ehas_bringup.launcher`, the
-launcher ``scripts/run_sim.sh`` and the tests use.
+``--show-args`` describes the arguments (docs/launch.md); the nodes come from
+:data:`ehas_bringup.launcher.GRAPH_NODES`.
 """
-from launch import LaunchDescription
-from launch_ros.actions import Node
-
-from ehas_bringup.launcher import launch_nodes
+from ehas_bringup.graph_launch import graph_description
 
 
 def generate_launch_description():
-    return LaunchDescription(launch_nodes(Node, 'realtime', with_plant=False))
+    return graph_description('realtime', with_plant=False)

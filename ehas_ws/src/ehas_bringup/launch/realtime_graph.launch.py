@@ -1,15 +1,12 @@
-"""The realtime graph (every node on its own wall-clock timer) in the root namespace.
+"""The realtime graph (every node on its own wall-clock timer).
 
-    ros2 launch ehas_bringup realtime_graph.launch.py
+    ros2 launch ehas_bringup realtime_graph.launch.py [the arguments of sim_graph.launch.py]
 
-The nodes, their config files and parameters come from :mod:`ehas_bringup.launcher`, the
-launcher ``scripts/run_sim.sh`` and the tests use.
+``--show-args`` describes the arguments (docs/launch.md); the nodes come from
+:data:`ehas_bringup.launcher.GRAPH_NODES`.
 """
-from launch import LaunchDescription
-from launch_ros.actions import Node
-
-from ehas_bringup.launcher import launch_nodes
+from ehas_bringup.graph_launch import graph_description
 
 
 def generate_launch_description():
-    return LaunchDescription(launch_nodes(Node, 'realtime', with_plant=True))
+    return graph_description('realtime')
