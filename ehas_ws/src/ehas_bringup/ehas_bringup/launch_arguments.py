@@ -280,8 +280,9 @@ def split_params_file(path, nodes, time_mode):
                                f'no node of the graph {sorted(names)}: use "/**:" or the full '
                                f'name of a node')
         if not isinstance(parameters, dict):
-            raise BringupError(f'params_file:={path}: section {pattern!r} holds a '
-                               f'{type(parameters).__name__}: {PARAMS_FILE_FORM}')
+            raise BringupError(f'params_file:={path} has a section {pattern!r} whose '
+                               f'{parameter_files.PARAMETERS_KEY} is not a mapping: '
+                               f'{PARAMS_FILE_FORM}')
         unknown += [name for name in parameter_files.flatten(parameters)
                     if not any(name in declared[node] for node in applying)
                     and name not in unknown]
