@@ -15,20 +15,23 @@ gets its own parameter files: the packages' config files have ``/**`` sections, 
 process would apply to both nodes, so a process-wide ``--params-file`` is refused. Run with::
 
     python -m ehas_bringup.lockstep_pair \\
-        --controller-params-file ehas_ws/src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml \\
+        --fuzzy-controller-params-file ehas_ws/src/ehas_fuzzy_controller/config/fuzzy_controller_node.yaml \\
         --plant-params-file ehas_ws/src/ehas_plant/config/plant_node.yaml \\
         [--ros-args -r __ns:=/g1 -r /clock:=/g1/clock]
 
 ``ehas_bringup.launcher.start_graph(composed=True)``, ``scripts/run_sim.sh --composed`` and
-``launch/sim_composed.launch.py`` start it.
+``launch/sim_composed.launch.py`` start it; ``--help`` lists the options and both nodes'
+parameters as they declare them (:mod:`ehas_graph.node_help`).
 """
 import argparse
 import functools
 import sys
+import textwrap
 
 from ehas_fuzzy_controller import controller_node
 from ehas_fuzzy_controller.errors import FuzzyControllerError
 from ehas_graph import contract
+from ehas_graph.node_help import help_context, help_requested, parameters_text
 from ehas_graph.runtime import HostedNode, run_nodes
 from ehas_plant import plant_node
 from ehas_plant.errors import PlantError
@@ -36,21 +39,50 @@ from ehas_bringup.errors import BringupError
 from ehas_bringup.launcher import GRAPH_NODES
 
 PROG = 'lockstep_pair'
-#: Node name -> (node class, its last words); the nodes are made in the order of
-#: launcher.GRAPH_NODES (and say their last words in it: the controller's 0 V first).
+#: Node name -> (node class, its last words, its --help usage); the nodes are made in the order
+#: of launcher.GRAPH_NODES (and say their last words in it: the controller's 0 V first).
 NODE_TYPES = {
-    contract.CONTROLLER: (controller_node.FuzzyControllerNode, controller_node.last_words),
-    contract.PLANT: (plant_node.PlantNode, plant_node.last_words)}
+    contract.CONTROLLER: (controller_node.FuzzyControllerNode, controller_node.last_words,
+                          controller_node.USAGE),
+    contract.PLANT: (plant_node.PlantNode, plant_node.last_words, plant_node.USAGE)}
 PAIR = tuple(node for node in GRAPH_NODES if node.lockstep)
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    configs = '\n'.join(f'  {node.pair_option} {NODE_TYPES[node.name][2].config_path()}'
+                        for node in PAIR)
+    parser = argparse.ArgumentParser(
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage=f'{PROG} [--help] ' + ' '.join(f'{node.pair_option} FILE' for node in PAIR)
+        + ' [--ros-args -r __ns:=/NS -r /clock:=/NS/clock]',
+        description=textwrap.fill(
+            "The sim graph's plant and controller in one process (sim mode only): the same "
+            'nodes, topics, parameters and services as in their own processes, a shorter '
+            'lockstep period. Each node takes its parameter files through its own option (a '
+            'process-wide --params-file would apply to both).', 100),
+        epilog=f"Each node's config file first:\n{configs}\nDocumentation: docs/interfaces.md "
+               '("The composed lockstep pair"), docs/launch.md (sim_composed.launch.py).')
     for node in PAIR:
         parser.add_argument(node.pair_option, dest=node.name, action='append', default=[],
                             metavar='FILE', help=f'parameter file of {node.name} (repeatable; '
                                                  f'later files win)')
     return parser
+
+
+def print_help():
+    """``--help``: the options, then each node's parameters as it declares them; return 0."""
+    sections = [_parser().format_help().rstrip()]
+    with help_context(PROG):
+        for node in PAIR:
+            node_type, _, usage = NODE_TYPES[node.name]
+            config = usage.config_path()
+            made = node_type(cli_args=['--ros-args', '--params-file', str(config)])
+            try:
+                sections.append(parameters_text(made, config))
+            finally:
+                made.destroy_node()
+    print('\n\n'.join(sections))
+    return 0
 
 
 def process_wide_rule(argv):
@@ -93,6 +125,8 @@ def main(args=None):
     status (0; 1 after a configuration error, one line on stderr; 2 for bad options)."""
     from rclpy.utilities import remove_ros_args
     argv = sys.argv if args is None else args
+    if help_requested(list(argv)):
+        return print_help()
     # Before rcl parses the ROS arguments: it would refuse a missing file with a traceback.
     shared = process_wide_rule(list(argv))
     if shared is not None:
@@ -102,7 +136,7 @@ def main(args=None):
     options = _parser().parse_args(remove_ros_args(argv)[1:])
     hosted = []
     for node in PAIR:
-        node_type, on_shutdown = NODE_TYPES[node.name]
+        node_type, on_shutdown, _ = NODE_TYPES[node.name]
         node_args = ['--ros-args']
         for path in getattr(options, node.name):
             node_args += ['--params-file', path]

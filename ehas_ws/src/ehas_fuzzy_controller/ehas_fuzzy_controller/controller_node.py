@@ -28,6 +28,7 @@ from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointReader, JointStateLayout
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
+from ehas_graph.node_help import NodeUsage
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_graph.stamps import StampBuffer
 
@@ -419,10 +420,18 @@ def last_words(node):
     node.mode.shutdown()
 
 
+#: What ``fuzzy_controller_node --help`` says besides the parameters.
+USAGE = NodeUsage('ehas_fuzzy_controller', 'fuzzy_controller_node',
+                  'ehas_fuzzy_controller.controller_node',
+                  'the fuzzy PI position controller of the actuator (gains KI, KP, KU; 0 V on '
+                  'every stop, arming and watchdog in realtime mode)', 'fuzzy_controller_node',
+                  ('docs/interfaces.md', 'docs/controller.md', 'docs/driver.md'))
+
+
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; publish 0 V before exiting."""
     return run_node('fuzzy_controller', FuzzyControllerNode, (FuzzyControllerError,), last_words,
-                    args)
+                    args, USAGE)
 
 
 if __name__ == '__main__':

@@ -13,6 +13,7 @@ import tempfile
 
 from ehas_graph.node_arguments import PARAMS_FILE_FORM, params_file_error, \
     undeclared_parameters_error
+from ehas_graph.node_help import help_requested, print_help
 from ehas_graph.parameters import FieldSpec, declare
 
 #: Longest executor wait (s): bounds how late SIGINT/SIGTERM is seen while nothing arrives.
@@ -256,7 +257,7 @@ class HostedNode:
     args: list = None
 
 
-def run_node(name, make_node, errors, on_shutdown=None, args=None):
+def run_node(name, make_node, errors, on_shutdown=None, args=None, usage=None):
     """Run one node on its own :func:`make_executor` until SIGINT/SIGTERM.
 
     rclpy's own signal handlers would shut the context down at once, before the node could
@@ -283,16 +284,23 @@ def run_node(name, make_node, errors, on_shutdown=None, args=None):
         propagates), or when code in the process shuts the context down.
     args : list of str or None
         Command line for ``rclpy.init``.
+    usage : ehas_graph.node_help.NodeUsage or None
+        What the node's ``--help`` says: with ``-h``/``--help`` among the program's arguments
+        the usage and the parameters the node declares are printed instead of running it
+        (:func:`ehas_graph.node_help.print_help`).
 
     Returns
     -------
     int
-        Exit status: 0, or 1 after a configuration error, one line on stderr (also a
+        Exit status: 0 (also after ``--help``), or 1 after a configuration error, one line on
+        stderr (also a
         ``--params-file`` that is missing, not a regular file, not UTF-8, not a YAML mapping,
         refused by rcl, without a section for the node, with a name the node does not have or
         a value of the wrong type (in any of several files),
         and ROS arguments that rcl refuses).
     """
+    if usage is not None and help_requested(sys.argv if args is None else args):
+        return print_help(usage, make_node)
     return run_nodes(name, [HostedNode(make_node, on_shutdown)], errors, args)
 
 

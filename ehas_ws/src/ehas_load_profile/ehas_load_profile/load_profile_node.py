@@ -29,6 +29,7 @@ from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.messages import JointStateLayout, WrenchStampedLayout, decode_clock
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
+from ehas_graph.node_help import NodeUsage
 from ehas_graph.runtime import run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_load_profile.errors import ScenarioError
@@ -335,9 +336,16 @@ class RealtimeStream:
 STREAM_MODES = {mode.time_mode: mode for mode in (LockstepStream, RealtimeStream)}
 
 
+#: What ``load_profile_node --help`` says besides the parameters.
+USAGE = NodeUsage('ehas_load_profile', 'load_profile_node', 'ehas_load_profile.load_profile_node',
+                  "the scenario's position reference and load force (the excavator dig cycle or "
+                  'a duty-cycle file), on the plant\'s episode grid or a wall timer',
+                  'load_profile_node', ('docs/interfaces.md', 'docs/scenario.md'))
+
+
 def main(args=None):
     """Run the node until SIGINT/SIGTERM."""
-    return run_node('load_profile', LoadProfileNode, (ScenarioError,), args=args)
+    return run_node('load_profile', LoadProfileNode, (ScenarioError,), args=args, usage=USAGE)
 
 
 if __name__ == '__main__':

@@ -30,6 +30,7 @@ from ehas_graph.messages import JointReader, JointStateLayout, WrenchStampedLayo
     read_force_x
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_time_mode, \
     use_sim_time
+from ehas_graph.node_help import NodeUsage
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_plant import model
@@ -541,9 +542,16 @@ def last_words(node):
         node.abort('shutdown')
 
 
+#: What ``plant_node --help`` says besides the parameters.
+USAGE = NodeUsage('ehas_plant', 'plant_node', 'ehas_plant.plant_node',
+                  'the electro-hydraulic actuator simulation (sim mode: owns time and steps in '
+                  'lockstep with the controller; realtime mode: integrates on the wall clock)',
+                  'plant_node', ('docs/interfaces.md', 'docs/model.md'))
+
+
 def main(args=None):
     """Run the node until SIGINT/SIGTERM; a running episode is reported aborted."""
-    return run_node('plant', PlantNode, (PlantError,), last_words, args)
+    return run_node('plant', PlantNode, (PlantError,), last_words, args, USAGE)
 
 
 if __name__ == '__main__':

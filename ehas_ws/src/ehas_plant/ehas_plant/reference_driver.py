@@ -31,6 +31,7 @@ from ehas_graph import contract
 from ehas_graph.accounting import CommandLatency
 from ehas_graph.diagnostics import DiagnosticsReporter
 from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, freeze_time_base
+from ehas_graph.node_help import NodeUsage
 from ehas_graph.runtime import apply_scheduling, declare_scheduling, run_node
 from ehas_plant.driver_support import FAULTS, EmulatedCylinder, FeedbackSchedule
 from ehas_plant.errors import PlantError
@@ -148,9 +149,16 @@ class ReferenceDriver(Node):
             self._state_publisher.publish(self._message)
 
 
+#: What ``reference_driver --help`` says besides the parameters.
+USAGE = NodeUsage('ehas_plant', 'reference_driver', 'ehas_plant.reference_driver',
+                  'the driver contract of docs/driver.md around an emulated valve-cylinder, with '
+                  'injectable feedback faults (realtime mode, in the plant\'s place)',
+                  'reference_driver', ('docs/driver.md',))
+
+
 def main(args=None):
     """Run the node until SIGINT/SIGTERM (the valve closes with the process)."""
-    return run_node('reference_driver', ReferenceDriver, (PlantError,), args=args)
+    return run_node('reference_driver', ReferenceDriver, (PlantError,), args=args, usage=USAGE)
 
 
 if __name__ == '__main__':

@@ -35,6 +35,7 @@ from std_msgs.msg import Float64, String
 import yaml
 
 from ehas_fuzzy_controller.fis import RULE_TABLES
+from ehas_graph.node_help import NodeUsage, help_requested, print_help
 from ehas_graph.runtime import stop_signals
 from ehas_log.errors import LogError
 from ehas_pso_tuner.apso import ALGORITHMS, BOUNDARY_MODES, SPACES
@@ -454,8 +455,18 @@ def run(node):
             evaluator.close()
 
 
+#: What ``tuner_node --help`` says besides the parameters.
+USAGE = NodeUsage('ehas_pso_tuner', 'tuner_node', 'ehas_pso_tuner.tuner_node',
+                  'tunes the fuzzy PI gains KI, KP, KU by (accelerated) PSO against ITAE on the '
+                  'batch, Dask or live-graph evaluator, then writes best_gains.yaml and exits',
+                  'tuner_node', ('docs/tuner.md', 'docs/demo.md'))
+
+
 def main(args=None):
-    """Entry point ``tuner_node``: exit code 0 on success, 2 for a refused configuration."""
+    """Entry point ``tuner_node``: exit code 0 on success (also after ``--help``), 2 for a
+    refused configuration."""
+    if help_requested(sys.argv if args is None else args):
+        return print_help(USAGE, TunerNode)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = None
