@@ -1,11 +1,10 @@
 """The graph as users drive it: the real ``ros2`` command line (ros2cli 0.32.2, the Jazzy release).
 
-ros2cli is built once into the test venv by ``../shared/vendor/install-ros2cli.sh`` (about 1.5 min
-the first time, then a check of a few ms); without that folder (a clone outside this workspace)
+ros2cli is built once into the test venv (conftest ``ros2cli_venv``, from
+``../shared/vendor/install-ros2cli.sh``); without that folder (a clone outside this workspace)
 these tests are skipped. One realtime graph in namespace ``/cli`` serves every check; the ros2
 daemon started by the first command is stopped at the end (same domain id).
 """
-import hashlib
 import os
 import re
 import signal
@@ -20,10 +19,6 @@ import yaml
 from ehas_bringup import launcher
 from ehas_log.bag.episode_log import write_run
 
-REPO = Path(__file__).resolve().parents[4]
-VENDOR = REPO.parent / 'shared' / 'vendor'
-INSTALL_SCRIPT = VENDOR / 'install-ros2cli.sh'
-BUILD_TIMEOUT = 900.0  # s; about 90 s on an idle machine
 COMMAND_TIMEOUT = 60.0  # s; a ros2 command takes 1-3 s here, much longer under load
 NAMESPACE = 'cli'
 CONTROLLER = f'/{NAMESPACE}/fuzzy_controller'
@@ -33,26 +28,10 @@ WAIT = ('--timeout', '10')
 CLI_DISCOVERY_TIMEOUT = 'Wait for service timed out waiting for parameter services'
 
 
-def _ros2cli_dir():
-    # Keyed by the vendored sources, so a new ros2cli archive builds a new venv.
-    digest = hashlib.sha256()
-    for archive in sorted(VENDOR.glob('*.tar.gz')):
-        digest.update(archive.read_bytes())
-    return Path(sys.prefix) / f'ros2cli-{digest.hexdigest()[:12]}'
-
-
 @pytest.fixture(scope='module')
-def ros2(ros_env, tmp_path_factory):
+def ros2(ros2cli_venv, ros_env, tmp_path_factory):
     """``ros2(*args) -> CompletedProcess`` of the real CLI on the test run's domain."""
-    if not INSTALL_SCRIPT.is_file():
-        pytest.skip(f'{INSTALL_SCRIPT} is absent (a clone outside the workspace): the real ros2 '
-                    'CLI cannot be built, so the ros2cli checks are skipped')
-    directory = _ros2cli_dir()
-    env = {key: value for key, value in os.environ.items()
-           if key not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'LD_LIBRARY_PATH')}
-    build = subprocess.run(['bash', str(INSTALL_SCRIPT), str(directory)], env=env,
-                           capture_output=True, text=True, timeout=BUILD_TIMEOUT)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    directory = ros2cli_venv
     # The packages as scripts/setup.sh installed them into this venv (README: ros2 run).
     cli_env = dict(ros_env, AMENT_PREFIX_PATH=sys.prefix,
                    ROS_HOME=str(tmp_path_factory.mktemp('ros_home')))
@@ -256,3 +235,13 @@ def test_the_composed_lockstep_pair_under_ros2_run_and_ros2_param(ros2, tmp_path
         if pair is not None and launcher.pid_running(pair):
             os.kill(pair, signal.SIGKILL)
         run.stop(timeout=5.0)
+
+
+def test_ros2_run_help_prints_the_node_usage_and_exits_0(ros2):
+    """``ros2 run <package> <node> --help``: the node's usage, not a running node."""
+    result = ros2('run', 'ehas_load_profile', 'load_profile_node', '--help')
+    text = _ok(result)
+    assert text.startswith('load_profile_node: ')
+    installed = Path(ros2.env['AMENT_PREFIX_PATH']) / 'share' / 'ehas_load_profile' / 'config'
+    assert f'--ros-args --params-file {installed / "load_profile_node.yaml"}' in text
+    assert '  scenario (string) = ' in text and 'ready' not in result.stderr
