@@ -297,10 +297,13 @@ def check_ros2_run_layout(prefixes):
         for config in sorted((SOURCE_SPACE / package / 'config').glob('*.yaml')):
             installed = share / 'config' / config.name
             assert installed.read_bytes() == config.read_bytes(), installed
-        # ros2launch finds <file> of `ros2 launch <package> <file>` in share/<package>/launch.
+        # ros2launch finds <file> of `ros2 launch <package> <file>` by os.walk of share/<package>,
+        # which does not follow links to directories: the files must be under real ones.
+        walked = {name for _, _, names in os.walk(share) for name in names}
         for launch_file in sorted((SOURCE_SPACE / package / 'launch').glob('*.launch.py')):
             installed = share / 'launch' / launch_file.name
             assert installed.read_bytes() == launch_file.read_bytes(), installed
+            assert launch_file.name in walked, f'os.walk of {share} misses {launch_file.name}'
         # ros2run.api.get_executable_path: the ament index gives the prefix, the executables
         # are the executable files in <prefix>/lib/<package>.
         assert Path(get_package_prefix(package)) == prefix
@@ -350,3 +353,19 @@ def test_symlink_installed_plant_demo_answers_help(colcon_build):
                             timeout=RUN_TIMEOUT)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith('usage: plant_demo')
+
+
+@requires_colcon
+@pytest.mark.parametrize('mode', BUILD_MODES)
+def test_ros2_launch_finds_every_launch_file_in_the_install(colcon_build, mode, ros2cli_venv):
+    """The real ``ros2 launch ehas_bringup <file> --show-args`` with the sourced install."""
+    workspace, install, env = colcon_build(mode)
+    names = sorted(path.name for path in (SOURCE_SPACE / 'ehas_bringup' / 'launch').glob(
+        '*.launch.py'))
+    started = [subprocess.Popen([str(ros2cli_venv / 'bin' / 'ros2-clean'), 'launch',
+                                 'ehas_bringup', name, '--show-args'], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+               for name in names]
+    for name, proc in zip(names, started):
+        output, _ = proc.communicate(timeout=RUN_TIMEOUT)
+        assert proc.returncode == 0 and "'params_file':" in output, (name, output)
