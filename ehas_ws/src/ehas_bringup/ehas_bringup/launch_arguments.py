@@ -262,7 +262,8 @@ def split_params_file(path, nodes, time_mode):
     problem = params_file_error(['--params-file', path])
     if problem is not None:
         # The nodes' own check of a --params-file, said of the launch argument.
-        raise BringupError(f'params_file:={path} ' + problem.removeprefix(f'--params-file {path!r} '))
+        raise BringupError(f'params_file:={path} '
+                           + problem.removeprefix(f'--params-file {path!r} '))
     with open(path, encoding='utf-8') as stream:
         document = parameter_files.load(stream)
     sections = list(parameter_files.sections(document))

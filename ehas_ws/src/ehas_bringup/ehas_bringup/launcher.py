@@ -1,13 +1,13 @@
 """The one launcher of the node graph: its nodes, and their start as isolated child processes.
 
-:data:`GRAPH_NODES` and :func:`node_parameters` / :func:`ehas_graph.contract.clock_remappings` say what a graph copy
-is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and
-``scripts/run_sim.sh`` through ``ehas_bringup.run_graph``), and the launch files in ``launch/`` build
-their launch_ros ``Node`` actions from the same table (:mod:`ehas_bringup.launch_arguments`). Every process
-started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``, discovery limited
-to localhost) so that parallel test runs and other ROS graphs on the machine never see each
-other, and every process is stopped by its PID, never by name: other ROS processes of other
-users may be running on the same host.
+:data:`GRAPH_NODES` and :func:`node_parameters` / :func:`ehas_graph.contract.clock_remappings`
+say what a graph copy is; :func:`start_graph` starts it (the tests, ``demo``, the benchmarks and
+``scripts/run_sim.sh`` through ``ehas_bringup.run_graph``), and the launch files in ``launch/``
+build their launch_ros ``Node`` actions from the same table (:mod:`ehas_bringup.launch_arguments`).
+Every process started here runs in an isolated ROS environment (its own ``ROS_DOMAIN_ID``,
+discovery limited to localhost) so that parallel test runs and other ROS graphs on the machine
+never see each other, and every process is stopped by its PID, never by name: other ROS processes
+of other users may be running on the same host.
 """
 import atexit
 import dataclasses

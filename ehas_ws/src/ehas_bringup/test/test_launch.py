@@ -375,3 +375,23 @@ def test_every_graph_node_declares_rclpy_s_and_its_config_file_s_parameters():
         assert {'error_gain', 'leakage_opening', 'scenario'} & names == {
             'fuzzy_controller': {'error_gain'}, 'plant': {'leakage_opening'},
             'load_profile': {'scenario'}}[node.name]
+
+
+@pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
+def test_a_graph_node_that_ends_while_the_launch_runs_ends_the_launch(monkeypatch, tmp_path):
+    _stubbed_description(PACKAGE / 'launch' / 'sim_graph.launch.py', monkeypatch, tmp_path)
+    from ehas_bringup import graph_launch
+    exited = graph_launch._graph_node_exited
+
+    def event(returncode):
+        return types.SimpleNamespace(returncode=returncode,
+                                     action=types.SimpleNamespace(name='plant_node-3'))
+
+    running = types.SimpleNamespace(is_shutdown=False)
+    with pytest.raises(BringupError, match='^plant_node-3 exited with code 1: the graph is '
+                                           'stopped'):
+        exited(event(1), running)
+    shutdown, = exited(event(0), running)
+    assert shutdown.kwargs == {'reason': 'plant_node-3 ended: the graph is stopped'}
+    # During the launch's own shutdown (SIGINT) every exit is expected.
+    assert exited(event(-2), types.SimpleNamespace(is_shutdown=True)) is None

@@ -51,8 +51,13 @@ def launch_env(ros2cli_venv, ros_env, tmp_path_factory):
                ROS_HOME=str(tmp_path_factory.mktemp('ros_home')))
     env.pop('ROS_LOG_DIR', None)
     env.pop('LD_LIBRARY_PATH', None)
-    env['EHAS_ROS2'] = str(ros2cli_venv / 'bin' / 'ros2-clean')
     return env
+
+
+@pytest.fixture(scope='module')
+def ros2(ros2cli_venv):
+    """The real ``ros2`` command (its wrapper without the ROS wheels' bootstrap variables)."""
+    return str(ros2cli_venv / 'bin' / 'ros2-clean')
 
 
 @pytest.fixture(scope='module')
@@ -98,16 +103,16 @@ def start_group(argv, log_path, env, description):
     return RosLaunch(proc.popen, proc.log_path, proc.description)
 
 
-def ros2_launch(env, log_path, *arguments):
+def ros2_launch(ros2, env, log_path, *arguments):
     """Start ``ros2 launch ehas_bringup <arguments>``; a :class:`RosLaunch`."""
-    argv = [env['EHAS_ROS2'], 'launch', 'ehas_bringup', *arguments]
+    argv = [ros2, 'launch', 'ehas_bringup', *arguments]
     return start_group(argv, log_path, env, ' '.join(argv[1:4]))
 
 
-def run_all(env, commands, timeout=START_TIMEOUT):
+def run_all(ros2, env, commands, timeout=START_TIMEOUT):
     """Run ``ros2 launch ehas_bringup <command>`` for each command at once (each in a group of
     its own); return ``[(returncode, output)]`` in order."""
-    started = [subprocess.Popen([env['EHAS_ROS2'], 'launch', 'ehas_bringup', *command],
+    started = [subprocess.Popen([ros2, 'launch', 'ehas_bringup', *command],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, text=True, start_new_session=True)
                for command in commands]
@@ -144,8 +149,8 @@ def stop_cleanly(launch, controllers=1):
     return output
 
 
-def test_show_args_lists_every_argument_with_its_description(launch_env):
-    results = run_all(launch_env, [[name, '--show-args'] for name in LAUNCH_FILES],
+def test_show_args_lists_every_argument_with_its_description(ros2, launch_env):
+    results = run_all(ros2, launch_env, [[name, '--show-args'] for name in LAUNCH_FILES],
                       COMMAND_TIMEOUT)
     for name, (returncode, output) in zip(LAUNCH_FILES, results):
         assert returncode == 0, output
@@ -159,7 +164,7 @@ def test_show_args_lists_every_argument_with_its_description(launch_env):
         assert all(len(description) > 20 for _, description, _ in listed), output
 
 
-def test_a_bad_value_stops_the_launch_with_one_line(launch_env, tmp_path):
+def test_a_bad_value_stops_the_launch_with_one_line(ros2, launch_env, tmp_path):
     misspelt = tmp_path / 'misspelt.yaml'
     misspelt.write_text('/**:\n  ros__parameters:\n    error_gian: 3000.0\n')
     cases = [
@@ -178,7 +183,7 @@ def test_a_bad_value_stops_the_launch_with_one_line(launch_env, tmp_path):
         (['sim_graph.launch.py', 'namespace:=lt_refused', 'error_gain:=-1'],
          'fuzzy_controller_node-1 exited with code 1: the graph is stopped'),
     ]
-    results = run_all(launch_env, [command for command, _ in cases])
+    results = run_all(ros2, launch_env, [command for command, _ in cases])
     for (command, message), (returncode, output) in zip(cases, results):
         assert returncode == 1, (command, output)
         errors = [line for line in output.splitlines() if line.startswith('[ERROR] [launch]')]
@@ -193,10 +198,10 @@ def test_a_bad_value_stops_the_launch_with_one_line(launch_env, tmp_path):
 
 
 def test_sim_graph_runs_an_episode_with_the_launch_arguments_and_stops_on_sigint(
-        launch_env, ros_node, processes, tmp_path):
+        ros2, launch_env, ros_node, processes, tmp_path):
     gains = tmp_path / 'best_gains.yaml'
     gains.write_text(controller_parameters_text((3000.0, 12.5, 0.8)))
-    launch = ros2_launch(launch_env, tmp_path / 'launch.log', 'sim_graph.launch.py',
+    launch = ros2_launch(ros2, launch_env, tmp_path / 'launch.log', 'sim_graph.launch.py',
                          'namespace:=lt_sim', f'params_file:={gains}', 'error_gain:=4898.6',
                          'leakage_opening:=235e-5', 'log_level:=info')
     processes.append(launch)
@@ -216,7 +221,7 @@ def test_sim_graph_runs_an_episode_with_the_launch_arguments_and_stops_on_sigint
 
 
 def test_realtime_driver_and_copies_start_their_nodes_and_stop_on_sigint(
-        launch_env, ros_node, processes, tmp_path):
+        ros2, launch_env, ros_node, processes, tmp_path):
     # At 100 Hz and normal scheduling: Python loops at 1 kHz under SCHED_FIFO would starve the
     # shared machine. The names go to the nodes that declare them.
     realtime = tmp_path / 'realtime.yaml'
@@ -226,11 +231,13 @@ def test_realtime_driver_and_copies_start_their_nodes_and_stop_on_sigint(
     driver.write_text('/**:\n  ros__parameters:\n    control_rate: 100.0\n'
                       '    realtime_priority: 0\n')
     launches = {
-        'lt_rt': ros2_launch(launch_env, tmp_path / 'realtime.log', 'realtime_graph.launch.py',
-                             'namespace:=lt_rt', f'params_file:={realtime}'),
-        'lt_drv': ros2_launch(launch_env, tmp_path / 'driver.log', 'driver_graph.launch.py',
-                              'namespace:=lt_drv', f'params_file:={driver}'),
-        'lt_cp': ros2_launch(launch_env, tmp_path / 'copies.log', 'copies.launch.py',
+        'lt_rt': ros2_launch(ros2, launch_env, tmp_path / 'realtime.log',
+                             'realtime_graph.launch.py', 'namespace:=lt_rt',
+                             f'params_file:={realtime}'),
+        'lt_drv': ros2_launch(ros2, launch_env, tmp_path / 'driver.log',
+                              'driver_graph.launch.py', 'namespace:=lt_drv',
+                              f'params_file:={driver}'),
+        'lt_cp': ros2_launch(ros2, launch_env, tmp_path / 'copies.log', 'copies.launch.py',
                              'namespace:=lt_cp', 'copies:=2', 'composed:=true'),
     }
     processes.extend(launches.values())
