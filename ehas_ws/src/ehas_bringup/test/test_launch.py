@@ -17,7 +17,6 @@ import yaml
 from ehas_bringup import launch_arguments, launcher
 from ehas_bringup.errors import BringupError
 from ehas_graph import parameter_files
-from ehas_pso_tuner.outputs import controller_parameters_text
 
 PACKAGE = Path(__file__).resolve().parents[1]
 SOURCE_SPACE = PACKAGE.parent
@@ -247,7 +246,9 @@ def test_every_launch_file_declares_its_arguments_with_descriptions(path, monkey
 @pytest.mark.skipif(HAVE_LAUNCH, reason='the launch framework is importable: tested for real')
 def test_launch_arguments_reach_each_node_after_its_config(monkeypatch, tmp_path):
     gains = tmp_path / 'best_gains.yaml'
-    gains.write_text(controller_parameters_text((3000.0, 12.5, 0.8)))
+    # As the main job writes best_gains.yaml (ehas_pso_tuner.outputs).
+    gains.write_text(parameter_files.dump('/**', dict(error_gain=3000.0, error_rate_gain=12.5,
+                                                      output_gain=0.8)))
     duty_cycle = tmp_path / 'cycle.csv'
     duty_cycle.write_text('time,load\n0,0\n1,100\n')
     nodes = _stubbed_nodes(PACKAGE / 'launch' / 'sim_graph.launch.py', monkeypatch,

@@ -275,3 +275,20 @@ def test_launch_pytest_runs_the_composed_graph(launch_env, ros2cli_venv, jazzy_p
     report = run.read_log()[-6000:]
     assert run.popen.returncode == 0, report
     assert re.search(r'\b1 passed\b', report), report
+
+
+def test_the_launch_file_checks_pass_in_the_real_framework(launch_env, ros2cli_venv,
+                                                          jazzy_pytest, tmp_path):
+    """test_launch.py in the vendored venv: there its real-framework tests run instead of the
+    stand-ins (each launch file's description built and executed by launch 3.4.3)."""
+    env = dict(launch_env, PYTHONPATH=os.pathsep.join([str(jazzy_pytest),
+                                                       launch_env['PYTHONPATH']]))
+    result = subprocess.run([str(ros2cli_venv / 'bin' / 'python'), '-m', 'pytest', '--noconftest',
+                             '-p', 'no:cacheprovider', '-v', '--rootdir', str(tmp_path), '-c',
+                             os.devnull, str(Path(__file__).with_name('test_launch.py'))],
+                            env=env, capture_output=True, text=True, timeout=COMMAND_TIMEOUT)
+    report = result.stdout[-6000:] + result.stderr[-2000:]
+    assert result.returncode == 0 and not re.search(r'\b(FAILED|ERROR)\b', result.stdout), report
+    for name in LAUNCH_FILES:
+        assert f'test_launch_file_loads_in_the_real_framework[{name}] PASSED' in result.stdout, \
+            report
