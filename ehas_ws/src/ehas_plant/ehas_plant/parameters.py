@@ -10,6 +10,10 @@ from ehas_plant.errors import PlantError
 VALVE_DYNAMICS = {'static': model.VALVE_STATIC, 'first_order': model.VALVE_FIRST_ORDER,
                   'second_order': model.VALVE_SECOND_ORDER}
 INTEGRATORS = {'rk4': model.INTEGRATOR_RK4, 'euler': model.INTEGRATOR_EULER}
+#: Pseudo-parameter scaling every friction force of the LuGre model together (uncertainty sets,
+#: identification): it multiplies the fields of ``FRICTION_FIELDS``.
+FRICTION_SCALE = 'friction_scale'
+FRICTION_FIELDS = ('static_friction', 'coulomb_friction', 'viscous_friction')
 
 
 @dataclasses.dataclass(frozen=True)

@@ -41,15 +41,11 @@ from scipy.stats import qmc
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant.errors import PlantError
-from ehas_plant.parameters import PlantParameters
+from ehas_plant.parameters import FRICTION_FIELDS, FRICTION_SCALE, PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_choice, check_integer
 
 DISTRIBUTIONS = ('uniform', 'loguniform', 'choice')
 SAMPLERS = ('lhs', 'sobol')
-#: Pseudo-parameter scaling every friction force of the LuGre model together.
-FRICTION_SCALE = 'friction_scale'
-FRICTION_FIELDS = ('static_friction', 'coulomb_friction', 'viscous_friction')
-
 _PLANT_FIELDS = tuple(name for name, spec in PlantParameters.specs().items() if not spec.choices)
 #: Text fields of the plant and their allowed values (``choice`` entries).
 _PLANT_CHOICES = {name: spec.choices for name, spec in PlantParameters.specs().items()
