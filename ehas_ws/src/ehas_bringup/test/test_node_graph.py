@@ -30,7 +30,7 @@ from ehas_fuzzy_controller.errors import FuzzyControllerError  # noqa: E402
 from ehas_fuzzy_controller.controller_node import (  # noqa: E402
     FuzzyControllerNode, LockstepControl)
 from ehas_load_profile.load_profile_node import LoadProfileNode  # noqa: E402
-from ehas_load_profile.scenario import ExcavatorScenario  # noqa: E402
+from ehas_load_profile.scenario import ExcavatorScenario, IdentificationScenario  # noqa: E402
 from ehas_plant.parameters import PlantParameters  # noqa: E402
 from ehas_plant.plant_node import LockstepSimulation, PlantNode  # noqa: E402
 from ehas_pso_tuner.episode import run_episode  # noqa: E402
@@ -177,6 +177,34 @@ def test_lockstep_episode_with_a_loop_delay_equals_the_batch_with_that_delay(con
                                FitnessSettings(leakage_openings=(plant.leakage_opening,)))
         assert batch.evaluate([[GAINS['error_gain'], GAINS['error_rate_gain'],
                                 GAINS['output_gain']]])[0] == expected.itae
+    finally:
+        graph.close()
+
+
+def test_identification_scenario_runs_in_the_graph_as_the_ros_free_episode(context):
+    # 1.5 s: the hold at the start position and the first step with its load step.
+    duration = 1.5
+    graph = Graph(context, plant_overrides=[Parameter('episode_duration', value=duration)],
+                  load_profile_overrides=[Parameter('scenario', value='identification')])
+    try:
+        assert graph.load_profile.scenario == IdentificationScenario()
+        status = graph.run_episode()
+        assert status['status'] == 'completed'
+        expected = run_episode(PlantParameters(), FuzzyPIGains(**GAINS), IdentificationScenario(),
+                               duration=duration)
+        start = status['start_time_ns']
+        positions = [graph.states[start + k * PERIOD_NS] for k in range(expected.steps)]
+        np.testing.assert_array_equal(positions, expected.position)
+        assert np.ptp(expected.position) > 0.01
+        # Switched back and forth at run time like any scenario; the shared fields follow.
+        load_profile = graph.load_profile
+        assert load_profile.set_parameters([Parameter('scenario', value='excavator')])[
+            0].successful and load_profile.scenario == ExcavatorScenario()
+        assert load_profile.set_parameters([Parameter('scenario', value='identification'),
+                                            Parameter('duration', value=12.0)])[0].successful
+        assert load_profile.scenario == IdentificationScenario(duration=12.0)
+        refused = load_profile.set_parameters([Parameter('duration', value=5.0)])[0]
+        assert not refused.successful and 'leaves' in refused.reason
     finally:
         graph.close()
 

@@ -6,9 +6,12 @@
     # 'sim' (default): samples ahead on the plant's episode grid; 'realtime': wall timer. Read-only.
     time_mode: sim
     use_sim_time: true
-    # 'excavator' or a path to a .csv/.yaml duty cycle (time [s], load [N], optional reference [m])
+    # 'excavator', 'identification' (steps and a chirp that excite the plant for identification,
+    # docs/identification.md) or a path to a .csv/.yaml duty cycle (time [s], load [N], optional
+    # reference [m])
     scenario: excavator
-    # --- excavator dig cycle (also the stroke and default reference of a file scenario)
+    # --- excavator dig cycle (also the stroke and default reference of a file scenario; the
+    # identification scenario takes duration, stroke_length and end_stop_margin)
     duration: 20.0
     stroke_length: 0.3
     end_stop_margin: 0.02

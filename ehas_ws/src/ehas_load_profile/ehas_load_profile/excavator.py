@@ -17,7 +17,7 @@ from ehas_load_profile.errors import ScenarioError
 PAPER_STROKE_LENGTH = 0.3
 
 
-def _minimum_jerk(times, start_time, end_time):
+def minimum_jerk(times, start_time, end_time):
     """Minimum-jerk blend from 0 to 1 over ``[start_time, end_time]`` and its time derivative.
 
     ``s = 10 tau^3 - 15 tau^4 + 6 tau^5`` with ``tau`` clipped to [0, 1]: zero velocity and zero
@@ -159,8 +159,8 @@ class ExcavatorScenario:
             Reference position (m), same shape as ``t``.
         """
         times, scalar = as_times(t)
-        extend, _ = _minimum_jerk(times, self.extend_start_time, self.extend_end_time)
-        retract, _ = _minimum_jerk(times, self.retract_start_time, self.retract_end_time)
+        extend, _ = minimum_jerk(times, self.extend_start_time, self.extend_end_time)
+        retract, _ = minimum_jerk(times, self.retract_start_time, self.retract_end_time)
         travel = self.extended_position - self.retracted_position
         return as_result(self.retracted_position + travel * (extend - retract), scalar)
 
@@ -178,8 +178,8 @@ class ExcavatorScenario:
             Reference velocity (m/s), same shape as ``t``.
         """
         times, scalar = as_times(t)
-        _, extend_rate = _minimum_jerk(times, self.extend_start_time, self.extend_end_time)
-        _, retract_rate = _minimum_jerk(times, self.retract_start_time, self.retract_end_time)
+        _, extend_rate = minimum_jerk(times, self.extend_start_time, self.extend_end_time)
+        _, retract_rate = minimum_jerk(times, self.retract_start_time, self.retract_end_time)
         travel = self.extended_position - self.retracted_position
         return as_result(travel * (extend_rate - retract_rate), scalar)
 
@@ -197,6 +197,6 @@ class ExcavatorScenario:
             Load force (N), same shape as ``t``.
         """
         times, scalar = as_times(t)
-        rise, _ = _minimum_jerk(times, self.load_rise_start_time, self.peak_load_time)
-        fall, _ = _minimum_jerk(times, self.peak_load_time, self.load_fall_end_time)
+        rise, _ = minimum_jerk(times, self.load_rise_start_time, self.peak_load_time)
+        fall, _ = minimum_jerk(times, self.peak_load_time, self.load_fall_end_time)
         return as_result(self.base_load + (self.peak_load - self.base_load) * (rise - fall), scalar)

@@ -32,7 +32,7 @@ from ehas_graph.parameters import FieldSpec, SettingsBinding, declare, declare_t
 from ehas_graph.runtime import run_node
 from ehas_graph.stamps import ns_to_seconds, seconds_to_ns
 from ehas_load_profile.errors import ScenarioError
-from ehas_load_profile.scenario import ExcavatorScenario, load_scenario, sample
+from ehas_load_profile.scenario import ExcavatorScenario, build_scenario, sample
 
 JOINT = PISTON_JOINT
 MAX_LOOKAHEAD_STEPS = 250
@@ -63,26 +63,9 @@ SCENARIO_FIELDS = (
 )
 #: Every scenario parameter: the scenario's name and the excavator fields.
 SCENARIO_PARAMETERS = (FieldSpec(
-    'scenario', "'excavator' (parametric dig cycle) or a path to a .csv/.yaml duty cycle (columns "
-    "time s, load N, optional reference m)"), *SCENARIO_FIELDS)
-
-
-def build_scenario(scenario, fields):
-    """Scenario named ``scenario`` ('excavator' or a CSV/YAML path) with the excavator ``fields``.
-
-    For a file the excavator fields give the stroke and the reference used when the file has
-    no reference column.
-
-    Raises
-    ------
-    ScenarioError
-        If a field or the file is invalid (the message names it).
-    """
-    excavator = ExcavatorScenario(**fields)
-    if scenario == 'excavator':
-        return excavator
-    return load_scenario(scenario, stroke_length=excavator.stroke_length,
-                         default_reference=excavator)
+    'scenario', "'excavator' (parametric dig cycle), 'identification' (steps and a chirp for "
+    "identifying the plant; takes duration, stroke_length and end_stop_margin) or a path to a "
+    ".csv/.yaml duty cycle (columns time s, load N, optional reference m)"), *SCENARIO_FIELDS)
 
 
 @dataclasses.dataclass

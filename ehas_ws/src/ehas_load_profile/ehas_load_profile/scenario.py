@@ -1,9 +1,11 @@
 """Scenarios: piston reference trajectory and external load force (ROS-free core).
 
-Two kinds of scenario share one interface (``reference(t)``, ``reference_rate(t)``, ``load(t)``,
-``duration``): :class:`~ehas_load_profile.excavator.ExcavatorScenario`, a parametric dig cycle,
-and :class:`~ehas_load_profile.duty_cycle.FileScenario`, a measured duty cycle from CSV or YAML.
-This module builds one from a name or a path and samples it on the control grid.
+Three kinds of scenario share one interface (``reference(t)``, ``reference_rate(t)``,
+``load(t)``, ``duration``): :class:`~ehas_load_profile.excavator.ExcavatorScenario`, a
+parametric dig cycle, :class:`~ehas_load_profile.identification.IdentificationScenario`, the
+excitation for identifying the plant, and :class:`~ehas_load_profile.duty_cycle.FileScenario`,
+a measured duty cycle from CSV or YAML. This module builds one from a name or a path and samples
+it on the control grid.
 
 Sign convention (architecture.md topic contract): positions in metres from the fully retracted
 end stop; a positive load force opposes extension. The design and its reasons are in
@@ -18,12 +20,17 @@ from ehas_load_profile.checks import check_number
 from ehas_load_profile.duty_cycle import FILE_EXTENSIONS, FileScenario
 from ehas_load_profile.errors import ScenarioError
 from ehas_load_profile.excavator import PAPER_STROKE_LENGTH, ExcavatorScenario
+from ehas_load_profile.identification import IdentificationScenario
 
-__all__ = ['ExcavatorScenario', 'FILE_EXTENSIONS', 'FileScenario', 'PAPER_STROKE_LENGTH',
-           'SCENARIO_NAMES', 'load_scenario', 'sample']
+__all__ = ['ExcavatorScenario', 'FILE_EXTENSIONS', 'FileScenario', 'IdentificationScenario',
+           'PAPER_STROKE_LENGTH', 'SCENARIO_NAMES', 'build_scenario', 'load_scenario', 'sample']
 
+#: Scenarios by name (besides file paths), for :func:`load_scenario`.
+_NAMED_SCENARIOS = {'excavator': ExcavatorScenario, 'identification': IdentificationScenario}
 #: Names accepted by :func:`load_scenario` besides file paths.
-SCENARIO_NAMES = ('excavator',)
+SCENARIO_NAMES = tuple(_NAMED_SCENARIOS)
+#: Excavator fields an identification scenario takes from the load-profile node's parameters.
+_SHARED_FIELDS = ('duration', 'stroke_length', 'end_stop_margin')
 
 
 def sample(scenario, control_period, duration=None):
@@ -76,15 +83,16 @@ def load_scenario(name_or_path='excavator', **overrides):
     Parameters
     ----------
     name_or_path : str or os.PathLike
-        ``'excavator'`` for :class:`ExcavatorScenario`, otherwise a path ending in .csv, .yaml
-        or .yml for :meth:`FileScenario.from_file`.
+        ``'excavator'`` for :class:`ExcavatorScenario`, ``'identification'`` for
+        :class:`IdentificationScenario`, otherwise a path ending in .csv, .yaml or .yml for
+        :meth:`FileScenario.from_file`.
     **overrides
-        For ``'excavator'``: any :class:`ExcavatorScenario` field. For a file: ``stroke_length``
-        and ``default_reference``.
+        For a name: any field of its scenario class. For a file: ``stroke_length`` and
+        ``default_reference``.
 
     Returns
     -------
-    ExcavatorScenario or FileScenario
+    ExcavatorScenario, IdentificationScenario or FileScenario
 
     Raises
     ------
@@ -92,12 +100,13 @@ def load_scenario(name_or_path='excavator', **overrides):
         Unknown name, unknown override, or any error of the scenario or file.
     """
     if isinstance(name_or_path, str) and name_or_path in SCENARIO_NAMES:
-        allowed = [f.name for f in dataclasses.fields(ExcavatorScenario)]
+        kind = _NAMED_SCENARIOS[name_or_path]
+        allowed = [f.name for f in dataclasses.fields(kind)]
         unknown = sorted(set(overrides) - set(allowed))
         if unknown:
             raise ScenarioError(
-                f'unknown excavator scenario setting(s) {unknown}; allowed: {allowed}')
-        return ExcavatorScenario(**overrides)
+                f'unknown {name_or_path} scenario setting(s) {unknown}; allowed: {allowed}')
+        return kind(**overrides)
     if not isinstance(name_or_path, (str, os.PathLike)) or not os.fspath(name_or_path):
         raise ScenarioError(
             f'scenario = {name_or_path!r}; allowed: one of {SCENARIO_NAMES} or a path ending in '
@@ -111,3 +120,34 @@ def load_scenario(name_or_path='excavator', **overrides):
             f'scenario = {os.fspath(name_or_path)!r} is neither a scenario name {SCENARIO_NAMES} '
             f'nor a path ending in {FILE_EXTENSIONS}')
     return FileScenario.from_file(name_or_path, **overrides)
+
+
+def build_scenario(scenario, fields):
+    """The scenario a load-profile node runs: its ``scenario`` parameter and the excavator fields.
+
+    Parameters
+    ----------
+    scenario : str
+        ``'excavator'``, ``'identification'`` or a CSV/YAML path.
+    fields : dict
+        Every :class:`ExcavatorScenario` field (the node's parameters). The excavator uses them
+        all; the identification scenario takes ``duration``, ``stroke_length`` and
+        ``end_stop_margin`` (its own design fields keep their defaults); a file takes the stroke
+        and, when it has no reference column, the excavator's reference.
+
+    Returns
+    -------
+    ExcavatorScenario, IdentificationScenario or FileScenario
+
+    Raises
+    ------
+    ScenarioError
+        If a field or the file is invalid (the message names it).
+    """
+    if scenario == 'identification':
+        return IdentificationScenario(**{name: fields[name] for name in _SHARED_FIELDS})
+    excavator = ExcavatorScenario(**fields)
+    if scenario == 'excavator':
+        return excavator
+    return load_scenario(scenario, stroke_length=excavator.stroke_length,
+                         default_reference=excavator)

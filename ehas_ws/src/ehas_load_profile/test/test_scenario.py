@@ -1,4 +1,5 @@
-"""Tests of the excavator scenario core (parametric, file, sampling, factory)."""
+"""Tests of the scenario core (excavator, identification, file, sampling, factory)."""
+import dataclasses
 import math
 import os
 
@@ -6,7 +7,9 @@ import numpy as np
 import pytest
 
 from ehas_load_profile.errors import ScenarioError
-from ehas_load_profile.scenario import (ExcavatorScenario, FileScenario, load_scenario, sample)
+from ehas_load_profile.scenario import (SCENARIO_NAMES, ExcavatorScenario, FileScenario,
+                                        IdentificationScenario, build_scenario, load_scenario,
+                                        sample)
 
 PERIOD = 1e-3
 
@@ -197,3 +200,99 @@ def test_file_scenario_arrays_are_read_only_and_validated():
         scenario.load_samples[0] = 5.0
     with pytest.raises(ScenarioError, match='arrays: row 2: time'):
         FileScenario(time_samples=[0.0, 0.0], load_samples=[0.0, 1.0])
+
+
+def test_identification_steps_hold_each_position_with_alternating_load_steps():
+    scenario = IdentificationScenario()
+    time, reference, load = sample(scenario, PERIOD)
+    hold = scenario.step_hold_time
+    assert reference[0] == scenario.step_positions[0] and load[0] == 0.0
+    for i, position in enumerate(scenario.step_positions):
+        settled = (time >= i * hold + scenario.step_transition_time) & (time < (i + 1) * hold)
+        assert np.all(reference[settled] == position)
+        loaded = (time >= i * hold + 0.5 * hold + scenario.step_transition_time) & (
+            time <= (i + 1) * hold - scenario.step_transition_time)
+        expected = 0.0 if i == 0 else (1.0 if i % 2 else -1.0) * scenario.step_load
+        np.testing.assert_allclose(load[loaded], expected)
+        unloaded = (time >= i * hold) & (time <= i * hold + 0.5 * hold)
+        assert np.all(load[unloaded] == 0.0)
+    assert scenario.step_load == 4000.0
+
+
+def test_identification_chirp_sweeps_inside_its_amplitude_unloaded():
+    scenario = IdentificationScenario()
+    time, reference, load = sample(scenario, PERIOD)
+    chirp = time >= scenario.chirp_start_time
+    centre = scenario.step_positions[-1]
+    assert np.all(np.abs(reference[chirp] - centre) <= scenario.chirp_amplitude + 1e-15)
+    assert np.max(np.abs(reference[chirp] - centre)) > 0.99 * scenario.chirp_amplitude
+    assert np.all(load[chirp] == 0.0)
+    margin = scenario.end_stop_margin
+    assert reference.min() >= margin and reference.max() <= scenario.stroke_length - margin
+    # Zero crossings of the sinusoid: their spacing shrinks as the frequency sweeps up.
+    crossings = time[chirp][np.flatnonzero(np.diff(np.sign(reference[chirp] - centre)) != 0)]
+    half_periods = np.diff(crossings[1:-1])
+    assert half_periods[0] > 0.5 / (2 * scenario.chirp_start_frequency)
+    assert half_periods[-1] < 2.0 / (2 * scenario.chirp_end_frequency)
+    assert np.all(np.diff(half_periods) < 1e-3)
+
+
+def test_identification_rate_is_the_derivative_and_everything_is_c2():
+    scenario = IdentificationScenario()
+    step = 1e-5
+    time = np.linspace(0.0, scenario.duration, 200001)
+    numeric = (scenario.reference(time + step) - scenario.reference(time - step)) / (2 * step)
+    # Central-difference error h^2/6 r''' of the 50 ms steps: about 2e-7 m/s.
+    assert np.max(np.abs(numeric - scenario.reference_rate(time))) < 1e-6
+    hold = scenario.step_hold_time
+    joints = [i * hold for i in range(1, len(scenario.step_positions))] + [
+        scenario.chirp_start_time, scenario.chirp_start_time + scenario.chirp_fade_time,
+        scenario.duration - scenario.chirp_fade_time]
+    # One-sided accelerations over 1e-7 s: the jerk of a 50 ms step (1e4 m/s^3) moves them by
+    # 1e-3 m/s^2, while a C1-only joint would jump by ~ travel / T^2 = 8 m/s^2.
+    step = 1e-7
+    for joint in joints:
+        before = (scenario.reference_rate(joint) - scenario.reference_rate(joint - step)) / step
+        after = (scenario.reference_rate(joint + step) - scenario.reference_rate(joint)) / step
+        assert abs(before - after) < 1e-2
+    assert scenario.reference_rate(scenario.duration + 1.0) == 0.0
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'duration': 8.0}, r'duration = 8.0 s leaves -0.75 s for the chirp.*duration >= 9.75 s'),
+    ({'step_positions': (0.05,)}, r'step_positions = \(0.05,\); allowed: at least two'),
+    ({'step_positions': 0.05}, 'step_positions = 0.05; allowed: a sequence'),
+    ({'step_positions': (0.05, 0.05)}, r'step_positions\[1\] = 0.05 m equals the previous'),
+    ({'step_positions': (0.05, 0.29)}, r'step_positions\[1\] = 0.29 m; allowed: \[0.02, 0.2'),
+    ({'step_positions': (0.05, math.nan)}, r'step_positions\[1\] = nan is not finite'),
+    ({'step_hold_time': 0.1}, 'step_hold_time = 0.1 s; allowed: at least 4'),
+    ({'step_transition_time': 0.0}, 'step_transition_time = 0.0 s; allowed: > 0'),
+    ({'chirp_amplitude': 0.06}, 'chirp_amplitude = 0.06 m about step_positions'),
+    ({'chirp_end_frequency': 0.5}, 'chirp_end_frequency = 0.5 Hz; allowed: 0 < start < end'),
+    ({'chirp_fade_time': -1.0}, r'chirp_fade_time = -1.0 s; allowed: > 0'),
+    ({'step_load': True}, 'step_load = True'),
+])
+def test_identification_invalid_settings_name_field_and_value(overrides, words):
+    with pytest.raises(ScenarioError, match=words):
+        IdentificationScenario(**overrides)
+
+
+def test_identification_by_name_and_as_the_load_profile_node_builds_it():
+    assert 'identification' in SCENARIO_NAMES
+    assert load_scenario('identification') == IdentificationScenario()
+    short = load_scenario('identification', duration=6.0, step_hold_time=0.4)
+    assert short.chirp_start_time == pytest.approx(2.8) and short.chirp_duration == \
+        pytest.approx(3.2)
+    with pytest.raises(ScenarioError, match=r"unknown identification scenario setting\(s\) "
+                                            r"\['peak_load'\]"):
+        load_scenario('identification', peak_load=1.0)
+    fields = dataclasses.asdict(ExcavatorScenario())
+    # The node's excavator fields: the identification scenario takes the shared ones only, so
+    # an excavator timing that would not fit its duration does not matter to it.
+    fields.update(duration=12.0, end_stop_margin=0.03, retract_end_time=30.0)
+    built = build_scenario('identification', fields)
+    assert built == IdentificationScenario(duration=12.0, end_stop_margin=0.03)
+    assert build_scenario('excavator', dict(dataclasses.asdict(ExcavatorScenario()),
+                                            peak_load=300.0)).peak_load == 300.0
+    with pytest.raises(ScenarioError, match='retract_end_time = 30.0'):
+        build_scenario('excavator', fields)

@@ -58,7 +58,7 @@
     variant_sampler: lhs
     variant_seed: 0
     # --- episode
-    # 'excavator' or the path of a .csv/.yaml duty cycle
+    # 'excavator', 'identification' or the path of a .csv/.yaml duty cycle
     scenario: excavator
     # episode length [s]
     duration: 20.0

@@ -33,7 +33,7 @@ from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_graph import contract
 from ehas_graph.contract import CONTROLLER, LOAD_PROFILE, PLANT
 from ehas_graph.runtime import make_executor
-from ehas_load_profile.scenario import ExcavatorScenario, load_scenario
+from ehas_load_profile.scenario import ExcavatorScenario, build_scenario
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import run_episode
 from ehas_pso_tuner.errors import GraphError, check_real
@@ -58,8 +58,9 @@ class GraphSettings:
         Gains, output limit, control rate, rule table and limits, read from the controller; the
         table of a ``rules_file`` is the one the controller answers on its ``rules`` service
         (:meth:`GraphClient.running_rules`), never the path read again in this process.
-    scenario : ehas_load_profile.scenario.ExcavatorScenario or FileScenario
-        Built from the load profile's parameters as the node builds it.
+    scenario : ExcavatorScenario, IdentificationScenario or FileScenario
+        Of ``ehas_load_profile.scenario``, built from the load profile's parameters as the node
+        builds it.
     n_substeps : int
         The plant's RK4 substeps per control period.
     initial_position : float
@@ -294,12 +295,7 @@ class GraphClient:
         profile = self.get_parameters(LOAD_PROFILE, scenario_names + ['scenario'])
         fields = {name: profile[name] for name in scenario_names}
         try:
-            if profile['scenario'] == 'excavator':
-                return load_scenario('excavator', **fields)
-            # The excavator fields give the stroke and the reference of a file without one.
-            excavator = ExcavatorScenario(**fields)
-            return load_scenario(profile['scenario'], stroke_length=excavator.stroke_length,
-                                 default_reference=excavator)
+            return build_scenario(profile['scenario'], fields)
         except (ValueError, TypeError) as exc:
             raise GraphError(f'the load profile in namespace {self.namespace!r} runs a scenario '
                              f'the core refuses: {exc}') from None
