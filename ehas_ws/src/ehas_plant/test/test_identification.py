@@ -1,0 +1,198 @@
+"""Identification from recorded closed-loop episodes (ROS-free): replay, fit, identifiability.
+
+The recordings are the project's own closed-loop episodes (fuzzy PI controller with its default
+gains, ``ehas_pso_tuner.episode.run_episode``) on the ``identification`` scenario, shortened to
+6 s, against a plant far from Table 2 that the identifier is not told.
+"""
+import numpy as np
+import pytest
+
+from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
+from ehas_fuzzy_controller.fis import LITERAL_RULES
+from ehas_load_profile.identification import IdentificationScenario
+from ehas_load_profile.scenario import sample
+from ehas_plant.driver_support import EmulatedCylinder
+from ehas_plant.errors import PlantError
+from ehas_plant.identification import (Experiment, identifiable_names, identify, initial_state,
+                                       simulate_recorded)
+from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
+from ehas_pso_tuner.episode import run_episode
+from ehas_pso_tuner.uncertainty import UncertainParameter
+
+PERIOD = 1e-3
+TABLE2 = PlantParameters()
+FRICTION = 1.5
+#: X0 18.75 times Table 2, oil with air (0.6 beta), worn seals (1.5 x friction), a 1.25 ms loop.
+TRUE_PLANT = TABLE2.replace(leakage_opening=150e-5, bulk_modulus=0.6e9, loop_delay=1.25e-3,
+                            **{name: FRICTION * getattr(TABLE2, name) for name in FRICTION_FIELDS})
+SCENARIO = IdentificationScenario(duration=6.0, step_hold_time=0.4, chirp_fade_time=0.3)
+
+
+@pytest.fixture(scope='module')
+def recording():
+    episode = run_episode(TRUE_PLANT, DEFAULT_GAINS, SCENARIO)
+    assert episode.status == 'ok'
+    return episode
+
+
+@pytest.fixture(scope='module')
+def experiment(recording):
+    return Experiment(PERIOD, recording.command, recording.load, recording.position,
+                      name='sim plant')
+
+
+@pytest.fixture(scope='module')
+def identified(experiment):
+    return identify(experiment)
+
+
+def test_replay_with_the_recorded_plant_is_the_recording_bit_for_bit(recording):
+    state = initial_state(TRUE_PLANT, recording.position[0])
+    replay = simulate_recorded(TRUE_PLANT, PERIOD, recording.command, recording.load, state)
+    np.testing.assert_array_equal(replay.position, recording.position)
+    np.testing.assert_array_equal(replay.chamber1_pressure, recording.chamber1_pressure)
+    np.testing.assert_array_equal(replay.load_pressure, recording.chamber1_pressure
+                                  - recording.chamber2_pressure)
+    # One substep less of loop delay is another replay: the delay acts on the recorded commands.
+    early = simulate_recorded(TRUE_PLANT.replace(loop_delay=1e-3), PERIOD, recording.command,
+                              recording.load, state)
+    assert np.max(np.abs(early.position - recording.position)) > 1e-6
+
+
+def test_identify_recovers_the_plant_from_the_position_alone(identified):
+    estimates = identified.estimates
+    assert estimates['leakage_opening'] == pytest.approx(150e-5, rel=0.05)
+    assert estimates['bulk_modulus'] == pytest.approx(0.6e9, rel=0.10)
+    assert estimates['friction_scale'] == pytest.approx(FRICTION, rel=0.10)
+    assert abs(estimates['loop_delay'] - 1.25e-3) <= 0.5e-3
+    assert identified.standard_errors['loop_delay'] == PERIOD / 4
+    assert all(identified.identifiable.values()), identified.reasons
+    assert identified.fit_percent['position'] > 99.9
+    assert identified.converged and identified.n_starts == 4
+    assert identified.function_evaluations > identified.iterations > 0
+    correlation = identified.correlation
+    assert correlation.shape == (4, 4) and np.all(np.diag(correlation) == 1.0)
+    assert np.all(np.abs(correlation[:3, :3]) <= 1.0) and np.isnan(correlation[0, 3])
+
+
+def test_parameter_file_and_uncertainty_set_are_what_the_plant_and_the_tuner_read(identified):
+    parameters = identified.parameter_file()['/**']['ros__parameters']
+    plant = TABLE2.replace(**parameters)
+    assert plant.leakage_opening == identified.estimates['leakage_opening']
+    for name in FRICTION_FIELDS:
+        assert getattr(plant, name) == pytest.approx(getattr(TRUE_PLANT, name), rel=0.10)
+    assert set(parameters) == {'leakage_opening', 'bulk_modulus', 'loop_delay', *FRICTION_FIELDS}
+    entries = [UncertainParameter.parse(text) for text in identified.uncertainty_entries()]
+    assert [entry.name for entry in entries] == list(identified.parameter_names)
+    for entry in entries:
+        estimate = 1.0 if entry.name == 'friction_scale' else identified.estimates[entry.name]
+        error = identified.standard_errors[entry.name] / (
+            identified.estimates[entry.name] if entry.name == 'friction_scale' else 1.0)
+        assert entry.lower == pytest.approx(max(estimate - 2 * error, 0.0), rel=1e-9, abs=1e-15)
+        assert entry.upper == pytest.approx(estimate + 2 * error, rel=1e-9)
+
+
+def test_two_experiments_with_pressures_share_the_parameters(recording):
+    other = run_episode(TRUE_PLANT, DEFAULT_GAINS, IdentificationScenario(
+        duration=2.0, step_positions=(0.05, 0.035, 0.06), step_hold_time=0.4,
+        chirp_fade_time=0.2))
+    experiments = [
+        Experiment(PERIOD, recording.command, recording.load, recording.position,
+                   chamber1_pressure=recording.chamber1_pressure,
+                   chamber2_pressure=recording.chamber2_pressure, name='with pressures'),
+        Experiment(PERIOD, other.command, other.load, other.position, name='position only')]
+    result = identify(experiments, parameter_names=('leakage_opening', 'friction_scale'),
+                      initial_parameters=TRUE_PLANT.replace(leakage_opening=8e-5,
+                                                            **{n: getattr(TABLE2, n)
+                                                               for n in FRICTION_FIELDS}),
+                      n_starts=2)
+    assert result.estimates['leakage_opening'] == pytest.approx(150e-5, rel=1e-3)
+    assert result.estimates['friction_scale'] == pytest.approx(FRICTION, rel=1e-3)
+    assert set(result.fit_percent) == {'position', 'chamber1_pressure', 'chamber2_pressure'}
+    assert [set(fits) for fits in result.experiment_fit_percent] == [
+        {'position', 'chamber1_pressure', 'chamber2_pressure'}, {'position'}]
+    assert min(result.fit_percent.values()) > 99.0
+
+
+def cylinder_recording():
+    """The reference driver's first-order cylinder under the same controller and scenario."""
+    _, reference, load = sample(SCENARIO, PERIOD)
+    cylinder = EmulatedCylinder(position=reference[0])
+    gains = DEFAULT_GAINS
+    position, command = np.empty(reference.size), np.empty(reference.size)
+    previous_error, previous_command = reference[0] - cylinder.position, 0.0
+    for k in range(reference.size):
+        position[k] = cylinder.position
+        error = reference[k] - position[k]
+        command[k] = fuzzy_pi_step(error, previous_error, previous_command, gains.error_gain,
+                                   gains.error_rate_gain, gains.output_gain, gains.output_limit,
+                                   PERIOD, LITERAL_RULES)
+        previous_error, previous_command = error, command[k]
+        cylinder.advance(command[k], PERIOD)
+    return Experiment(PERIOD, command, load, position, name='first-order cylinder')
+
+
+def test_a_model_of_another_structure_is_a_poor_fit_not_a_confident_estimate(identified):
+    result = identify(cylinder_recording(), n_starts=2)
+    assert result.fit_percent['position'] < identified.fit_percent['position'] - 5.0
+    assert not any(result.identifiable.values()), result.reasons
+    assert result.residual_autocorrelation > 0.99
+
+
+def test_a_parameter_without_effect_is_flagged_not_identifiable(experiment):
+    # The piston never reaches an end stop, so their stiffness changes nothing.
+    result = identify(experiment, parameter_names=('leakage_opening', 'end_stop_stiffness'),
+                      initial_parameters=TRUE_PLANT.replace(leakage_opening=8e-5), n_starts=2)
+    assert result.identifiable == {'leakage_opening': True, 'end_stop_stiffness': False}
+    assert 'not determined by the data' in result.reasons['end_stop_stiffness']
+    assert result.standard_errors['end_stop_stiffness'] == np.inf
+    assert result.estimates['leakage_opening'] == pytest.approx(150e-5, rel=1e-6)
+    entries = result.uncertainty_entries()
+    assert len(entries) == 1 and entries[0].startswith('leakage_opening uniform ')
+    assert 'end_stop_stiffness' not in result.parameter_file()['/**']['ros__parameters']
+
+
+@pytest.mark.parametrize('change, words', [
+    (dict(loads=np.zeros(5999)), r"loads has 5999 samples and commands 6000; use arrays of the "
+                                 r"same length"),
+    (dict(commands=np.zeros(300), loads=np.zeros(300), position=np.zeros(300)),
+     r'has 300 periods \(0.3 s\); identification needs at least 500 periods'),
+    (dict(position=np.where(np.arange(6000) == 3, np.nan, 0.05)),
+     r'position\[3\] = nan is not allowed; use finite samples'),
+    (dict(chamber1_pressure=np.full(6000, np.inf)), r'chamber1_pressure\[0\] = inf'),
+    (dict(commands='volts'), "commands = 'volts' is not allowed; use an array of numbers"),
+])
+def test_bad_experiments_name_what_is_wrong_and_what_is_allowed(recording, change, words):
+    arrays = dict(commands=recording.command, loads=recording.load, position=recording.position)
+    with pytest.raises(PlantError, match=words):
+        Experiment(PERIOD, **{**arrays, **change})
+
+
+@pytest.mark.parametrize('commands, words', [
+    (np.full(6000, -10.0), r'saturated at \+-10 V \(max_command_voltage\) throughout'),
+    (np.full(6000, 0.5), r'constant \(0.5 V\) throughout: no excitation'),
+])
+def test_commands_without_excitation_are_refused(recording, commands, words):
+    experiment = Experiment(PERIOD, commands, recording.load, recording.position)
+    with pytest.raises(PlantError, match=words):
+        identify(experiment)
+
+
+def test_bad_names_bounds_and_a_fit_that_does_not_converge_are_refused(experiment):
+    with pytest.raises(PlantError, match=r"\['leak'\] are not allowed; name one or more of "
+                                         r"\['supply_pressure'.*'friction_scale'\]"):
+        identify(experiment, parameter_names=('leak',))
+    assert 'integrator' not in identifiable_names() and 'mass' in identifiable_names()
+    with pytest.raises(PlantError, match=r"friction_scale and \['static_friction'\] are not "
+                                         r"allowed together"):
+        identify(experiment, parameter_names=('friction_scale', 'static_friction'))
+    with pytest.raises(PlantError, match=r"bounds for \['mass'\] are not allowed"):
+        identify(experiment, parameter_names=('leakage_opening',), bounds={'mass': (1, 2)})
+    with pytest.raises(PlantError, match=r"bounds\['leakage_opening'\] = \(0.001, 0.002\) is "
+                                         r"not allowed.*contain the initial value 8e-05"):
+        identify(experiment, parameter_names=('leakage_opening',),
+                 bounds={'leakage_opening': (1e-3, 2e-3)})
+    with pytest.raises(PlantError, match=r'the fit did not converge within max_evaluations = 1 '
+                                         r'.*nothing is reported'):
+        identify(experiment, parameter_names=('leakage_opening', 'bulk_modulus'), n_starts=1,
+                 max_evaluations=1)
