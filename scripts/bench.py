@@ -27,6 +27,7 @@ FIGURES = {
     'dask_local_efficiency': 'dask_bench:dask_local_efficiency',
     'rig_batch': 'rig_bench:batch_figures',
     'rig_realtime': 'rig_bench:realtime_figures',
+    'identify': 'identify_bench:identify_figures',
 }
 
 

@@ -31,8 +31,9 @@ DEFAULT_PARAMETER_NAMES = ('leakage_opening', 'bulk_modulus', FRICTION_SCALE, LO
 DEFAULT_RANGE_FACTOR = 100.0
 #: Default upper bound of the loop delay search, in control periods.
 DEFAULT_MAX_LOOP_DELAY_PERIODS = 5
-#: Residual per sample (in signal ranges) after a simulation diverged: finite, so that the
-#: optimiser can step back, and far above any fit.
+#: Residual per sample (in signal ranges) after a simulation diverged, and the largest one
+#: counted: finite, so that the optimiser can step back, and far above any fit (a replay ten
+#: ranges off is as wrong as a diverged one, and must not outweigh the rest by 1e70).
 _DIVERGED_RESIDUAL = 10.0
 #: Relative finite-difference step in the fit coordinates: far above the round-off of a 20 s
 #: replay (about 1e-14 of the signal) yet small against the curvature of the cost.
@@ -229,7 +230,7 @@ class _Problem:
             for name, measured in e.signals.items():
                 part = (trace[:, SIGNALS.index(name)] - measured) / ranges[name]
                 part[periods:] = _DIVERGED_RESIDUAL
-                parts.append(part)
+                parts.append(np.clip(part, -_DIVERGED_RESIDUAL, _DIVERGED_RESIDUAL))
         return np.concatenate(parts)
 
     def fit(self, theta, delay, max_evaluations):

@@ -20,6 +20,11 @@ LOOP_DELAY = 'loop_delay'
 #: A parameter is not identifiable above these (relative standard error, |correlation|).
 MAX_RELATIVE_STANDARD_ERROR = 0.5
 MAX_CORRELATION = 0.95
+#: Below this NRMSE fit of the position (%) the model does not reproduce the motion: its
+#: parameters describe a model of another structure, and none is identifiable. A position
+#: sensor's noise is small against the motion (10 um of noise on the identification scenario
+#: still fits 99.9 %); pressures are not judged, their sensors can be noisy.
+MIN_POSITION_FIT_PERCENT = 95.0
 #: Significance of the loop delay: the cost at a neighbouring delay must be worse than the
 #: optimum by the chi-square(1) quantile of this probability.
 LOOP_DELAY_CONFIDENCE = 0.95
@@ -339,6 +344,12 @@ def summarise(problem, names, best, delay_fits, delay_range, n_starts):
     simulated = tuple(SimulatedRecord.from_trace(trace, e.control_period)
                       for e, (trace, _) in zip(problem.experiments, runs))
     overall, per_experiment = _fits(problem.experiments, simulated)
+    if overall['position'] < MIN_POSITION_FIT_PERCENT:
+        poor = (f'the model does not reproduce the measured motion (position fit '
+                f'{overall["position"]:.3g} % < {MIN_POSITION_FIT_PERCENT:g} %): the estimate '
+                f'is that of a model of another structure')
+        identifiable = dict.fromkeys(identifiable, False)
+        reasons = {name: f'{poor}; {reason}' for name, reason in reasons.items()}
     residual_variance = float(best.residuals @ best.residuals) / max(
         best.residuals.size - n_parameters, 1)
     return IdentificationResult(

@@ -4,35 +4,31 @@ The recordings are the project's own closed-loop episodes (fuzzy PI controller w
 gains, ``ehas_pso_tuner.episode.run_episode``) on the ``identification`` scenario, shortened to
 6 s, against a plant far from Table 2 that the identifier is not told.
 """
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
-from ehas_fuzzy_controller.fis import LITERAL_RULES
 from ehas_load_profile.identification import IdentificationScenario
-from ehas_load_profile.scenario import sample
-from ehas_plant.driver_support import EmulatedCylinder
 from ehas_plant.errors import PlantError
 from ehas_plant.identification import (Experiment, identifiable_names, identify, initial_state,
                                        simulate_recorded)
-from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
-from ehas_pso_tuner.episode import run_episode
+from ehas_plant.parameters import FRICTION_FIELDS
 from ehas_pso_tuner.uncertainty import UncertainParameter
 
-PERIOD = 1e-3
-TABLE2 = PlantParameters()
-FRICTION = 1.5
-#: X0 18.75 times Table 2, oil with air (0.6 beta), worn seals (1.5 x friction), a 1.25 ms loop.
-TRUE_PLANT = TABLE2.replace(leakage_opening=150e-5, bulk_modulus=0.6e9, loop_delay=1.25e-3,
-                            **{name: FRICTION * getattr(TABLE2, name) for name in FRICTION_FIELDS})
+# The recordings are shared with bench/identify_bench.py; pytest's importlib mode does not put
+# this folder on the path.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from identification_cases import (FRICTION, PERIOD, TABLE2, TRUE_PLANT,  # noqa: E402
+                                  cylinder_experiment, plant_recording, relative_errors)
+
 SCENARIO = IdentificationScenario(duration=6.0, step_hold_time=0.4, chirp_fade_time=0.3)
 
 
 @pytest.fixture(scope='module')
 def recording():
-    episode = run_episode(TRUE_PLANT, DEFAULT_GAINS, SCENARIO)
-    assert episode.status == 'ok'
-    return episode
+    return plant_recording(SCENARIO)
 
 
 @pytest.fixture(scope='module')
@@ -60,11 +56,11 @@ def test_replay_with_the_recorded_plant_is_the_recording_bit_for_bit(recording):
 
 
 def test_identify_recovers_the_plant_from_the_position_alone(identified):
-    estimates = identified.estimates
-    assert estimates['leakage_opening'] == pytest.approx(150e-5, rel=0.05)
-    assert estimates['bulk_modulus'] == pytest.approx(0.6e9, rel=0.10)
-    assert estimates['friction_scale'] == pytest.approx(FRICTION, rel=0.10)
-    assert abs(estimates['loop_delay'] - 1.25e-3) <= 0.5e-3
+    errors = relative_errors(identified.estimates)
+    assert abs(errors['leakage_opening']) <= 0.05
+    assert abs(errors['bulk_modulus']) <= 0.10
+    assert abs(errors['friction_scale']) <= 0.10
+    assert abs(errors['loop_delay']) <= 0.5e-3
     assert identified.standard_errors['loop_delay'] == PERIOD / 4
     assert all(identified.identifiable.values()), identified.reasons
     assert identified.fit_percent['position'] > 99.9
@@ -93,7 +89,7 @@ def test_parameter_file_and_uncertainty_set_are_what_the_plant_and_the_tuner_rea
 
 
 def test_two_experiments_with_pressures_share_the_parameters(recording):
-    other = run_episode(TRUE_PLANT, DEFAULT_GAINS, IdentificationScenario(
+    other = plant_recording(IdentificationScenario(
         duration=2.0, step_positions=(0.05, 0.035, 0.06), step_hold_time=0.4,
         chirp_fade_time=0.2))
     experiments = [
@@ -114,29 +110,15 @@ def test_two_experiments_with_pressures_share_the_parameters(recording):
     assert min(result.fit_percent.values()) > 99.0
 
 
-def cylinder_recording():
-    """The reference driver's first-order cylinder under the same controller and scenario."""
-    _, reference, load = sample(SCENARIO, PERIOD)
-    cylinder = EmulatedCylinder(position=reference[0])
-    gains = DEFAULT_GAINS
-    position, command = np.empty(reference.size), np.empty(reference.size)
-    previous_error, previous_command = reference[0] - cylinder.position, 0.0
-    for k in range(reference.size):
-        position[k] = cylinder.position
-        error = reference[k] - position[k]
-        command[k] = fuzzy_pi_step(error, previous_error, previous_command, gains.error_gain,
-                                   gains.error_rate_gain, gains.output_gain, gains.output_limit,
-                                   PERIOD, LITERAL_RULES)
-        previous_error, previous_command = error, command[k]
-        cylinder.advance(command[k], PERIOD)
-    return Experiment(PERIOD, command, load, position, name='first-order cylinder')
-
-
 def test_a_model_of_another_structure_is_a_poor_fit_not_a_confident_estimate(identified):
-    result = identify(cylinder_recording(), n_starts=2)
+    result = identify(cylinder_experiment(SCENARIO), n_starts=2)
     assert result.fit_percent['position'] < identified.fit_percent['position'] - 5.0
     assert not any(result.identifiable.values()), result.reasons
+    assert all('does not reproduce the measured motion' in reason
+               for reason in result.reasons.values())
     assert result.residual_autocorrelation > 0.99
+    assert result.uncertainty_entries() == ()
+    assert result.parameter_file() == {'/**': {'ros__parameters': {}}}
 
 
 def test_a_parameter_without_effect_is_flagged_not_identifiable(experiment):

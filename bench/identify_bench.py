@@ -1,0 +1,86 @@
+"""Benchmark figures of plant identification (issue 22), registered in scripts/bench.py.
+
+``scripts/bench.sh identify`` (:func:`identify_figures`) records a 20 s closed-loop episode of
+the default ``identification`` scenario (fuzzy PI controller, default gains) on a plant far from
+Table 2 (``identification_cases.TRUE_PLANT``), identifies it from the position alone with the
+default parameters of ``ehas_plant.identification.identify``, and reports the wall time and
+the accuracy; then the same with 10 um of white noise on the recorded position (the first
+sample kept clean, so the replay starts where the plant did), and the reference driver's
+first-order cylinder (another model structure) on the same scenario.
+"""
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ehas_load_profile.identification import IdentificationScenario
+from ehas_plant.identification import Experiment, identify, initial_state, simulate_recorded
+
+# The recordings are the identification tests' (beside them, outside the shipped package).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ehas_ws' / 'src' / 'ehas_plant'
+                       / 'test'))
+from identification_cases import (PERIOD, TRUE_PLANT, cylinder_experiment,  # noqa: E402
+                                  plant_recording, relative_errors)
+
+#: Standard deviation of the position noise of the noisy run (m), and its seed.
+POSITION_NOISE = 10e-6
+NOISE_SEED = 1
+
+
+def _timed_identification(experiment):
+    start = time.perf_counter()
+    result = identify(experiment)
+    return result, time.perf_counter() - start
+
+
+def _accuracy(prefix, result):
+    errors = relative_errors(result.estimates)
+    return [
+        (f'{prefix}_leakage_opening_error_percent',
+         round(100 * errors['leakage_opening'], 4), '%'),
+        (f'{prefix}_bulk_modulus_error_percent', round(100 * errors['bulk_modulus'], 4), '%'),
+        (f'{prefix}_friction_scale_error_percent', round(100 * errors['friction_scale'], 4),
+         '%'),
+        (f'{prefix}_loop_delay_error_ms', round(1e3 * errors['loop_delay'], 4), 'ms'),
+        (f'{prefix}_position_fit_percent', round(result.fit_percent['position'], 4), '%'),
+        (f'{prefix}_identifiable_parameters', sum(result.identifiable.values()), 'of 4'),
+    ]
+
+
+def identify_figures():
+    """Wall time and accuracy of identifying a 20 s log with the default parameters.
+
+    Returns
+    -------
+    list of (str, float, str)
+        ``identify_20s_s`` (s, goal <= 60), ``identify_function_evaluations``, the errors of
+        the four default parameters (%, loop delay in ms), fit (%) and identifiable count of the
+        noise-free run, of the noisy run (``identify_noisy_*``, with its wall time) and of the
+        first-order cylinder (``identify_cylinder_*``).
+    """
+    scenario = IdentificationScenario()
+    episode = plant_recording(scenario)
+    # Numba cache load outside the timed runs.
+    simulate_recorded(TRUE_PLANT, PERIOD, episode.command[:10], episode.load[:10],
+                      initial_state(TRUE_PLANT, episode.position[0]))
+    clean = Experiment(PERIOD, episode.command, episode.load, episode.position, name='20 s')
+    result, seconds = _timed_identification(clean)
+    figures = [('identify_20s_s', round(seconds, 2), 's'),
+               ('identify_function_evaluations', result.function_evaluations, '')]
+    figures += _accuracy('identify', result)
+    noise = POSITION_NOISE * np.random.default_rng(NOISE_SEED).standard_normal(
+        episode.position.size)
+    noise[0] = 0.0
+    noisy = Experiment(PERIOD, episode.command, episode.load, episode.position + noise,
+                       name='20 s, 10 um noise')
+    result, seconds = _timed_identification(noisy)
+    figures += [('identify_noisy_20s_s', round(seconds, 2), 's')]
+    figures += _accuracy('identify_noisy', result)
+    cylinder, seconds = _timed_identification(cylinder_experiment(scenario))
+    figures += [('identify_cylinder_20s_s', round(seconds, 2), 's'),
+                ('identify_cylinder_position_fit_percent',
+                 round(cylinder.fit_percent['position'], 4), '%'),
+                ('identify_cylinder_identifiable_parameters',
+                 sum(cylinder.identifiable.values()), 'of 4')]
+    return figures
