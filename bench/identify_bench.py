@@ -29,23 +29,28 @@ NOISE_SEED = 1
 
 
 def _timed_identification(experiment):
-    start = time.perf_counter()
+    """``(result, wall s, CPU s)``: the machine is shared, the CPU time is the load-free one."""
+    start, cpu_start = time.perf_counter(), time.process_time()
     result = identify(experiment)
-    return result, time.perf_counter() - start
+    return result, time.perf_counter() - start, time.process_time() - cpu_start
 
 
 def _accuracy(prefix, result):
     errors = relative_errors(result.estimates)
     return [
-        (f'{prefix}_leakage_opening_error_percent',
-         round(100 * errors['leakage_opening'], 4), '%'),
-        (f'{prefix}_bulk_modulus_error_percent', round(100 * errors['bulk_modulus'], 4), '%'),
-        (f'{prefix}_friction_scale_error_percent', round(100 * errors['friction_scale'], 4),
+        (f'{prefix}_leakage_opening_error_percent', _figure(100 * errors['leakage_opening']),
          '%'),
-        (f'{prefix}_loop_delay_error_ms', round(1e3 * errors['loop_delay'], 4), 'ms'),
+        (f'{prefix}_bulk_modulus_error_percent', _figure(100 * errors['bulk_modulus']), '%'),
+        (f'{prefix}_friction_scale_error_percent', _figure(100 * errors['friction_scale']), '%'),
+        (f'{prefix}_loop_delay_error_ms', _figure(1e3 * errors['loop_delay']), 'ms'),
         (f'{prefix}_position_fit_percent', round(result.fit_percent['position'], 4), '%'),
         (f'{prefix}_identifiable_parameters', sum(result.identifiable.values()), 'of 4'),
     ]
+
+
+def _figure(value):
+    """Three significant digits: an error of 1e-11 % is a figure, not a zero."""
+    return float(f'{value:.3g}')
 
 
 def identify_figures():
@@ -54,10 +59,11 @@ def identify_figures():
     Returns
     -------
     list of (str, float, str)
-        ``identify_20s_s`` (s, goal <= 60), ``identify_function_evaluations``, the errors of
-        the four default parameters (%, loop delay in ms), fit (%) and identifiable count of the
-        noise-free run, of the noisy run (``identify_noisy_*``, with its wall time) and of the
-        first-order cylinder (``identify_cylinder_*``).
+        ``identify_20s_s`` (s, goal <= 60), ``identify_20s_cpu_s`` (s),
+        ``identify_function_evaluations`` (replays of the experiment, whole or its opening),
+        the errors of the four default parameters (%, loop delay in ms), fit (%) and
+        identifiable count of the noise-free run, of the noisy run (``identify_noisy_*``,
+        with its wall time) and of the first-order cylinder (``identify_cylinder_*``).
     """
     scenario = IdentificationScenario()
     episode = plant_recording(scenario)
@@ -65,8 +71,9 @@ def identify_figures():
     simulate_recorded(TRUE_PLANT, PERIOD, episode.command[:10], episode.load[:10],
                       initial_state(TRUE_PLANT, episode.position[0]))
     clean = Experiment(PERIOD, episode.command, episode.load, episode.position, name='20 s')
-    result, seconds = _timed_identification(clean)
+    result, seconds, cpu_seconds = _timed_identification(clean)
     figures = [('identify_20s_s', round(seconds, 2), 's'),
+               ('identify_20s_cpu_s', round(cpu_seconds, 2), 's'),
                ('identify_function_evaluations', result.function_evaluations, '')]
     figures += _accuracy('identify', result)
     noise = POSITION_NOISE * np.random.default_rng(NOISE_SEED).standard_normal(
@@ -74,10 +81,10 @@ def identify_figures():
     noise[0] = 0.0
     noisy = Experiment(PERIOD, episode.command, episode.load, episode.position + noise,
                        name='20 s, 10 um noise')
-    result, seconds = _timed_identification(noisy)
+    result, seconds, _ = _timed_identification(noisy)
     figures += [('identify_noisy_20s_s', round(seconds, 2), 's')]
     figures += _accuracy('identify_noisy', result)
-    cylinder, seconds = _timed_identification(cylinder_experiment(scenario))
+    cylinder, seconds, _ = _timed_identification(cylinder_experiment(scenario))
     figures += [('identify_cylinder_20s_s', round(seconds, 2), 's'),
                 ('identify_cylinder_position_fit_percent',
                  round(cylinder.fit_percent['position'], 4), '%'),

@@ -122,7 +122,8 @@ class IdentificationResult:
     iterations : int
         Trust-region iterations (Jacobian evaluations) of all fits.
     function_evaluations : int
-        Model evaluations (one replay of every experiment each), screening included.
+        Model evaluations (one replay of every experiment each, whole or its opening 5 s),
+        screening and finite differences included.
     n_starts : int
         Fits started from different initial points before the loop delay search.
     converged : bool
