@@ -18,7 +18,7 @@ from ehas_load_profile.identification import IdentificationScenario
 from ehas_plant.identification import Experiment, identify, initial_state, simulate_recorded
 
 # The recordings are the identification tests' (beside them, outside the shipped package).
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ehas_ws' / 'src' / 'ehas_plant'
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'ehas_ws' / 'src' / 'ehas_pso_tuner'
                        / 'test'))
 from identification_cases import (PERIOD, TRUE_PLANT, cylinder_experiment,  # noqa: E402
                                   plant_recording, relative_errors)

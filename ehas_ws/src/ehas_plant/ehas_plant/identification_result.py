@@ -192,7 +192,8 @@ class IdentificationResult:
 
         ``friction_scale`` is relative to the identified plant (the friction of
         :meth:`parameter_file`), so its range is about 1. The entries are those
-        ``ehas_pso_tuner.uncertainty.UncertainParameter.parse`` reads.
+        ``ehas_pso_tuner.uncertainty.UncertainParameter.parse`` reads; a standard error of 0
+        (a noise-free record reproduced exactly) leaves no range, hence no entry.
 
         Returns
         -------
@@ -209,7 +210,8 @@ class IdentificationResult:
             else:
                 lower = max(estimate - 2.0 * error, specs[name].minimum)
                 upper = min(estimate + 2.0 * error, specs[name].maximum)
-            entries.append(f'{name} uniform {lower!r} {upper!r}')
+            if lower < upper:
+                entries.append(f'{name} uniform {lower!r} {upper!r}')
         return tuple(entries)
 
 
@@ -261,8 +263,10 @@ def _judge_delay(best, fits, variance, resolution, delay_range):
         return False, (f'the cost at {flat[0] * resolution:g} s is not significantly worse '
                        f'than at the estimate: the data do not resolve the delay to its '
                        f'resolution {resolution:g} s')
+    margin = (f'by at least {min(rises.values()) / variance:.3g} residual variances'
+              if variance > 0.0 else 'from the exact reproduction at the estimate')
     return True, (f'one substep ({resolution:g} s, its resolution) either side raises sum r^2 '
-                  f'by at least {min(rises.values()) / variance:.3g} residual variances')
+                  f'{margin}')
 
 
 def _fits(experiments, simulated):

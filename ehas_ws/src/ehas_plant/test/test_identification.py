@@ -1,163 +1,141 @@
-"""Identification from recorded closed-loop episodes (ROS-free): replay, fit, identifiability.
+"""Identification core on the plant alone: replay semantics, identifiability, bad input.
 
-The recordings are the project's own closed-loop episodes (fuzzy PI controller with its default
-gains, ``ehas_pso_tuner.episode.run_episode``) on the ``identification`` scenario, shortened to
-6 s, against a plant far from Table 2 that the identifier is not told.
+The recording here is an open-loop valve square wave replayed through the plant (this package
+may not use the controller or the scenarios); the closed-loop recordings of the identification
+scenario, the accuracy goals and the first-order cylinder are tested in
+``ehas_pso_tuner/test/test_identification.py``, where the episode is.
 """
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from ehas_load_profile.identification import IdentificationScenario
+from ehas_plant import model
 from ehas_plant.errors import PlantError
 from ehas_plant.identification import (Experiment, identifiable_names, identify, initial_state,
                                        simulate_recorded)
-from ehas_plant.parameters import FRICTION_FIELDS
-from ehas_pso_tuner.uncertainty import UncertainParameter
+from ehas_plant.node_support import LockstepEpisode, SimulationSettings
+from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
+from ehas_plant.plant import Plant
 
-# The recordings are shared with bench/identify_bench.py; pytest's importlib mode does not put
-# this folder on the path.
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from identification_cases import (FRICTION, PERIOD, TABLE2, TRUE_PLANT,  # noqa: E402
-                                  cylinder_experiment, plant_recording, relative_errors)
+PERIOD = 1e-3
+PERIODS = 3000
+START = 0.15
+TABLE2 = PlantParameters()
+#: Far from Table 2: X0 18.75 x, beta 0.6 x, friction 1.5 x, a 1.25 ms loop (one period and
+#: one substep).
+PLANT = TABLE2.replace(leakage_opening=150e-5, bulk_modulus=0.6e9, loop_delay=1.25e-3,
+                       **{name: 1.5 * getattr(TABLE2, name) for name in FRICTION_FIELDS})
 
-SCENARIO = IdentificationScenario(duration=6.0, step_hold_time=0.4, chirp_fade_time=0.3)
+
+def square_wave():
+    """Valve commands (V): +-1.5 V and +-3 V half periods of 0.25 s, zero mean, a few mm."""
+    time = np.arange(PERIODS) * PERIOD
+    amplitude = np.where(np.floor(time / 1.0) % 2 == 0, 1.5, 3.0)
+    return amplitude * np.sign(np.sin(2 * np.pi * 2.0 * time + 1e-9))
 
 
 @pytest.fixture(scope='module')
 def recording():
-    return plant_recording(SCENARIO)
+    commands, loads = square_wave(), np.zeros(PERIODS)
+    replay = simulate_recorded(PLANT, PERIOD, commands, loads, initial_state(PLANT, START))
+    return commands, loads, replay
 
 
 @pytest.fixture(scope='module')
 def experiment(recording):
-    return Experiment(PERIOD, recording.command, recording.load, recording.position,
-                      name='sim plant')
+    commands, loads, replay = recording
+    return Experiment(PERIOD, commands, loads, replay.position, name='square wave')
 
 
-@pytest.fixture(scope='module')
-def identified(experiment):
-    return identify(experiment)
+def test_replay_steps_as_the_plant_node_with_its_loop_delay(recording):
+    commands, loads, replay = recording
+    assert 0.0 < replay.position.min() < START < replay.position.max() < PLANT.stroke
+    settings = SimulationSettings(control_period=PERIOD, episode_duration=PERIODS * PERIOD)
+    pvec = PLANT.to_vector()
+    episode = LockstepEpisode(1, model.initial_state(pvec, START), 0, settings, pvec)
+    positions = []
+    for k in range(PERIODS):
+        positions.append(episode.state[model.POSITION])
+        stamp = episode.stamp
+        assert episode.put_command(stamp, commands[k]) is None
+        episode.loads.put(stamp, loads[k])
+        assert episode.try_advance(pvec)
+    np.testing.assert_array_equal(replay.position, positions)
+    # Without a delay the replay is the Plant wrapper's zero-order hold.
+    ideal = PLANT.replace(loop_delay=0.0)
+    plant = Plant(ideal)
+    plant.reset(START)
+    stepped = [plant.step(u)[model.POSITION] for u in commands[:-1]]
+    undelayed = simulate_recorded(ideal, PERIOD, commands, loads, initial_state(ideal, START))
+    np.testing.assert_array_equal(undelayed.position[1:], stepped)
+    assert np.max(np.abs(undelayed.position - replay.position)) > 1e-5
 
 
-def test_replay_with_the_recorded_plant_is_the_recording_bit_for_bit(recording):
-    state = initial_state(TRUE_PLANT, recording.position[0])
-    replay = simulate_recorded(TRUE_PLANT, PERIOD, recording.command, recording.load, state)
-    np.testing.assert_array_equal(replay.position, recording.position)
-    np.testing.assert_array_equal(replay.chamber1_pressure, recording.chamber1_pressure)
-    np.testing.assert_array_equal(replay.load_pressure, recording.chamber1_pressure
-                                  - recording.chamber2_pressure)
-    # One substep less of loop delay is another replay: the delay acts on the recorded commands.
-    early = simulate_recorded(TRUE_PLANT.replace(loop_delay=1e-3), PERIOD, recording.command,
-                              recording.load, state)
-    assert np.max(np.abs(early.position - recording.position)) > 1e-6
-
-
-def test_identify_recovers_the_plant_from_the_position_alone(identified):
-    errors = relative_errors(identified.estimates)
-    assert abs(errors['leakage_opening']) <= 0.05
-    assert abs(errors['bulk_modulus']) <= 0.10
-    assert abs(errors['friction_scale']) <= 0.10
-    assert abs(errors['loop_delay']) <= 0.5e-3
-    assert identified.standard_errors['loop_delay'] == PERIOD / 4
-    assert all(identified.identifiable.values()), identified.reasons
-    assert identified.fit_percent['position'] > 99.9
-    assert identified.converged and identified.n_starts == 4
-    assert identified.function_evaluations > identified.iterations > 0
-    correlation = identified.correlation
-    assert correlation.shape == (4, 4) and np.all(np.diag(correlation) == 1.0)
-    assert np.all(np.abs(correlation[:3, :3]) <= 1.0) and np.isnan(correlation[0, 3])
-
-
-def test_parameter_file_and_uncertainty_set_are_what_the_plant_and_the_tuner_read(identified):
-    parameters = identified.parameter_file()['/**']['ros__parameters']
-    plant = TABLE2.replace(**parameters)
-    assert plant.leakage_opening == identified.estimates['leakage_opening']
-    for name in FRICTION_FIELDS:
-        assert getattr(plant, name) == pytest.approx(getattr(TRUE_PLANT, name), rel=0.10)
-    assert set(parameters) == {'leakage_opening', 'bulk_modulus', 'loop_delay', *FRICTION_FIELDS}
-    entries = [UncertainParameter.parse(text) for text in identified.uncertainty_entries()]
-    assert [entry.name for entry in entries] == list(identified.parameter_names)
-    for entry in entries:
-        estimate = 1.0 if entry.name == 'friction_scale' else identified.estimates[entry.name]
-        error = identified.standard_errors[entry.name] / (
-            identified.estimates[entry.name] if entry.name == 'friction_scale' else 1.0)
-        assert entry.lower == pytest.approx(max(estimate - 2 * error, 0.0), rel=1e-9, abs=1e-15)
-        assert entry.upper == pytest.approx(estimate + 2 * error, rel=1e-9)
-
-
-def test_two_experiments_with_pressures_share_the_parameters(recording):
-    other = plant_recording(IdentificationScenario(
-        duration=2.0, step_positions=(0.05, 0.035, 0.06), step_hold_time=0.4,
-        chirp_fade_time=0.2))
-    experiments = [
-        Experiment(PERIOD, recording.command, recording.load, recording.position,
-                   chamber1_pressure=recording.chamber1_pressure,
-                   chamber2_pressure=recording.chamber2_pressure, name='with pressures'),
-        Experiment(PERIOD, other.command, other.load, other.position, name='position only')]
-    result = identify(experiments, parameter_names=('leakage_opening', 'friction_scale'),
-                      initial_parameters=TRUE_PLANT.replace(leakage_opening=8e-5,
-                                                            **{n: getattr(TABLE2, n)
-                                                               for n in FRICTION_FIELDS}),
-                      n_starts=2)
-    assert result.estimates['leakage_opening'] == pytest.approx(150e-5, rel=1e-3)
-    assert result.estimates['friction_scale'] == pytest.approx(FRICTION, rel=1e-3)
-    assert set(result.fit_percent) == {'position', 'chamber1_pressure', 'chamber2_pressure'}
-    assert [set(fits) for fits in result.experiment_fit_percent] == [
-        {'position', 'chamber1_pressure', 'chamber2_pressure'}, {'position'}]
-    assert min(result.fit_percent.values()) > 99.0
-
-
-def test_a_model_of_another_structure_is_a_poor_fit_not_a_confident_estimate(identified):
-    result = identify(cylinder_experiment(SCENARIO), n_starts=2)
-    assert result.fit_percent['position'] < identified.fit_percent['position'] - 5.0
-    assert not any(result.identifiable.values()), result.reasons
-    assert all('does not reproduce the measured motion' in reason
-               for reason in result.reasons.values())
-    assert result.residual_autocorrelation > 0.99
-    assert result.uncertainty_entries() == ()
-    assert result.parameter_file() == {'/**': {'ros__parameters': {}}}
+def test_initial_state_takes_the_recorded_pressures_or_the_null_ones():
+    null = 0.5 * (PLANT.supply_pressure + PLANT.return_pressure)
+    state = initial_state(PLANT, START)
+    assert state[model.CHAMBER1_PRESSURE] == state[model.CHAMBER2_PRESSURE] == null
+    state = initial_state(PLANT, START, load_pressure=2e5)
+    assert (state[model.CHAMBER1_PRESSURE], state[model.CHAMBER2_PRESSURE]) == (
+        null + 1e5, null - 1e5)
+    state = initial_state(PLANT, START, chamber1_pressure=4e6, chamber2_pressure=3e6,
+                          load_pressure=2e5)
+    assert (state[model.CHAMBER1_PRESSURE], state[model.CHAMBER2_PRESSURE]) == (4e6, 3e6)
+    with pytest.raises(PlantError, match=r'position = 0.5 m is outside the stroke \[0, 0.3\]'):
+        initial_state(PLANT, 0.5)
 
 
 def test_a_parameter_without_effect_is_flagged_not_identifiable(experiment):
     # The piston never reaches an end stop, so their stiffness changes nothing.
     result = identify(experiment, parameter_names=('leakage_opening', 'end_stop_stiffness'),
-                      initial_parameters=TRUE_PLANT.replace(leakage_opening=8e-5), n_starts=2)
+                      initial_parameters=PLANT.replace(leakage_opening=8e-5), n_starts=2)
     assert result.identifiable == {'leakage_opening': True, 'end_stop_stiffness': False}
     assert 'not determined by the data' in result.reasons['end_stop_stiffness']
     assert result.standard_errors['end_stop_stiffness'] == np.inf
+    assert np.isnan(result.correlation[0, 1])
     assert result.estimates['leakage_opening'] == pytest.approx(150e-5, rel=1e-6)
     entries = result.uncertainty_entries()
     assert len(entries) == 1 and entries[0].startswith('leakage_opening uniform ')
-    assert 'end_stop_stiffness' not in result.parameter_file()['/**']['ros__parameters']
+    file = result.parameter_file()['/**']['ros__parameters']
+    assert 'end_stop_stiffness' not in file and file['leakage_opening'] == pytest.approx(150e-5)
+    # Everything the fit held fixed and that differs from Table 2 is in the file too.
+    assert file['loop_delay'] == 1.25e-3 and file['bulk_modulus'] == 0.6e9
+
+
+def test_the_loop_delay_is_found_on_its_substep_grid(experiment):
+    result = identify(experiment, parameter_names=('loop_delay',),
+                      initial_parameters=PLANT.replace(loop_delay=0.0))
+    assert result.estimates['loop_delay'] == pytest.approx(1.25e-3)
+    assert result.standard_errors['loop_delay'] == PERIOD / model.DEFAULT_SUBSTEPS
+    assert result.identifiable['loop_delay'], result.reasons
+    delays = [delay for delay, _ in result.loop_delay_costs]
+    assert delays == sorted(delays) and {1e-3, 1.5e-3} <= set(np.round(delays, 9))
 
 
 @pytest.mark.parametrize('change, words', [
-    (dict(loads=np.zeros(5999)), r"loads has 5999 samples and commands 6000; use arrays of the "
-                                 r"same length"),
+    (dict(loads=np.zeros(PERIODS - 1)), r'loads has 2999 samples and commands 3000; use arrays '
+                                        r'of the same length'),
     (dict(commands=np.zeros(300), loads=np.zeros(300), position=np.zeros(300)),
      r'has 300 periods \(0.3 s\); identification needs at least 500 periods'),
-    (dict(position=np.where(np.arange(6000) == 3, np.nan, 0.05)),
+    (dict(position=np.where(np.arange(PERIODS) == 3, np.nan, START)),
      r'position\[3\] = nan is not allowed; use finite samples'),
-    (dict(chamber1_pressure=np.full(6000, np.inf)), r'chamber1_pressure\[0\] = inf'),
+    (dict(chamber1_pressure=np.full(PERIODS, np.inf)), r'chamber1_pressure\[0\] = inf'),
     (dict(commands='volts'), "commands = 'volts' is not allowed; use an array of numbers"),
 ])
 def test_bad_experiments_name_what_is_wrong_and_what_is_allowed(recording, change, words):
-    arrays = dict(commands=recording.command, loads=recording.load, position=recording.position)
+    commands, loads, replay = recording
+    arrays = dict(commands=commands, loads=loads, position=replay.position)
     with pytest.raises(PlantError, match=words):
         Experiment(PERIOD, **{**arrays, **change})
 
 
 @pytest.mark.parametrize('commands, words', [
-    (np.full(6000, -10.0), r'saturated at \+-10 V \(max_command_voltage\) throughout'),
-    (np.full(6000, 0.5), r'constant \(0.5 V\) throughout: no excitation'),
+    (np.full(PERIODS, -10.0), r'saturated at \+-10 V \(max_command_voltage\) throughout'),
+    (np.full(PERIODS, 0.5), r'constant \(0.5 V\) throughout: no excitation'),
 ])
 def test_commands_without_excitation_are_refused(recording, commands, words):
-    experiment = Experiment(PERIOD, commands, recording.load, recording.position)
+    _, loads, replay = recording
     with pytest.raises(PlantError, match=words):
-        identify(experiment)
+        identify(Experiment(PERIOD, commands, loads, replay.position))
 
 
 def test_bad_names_bounds_and_a_fit_that_does_not_converge_are_refused(experiment):
