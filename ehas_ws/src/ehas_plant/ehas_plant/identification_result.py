@@ -129,7 +129,8 @@ class IdentificationResult:
     converged : bool
         The final fit stopped on a tolerance (always True: :func:`identify` raises otherwise).
     loop_delay_costs : tuple of (float, float)
-        ``(loop delay s, cost)`` of every delay fitted, ascending (empty if not fitted).
+        ``(loop delay s, cost)`` of every delay fitted to the whole records, ascending (empty
+        if the loop delay is not fitted).
     base_parameters : PlantParameters
         The plant the fit started from (the values of everything not fitted).
     fitted_parameters : PlantParameters
