@@ -17,6 +17,7 @@ import yaml
 from ehas_bringup import launch_arguments, launcher
 from ehas_bringup.errors import BringupError
 from ehas_graph import parameter_files
+from ehas_load_profile.scenario import SCENARIO_NAMES
 
 PACKAGE = Path(__file__).resolve().parents[1]
 SOURCE_SPACE = PACKAGE.parent
@@ -344,8 +345,9 @@ def test_a_params_file_that_does_not_fit_the_graph_is_refused_in_one_line(tmp_pa
 @pytest.mark.parametrize('values, fragment', [
     ({'error_gain': 'abc'}, "error_gain:=abc is not allowed: use a finite number (1/m)"),
     ({'leakage_opening': 'inf'}, 'leakage_opening:=inf is not allowed: use a finite number (m)'),
-    ({'scenario': 'digger'}, "scenario:=digger is not allowed: use one of ['excavator'] or the "
-                             'path of an existing .csv/.yaml/.yml duty cycle'),
+    ({'scenario': 'digger'}, f'scenario:=digger is not allowed: use one of '
+                             f'{list(SCENARIO_NAMES)} or the path of an existing .csv/.yaml/.yml '
+                             'duty cycle'),
     ({'log_level': 'loud'}, "log_level:=loud is not allowed: use one of ['debug', 'info'"),
     ({'namespace': '1rig'}, 'namespace:=1rig is not allowed'),
     ({'params_file': '/no/such.yaml'}, "params_file:=/no/such.yaml does not exist: use a YAML"),

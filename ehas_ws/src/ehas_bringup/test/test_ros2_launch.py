@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from ehas_bringup import launcher
+from ehas_load_profile.scenario import SCENARIO_NAMES
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.outputs import controller_parameters_text
 
@@ -171,7 +172,7 @@ def test_a_bad_value_stops_the_launch_with_one_line(ros2, launch_env, tmp_path):
         (['sim_graph.launch.py', 'error_gain:=abc'],
          "error_gain:=abc is not allowed: use a finite number (1/m)"),
         (['sim_composed.launch.py', 'scenario:=digger.csv'],
-         "scenario:=digger.csv is not allowed: use one of ['excavator'] or the path of"),
+         f"scenario:=digger.csv is not allowed: use one of {list(SCENARIO_NAMES)} or the path of"),
         (['realtime_graph.launch.py', 'log_level:=loud'], 'log_level:=loud is not allowed'),
         (['driver_graph.launch.py', f'params_file:={tmp_path / "none.yaml"}'],
          f'params_file:={tmp_path / "none.yaml"} does not exist'),
