@@ -3,7 +3,8 @@
 #
 #   scripts/run_sim.sh [--mode sim|realtime] [--x0 M] [--ki K] [--kp K] [--ku V]
 #                      [--scenario excavator|FILE] [--duration S] [--log-dir DIR]
-#                      [--namespace NS] [--episode] [--no-plant] [--pin-cpu CPU|auto|none]
+#                      [--namespace NS] [--episode [--record FILE]] [--no-plant]
+#                      [--pin-cpu CPU|auto|none]
 #                      [--composed]
 #                      [-p NODE:NAME:=VALUE ...]
 #
@@ -15,7 +16,8 @@
 # Bad options exit with status 2, also a value a node refuses at start. Ctrl-C (or SIGTERM)
 # stops the controller first (it publishes 0 V), then the load profile and the plant, each by
 # its PID; nothing is left behind. With --episode the graph is reset, runs one episode of
-# --duration seconds, prints its result and exits (status 0 if completed). --no-plant starts
+# --duration seconds, prints its result and exits (status 0 if completed); --record FILE also
+# writes that episode's MCAP log (the graph client's recording) to FILE. --no-plant starts
 # only the controller and the load profile (in realtime mode), for a real actuator driver that
 # takes the plant's place (docs/driver.md). --pin-cpu runs the plant and the controller on one
 # CPU (taskset); auto does so in sim mode on the highest CPU allowed (if more than one is);
@@ -23,7 +25,7 @@
 # lockstep_pair process, the sim graph's fast path (same nodes, topics and parameters).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-case "${1:-}" in -h|--help) sed -n '2,24p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
+case "${1:-}" in -h|--help) sed -n '2,25p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;; esac
 bash "$repo/scripts/setup.sh" >/dev/null
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 source "$repo/scripts/ros_env.sh"

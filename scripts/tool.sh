@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The command-line tools of the packages, for machines without `ros2 run`: every tool in scripts/
-# that is not a shell script of its own (fis, info, param, plot, record, repair, replay,
-# topic_echo) is a link to this file, which runs the tool named like the link. Each tool has
-# --help; `ros2 run <package> <tool>` runs the same module on an install (docs/architecture.md).
+# that is not a shell script of its own (fis, identify, info, param, plot, record, repair,
+# replay, topic_echo) is a link to this file, which runs the tool named like the link. Each tool
+# has --help; `ros2 run <package> <tool>` runs the same module on an install
+# (docs/architecture.md).
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 tool="$(basename "$0")"
@@ -11,8 +12,9 @@ case "$tool" in
   info|plot|record|repair|replay) module="ehas_log.bag.$tool" ;;
   topic_echo) module=ehas_log.topic_echo ;;
   param) module=ehas_bringup.param ;;
-  *) echo "tool.sh: run it through one of its links in scripts/ (fis, info, param, plot, record," \
-       "repair, replay, topic_echo), not as $tool" >&2
+  identify) module=ehas_pso_tuner.identify ;;
+  *) echo "tool.sh: run it through one of its links in scripts/ (fis, identify, info, param, plot," \
+       "record, repair, replay, topic_echo), not as $tool" >&2
      exit 2 ;;
 esac
 # Quiet unless setup fails: the tools' output must stay parseable.

@@ -23,6 +23,7 @@ setup(
     entry_points={
         'console_scripts': [
             'tuner_node = ehas_pso_tuner.tuner_node:main',
+            'identify = ehas_pso_tuner.identify:main',
         ],
     },
 )

@@ -6,7 +6,9 @@ node's log goes to ``DIR/<node>_node.log`` (default :func:`default_log_dir`, pri
 terminal, prefixed with the node name.
 Ctrl-C (or SIGTERM) stops the controller first (it publishes 0 V), then the load profile and
 the plant, each by its PID. ``--episode`` resets the graph, runs one episode, prints its result
-and exits (status 0 if it completed). ``--no-plant`` starts only the controller and the load
+and exits (status 0 if it completed); with ``--record FILE`` it also writes the episode's live
+log to FILE (the MCAP recording the graph client takes, ``GraphEpisode.write_log``: what
+``scripts/identify`` reads). ``--no-plant`` starts only the controller and the load
 profile (realtime mode), for a real actuator driver (docs/driver.md). ``--pin-cpu`` runs the
 plant and the controller on one CPU; ``auto`` does so in sim mode; the default, ``none``, pins
 nothing (faster on the events executor, docs/performance-log.md). ``--composed`` (sim mode)
@@ -68,6 +70,8 @@ def _parser():
                              'run_graph, ~/.local/state without it)')
     parser.add_argument('--namespace', default='')
     parser.add_argument('--episode', action='store_true', help='run one episode and exit')
+    parser.add_argument('--record', type=Path, metavar='FILE',
+                        help="with --episode: write the episode's MCAP log to FILE")
     parser.add_argument('--no-plant', action='store_true', help='a driver replaces the plant')
     parser.add_argument('--pin-cpu', default='none', help='CPU, auto or none (default)')
     parser.add_argument('--composed', action='store_true',
@@ -156,7 +160,18 @@ def _wait_for_graph(client, processes, timeout):
                 raise
 
 
-def _run_episode(namespace, with_plant, processes):
+def _write_record(result, path, argv):
+    try:
+        result.write_log(path, {'label': 'run_graph --episode',
+                                'command_line': ' '.join([PROG] + list(argv))})
+    except (GraphError, OSError) as exc:
+        print(f'{PROG}: the episode log was not written: {exc}', file=sys.stderr, flush=True)
+        return False
+    print(f'{PROG}: episode log written to {path}', flush=True)
+    return True
+
+
+def _run_episode(namespace, with_plant, processes, record=None, argv=()):
     import rclpy
     from ehas_pso_tuner.graph.client import GraphClient
     rclpy.init()
@@ -166,6 +181,8 @@ def _run_episode(namespace, with_plant, processes):
         _wait_for_graph(client, processes, STARTUP_TIMEOUT)
         result = client.run_episode()
         print(f'{PROG}: {result.summary()}', flush=True)
+        if record is not None and not _write_record(result, record, argv):
+            return 1
         return 0 if result.ok else 1
     finally:
         node.destroy_node()
@@ -176,6 +193,9 @@ def main(argv=None):
     """Start the graph; return the exit code (:data:`EXIT_CODES`)."""
     args = _parser().parse_args(argv)
     try:
+        if args.record is not None and not args.episode:
+            raise BringupError(f'--record {args.record}: only with --episode (the log of the '
+                               f'one episode run)')
         pin_cpu = _pin_cpu(args.pin_cpu)
         overrides = _overrides(args)
         launcher.check_time_mode(args.mode, not args.no_plant, args.composed)
@@ -210,7 +230,8 @@ def main(argv=None):
                                                   daemon=True))
                 followers[-1].start()
             if args.episode:
-                status = _run_episode(args.namespace, not args.no_plant, processes)
+                status = _run_episode(args.namespace, not args.no_plant, processes,
+                                      args.record, sys.argv[1:] if argv is None else argv)
             else:
                 print(f'{PROG}: graph running in {args.mode} mode; Ctrl-C stops it', flush=True)
                 while all(process.is_running() for process in processes):

@@ -8,7 +8,7 @@ import pytest
 SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
 PRELUDE = SCRIPTS / 'ros_env.sh'
 #: The scripts that start or talk to a graph (or read its logs); all source the prelude.
-GRAPH_SCRIPTS = ('param', 'topic_echo', 'info', 'plot', 'record', 'replay', 'repair',
+GRAPH_SCRIPTS = ('param', 'topic_echo', 'info', 'plot', 'record', 'replay', 'repair', 'identify',
                  'run_sim.sh')
 
 

@@ -1,0 +1,380 @@
+"""``identify``: plant parameters from recorded episodes (MCAP logs), for the plant and the tuner.
+
+::
+
+    identify LOG.mcap [LOG2.mcap ...] [--params NAME,...] [--out DIR] [--namespace NS]
+             [--episode N] [--initial PLANT.yaml] [--starts N] [--max-evaluations N]
+
+Each log (a bare MCAP file or a rosbag2 bag directory: the graph client's episode log,
+``scripts/run_sim.sh --episode --record FILE`` or ``scripts/record``) gives one experiment of
+:func:`ehas_plant.identification.identify`: the valve command (``actuator/valve_command``), the
+position (``actuator/state``), the load (``scenario/load``) and, when the log holds them for
+every period, the chamber pressures (``actuator/diagnostics``), on the control grid
+``t_k = t_0 + k T``. A lockstep (sim) log is on that grid already; a realtime log is stamped by
+wall time, so the position and pressures are interpolated onto the grid and the command and load
+held (zero-order hold of each command from the stamp of the sample it answers: the loop's
+latency is part of the fitted loop delay). The first sample is the mean of the samples at rest
+before the reference (or the command) first moves, so that one sample's noise does not offset
+the whole replay. The logs share the parameters.
+
+DIR (default ``identification``) receives ``identified_plant.yaml`` (a parameter file for the
+plant node and the tuner), ``identification.yaml`` (estimates, standard errors, correlations,
+fits, cost, the logs' sha256), ``uncertainty.yaml`` (the identified plant and its uncertainty set
+as tuning settings) and ``fit.png`` (:mod:`ehas_pso_tuner.identification_outputs`). Exit codes:
+0 identified (also when some parameters are not identifiable: each gets one line), 1 the fit
+did not converge (nothing written), 2 bad input (one line naming it and what is allowed).
+"""
+import argparse
+import hashlib
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ehas_graph import parameter_files
+from ehas_log.errors import LogError
+from ehas_plant.errors import PlantError
+from ehas_plant.identification import (DEFAULT_PARAMETER_NAMES, MINIMUM_DURATION, Experiment,
+                                       identifiable_names, identify)
+from ehas_plant.parameters import PlantParameters
+from ehas_pso_tuner.errors import TunerError
+from ehas_pso_tuner.identification_outputs import write_outputs
+
+PROG = 'identify'
+EXIT_CODES = ('exit codes: 0 identified, 1 the fit did not converge (nothing written), 2 bad '
+              'input')
+#: Topics a log must hold (relative to the graph's namespace) and what each gives.
+NEEDED_TOPICS = {'actuator/state': 'the position', 'actuator/valve_command': 'the valve command',
+                 'scenario/load': 'the load'}
+DIAGNOSTICS_TOPIC = 'actuator/diagnostics'
+PRESSURES = ('chamber1_pressure', 'chamber2_pressure')
+#: A command within this fraction of its largest magnitude counts as saturated; a log saturated
+#: in more than SATURATED_FRACTION of its periods excites nothing but the flow at full opening.
+SATURATION_MARGIN = 1e-3
+SATURATED_FRACTION = 0.99
+#: A command below this fraction of its largest magnitude counts as at rest (the first sample).
+REST_COMMAND_FRACTION = 0.02
+#: A realtime log's gap (missed samples) longer than this many periods cannot be interpolated.
+MAX_GAP_PERIODS = 5
+
+
+class IdentifyInputError(TunerError):
+    """Bad input to the command line (exit code 2): a file, a log or an option."""
+
+
+def _log(message):
+    print(f'{PROG}: {message}', flush=True)
+
+
+def _topic(label, topics, relative, namespace):
+    """The log's absolute name of ``relative`` in ``namespace`` ('' finds it in any one), or
+    None."""
+    wanted = '/' + '/'.join(p for p in (namespace.strip('/'), relative) if p)
+    if wanted in topics or namespace:
+        return wanted if wanted in topics else None
+    matches = sorted(t for t in topics if t.endswith('/' + relative))
+    if len(matches) > 1:
+        raise IdentifyInputError(f'{label}: {relative} is in several namespaces {matches}; '
+                                 f'choose one with --namespace')
+    return matches[0] if matches else None
+
+
+def _check_topics(path, reader, namespace):
+    """Raise IdentifyInputError naming the topics the log lacks; return the diagnostics' name."""
+    topics = reader.topics
+    missing = []
+    for relative, purpose in NEEDED_TOPICS.items():
+        found = _topic(path, topics, relative, namespace)
+        if found is None or reader.message_counts.get(found, 0) == 0:
+            missing.append(f'{relative} ({purpose})')
+    if missing:
+        raise IdentifyInputError(
+            f'{path}: no {", ".join(missing)}; identify needs a log with '
+            f'{", ".join(NEEDED_TOPICS)} (namespace {namespace!r}); the log has '
+            f'{sorted(topics) or "no topics"}')
+    return _topic(path, topics, DIAGNOSTICS_TOPIC, namespace)
+
+
+def _control_period(series):
+    status = series.settings.get('episode_status') or {}
+    period = status.get('control_period')
+    if period:
+        return float(period)
+    steps = np.diff(series.stamp_ns)
+    return float(np.median(steps)) * 1e-9 if steps.size else math.nan
+
+
+def _on_grid(series, period):
+    """The complete rows of a log on the grid ``t_0 + k T``: lockstep as is, realtime resampled.
+
+    Returns
+    -------
+    dict
+        ``commands``, ``loads``, ``position``, ``reference`` and the pressures (arrays, NaN
+        where the log has none), and ``resampled`` (bool).
+    """
+    known = np.isfinite(series.position) & np.isfinite(series.command) & np.isfinite(series.load)
+    if not known.any():
+        raise IdentifyInputError(f'{series.label}: no period has position, command and load; '
+                                 f'identify needs the three recorded together')
+    first = int(np.argmax(known))
+    last = known.size - int(np.argmax(known[::-1]))
+    rows = slice(first, last)
+    if not known[rows].all():
+        hole = first + int(np.argmin(known[rows]))
+        raise IdentifyInputError(f'{series.label}: the command, position or load is missing at '
+                                 f't = {series.time[hole]:g} s within the record; identify '
+                                 f'needs them in every period')
+    time_s = series.time[rows]
+    columns = {'commands': series.command[rows], 'loads': series.load[rows],
+               'position': series.position[rows], 'reference': series.reference[rows]}
+    for name in PRESSURES:
+        columns[name] = series.diagnostics[name][rows]
+    steps = np.diff(time_s)
+    if steps.size and np.all(np.abs(steps - period) < 1e-6 * period):
+        return dict(columns, resampled=False)
+    if steps.size and steps.max() > MAX_GAP_PERIODS * period:
+        k = int(np.argmax(steps))
+        raise IdentifyInputError(
+            f'{series.label}: {steps[k]:.3g} s without a state at t = {time_s[k]:g} s (more than '
+            f'{MAX_GAP_PERIODS} periods of {period:g} s); identify needs a record without such '
+            f'gaps (cut the log, or pass the episode without it with --episode)')
+    grid = time_s[0] + period * np.arange(int(math.floor((time_s[-1] - time_s[0]) / period
+                                                         + 1e-9)) + 1)
+    held = np.searchsorted(time_s, grid + 1e-9 * period, side='right') - 1
+    resampled = {name: columns[name][held] for name in ('commands', 'loads', 'reference')}
+    for name in ('position',) + PRESSURES:
+        resampled[name] = np.interp(grid, time_s, columns[name])
+    return dict(resampled, resampled=True)
+
+
+def _rest_samples(columns):
+    """Leading samples at rest: before the reference first moves and the command first acts."""
+    commands = columns['commands']
+    active = np.abs(commands) > REST_COMMAND_FRACTION * np.max(np.abs(commands))
+    ends = [int(np.argmax(active))]
+    reference = columns['reference']
+    if np.all(np.isfinite(reference)):
+        moved = np.abs(reference - reference[0]) > 0.0
+        if moved.any():
+            ends.append(int(np.argmax(moved)))
+    return max(min(ends), 1)
+
+
+def _check_excitation(label, commands, period):
+    largest = float(np.max(np.abs(commands)))
+    if largest == 0.0:
+        raise IdentifyInputError(f'{label}: the valve command is 0 V throughout: nothing was '
+                                 f'excited; identify needs an episode that moves the actuator '
+                                 f'(e.g. the identification scenario)')
+    saturated = np.abs(commands) >= (1.0 - SATURATION_MARGIN) * largest
+    if saturated.mean() > SATURATED_FRACTION:
+        raise IdentifyInputError(
+            f'{label}: the valve command is saturated at +-{largest:g} V in '
+            f'{100 * saturated.mean():.1f} % of the {commands.size} periods; identify needs a '
+            f'command that leaves saturation (at most {100 * SATURATED_FRACTION:g} % of the '
+            f'periods), e.g. the identification scenario under closed-loop control')
+    if commands.size * period < MINIMUM_DURATION:
+        raise IdentifyInputError(
+            f'{label}: {commands.size} periods ({commands.size * period:g} s) with command, '
+            f'position and load; identify needs at least {MINIMUM_DURATION:g} s')
+
+
+def read_experiment(path, namespace='', episode=None):
+    """One :class:`~ehas_plant.identification.Experiment` from a recorded episode.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        MCAP file or rosbag2 bag directory.
+    namespace : str
+        Graph namespace of the contract topics ('' finds them in any one namespace).
+    episode : int, optional
+        Episode number in ``episode/status`` (default the last one that started).
+
+    Returns
+    -------
+    experiment : Experiment
+    notes : list of str
+        What was done to the log (resampled, the rest samples averaged, pressures used or why
+        not), one line each.
+    digest : str
+        sha256 of the MCAP file (hex).
+
+    Raises
+    ------
+    IdentifyInputError
+        A missing or unreadable file, a log without the needed topics, too short, or with the
+        command saturated or zero throughout.
+    """
+    # Imported here so that --help needs no rclpy (the reader deserialises with it).
+    from ehas_log.analysis import load_log
+    from ehas_log.bag import BagReader
+
+    label = str(path)
+    if not os.path.exists(path):
+        raise IdentifyInputError(f'{label}: no such file or directory; identify needs MCAP logs '
+                                 f'(files or rosbag2 bag directories) of recorded episodes')
+    try:
+        reader = BagReader(path)
+        diagnostics = _check_topics(label, reader, namespace)
+        series = load_log(path, namespace=namespace, episode=episode, label=label)
+    except LogError as error:
+        raise IdentifyInputError(f'{error}; identify needs readable MCAP logs (a damaged one '
+                                 f'can be repaired with scripts/repair)') from None
+    period = _control_period(series)
+    if not period > 0.0:
+        raise IdentifyInputError(f'{label}: {series.position.size} state(s): too short to tell '
+                                 f'the control period; identify needs at least '
+                                 f'{MINIMUM_DURATION:g} s')
+    columns = _on_grid(series, period)
+    notes = [f'{columns["commands"].size} periods of {period:g} s '
+             f'({columns["commands"].size * period:g} s)'
+             + (', resampled onto the control grid from wall-time stamps' if columns['resampled']
+                else ', on the control grid (lockstep)')]
+    _check_excitation(label, columns['commands'], period)
+    pressures = {}
+    counts = reader.message_counts
+    states = counts.get(_topic(label, reader.topics, 'actuator/state', namespace), 0)
+    if diagnostics is not None and all(np.all(np.isfinite(columns[n])) for n in PRESSURES):
+        if counts.get(diagnostics, 0) >= states:
+            pressures = {name: columns[name] for name in PRESSURES}
+            notes.append('chamber pressures fitted (actuator/diagnostics in every period)')
+        else:
+            notes.append(f'chamber pressures not fitted: actuator/diagnostics has '
+                         f'{counts.get(diagnostics, 0)} samples for {states} states '
+                         f'(record with the plant\'s diagnostics_decimation 1 to fit them)')
+    rest = _rest_samples(columns)
+    position = columns['position'].copy()
+    position[0] = np.mean(position[:rest])
+    for name in pressures:
+        pressures[name] = pressures[name].copy()
+        pressures[name][0] = np.mean(pressures[name][:rest])
+    notes.append(f'first sample: mean of {rest} sample(s) at rest')
+    try:
+        experiment = Experiment(period, columns['commands'], columns['loads'], position,
+                                name=label, **pressures)
+    except PlantError as error:
+        raise IdentifyInputError(str(error)) from None
+    return experiment, notes, _sha256(reader.path)
+
+
+def _sha256(path):
+    digest = hashlib.sha256()
+    with open(path, 'rb') as stream:
+        for block in iter(lambda: stream.read(1 << 20), b''):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _parameter_names(text):
+    names = tuple(name.strip() for name in text.split(',') if name.strip())
+    allowed = identifiable_names()
+    unknown = [name for name in names if name not in allowed]
+    if unknown or not names:
+        raise IdentifyInputError(f'--params {text}: {unknown or "no name"} not allowed; name '
+                                 f'one or more of {", ".join(allowed)} (comma-separated)')
+    return names
+
+
+def _initial_parameters(path):
+    """The plant to start from: Table 2 changed by a parameter file's ``/**`` or plant entry."""
+    if path is None:
+        return PlantParameters(), []
+    try:
+        with open(path) as stream:
+            document = parameter_files.load(stream)
+    except (OSError, ValueError) as error:
+        raise IdentifyInputError(f'--initial {path}: {error}; use a plant parameter file '
+                                 f'(/**: ros__parameters: {{field: value}})') from None
+    values = {}
+    for _, parameters in parameter_files.sections(document or {}):
+        values.update(parameter_files.flatten(parameters))
+    specs = PlantParameters.specs()
+    ignored = sorted(set(values) - set(specs))
+    try:
+        plant = PlantParameters().replace(**{k: v for k, v in values.items() if k in specs})
+    except PlantError as error:
+        raise IdentifyInputError(f'--initial {path}: {error}') from None
+    notes = [f'--initial {path}: not plant fields, ignored: {", ".join(ignored)}'] if ignored \
+        else []
+    return plant, notes
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0].strip(
+        '`: '), epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('logs', nargs='+', metavar='LOG', help='MCAP file or bag directory')
+    parser.add_argument('--params', default=','.join(DEFAULT_PARAMETER_NAMES),
+                        help='parameters to fit, comma-separated (default %(default)s)')
+    parser.add_argument('--out', type=Path, default=Path('identification'),
+                        help='output directory (default %(default)s)')
+    parser.add_argument('--namespace', default='', help="graph namespace ('' finds it)")
+    parser.add_argument('--episode', type=int, help='episode number (default the last)')
+    parser.add_argument('--initial', help='plant parameter file to start from (default Table 2)')
+    parser.add_argument('--starts', type=int, default=4, help='fit starts (default 4)')
+    parser.add_argument('--max-evaluations', type=int, default=60,
+                        help='evaluations per least-squares fit (default 60)')
+    return parser
+
+
+def run(args):
+    """Identify from ``args`` (parsed options); return the exit code."""
+    names = _parameter_names(args.params)
+    base, notes = _initial_parameters(args.initial)
+    for note in notes:
+        _log(note)
+    experiments, digests = [], {}
+    for path in args.logs:
+        start = time.perf_counter()
+        _log(f'reading {path}')
+        experiment, notes, digest = read_experiment(path, args.namespace, args.episode)
+        for note in notes:
+            _log(f'{path}: {note}')
+        _log(f'{path}: read in {time.perf_counter() - start:.1f} s')
+        experiments.append(experiment)
+        digests[str(path)] = digest
+    _log(f'fitting {", ".join(names)} to {len(experiments)} log(s), {args.starts} start(s)')
+    start = time.perf_counter()
+    try:
+        result = identify(experiments, parameter_names=names, initial_parameters=base,
+                          n_starts=args.starts, max_evaluations=args.max_evaluations,
+                          progress=_log)
+    except PlantError as error:
+        if 'did not converge' in str(error):
+            print(f'{PROG}: {error}; nothing written to {args.out}', file=sys.stderr, flush=True)
+            return 1
+        raise IdentifyInputError(str(error)) from None
+    seconds = time.perf_counter() - start
+    _log(f'fitted in {seconds:.1f} s: cost {result.cost:.6g}, {result.iterations} iterations, '
+         + ', '.join(f'{name} fit {value:.2f} %' for name, value in result.fit_percent.items()))
+    for name in names:
+        if result.identifiable[name]:
+            _log(f'{name} = {result.estimates[name]:.6g} +- {result.standard_errors[name]:.3g}')
+        else:
+            _log(f'{name} is NOT identifiable from these logs: {result.reasons[name]} (not '
+                 f'written; the plant file keeps its base value)')
+    written = write_outputs(args.out, result, experiments, digests,
+                            {'command_line': args.command_line,
+                             'fit_wall_time_s': round(seconds, 3)})
+    for path in written:
+        _log(f'wrote {path}')
+    return 0
+
+
+def main(argv=None):
+    """Run the command line; return the exit code (:data:`EXIT_CODES`)."""
+    args = _parser().parse_args(argv)
+    args.command_line = ' '.join([PROG] + list(sys.argv[1:] if argv is None else argv))
+    try:
+        return run(args)
+    except (TunerError, PlantError) as error:
+        print(f'{PROG}: {error}', file=sys.stderr, flush=True)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())
