@@ -148,3 +148,11 @@ def test_default_log_dir_follows_the_xdg_rules(monkeypatch, tmp_path):
     monkeypatch.setenv('XDG_STATE_HOME', 'relative')
     monkeypatch.setenv('HOME', str(tmp_path / 'home'))
     assert default_log_dir().parent == tmp_path / 'home/.local/state/ehas/run_graph'
+
+
+def test_record_without_episode_is_refused_before_anything_starts(ros_env, tmp_path):
+    result = _run(ros_env, tmp_path, '--record', str(tmp_path / 'log.mcap'), timeout=60)
+    assert result.returncode == 2
+    assert result.stderr.strip() == (f'run_graph: --record {tmp_path / "log.mcap"}: only with '
+                                     f'--episode (the log of the one episode run)')
+    assert 'started' not in result.stdout and not (tmp_path / 'log.mcap').exists()

@@ -1,0 +1,95 @@
+"""The commissioning workflow of docs/identification.md on the simulated plant, end to end.
+
+A plant far from Table 2 (X0 150e-5 m, 0.6 x the bulk modulus, 1.5 x the friction, a 1.25 ms
+loop delay), which the identifier is not told, plays the rig: ``scripts/run_sim.sh --episode
+--record`` records an identification episode on the lockstep graph, ``scripts/identify`` turns
+it into a plant file and an uncertainty set, ``python -m ehas_pso_tuner.tuning`` tunes over that
+set (a tiny budget), ``scripts/param load`` puts the gains on the controller of a running graph
+of the same plant, and one more episode completes with them.
+"""
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ehas_bringup import launcher
+from ehas_graph import parameter_files
+from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
+from ehas_pso_tuner.graph.client import GraphClient
+
+SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
+STARTED = re.compile(r'run_graph: started (\w+) \(pid (\d+),')
+TABLE2 = PlantParameters()
+FRICTION = 1.5
+#: The rig's plant (written as YAML floats: PyYAML reads 150e-5 as a string).
+RIG = {'leakage_opening': 0.0015, 'bulk_modulus': 0.6 * TABLE2.bulk_modulus,
+       'loop_delay': 0.00125,
+       **{name: FRICTION * getattr(TABLE2, name) for name in FRICTION_FIELDS}}
+#: The identification scenario's shortest default length (seven steps of 1.25 s and a chirp), s.
+RECORD_DURATION = 10.0
+
+
+def _run(env, *argv, timeout=180):
+    try:
+        done = subprocess.run([str(a) for a in argv], env=env, capture_output=True, text=True,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired as exc:
+        # run_sim.sh was killed before it could stop its nodes (own sessions): do it.
+        output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
+        for _, pid in STARTED.findall(output):
+            if launcher.pid_running(int(pid)):
+                os.kill(int(pid), signal.SIGKILL)
+        raise
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, tmp_path):
+    log = tmp_path / 'identification.mcap'
+    rig = [f'-p plant:{name}:={value!r}'.split(' ', 1) for name, value in RIG.items()]
+    out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--log-dir', tmp_path / 'record',
+               '--episode', '--record', log, '--scenario', 'identification',
+               '--duration', RECORD_DURATION, '-p', f'load_profile:duration:={RECORD_DURATION!r}',
+               *[part for pair in rig for part in pair])
+    assert 'completed: 10000 of 10000 steps' in out and f'episode log written to {log}' in out
+    started = dict(STARTED.findall(out))
+    assert not any(launcher.pid_running(int(pid)) for pid in started.values())
+
+    out = _run(ros_env, SCRIPTS / 'identify', log, '--out', tmp_path / 'id')
+    assert 'on the control grid (lockstep)' in out and 'NOT identifiable' not in out
+    plant = parameter_files.load((tmp_path / 'id' / 'identified_plant.yaml').read_text())
+    identified = TABLE2.replace(**plant['/**']['ros__parameters'])
+    assert identified.leakage_opening == pytest.approx(RIG['leakage_opening'], rel=0.05)
+    assert identified.bulk_modulus == pytest.approx(RIG['bulk_modulus'], rel=0.10)
+    for name in FRICTION_FIELDS:
+        assert getattr(identified, name) == pytest.approx(RIG[name], rel=0.10)
+
+    settings = yaml.safe_load((tmp_path / 'id' / 'uncertainty.yaml').read_text())
+    settings.update(n_particles=3, n_iterations=1, n_variants=2, duration=2.0,
+                    output_dir=str(tmp_path / 'tuning'))
+    config = tmp_path / 'tuning.yaml'
+    config.write_text(yaml.safe_dump(settings))
+    out = _run(ros_env, sys.executable, '-m', 'ehas_pso_tuner.tuning', '--config', config,
+               '--quiet')
+    assert 'best fitness' in out
+    gains_file = tmp_path / 'tuning' / 'best_gains.yaml'
+    gains = parameter_files.load(gains_file.read_text())
+    gains = next(iter(parameter_files.sections(gains)))[1]
+
+    processes.extend(launcher.start_graph(tmp_path / 'graph', 'rig', ros_env, plant=RIG))
+    client = GraphClient(ros_node, 'rig', timeout=20.0)
+    try:
+        client.wait_for_graph(timeout=60.0)
+        _run(ros_env, SCRIPTS / 'param', 'load', '/rig/fuzzy_controller', gains_file,
+             '--timeout', '20')
+        assert client.get_gains() == pytest.approx(
+            (gains['error_gain'], gains['error_rate_gain'], gains['output_gain']))
+        episode = client.run_episode(duration=2.0)
+        assert episode.status == 'completed', episode.summary()
+    finally:
+        client.close()
