@@ -51,7 +51,7 @@ def _run(env, *argv, timeout=180):
 
 def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, tmp_path):
     log = tmp_path / 'identification.mcap'
-    rig = [f'-p plant:{name}:={value!r}'.split(' ', 1) for name, value in RIG.items()]
+    rig = [('-p', f'plant:{name}:={value!r}') for name, value in RIG.items()]
     out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--log-dir', tmp_path / 'record',
                '--episode', '--record', log, '--scenario', 'identification',
                '--duration', RECORD_DURATION, '-p', f'load_profile:duration:={RECORD_DURATION!r}',
@@ -93,3 +93,34 @@ def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, t
         assert episode.status == 'completed', episode.summary()
     finally:
         client.close()
+
+
+def test_a_realtime_log_of_the_sim_plant_is_identified(ros_env, tmp_path):
+    """The realtime goals of issue 22 that this machine meets: X0 within 10 %, friction within
+    20 %, the loop delay within 0.5 ms of the loop's own (its commands act one timer period
+    before the tick that applies them: the plant integrates each period with the newest
+    command, docs/identification.md). The bulk modulus is not asserted: from realtime logs on a
+    loaded machine it was off by up to 27 % with optimistic standard errors (performance-log)."""
+    log = tmp_path / 'realtime.mcap'
+    rig = {name: value for name, value in RIG.items() if name != 'loop_delay'}
+    rig['diagnostics_decimation'] = 1
+    out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
+               '--log-dir', tmp_path / 'record', '--episode', '--record', log,
+               '--scenario', 'identification', '--duration', RECORD_DURATION,
+               '-p', f'load_profile:duration:={RECORD_DURATION!r}',
+               *[part for name, value in rig.items()
+                 for part in ('-p', f'plant:{name}:={value!r}')])
+    applied = re.search(r'sample_to_apply median ([0-9.]+) ms', out)
+    assert applied and f'episode log written to {log}' in out, out[-2000:]
+    loop_delay = max(float(applied.group(1)) * 1e-3 - 1e-3, 0.0)
+
+    out = _run(ros_env, SCRIPTS / 'identify', log, '--out', tmp_path / 'id')
+    assert 'resampled onto the control grid' in out and 'chamber pressures fitted' in out
+    report = yaml.safe_load((tmp_path / 'id' / 'identification.yaml').read_text())
+    estimates = report['parameters']
+    assert estimates['leakage_opening']['estimate'] == pytest.approx(RIG['leakage_opening'],
+                                                                     rel=0.10)
+    assert estimates['friction_scale']['estimate'] == pytest.approx(FRICTION, rel=0.20)
+    best_delay = min(report['loop_delay_costs'], key=lambda entry: entry[1])[0]
+    assert abs(best_delay - loop_delay) <= 0.5e-3
+    assert report['fit_percent']['position'] > 95.0

@@ -55,10 +55,15 @@ PRESSURES = ('chamber1_pressure', 'chamber2_pressure')
 #: in more than SATURATED_FRACTION of its periods excites nothing but the flow at full opening.
 SATURATION_MARGIN = 1e-3
 SATURATED_FRACTION = 0.99
+#: Diagnostics count as recorded in every period when the log holds at least this fraction of
+#: one per state.
+EVERY_PERIOD_FRACTION = 0.9
 #: A command below this fraction of its largest magnitude counts as at rest (the first sample).
 REST_COMMAND_FRACTION = 0.02
-#: A realtime log's gap (missed samples) longer than this many periods cannot be interpolated.
-MAX_GAP_PERIODS = 5
+#: A realtime log's gap (periods the plant or driver missed, or samples the recorder lost)
+#: longer than this many periods is refused: the command held across it is a guess. Shorter
+#: ones are interpolated and reported; a loaded machine stalls a process for tens of ms.
+MAX_GAP_PERIODS = 50
 
 
 class IdentifyInputError(TunerError):
@@ -135,20 +140,22 @@ def _on_grid(series, period):
         columns[name] = series.diagnostics[name][rows]
     steps = np.diff(time_s)
     if steps.size and np.all(np.abs(steps - period) < 1e-6 * period):
-        return dict(columns, resampled=False)
+        return dict(columns, resampled=False, gaps=0, longest_gap=0.0)
     if steps.size and steps.max() > MAX_GAP_PERIODS * period:
         k = int(np.argmax(steps))
         raise IdentifyInputError(
             f'{series.label}: {steps[k]:.3g} s without a state at t = {time_s[k]:g} s (more than '
             f'{MAX_GAP_PERIODS} periods of {period:g} s); identify needs a record without such '
             f'gaps (cut the log, or pass the episode without it with --episode)')
+    gaps = steps > 1.5 * period
     grid = time_s[0] + period * np.arange(int(math.floor((time_s[-1] - time_s[0]) / period
                                                          + 1e-9)) + 1)
     held = np.searchsorted(time_s, grid + 1e-9 * period, side='right') - 1
     resampled = {name: columns[name][held] for name in ('commands', 'loads', 'reference')}
     for name in ('position',) + PRESSURES:
         resampled[name] = np.interp(grid, time_s, columns[name])
-    return dict(resampled, resampled=True)
+    return dict(resampled, resampled=True, gaps=int(gaps.sum()),
+                longest_gap=float(steps.max()) if steps.size else 0.0)
 
 
 def _rest_samples(columns):
@@ -235,12 +242,18 @@ def read_experiment(path, namespace='', episode=None):
              f'({columns["commands"].size * period:g} s)'
              + (', resampled onto the control grid from wall-time stamps' if columns['resampled']
                 else ', on the control grid (lockstep)')]
+    if columns['gaps']:
+        notes.append(f'{columns["gaps"]} gap(s) of more than 1.5 periods between states, the '
+                     f'longest {1e3 * columns["longest_gap"]:.3g} ms: position interpolated, '
+                     f'command and load held across them')
     _check_excitation(label, columns['commands'], period)
     pressures = {}
     counts = reader.message_counts
     states = counts.get(_topic(label, reader.topics, 'actuator/state', namespace), 0)
     if diagnostics is not None and all(np.all(np.isfinite(columns[n])) for n in PRESSURES):
-        if counts.get(diagnostics, 0) >= states:
+        # Decimated diagnostics (the plant's default: every 10th period) would be interpolated
+        # across the hydraulic dynamics; a few samples lost on the way are not.
+        if counts.get(diagnostics, 0) >= EVERY_PERIOD_FRACTION * states:
             pressures = {name: columns[name] for name in PRESSURES}
             notes.append('chamber pressures fitted (actuator/diagnostics in every period)')
         else:
