@@ -6,15 +6,20 @@ Table 2 (``identification_cases.TRUE_PLANT``), identifies it from the position a
 default parameters of ``ehas_plant.identification.identify``, and reports the wall time and
 the accuracy; then the same with 10 um of white noise on the recorded position (the first
 sample kept clean, so the replay starts where the plant did), and the reference driver's
-first-order cylinder (another model structure) on the same scenario.
+first-order cylinder (another model structure) on the same scenario; last the command line
+(``python -m ehas_pso_tuner.identify``, a process of its own as a user runs it) on the 20 s
+episode written as a lockstep MCAP log: its wall time from start to the outputs written.
 """
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ehas_load_profile.identification import IdentificationScenario
+from ehas_log.bag.episode_log import write_episode_result
 from ehas_plant.identification import Experiment, identify, initial_state, simulate_recorded
 
 # The recordings are the identification tests' (beside them, outside the shipped package).
@@ -53,6 +58,17 @@ def _figure(value):
     return float(f'{value:.3g}')
 
 
+def _command_line_seconds(episode):
+    """Wall time (s) of ``identify LOG --out DIR`` on ``episode`` written as an MCAP log."""
+    with tempfile.TemporaryDirectory() as directory:
+        log = Path(directory) / 'identification.mcap'
+        write_episode_result(log, episode)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, '-m', 'ehas_pso_tuner.identify', str(log), '--out',
+                        str(Path(directory) / 'out')], check=True, capture_output=True)
+        return time.perf_counter() - start
+
+
 def identify_figures():
     """Wall time and accuracy of identifying a 20 s log with the default parameters.
 
@@ -63,7 +79,9 @@ def identify_figures():
         ``identify_function_evaluations`` (replays of the experiment, whole or its opening),
         the errors of the four default parameters (%, loop delay in ms), fit (%) and
         identifiable count of the noise-free run, of the noisy run (``identify_noisy_*``,
-        with its wall time) and of the first-order cylinder (``identify_cylinder_*``).
+        with its wall time), of the first-order cylinder (``identify_cylinder_*``), and
+        ``identify_command_line_20s_s`` (s): the command line on the 20 s log, Python's
+        start, reading the log, fitting and writing the four outputs included.
     """
     scenario = IdentificationScenario()
     episode = plant_recording(scenario)
@@ -90,4 +108,5 @@ def identify_figures():
                  round(cylinder.fit_percent['position'], 4), '%'),
                 ('identify_cylinder_identifiable_parameters',
                  sum(cylinder.identifiable.values()), 'of 4')]
+    figures += [('identify_command_line_20s_s', round(_command_line_seconds(episode), 2), 's')]
     return figures
