@@ -318,19 +318,28 @@ def _initial_parameters(path):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n\n')[0].strip(
-        '`: '), epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=PROG, epilog=EXIT_CODES,
+        description='Plant parameters from recorded episodes (MCAP logs): an output-error fit '
+                    'of the plant model to the recorded command, position, load and pressures '
+                    '(docs/identification.md).')
     parser.add_argument('logs', nargs='+', metavar='LOG', help='MCAP file or bag directory')
-    parser.add_argument('--params', default=','.join(DEFAULT_PARAMETER_NAMES),
-                        help='parameters to fit, comma-separated (default %(default)s)')
-    parser.add_argument('--out', type=Path, default=Path('identification'),
+    parser.add_argument('--params', metavar='NAME,...',
+                        default=','.join(DEFAULT_PARAMETER_NAMES),
+                        help='parameters to fit (default %(default)s); any of '
+                             + ', '.join(identifiable_names()))
+    parser.add_argument('--out', type=Path, metavar='DIR', default=Path('identification'),
                         help='output directory (default %(default)s)')
-    parser.add_argument('--namespace', default='', help="graph namespace ('' finds it)")
-    parser.add_argument('--episode', type=int, help='episode number (default the last)')
-    parser.add_argument('--initial', help='plant parameter file to start from (default Table 2)')
-    parser.add_argument('--starts', type=int, default=4, help='fit starts (default 4)')
-    parser.add_argument('--max-evaluations', type=int, default=60,
-                        help='evaluations per least-squares fit (default 60)')
+    parser.add_argument('--namespace', metavar='NS', default='',
+                        help="graph namespace of the topics ('' finds them in any one)")
+    parser.add_argument('--episode', type=int, metavar='N',
+                        help='episode number in episode/status (default the last one)')
+    parser.add_argument('--initial', metavar='PLANT.yaml',
+                        help='plant parameter file to start from (default Table 2)')
+    parser.add_argument('--starts', type=int, metavar='N', default=4,
+                        help='fit starts (default %(default)s)')
+    parser.add_argument('--max-evaluations', type=int, metavar='N', default=60,
+                        help='evaluations per least-squares fit (default %(default)s)')
     return parser
 
 
