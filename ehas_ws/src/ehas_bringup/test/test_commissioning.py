@@ -101,20 +101,29 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(ros_env, tmp_path):
     before the tick that applies them: the plant integrates each period with the newest
     command, docs/identification.md). The bulk modulus is not asserted: from realtime logs on a
     loaded machine it was off by up to 27 % with optimistic standard errors (performance-log)."""
-    log = tmp_path / 'realtime.mcap'
     rig = {name: value for name, value in RIG.items() if name != 'loop_delay'}
     rig['diagnostics_decimation'] = 1
-    out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
-               '--log-dir', tmp_path / 'record', '--episode', '--record', log,
-               '--scenario', 'identification', '--duration', RECORD_DURATION,
-               '-p', f'load_profile:duration:={RECORD_DURATION!r}',
-               *[part for name, value in rig.items()
-                 for part in ('-p', f'plant:{name}:={value!r}')])
-    applied = re.search(r'sample_to_apply median ([0-9.]+) ms', out)
-    assert applied and f'episode log written to {log}' in out, out[-2000:]
+    # A loaded machine can stall the wall-clock loop for more than 50 periods, which identify
+    # refuses to bridge (a record with such a hole is no record of the plant); the test is of
+    # the identification, so it records again, at most three times in all.
+    for attempt in range(3):
+        log = tmp_path / f'realtime_{attempt}.mcap'
+        out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
+                   '--log-dir', tmp_path / f'record_{attempt}', '--episode', '--record', log,
+                   '--scenario', 'identification', '--duration', RECORD_DURATION,
+                   '-p', f'load_profile:duration:={RECORD_DURATION!r}',
+                   *[part for name, value in rig.items()
+                     for part in ('-p', f'plant:{name}:={value!r}')])
+        applied = re.search(r'sample_to_apply median ([0-9.]+) ms', out)
+        assert applied and f'episode log written to {log}' in out, out[-2000:]
+        identified = subprocess.run([str(SCRIPTS / 'identify'), str(log), '--out',
+                                     str(tmp_path / 'id')], env=ros_env, capture_output=True,
+                                    text=True, timeout=180)
+        if identified.returncode == 0 or 'without a state at' not in identified.stderr:
+            break
+    assert identified.returncode == 0, identified.stdout[-3000:] + identified.stderr[-3000:]
     loop_delay = max(float(applied.group(1)) * 1e-3 - 1e-3, 0.0)
-
-    out = _run(ros_env, SCRIPTS / 'identify', log, '--out', tmp_path / 'id')
+    out = identified.stdout
     assert 'resampled onto the control grid' in out and 'chamber pressures fitted' in out
     report = yaml.safe_load((tmp_path / 'id' / 'identification.yaml').read_text())
     estimates = report['parameters']
