@@ -127,12 +127,14 @@ def _measure(label, gains, episode, error, log_name):
     if episode is None:
         return RealtimeRun(label, gains, 'failed', error, 'failed', math.inf, math.nan, [],
                            math.nan, math.nan, {}, '')
-    command = np.asarray(episode.command, dtype=np.float64)
-    finite = np.isfinite(command)
+    columns = [np.asarray(getattr(episode, name), dtype=np.float64)
+               for name in ('time', 'reference', 'position', 'command')]
+    # An aborted episode's arrays end in NaN where the loop stopped, not all at the same sample
+    # (the reference runs ahead of the state): its metrics are those of the samples it has.
+    finite = np.logical_and.reduce([np.isfinite(column) for column in columns])
     total_variation, intervals, chattering_time = math.nan, [], math.nan
     if finite.sum() >= 2:
-        metrics = analysis.metrics(episode.time[finite], episode.reference[finite],
-                                   episode.position[finite], command[finite])
+        metrics = analysis.metrics(*(column[finite] for column in columns))
         total_variation = metrics['total_variation']
         intervals = [list(interval) for interval in metrics['chattering']]
         chattering_time = metrics['chattering_time']

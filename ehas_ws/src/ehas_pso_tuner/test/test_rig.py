@@ -57,3 +57,22 @@ def test_rig_settings_are_the_documented_set_with_the_ideal_corners():
     sampled = records[len(rig.RIG_NOMINAL_LEAKAGE_OPENINGS):]
     assert sum(r['valve_dynamics'] == 'second_order' for r in sampled) == rig.RIG_VARIANTS // 2
     assert all(0.0 <= r['loop_delay'] <= 2e-3 for r in sampled)
+
+
+def test_an_aborted_realtime_episode_is_measured_on_the_samples_it_has():
+    import types
+
+    import numpy as np
+    time = np.arange(0.0, 1.0, 1e-3)
+    reference = 0.05 + 0.01 * np.sin(2 * np.pi * time)
+    position, command = reference - 1e-6, 0.2 * np.sin(2 * np.pi * time)
+    # The watchdog disarmed: the recorded reference ends at 0.5 s, the state and the command
+    # (0 V after the disarm) at 0.6 s.
+    position[600:], command[600:], reference[500:] = np.nan, np.nan, np.nan
+    episode = types.SimpleNamespace(
+        time=time, reference=reference, position=position, command=command,
+        status='aborted', reason='watchdog_disarm: no fresh feedback', ending='watchdog_disarm',
+        itae=math.inf, missed_fraction=0.01, latency={})
+    measured = rig._measure('FLC', (2000.0, 10.0, 0.5), episode, '', 'flc_1.mcap')
+    assert measured.status == 'aborted' and measured.itae == math.inf
+    assert measured.total_variation == pytest.approx(np.abs(np.diff(command[:500])).sum())
