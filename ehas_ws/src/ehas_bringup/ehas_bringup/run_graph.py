@@ -16,6 +16,7 @@ runs the plant and the controller in one ``lockstep_pair`` process, the sim grap
 """
 import argparse
 import os
+import re
 import signal
 import sys
 import threading
@@ -31,6 +32,8 @@ from ehas_graph.runtime import stop_signals
 from ehas_pso_tuner.errors import GraphError, TunerError, check_real
 
 PROG = 'run_graph'
+#: Its line for each node it started, as a caller that follows its output reads it: name, pid.
+STARTED = re.compile(rf'{PROG}: started (\w+) \(pid (\d+),')
 EXIT_CODES = ('exit codes: 0 success, 1 the episode failed or a node stopped, 2 bad options (also '
               'a value a node refuses at start), 128 + N after signal N')
 #: Exit code of a node that refused its configuration (ehas_graph.runtime.run_node).

@@ -3,12 +3,15 @@ and launch built from ../shared/vendor, and the third-party cross-check of the l
 (ehas_log.bag.crosscheck)."""
 import hashlib
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from ehas_bringup import launcher
+from ehas_bringup.run_graph import STARTED
 from ehas_graph.testing import processes, ros_env, ros_node  # noqa: F401 (fixtures)
 from ehas_log.bag import crosscheck
 
@@ -45,3 +48,22 @@ def ros2cli_venv():
                            capture_output=True, text=True, timeout=BUILD_TIMEOUT)
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     return directory
+
+
+@pytest.fixture(scope='session')
+def run_reaping():
+    """``run(argv, env, timeout) -> CompletedProcess`` of a command that starts graph nodes
+    through run_graph (``scripts/run_sim.sh``): on a timeout the nodes it reported started are
+    killed by PID before the error propagates, since they run in sessions of their own and
+    outlive a killed script."""
+    def run(argv, env, timeout):
+        try:
+            return subprocess.run([str(arg) for arg in argv], env=env, capture_output=True,
+                                  text=True, timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
+            for _, pid in STARTED.findall(output):
+                if launcher.pid_running(int(pid)):
+                    os.kill(int(pid), signal.SIGKILL)
+            raise
+    return run

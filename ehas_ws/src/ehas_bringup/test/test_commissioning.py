@@ -7,9 +7,7 @@ it into a plant file and an uncertainty set, ``python -m ehas_pso_tuner.tuning``
 set (a tiny budget), ``scripts/param load`` puts the gains on the controller of a running graph
 of the same plant, and one more episode completes with them.
 """
-import os
 import re
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -18,12 +16,12 @@ import pytest
 import yaml
 
 from ehas_bringup import launcher
+from ehas_bringup.run_graph import STARTED
 from ehas_graph import parameter_files
 from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
 from ehas_pso_tuner.graph.client import GraphClient
 
 SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
-STARTED = re.compile(r'run_graph: started (\w+) \(pid (\d+),')
 TABLE2 = PlantParameters()
 FRICTION = 1.5
 #: The rig's plant (written as YAML floats: PyYAML reads 150e-5 as a string).
@@ -34,25 +32,18 @@ RIG = {'leakage_opening': 0.0015, 'bulk_modulus': 0.6 * TABLE2.bulk_modulus,
 RECORD_DURATION = 10.0
 
 
-def _run(env, *argv, timeout=180):
-    try:
-        done = subprocess.run([str(a) for a in argv], env=env, capture_output=True, text=True,
-                              timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        # run_sim.sh was killed before it could stop its nodes (own sessions): do it.
-        output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
-        for _, pid in STARTED.findall(output):
-            if launcher.pid_running(int(pid)):
-                os.kill(int(pid), signal.SIGKILL)
-        raise
+def _run(run_reaping, env, *argv, timeout=180):
+    done = run_reaping(argv, env, timeout)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return done.stdout
 
 
-def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, tmp_path):
+def test_record_identify_tune_load_and_run_again(run_reaping, ros_env, ros_node, processes,
+                                                 tmp_path):
     log = tmp_path / 'identification.mcap'
     rig = [('-p', f'plant:{name}:={value!r}') for name, value in RIG.items()]
-    out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--log-dir', tmp_path / 'record',
+    out = _run(run_reaping, ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--log-dir',
+               tmp_path / 'record',
                '--episode', '--record', log, '--scenario', 'identification',
                '--duration', RECORD_DURATION, '-p', f'load_profile:duration:={RECORD_DURATION!r}',
                *[part for pair in rig for part in pair])
@@ -60,7 +51,7 @@ def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, t
     started = dict(STARTED.findall(out))
     assert not any(launcher.pid_running(int(pid)) for pid in started.values())
 
-    out = _run(ros_env, SCRIPTS / 'identify', log, '--out', tmp_path / 'id')
+    out = _run(run_reaping, ros_env, SCRIPTS / 'identify', log, '--out', tmp_path / 'id')
     assert 'on the control grid (lockstep)' in out and 'NOT identifiable' not in out
     plant = parameter_files.load((tmp_path / 'id' / 'identified_plant.yaml').read_text())
     identified = TABLE2.replace(**plant['/**']['ros__parameters'])
@@ -74,8 +65,8 @@ def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, t
                     output_dir=str(tmp_path / 'tuning'))
     config = tmp_path / 'tuning.yaml'
     config.write_text(yaml.safe_dump(settings))
-    out = _run(ros_env, sys.executable, '-m', 'ehas_pso_tuner.tuning', '--config', config,
-               '--quiet')
+    out = _run(run_reaping, ros_env, sys.executable, '-m', 'ehas_pso_tuner.tuning', '--config',
+               config, '--quiet')
     assert 'best fitness' in out
     gains_file = tmp_path / 'tuning' / 'best_gains.yaml'
     gains = parameter_files.load(gains_file.read_text())
@@ -85,7 +76,7 @@ def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, t
     client = GraphClient(ros_node, 'rig', timeout=20.0)
     try:
         client.wait_for_graph(timeout=60.0)
-        _run(ros_env, SCRIPTS / 'param', 'load', '/rig/fuzzy_controller', gains_file,
+        _run(run_reaping, ros_env, SCRIPTS / 'param', 'load', '/rig/fuzzy_controller', gains_file,
              '--timeout', '20')
         assert client.get_gains() == pytest.approx(
             (gains['error_gain'], gains['error_rate_gain'], gains['output_gain']))
@@ -95,7 +86,7 @@ def test_record_identify_tune_load_and_run_again(ros_env, ros_node, processes, t
         client.close()
 
 
-def test_a_realtime_log_of_the_sim_plant_is_identified(ros_env, tmp_path):
+def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp_path):
     """The realtime goals of issue 22 that this machine meets: X0 within 10 %, friction within
     20 %, the loop delay within 0.5 ms of the loop's own (its commands act one timer period
     before the tick that applies them: the plant integrates each period with the newest
@@ -108,7 +99,7 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(ros_env, tmp_path):
     # the identification, so it records again, at most three times in all.
     for attempt in range(3):
         log = tmp_path / f'realtime_{attempt}.mcap'
-        out = _run(ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
+        out = _run(run_reaping, ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
                    '--log-dir', tmp_path / f'record_{attempt}', '--episode', '--record', log,
                    '--scenario', 'identification', '--duration', RECORD_DURATION,
                    '-p', f'load_profile:duration:={RECORD_DURATION!r}',

@@ -375,64 +375,36 @@ def test_the_check_fails_on_a_message_its_schema_does_not_describe(foxglove, tmp
 
 
 def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
-        foxglove, tmp_path, monkeypatch):
+        foxglove, tmp_path, ros_env, ros_node, processes):
     # The real producers: scripts/record -a beside a sim graph, and the GraphClient's own log of
     # the episode (GraphEpisode.write_log), both holding the bytes DDS delivered.
-    import rclpy
-    from rclpy.context import Context
-
-    from ehas_graph.runtime import make_executor
     from ehas_bringup import launcher
-    from ehas_graph import ros_domain
     from ehas_pso_tuner.graph.client import GraphClient
 
-    # A free domain of its own, discovery on localhost only: this graph meets nobody else's.
-    env = ros_domain.isolated_ros_env(ros_domain.pick_domain_id())
-    # The in-process client reads these at rclpy.init.
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS'):
-        if key in env:
-            monkeypatch.setenv(key, env[key])
-        else:
-            monkeypatch.delenv(key, raising=False)
     recording = tmp_path / 'recording'
     episode_log = tmp_path / 'episode.mcap'
-    processes = [launcher.start_process(
+    recorder = launcher.start_process(
         [sys.executable, '-m', 'ehas_log.bag.record', '-a', '-o', str(recording),
-         '--discovery-interval', '0.1'], tmp_path / 'record.log', env=env,
-        description='recorder')]
-    recorder = processes[0]
-    context = Context()
-    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
-    node = rclpy.create_node('ehas_foxglove_test', context=context,
-                             start_parameter_services=False)
-    executor = make_executor(context=context)
-    executor.add_node(node)
+         '--discovery-interval', '0.1'], tmp_path / 'record.log', env=ros_env,
+        description='recorder')
+    processes.append(recorder)
+    processes += launcher.start_graph(tmp_path / 'graph', '', ros_env)
+    client = GraphClient(ros_node, '', timeout=20.0)
     try:
-        processes += launcher.start_graph(tmp_path / 'graph', '', env)
-        client = GraphClient(node, '', timeout=20.0)
-        try:
-            client.wait_for_graph(timeout=60.0)
-            for topic in ('state', 'valve_command', 'reference', 'load', 'diagnostics'):
-                launcher.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
-                                    f'the recorder to subscribe to {topic}',
-                                    processes=[recorder])
-            # A volatile sample sent before the recorder matched is not recorded
-            # (docs/logging.md); the warm-up makes sure the measured episode is.
-            client.run_episode(0.2)
-            episode = client.run_episode(1.0)
-            assert episode.status == 'completed'
-            episode.write_log(episode_log, {'label': 'foxglove'})
-        finally:
-            client.close()
-        recorder.send_signal(signal.SIGINT)
-        assert recorder.popen.wait(30) == 0, recorder.read_log()
+        client.wait_for_graph(timeout=60.0)
+        for topic in ('state', 'valve_command', 'reference', 'load', 'diagnostics'):
+            launcher.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
+                                f'the recorder to subscribe to {topic}', processes=[recorder])
+        # A volatile sample sent before the recorder matched is not recorded
+        # (docs/logging.md); the warm-up makes sure the measured episode is.
+        client.run_episode(0.2)
+        episode = client.run_episode(1.0)
+        assert episode.status == 'completed'
+        episode.write_log(episode_log, {'label': 'foxglove'})
     finally:
-        for process in reversed(processes):
-            process.stop(timeout=5.0)
-        executor.remove_node(node)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        client.close()
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.popen.wait(30) == 0, recorder.read_log()
 
     recorded = BagReader(recording).path
     code, summary, messages = foxglove(recorded, episode_log)

@@ -13,26 +13,17 @@ from pathlib import Path
 import pytest
 
 from ehas_bringup import launcher
+from ehas_bringup.run_graph import STARTED
 
 SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'run_sim.sh'
-STARTED = re.compile(r'run_graph: started (\w+) \(pid (\d+),')
 
 
-def _run(ros_env, tmp_path, *args, timeout=180):
-    try:
-        return subprocess.run(['bash', str(SCRIPT), '--log-dir', str(tmp_path), *args],
-                              env=ros_env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as exc:
-        # The script was killed before its trap could stop the nodes (own sessions): do it.
-        output = exc.stdout.decode() if isinstance(exc.stdout, bytes) else exc.stdout or ''
-        for _, pid in STARTED.findall(output):
-            if launcher.pid_running(int(pid)):
-                os.kill(int(pid), signal.SIGKILL)
-        raise
+def _run(run_reaping, ros_env, tmp_path, *args, timeout=180):
+    return run_reaping(['bash', SCRIPT, '--log-dir', tmp_path, *args], ros_env, timeout)
 
 
-def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
-    result = _run(ros_env, tmp_path, '--episode', '--duration', '0.5', '--ki', '20',
+def test_episode_runs_and_every_node_is_stopped(run_reaping, ros_env, tmp_path):
+    result = _run(run_reaping, ros_env, tmp_path, '--episode', '--duration', '0.5', '--ki', '20',
                   '--kp', '0.5', '--ku', '2')
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert re.search(r'episode \d+ completed: 500 of 500 steps \(plant 500\), '
@@ -45,8 +36,8 @@ def test_episode_runs_and_every_node_is_stopped(ros_env, tmp_path):
     assert 'on CPU' not in result.stdout   # the default leaves every CPU to the nodes
 
 
-def test_a_composed_episode_runs_the_pair_as_one_process(ros_env, tmp_path):
-    result = _run(ros_env, tmp_path, '--composed', '--episode', '--duration', '0.5',
+def test_a_composed_episode_runs_the_pair_as_one_process(run_reaping, ros_env, tmp_path):
+    result = _run(run_reaping, ros_env, tmp_path, '--composed', '--episode', '--duration', '0.5',
                   '--x0', '235e-5')
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert 'completed: 500 of 500 steps (plant 500)' in result.stdout
@@ -56,7 +47,8 @@ def test_a_composed_episode_runs_the_pair_as_one_process(ros_env, tmp_path):
     log = (tmp_path / 'lockstep_pair.log').read_text()
     assert 'X0 = 0.00235 m' in log and 'shutdown: 0 V published' in log
     # The option's refusal in realtime mode, before anything starts.
-    refused = _run(ros_env, tmp_path, '--composed', '--mode', 'realtime', timeout=60)
+    refused = _run(run_reaping, ros_env, tmp_path, '--composed', '--mode', 'realtime',
+                   timeout=60)
     assert refused.returncode == 2
     assert refused.stderr.strip() == ('run_graph: the composed lockstep pair needs time_mode sim '
                                       '(in realtime mode the controller runs in its own process)')
@@ -103,8 +95,8 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
 
 
 @pytest.mark.parametrize('value', ['bogus', '-1', '4096'])
-def test_a_bad_pin_cpu_is_refused_naming_what_is_allowed(ros_env, tmp_path, value):
-    result = _run(ros_env, tmp_path, '--pin-cpu', value, timeout=60)
+def test_a_bad_pin_cpu_is_refused_naming_what_is_allowed(run_reaping, ros_env, tmp_path, value):
+    result = _run(run_reaping, ros_env, tmp_path, '--pin-cpu', value, timeout=60)
     assert result.returncode == 2
     assert f'--pin-cpu {value}: use auto, none or a CPU number' in result.stderr
     assert 'started' not in result.stdout
@@ -115,8 +107,9 @@ def test_a_bad_pin_cpu_is_refused_naming_what_is_allowed(ros_env, tmp_path, valu
     (['--x0', 'nan'], 'run_graph: --x0=nan is not allowed: use a finite number in (-inf, inf)'),
     (['--duration', '-5x'], 'run_graph: error: argument --duration: expected one argument'),
 ], ids=['x0 abc', 'x0 nan', 'duration -5x'])
-def test_a_bad_number_is_refused_before_anything_starts(ros_env, tmp_path, args, message):
-    result = _run(ros_env, tmp_path, *args, timeout=60)
+def test_a_bad_number_is_refused_before_anything_starts(run_reaping, ros_env, tmp_path, args,
+                                                        message):
+    result = _run(run_reaping, ros_env, tmp_path, *args, timeout=60)
     assert result.returncode == 2
     assert result.stderr.strip().splitlines()[-1] == message
     assert 'started' not in result.stdout and 'Traceback' not in result.stderr
@@ -150,8 +143,10 @@ def test_default_log_dir_follows_the_xdg_rules(monkeypatch, tmp_path):
     assert default_log_dir().parent == tmp_path / 'home/.local/state/ehas/run_graph'
 
 
-def test_record_without_episode_is_refused_before_anything_starts(ros_env, tmp_path):
-    result = _run(ros_env, tmp_path, '--record', str(tmp_path / 'log.mcap'), timeout=60)
+def test_record_without_episode_is_refused_before_anything_starts(run_reaping, ros_env,
+                                                                  tmp_path):
+    result = _run(run_reaping, ros_env, tmp_path, '--record', str(tmp_path / 'log.mcap'),
+                  timeout=60)
     assert result.returncode == 2
     assert result.stderr.strip() == (f'run_graph: --record {tmp_path / "log.mcap"}: only with '
                                      f'--episode (the log of the one episode run)')
