@@ -1,13 +1,37 @@
 #!/usr/bin/env bash
 # The test command: sets up .venv if needed, then runs every package's tests.
 # Extra arguments go to pytest (e.g. scripts/test.sh -k lugre -x).
+#
+# Two phases: the tests without timing bounds on two workers (pytest-xdist, one per core; each
+# worker has its own ROS domain, ehas_graph.testing), then the ones marked `serial` (realtime
+# graphs, timed stops, their own CPU burners) one at a time with nothing of the suite beside
+# them. TEST_WORKERS=1 runs everything in one process.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$repo/scripts/setup.sh"
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 cd "$repo"
+workers="${TEST_WORKERS:-2}"
+if ! [[ "$workers" =~ ^[1-9][0-9]*$ ]]; then
+  echo "scripts/test.sh: TEST_WORKERS=$workers is not allowed: use a whole number >= 1" >&2
+  exit 2
+fi
+tests=(ehas_ws/src/ehas_graph/test ehas_ws/src/ehas_plant/test
+       ehas_ws/src/ehas_fuzzy_controller/test ehas_ws/src/ehas_load_profile/test
+       ehas_ws/src/ehas_log/test ehas_ws/src/ehas_pso_tuner/test ehas_ws/src/ehas_bringup/test
+       study/test)
 # importlib mode: the packages have test files of the same basename.
-exec "$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider \
-  ehas_ws/src/ehas_graph/test ehas_ws/src/ehas_plant/test ehas_ws/src/ehas_fuzzy_controller/test \
-  ehas_ws/src/ehas_load_profile/test ehas_ws/src/ehas_log/test ehas_ws/src/ehas_pso_tuner/test \
-  ehas_ws/src/ehas_bringup/test study/test "$@"
+pytest=("$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider)
+if [[ "$workers" == 1 ]]; then
+  exec "${pytest[@]}" "${tests[@]}" "$@"
+fi
+# pytest exits 5 when a phase selects no test (e.g. -k of a serial test only).
+status=0
+"${pytest[@]}" -n "$workers" --dist loadfile -m 'not serial' "${tests[@]}" "$@" || status=$?
+serial=0
+"${pytest[@]}" -m serial "${tests[@]}" "$@" || serial=$?
+if [[ $status == 5 && $serial == 5 ]]; then exit 5; fi
+[[ $status == 5 ]] && status=0
+[[ $serial == 5 ]] && serial=0
+if (( status != 0 )); then exit "$status"; fi
+exit "$serial"

@@ -1,6 +1,7 @@
 """Fixtures of the graph tests: the isolated ROS graph (ehas_graph.testing), the real ros2cli
 and launch built from ../shared/vendor, and the third-party cross-check of the logs they write
 (ehas_log.bag.crosscheck)."""
+import fcntl
 import hashlib
 import os
 import signal
@@ -19,6 +20,12 @@ REPO = Path(__file__).resolve().parents[4]
 VENDOR = REPO.parent / 'shared' / 'vendor'
 INSTALL_SCRIPT = VENDOR / 'install-ros2cli.sh'
 BUILD_TIMEOUT = 900.0  # s; about 90 s on an idle machine
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        'markers', 'serial: realtime timing or a machine load of its own; scripts/test.sh runs '
+        'these after the others, one at a time, with nothing else of the suite beside them')
 
 
 @pytest.fixture(scope='session')
@@ -44,8 +51,11 @@ def ros2cli_venv():
     directory = Path(sys.prefix) / f'ros2cli-{digest.hexdigest()[:12]}'
     env = {key: value for key, value in os.environ.items()
            if key not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'LD_LIBRARY_PATH')}
-    build = subprocess.run(['bash', str(INSTALL_SCRIPT), str(directory)], env=env,
-                           capture_output=True, text=True, timeout=BUILD_TIMEOUT)
+    # Parallel test workers (scripts/test.sh) would otherwise build into the same folder at once.
+    with open(f'{directory}.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        build = subprocess.run(['bash', str(INSTALL_SCRIPT), str(directory)], env=env,
+                               capture_output=True, text=True, timeout=BUILD_TIMEOUT)
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
     return directory
 

@@ -28,6 +28,9 @@ from mcap.reader import make_reader
 from ehas_bringup import launcher
 from ehas_log.bag import BagDamagedError, BagReader, repair
 
+# Sets its own machine load (CPU burners): run alone (scripts/test.sh, serial phase).
+pytestmark = pytest.mark.serial
+
 STOP_MARGIN_NS = 20_000_000
 KILL_LOSS_BOUND_NS = 250_000_000
 # Not the contract's names: another test run that picked the same ROS domain must not mix in.

@@ -21,6 +21,9 @@ from ehas_graph import parameter_files
 from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
 from ehas_pso_tuner.graph.client import GraphClient
 
+# Records realtime episodes whose jitter the identification sees: run alone (scripts/test.sh).
+pytestmark = pytest.mark.serial
+
 SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
 TABLE2 = PlantParameters()
 FRICTION = 1.5

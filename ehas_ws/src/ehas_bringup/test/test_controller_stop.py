@@ -14,11 +14,15 @@ import textwrap
 import time
 
 import numpy as np
+import pytest
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from ehas_bringup import launcher
 from ehas_pso_tuner.graph.parameters import answer
+
+# Realtime: timed stops of a 1 kHz controller; run alone (scripts/test.sh, serial phase).
+pytestmark = pytest.mark.serial
 
 #: How each cycle ends; 30 in all.
 PLAN = ['sigint', 'sigterm'] * 12 + ['raise', 'context'] * 3

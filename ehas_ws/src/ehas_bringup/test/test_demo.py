@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import yaml
 
 from ehas_bringup import launcher
@@ -12,6 +13,9 @@ from ehas_log import analysis
 from ehas_log.bag import BagReader
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.outputs import GAIN_NAMES
+
+# The main job verifies gains on the realtime graph: run alone (scripts/test.sh, serial phase).
+pytestmark = pytest.mark.serial
 
 # Two iterations of three particles on 2 s episodes: every step of the job, in well under a
 # minute. The domain id comes from the test run, so the job's graph stays isolated.

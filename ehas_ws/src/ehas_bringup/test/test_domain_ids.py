@@ -37,3 +37,18 @@ def test_a_domain_with_a_bound_port_is_in_use_and_skipped():
         assert ros_domain.domain_in_use(domain_id)
         picked = ros_domain.pick_domain_id(seed)
         assert picked != domain_id and picked in ids and not ros_domain.domain_in_use(picked)
+
+
+def test_a_reserved_domain_is_in_use_and_never_given_twice():
+    ids = ros_domain.AUTOMATIC_DOMAIN_IDS
+    seed = next(k for k, d in enumerate(ids) if not ros_domain.domain_in_use(d))
+    first, first_socket = ros_domain.reserve_domain_id(seed)
+    try:
+        assert first == ids[seed] and ros_domain.domain_in_use(first)
+        # A second run starting at the same id (same seed) is moved on, not given it again.
+        second, second_socket = ros_domain.reserve_domain_id(seed)
+        second_socket.close()
+        assert second != first and second in ids
+    finally:
+        first_socket.close()
+    assert not ros_domain.domain_in_use(first)

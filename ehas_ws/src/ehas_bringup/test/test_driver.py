@@ -38,6 +38,9 @@ from ehas_pso_tuner.graph.episode_run import GainRollback
 from ehas_pso_tuner.graph.limits import EpisodeLimits
 from ehas_pso_tuner.graph.parameters import NodeParameters
 
+# Realtime graphs with timing bounds: run alone (scripts/test.sh, serial phase).
+pytestmark = pytest.mark.serial
+
 GAINS = (30.0, 3.0, 0.2)
 TRACKING_BOUND = 5e-3
 FINAL_BOUND = 2e-3

@@ -176,6 +176,7 @@ REALTIME_SETTINGS = TuningSettings(duration=4.0, error_limit=2e-2)
 STALL_TOLERANT = {'feedback_timeout': 0.5}
 
 
+@pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
 def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_node, tmp_path,
                                                                 decode_independently):
     processes = launcher.start_graph(tmp_path, 'rig', ros_env, time_mode='realtime',

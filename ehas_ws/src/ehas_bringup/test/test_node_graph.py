@@ -516,6 +516,7 @@ def _state(position, stamp_ns=0):
     return serialize_message(msg)
 
 
+@pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
 def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
     node = FuzzyControllerNode(context=context, parameter_overrides=[
         Parameter('time_mode', value='realtime'), Parameter('feedback_timeout', value=0.5),
@@ -581,6 +582,7 @@ def test_realtime_controller_arming_fresh_samples_watchdog_and_faults(context):
         node.destroy_node()
 
 
+@pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
 def test_realtime_plant_measures_each_command_until_the_tick_that_applies_it(context):
     from ehas_graph.contract import VALVE_JOINT, decode_status
     from ehas_graph.messages import JointStateLayout

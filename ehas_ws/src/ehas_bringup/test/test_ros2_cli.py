@@ -10,6 +10,7 @@ import re
 import signal
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +39,8 @@ def ros2(ros2cli_venv, ros_env, tmp_path_factory):
 
     def run(*args, timeout=COMMAND_TIMEOUT):
         def once():
-            return subprocess.run([str(directory / 'bin' / 'ros2-clean'), *args], env=cli_env,
-                                  capture_output=True, text=True, timeout=timeout)
+            return _run_cli([str(directory / 'bin' / 'ros2-clean'), *args], cli_env, timeout,
+                            tmp_path_factory.mktemp('cli_hang'))
         result = once()
         # ros2param's verbs find the node through the daemon, then discover its parameter
         # services from a new participant within a fixed 5 s (not --timeout); on an idle machine
@@ -55,6 +56,48 @@ def ros2(ros2cli_venv, ros_env, tmp_path_factory):
         yield run
     finally:
         run('daemon', 'stop')
+
+
+#: What each verb prints once it has done its work; the process then only has to exit.
+ANSWERED = {('service', 'call'): re.compile(r'^response:\n.+\n', re.M),
+            ('param', 'set'): re.compile(r'^Set(ting)? parameter', re.M),
+            ('param', 'get'): re.compile(r'value is: ', re.M),
+            ('param', 'load'): re.compile(r'^Set parameter', re.M)}
+
+
+def _run_cli(argv, env, timeout, folder):
+    """``subprocess.run`` of one ros2 command, and what to do when it does not exit.
+
+    Once (test_service_calls_run_an_episode in a CI run of 2026-12-22; 80 calls in a row did not
+    repeat it) ``ros2 service call`` printed the node's response and then did not exit within
+    60 s: ros2service only destroys its node and calls ``rclpy.shutdown()`` after that print, so
+    the process hung in its own teardown (rclpy/Fast DDS), after the node under test had
+    answered. A command that printed its verb's
+    complete answer is taken as answered, with its threads' stacks (gdb) kept in ``folder`` and a
+    warning; any other timeout fails with those stacks.
+    """
+    process = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    try:
+        stdout, stderr = process.communicate(timeout=timeout)
+        return subprocess.CompletedProcess(argv, process.returncode, stdout, stderr)
+    except subprocess.TimeoutExpired:
+        stacks = folder / f'ros2_{process.pid}_stacks.txt'
+        with open(stacks, 'w') as stream:
+            try:
+                subprocess.run(['gdb', '-p', str(process.pid), '-batch', '-ex',
+                                'thread apply all bt'], stdout=stream, stderr=subprocess.STDOUT,
+                               timeout=60)
+            except (OSError, subprocess.TimeoutExpired) as exc:
+                stream.write(f'no stacks: {exc}\n')
+        process.kill()
+        stdout, stderr = process.communicate()
+    answered = ANSWERED.get(tuple(argv[1:3]))
+    if answered is None or not answered.search(stdout):
+        raise AssertionError(f'{argv[1:]} did not exit within {timeout} s; its stacks are in '
+                             f'{stacks}; output:\n{stdout}\n{stderr}')
+    warnings.warn(f'{argv[1:]} answered but did not exit within {timeout} s (stacks: {stacks})')
+    return subprocess.CompletedProcess(argv, 0, stdout, stderr)
 
 
 @pytest.fixture(scope='module')
@@ -268,3 +311,21 @@ def test_ros2_run_help_prints_the_node_usage_and_exits_0(ros2):
     installed = Path(ros2.env['AMENT_PREFIX_PATH']) / 'share' / 'ehas_load_profile' / 'config'
     assert f'--ros-args --params-file {installed / "load_profile_node.yaml"}' in text
     assert '  scenario (string) = ' in text and 'ready' not in result.stderr
+
+
+@pytest.mark.parametrize('printed, answered', [('response:\nstd_srvs.srv.Trigger_Response()\n',
+                                                True), ('waiting for service\n', False)])
+def test_a_command_that_does_not_exit_counts_only_if_it_answered(tmp_path, printed, answered):
+    command = tmp_path / 'fake-ros2'
+    command.write_text(f'#!{sys.executable}\nimport time\nprint({printed!r}, flush=True)\n'
+                       'time.sleep(60)\n')
+    command.chmod(0o755)
+    argv = [str(command), 'service', 'call', '/x', 'std_srvs/srv/Trigger']
+    if answered:
+        with pytest.warns(UserWarning, match='answered but did not exit'):
+            result = _run_cli(argv, dict(os.environ), 2.0, tmp_path)
+        assert result.returncode == 0 and result.stdout == printed + '\n'
+    else:
+        with pytest.raises(AssertionError, match='did not exit within 2.0 s'):
+            _run_cli(argv, dict(os.environ), 2.0, tmp_path)
+    assert list(tmp_path.glob('ros2_*_stacks.txt'))

@@ -5,6 +5,7 @@ Every graph the project starts (tests, demo, benchmarks, ``scripts/run_sim.sh``)
 ROS graphs on the machine never see each other (docs/interfaces.md).
 """
 import os
+import socket
 import time
 
 from ehas_graph.errors import GraphSetupError
@@ -18,6 +19,9 @@ MAX_DOMAIN_ID = 232
 AUTOMATIC_DOMAIN_IDS = tuple(range(1, 102)) + tuple(range(215, MAX_DOMAIN_ID + 1))
 _DOMAIN_PORT_BASE = 7400
 _DOMAIN_PORT_GAIN = 250
+#: Offset in a domain's port block of the port :func:`reserve_domain_id` holds: the user unicast
+#: port of participant index 119 (7411 + 2 p), which no graph of a few nodes reaches.
+_RESERVATION_PORT_OFFSET = 249
 
 
 def _bound_udp_ports():
@@ -66,6 +70,48 @@ def pick_domain_id(seed=None):
     start = seed % len(AUTOMATIC_DOMAIN_IDS)
     order = AUTOMATIC_DOMAIN_IDS[start:] + AUTOMATIC_DOMAIN_IDS[:start]
     return next((d for d in order if not domain_in_use(d, ports)), order[0])
+
+
+def reserve_domain_id(seed=None):
+    """Return a free domain id and a socket that marks it as in use until it is closed.
+
+    :func:`pick_domain_id` alone lets two runs that start together (pytest-xdist workers, two
+    shells) take the same id before either has a participant; binding a port of the domain's
+    block is atomic, so of two runs only one gets it and the other moves on, and
+    :func:`domain_in_use` sees the reservation from then on.
+
+    Parameters
+    ----------
+    seed : int, optional
+        As for :func:`pick_domain_id`.
+
+    Returns
+    -------
+    tuple of (int, socket.socket)
+        The domain id and the bound socket; close it when the graph is gone.
+
+    Raises
+    ------
+    GraphSetupError
+        If every automatic id is in use or reserved.
+    """
+    if seed is None:
+        seed = os.getpid() * 7919 + int(time.time())
+    ports = _bound_udp_ports()
+    start = seed % len(AUTOMATIC_DOMAIN_IDS)
+    for domain_id in AUTOMATIC_DOMAIN_IDS[start:] + AUTOMATIC_DOMAIN_IDS[:start]:
+        if domain_in_use(domain_id, ports):
+            continue
+        reservation = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            reservation.bind(('127.0.0.1', _DOMAIN_PORT_BASE + _DOMAIN_PORT_GAIN * domain_id
+                              + _RESERVATION_PORT_OFFSET))
+        except OSError:
+            reservation.close()
+            continue
+        return domain_id, reservation
+    raise GraphSetupError(f'every automatic ROS domain id ({len(AUTOMATIC_DOMAIN_IDS)}) is in '
+                          'use on this host: stop some ROS graphs, or export ROS_DOMAIN_ID')
 
 
 def check_domain_id(domain_id, what='domain_id'):

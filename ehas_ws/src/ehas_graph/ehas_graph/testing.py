@@ -15,7 +15,9 @@ from ehas_graph import ros_domain
 def ros_env():
     """Environment of the isolated ROS graph of this test run (also applied to os.environ)."""
     # A free id of its own even where the shell exported one: test graphs must meet nobody.
-    env = ros_domain.isolated_ros_env(ros_domain.pick_domain_id())
+    # Reserved, so that parallel test workers never share one.
+    domain_id, reservation = ros_domain.reserve_domain_id()
+    env = ros_domain.isolated_ros_env(domain_id)
     keys = ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_STATIC_PEERS')
     saved = {key: os.environ.get(key) for key in keys}
     # The in-process client reads these at rclpy init; it must join the children's domain.
@@ -24,12 +26,15 @@ def ros_env():
             os.environ[key] = env[key]
         else:
             os.environ.pop(key, None)
-    yield env
-    for key, value in saved.items():
-        if value is None:
-            os.environ.pop(key, None)
-        else:
-            os.environ[key] = value
+    try:
+        yield env
+    finally:
+        reservation.close()
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 @pytest.fixture(scope='session')
