@@ -21,9 +21,6 @@ from ehas_graph import parameter_files
 from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
 from ehas_pso_tuner.graph.client import GraphClient
 
-# Records realtime episodes whose jitter the identification sees: run alone (scripts/test.sh).
-pytestmark = pytest.mark.serial
-
 SCRIPTS = Path(__file__).resolve().parents[4] / 'scripts'
 TABLE2 = PlantParameters()
 FRICTION = 1.5
@@ -89,6 +86,7 @@ def test_record_identify_tune_load_and_run_again(run_reaping, ros_env, ros_node,
         client.close()
 
 
+@pytest.mark.serial  # its realtime episodes' jitter is what it identifies: run alone
 def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp_path):
     """The realtime goals of issue 22 that this machine meets: X0 within 10 %, friction within
     20 %, the loop delay within 0.5 ms of the loop's own (its commands act one timer period

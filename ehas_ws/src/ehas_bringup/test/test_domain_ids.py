@@ -52,3 +52,15 @@ def test_a_reserved_domain_is_in_use_and_never_given_twice():
     finally:
         first_socket.close()
     assert not ros_domain.domain_in_use(first)
+
+
+def test_every_automatic_domain_can_be_reserved_on_a_valid_port():
+    # Domain 232's block passes 65535: its reservation port must still be a port.
+    for domain_id in ros_domain.AUTOMATIC_DOMAIN_IDS:
+        port = ros_domain._reservation_port(domain_id)
+        assert 7400 + 250 * domain_id <= port <= 65535 and port % 2 == 1, (domain_id, port)
+    last = len(ros_domain.AUTOMATIC_DOMAIN_IDS) - 1
+    if not ros_domain.domain_in_use(ros_domain.AUTOMATIC_DOMAIN_IDS[last]):
+        domain_id, reservation = ros_domain.reserve_domain_id(last)
+        reservation.close()
+        assert domain_id == ros_domain.MAX_DOMAIN_ID

@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from ehas_bringup import launcher
+from ehas_graph.testing import dump_thread_stacks
 from ehas_log.bag.episode_log import write_run
 
 COMMAND_TIMEOUT = 60.0  # s; a ros2 command takes 1-3 s here, much longer under load
@@ -82,14 +83,7 @@ def _run_cli(argv, env, timeout, folder):
         stdout, stderr = process.communicate(timeout=timeout)
         return subprocess.CompletedProcess(argv, process.returncode, stdout, stderr)
     except subprocess.TimeoutExpired:
-        stacks = folder / f'ros2_{process.pid}_stacks.txt'
-        with open(stacks, 'w') as stream:
-            try:
-                subprocess.run(['gdb', '-p', str(process.pid), '-batch', '-ex',
-                                'thread apply all bt'], stdout=stream, stderr=subprocess.STDOUT,
-                               timeout=60)
-            except (OSError, subprocess.TimeoutExpired) as exc:
-                stream.write(f'no stacks: {exc}\n')
+        stacks = dump_thread_stacks(process.pid, folder / f'ros2_{process.pid}_stacks.txt')
         process.kill()
         stdout, stderr = process.communicate()
     answered = ANSWERED.get(tuple(argv[1:3]))

@@ -25,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from ehas_bringup import launcher
+from ehas_graph.testing import dump_thread_stacks
 from ehas_load_profile.scenario import SCENARIO_NAMES
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.outputs import controller_parameters_text
@@ -141,7 +142,14 @@ def graph_names(ros_node):
 def stop_cleanly(launch, controllers=1):
     """SIGINT to ``ros2 launch``: exit code 0, each controller's final 0 V, every node clean."""
     launch.send_signal(signal.SIGINT)
-    assert launch.popen.wait(STOP_TIMEOUT) == 0, launch.read_log()[-4000:]
+    try:
+        status = launch.popen.wait(STOP_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        # Once (a CI run at load 7) ros2 launch logged nothing of the SIGINT in 30 s.
+        stacks = dump_thread_stacks(launch.pid, launch.log_path.with_suffix('.stacks.txt'))
+        raise AssertionError(f'ros2 launch did not stop within {STOP_TIMEOUT} s of SIGINT; its '
+                             f'stacks are in {stacks}; log:\n{launch.read_log()[-4000:]}')
+    assert status == 0, launch.read_log()[-4000:]
     output = launch.read_log()
     assert output.count('shutdown: 0 V published') == controllers, output[-4000:]
     started = len(re.findall(r'process started with pid', output))

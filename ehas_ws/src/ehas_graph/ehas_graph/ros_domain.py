@@ -19,9 +19,17 @@ MAX_DOMAIN_ID = 232
 AUTOMATIC_DOMAIN_IDS = tuple(range(1, 102)) + tuple(range(215, MAX_DOMAIN_ID + 1))
 _DOMAIN_PORT_BASE = 7400
 _DOMAIN_PORT_GAIN = 250
-#: Offset in a domain's port block of the port :func:`reserve_domain_id` holds: the user unicast
-#: port of participant index 119 (7411 + 2 p), which no graph of a few nodes reaches.
+#: Highest port of a domain's block that :func:`reserve_domain_id` holds: a user unicast port
+#: (7411 + 250 d + 2 p) of a participant index no graph of a few nodes reaches (119; in the top
+#: domains, whose blocks pass 65535, the highest odd offset below it).
 _RESERVATION_PORT_OFFSET = 249
+_MAX_PORT = 65535
+
+
+def _reservation_port(domain_id):
+    first = _DOMAIN_PORT_BASE + _DOMAIN_PORT_GAIN * domain_id
+    offset = min(_RESERVATION_PORT_OFFSET, _MAX_PORT - first)
+    return first + (offset if offset % 2 else offset - 1)
 
 
 def _bound_udp_ports():
@@ -104,8 +112,7 @@ def reserve_domain_id(seed=None):
             continue
         reservation = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            reservation.bind(('127.0.0.1', _DOMAIN_PORT_BASE + _DOMAIN_PORT_GAIN * domain_id
-                              + _RESERVATION_PORT_OFFSET))
+            reservation.bind(('127.0.0.1', _reservation_port(domain_id)))
         except OSError:
             reservation.close()
             continue

@@ -70,3 +70,31 @@ def processes():
     yield started
     for proc in reversed(started):
         proc.stop(timeout=5.0)
+
+
+def dump_thread_stacks(pid, path, timeout=60.0):
+    """Write the native stacks of every thread of process ``pid`` (gdb) to ``path``.
+
+    For a process a test waited on in vain (a hang in rclpy or Fast DDS shows there, below the
+    Python frames); where gdb is missing or cannot attach, ``path`` says why.
+
+    Parameters
+    ----------
+    pid : int
+    path : pathlib.Path
+    timeout : float
+        Longest wait for gdb, s.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    import subprocess
+    with open(path, 'w') as stream:
+        try:
+            subprocess.run(['gdb', '-p', str(pid), '-batch', '-ex', 'thread apply all bt'],
+                           stdout=stream, stderr=subprocess.STDOUT, timeout=timeout)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            stream.write(f'no stacks of process {pid}: {exc}\n')
+    return path
