@@ -104,9 +104,11 @@ N_PARAMS = 30
 DEFAULT_SUBSTEPS = 4
 
 _JIT = dict(cache=True, error_model='numpy', nogil=True)
+# rates and its parts are inlined into their callers (inline='always'): the loop vectoriser of
+# advance_lanes only sees through code that numba has inlined, not through calls.
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def orifice_root(pressure_drop, pvec):
     """Signed square root of an orifice pressure drop with a laminar transition.
 
@@ -135,7 +137,7 @@ def orifice_root(pressure_drop, pvec):
     return turbulent if magnitude >= pvec[P_LAMINAR_TRANSITION_PRESSURE] else laminar
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def orifice_flows(chamber1_pressure, chamber2_pressure, spool_position, pvec):
     """Flows through the four valve orifices, eqs 23-26 with K and k equal for all four.
 
@@ -167,12 +169,16 @@ def orifice_flows(chamber1_pressure, chamber2_pressure, spool_position, pvec):
     root_1r = orifice_root(chamber1_pressure - tank, pvec)
     root_2s = orifice_root(supply - chamber2_pressure, pvec)
     root_2r = orifice_root(chamber2_pressure - tank, pvec)
-    if spool_position >= 0.0:
-        return (metering * root_1s, leakage * root_1r, leakage * root_2s, metering * root_2r)
-    return (leakage * root_1s, metering * root_1r, metering * root_2s, leakage * root_2r)
+    # Selects instead of branches, here and in the other kernels of rates: the lane integrator
+    # (advance_lanes) is vectorised across plants only if its loop body has no branches.
+    extending = spool_position >= 0.0
+    supply_side = metering if extending else leakage
+    return_side = leakage if extending else metering
+    return (supply_side * root_1s, return_side * root_1r, return_side * root_2s,
+            supply_side * root_2r)
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def stribeck_force(velocity, pvec):
     """Stribeck curve ``sigma_0 g(v) = F_c + (F_s - F_c) exp(-(v/v_s)^2)`` (eq 18).
 
@@ -192,7 +198,7 @@ def stribeck_force(velocity, pvec):
         -velocity * velocity * pvec[P_INVERSE_STRIBECK_VELOCITY_SQUARED])
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def bristle_rate(bristle_deflection, velocity, pvec):
     """LuGre bristle dynamics ``dz/dt = v - sigma_0 |v| z / (sigma_0 g(v))`` (eq 17).
 
@@ -214,7 +220,7 @@ def bristle_rate(bristle_deflection, velocity, pvec):
         stribeck_force(velocity, pvec))
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def friction_force(bristle_deflection, velocity, bristle_deflection_rate, pvec):
     """LuGre friction ``F_f = sigma_0 z + sigma_1 dz/dt + sigma_2 v`` (eq 16).
 
@@ -239,7 +245,7 @@ def friction_force(bristle_deflection, velocity, bristle_deflection_rate, pvec):
             + pvec[P_VISCOUS_FRICTION] * velocity)
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def end_stop_force(position, velocity, pvec):
     """Unilateral spring-damper end stops at ``x = 0`` and ``x = L``.
 
@@ -262,12 +268,14 @@ def end_stop_force(position, velocity, pvec):
     """
     stiffness = pvec[P_END_STOP_STIFFNESS]
     damping = pvec[P_END_STOP_DAMPING]
-    if position < 0.0:
-        return max(0.0, -stiffness * position - damping * velocity)
+    # Comparisons rather than max/min: numba's max/min keep the loop of advance_lanes scalar.
+    retracted_force = -stiffness * position - damping * velocity
+    retracted_force = retracted_force if retracted_force > 0.0 else 0.0
     overtravel = position - pvec[P_STROKE]
-    if overtravel > 0.0:
-        return min(0.0, -stiffness * overtravel - damping * velocity)
-    return 0.0
+    extended_force = -stiffness * overtravel - damping * velocity
+    extended_force = extended_force if extended_force < 0.0 else 0.0
+    inside_or_extended = extended_force if overtravel > 0.0 else 0.0
+    return retracted_force if position < 0.0 else inside_or_extended
 
 
 @njit(**_JIT)
@@ -290,7 +298,7 @@ def spool_target(command_voltage, pvec):
     return pvec[P_VALVE_GAIN] * min(max(command_voltage, -limit), limit)
 
 
-@njit(**_JIT)
+@njit(inline='always', **_JIT)
 def rates(position, velocity, chamber1_pressure, chamber2_pressure, bristle_deflection,
           spool_position, spool_velocity, target_spool_position, load_force, pvec):
     """Time derivative of the state (all model equations), as a tuple in state order.
@@ -317,20 +325,19 @@ spool_position, spool_velocity : float
         m/s, m/s, m/s^2.
     """
     mode = pvec[P_VALVE_MODE]
-    if mode == VALVE_STATIC:
-        spool = target_spool_position
-        spool_rate = 0.0
-        spool_acceleration = 0.0
-    elif mode == VALVE_FIRST_ORDER:
-        spool = spool_position
-        spool_rate = (target_spool_position - spool_position) * pvec[P_VALVE_INVERSE_TIME_CONSTANT]
-        spool_acceleration = 0.0
-    else:
-        spool = spool_position
-        spool_rate = spool_velocity
-        spool_acceleration = (pvec[P_VALVE_NATURAL_FREQUENCY_SQUARED]
-                              * (target_spool_position - spool_position)
-                              - pvec[P_VALVE_TWO_ZETA_OMEGA] * spool_velocity)
+    static = mode == VALVE_STATIC
+    first_order = mode == VALVE_FIRST_ORDER
+    # All three valve models are evaluated and one is selected (no branches, see orifice_flows).
+    first_order_rate = ((target_spool_position - spool_position)
+                        * pvec[P_VALVE_INVERSE_TIME_CONSTANT])
+    second_order_acceleration = (pvec[P_VALVE_NATURAL_FREQUENCY_SQUARED]
+                                 * (target_spool_position - spool_position)
+                                 - pvec[P_VALVE_TWO_ZETA_OMEGA] * spool_velocity)
+    spool = target_spool_position if static else spool_position
+    dynamic_rate = first_order_rate if first_order else spool_velocity
+    spool_rate = 0.0 if static else dynamic_rate
+    dynamic_acceleration = 0.0 if first_order else second_order_acceleration
+    spool_acceleration = 0.0 if static else dynamic_acceleration
     q1s, q1r, q2s, q2r = orifice_flows(chamber1_pressure, chamber2_pressure, spool, pvec)
     area = pvec[P_PISTON_AREA]
     dead = pvec[P_DEAD_VOLUME]
@@ -454,6 +461,47 @@ def advance(state, pvec, command_voltage, load_force, control_period, n_substeps
                       control_period, n_substeps)
 
 
+@njit(inline='always', **_JIT)
+def stage_point(value, rate, step):
+    """One state entry moved along a rate, ``value + step * rate``: an RK4 stage point or an
+    explicit Euler step.
+
+    Parameters
+    ----------
+    value : float
+        State entry (its SI unit).
+    rate : float
+        Its time derivative (unit per s).
+    step : float
+        Time step, s.
+
+    Returns
+    -------
+    float
+    """
+    return value + step * rate
+
+
+@njit(inline='always', **_JIT)
+def rk4_update(value, a, b, c, d, sixth):
+    """Classical RK4 update of one state entry, ``value + h/6 (a + 2 (b + c) + d)``.
+
+    Parameters
+    ----------
+    value : float
+        State entry at the start of the step (its SI unit).
+    a, b, c, d : float
+        Its rates at the four stages (unit per s).
+    sixth : float
+        ``h / 6``, s.
+
+    Returns
+    -------
+    float
+    """
+    return value + sixth * (a + 2.0 * (b + c) + d)
+
+
 @njit(**_JIT)
 def advance_switching(state, pvec, first_command, first_substeps, command_voltage, load_force,
                       control_period, n_substeps):
@@ -495,27 +543,32 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
         target = first_target if substep < first_substeps else second_target
         a = rates(x0, x1, x2, x3, x4, x5, x6, target, load_force, pvec)
         if euler:
-            x0 += h * a[0]
-            x1 += h * a[1]
-            x2 += h * a[2]
-            x3 += h * a[3]
-            x4 += h * a[4]
-            x5 += h * a[5]
-            x6 += h * a[6]
+            x0 = stage_point(x0, a[0], h)
+            x1 = stage_point(x1, a[1], h)
+            x2 = stage_point(x2, a[2], h)
+            x3 = stage_point(x3, a[3], h)
+            x4 = stage_point(x4, a[4], h)
+            x5 = stage_point(x5, a[5], h)
+            x6 = stage_point(x6, a[6], h)
             continue
-        b = rates(x0 + half * a[0], x1 + half * a[1], x2 + half * a[2], x3 + half * a[3],
-                  x4 + half * a[4], x5 + half * a[5], x6 + half * a[6], target, load_force, pvec)
-        c = rates(x0 + half * b[0], x1 + half * b[1], x2 + half * b[2], x3 + half * b[3],
-                  x4 + half * b[4], x5 + half * b[5], x6 + half * b[6], target, load_force, pvec)
-        d = rates(x0 + h * c[0], x1 + h * c[1], x2 + h * c[2], x3 + h * c[3],
-                  x4 + h * c[4], x5 + h * c[5], x6 + h * c[6], target, load_force, pvec)
-        x0 += sixth * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-        x1 += sixth * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-        x2 += sixth * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-        x3 += sixth * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-        x4 += sixth * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
-        x5 += sixth * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
-        x6 += sixth * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
+        b = rates(stage_point(x0, a[0], half), stage_point(x1, a[1], half),
+                  stage_point(x2, a[2], half), stage_point(x3, a[3], half),
+                  stage_point(x4, a[4], half), stage_point(x5, a[5], half),
+                  stage_point(x6, a[6], half), target, load_force, pvec)
+        c = rates(stage_point(x0, b[0], half), stage_point(x1, b[1], half),
+                  stage_point(x2, b[2], half), stage_point(x3, b[3], half),
+                  stage_point(x4, b[4], half), stage_point(x5, b[5], half),
+                  stage_point(x6, b[6], half), target, load_force, pvec)
+        d = rates(stage_point(x0, c[0], h), stage_point(x1, c[1], h), stage_point(x2, c[2], h),
+                  stage_point(x3, c[3], h), stage_point(x4, c[4], h), stage_point(x5, c[5], h),
+                  stage_point(x6, c[6], h), target, load_force, pvec)
+        x0 = rk4_update(x0, a[0], b[0], c[0], d[0], sixth)
+        x1 = rk4_update(x1, a[1], b[1], c[1], d[1], sixth)
+        x2 = rk4_update(x2, a[2], b[2], c[2], d[2], sixth)
+        x3 = rk4_update(x3, a[3], b[3], c[3], d[3], sixth)
+        x4 = rk4_update(x4, a[4], b[4], c[4], d[4], sixth)
+        x5 = rk4_update(x5, a[5], b[5], c[5], d[5], sixth)
+        x6 = rk4_update(x6, a[6], b[6], c[6], d[6], sixth)
     if pvec[P_VALVE_MODE] == VALVE_STATIC:
         # Keeps the state's spool entry meaningful for diagnostics when the spool is algebraic.
         x5 = target
@@ -527,6 +580,110 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
     state[4] = x4
     state[5] = x5
     state[6] = x6
+
+
+#: Capacity of the lane buffers of :func:`advance_lanes` (plants stepped together).
+LANES = 16
+
+
+@njit(**_JIT)
+def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets, load_force,
+                  control_period, n_substeps, stages):
+    """Advance ``n_lanes`` plants of one parameter vector over one control period, in place.
+
+    The same integration as :func:`advance_switching` (the same :func:`rates`,
+    :func:`stage_point` and :func:`rk4_update` in the same order), so each lane equals an
+    ``advance_switching`` call on that plant bit for bit. The plants are stored structure of
+    arrays, state entry i of lane l at ``states[i * LANES + l]``, and every loop runs over the
+    lanes, which LLVM turns into SIMD code (four lanes per AVX2 instruction; the ``exp`` of the
+    Stribeck curve stays one libm call per lane).
+
+    Parameters
+    ----------
+    states : ndarray, shape (N_STATES * LANES,)
+        Lane states (SI units), overwritten with the states at the end of the period.
+    n_lanes : int
+        Lanes in use, ``0..LANES`` (the first ``n_lanes`` of each state entry).
+    pvec : ndarray
+        Parameter vector shared by all lanes.
+    first_targets : ndarray, shape (LANES,)
+        Spool targets (:func:`spool_target`, m) over the first ``first_substeps`` substeps.
+    first_substeps : int
+        Substeps in ``[0, n_substeps]`` that see ``first_targets``.
+    targets : ndarray, shape (LANES,)
+        Spool targets over the remaining substeps, m.
+    load_force : float
+        Load held over the period, shared by all lanes, N (positive opposes extension).
+    control_period : float
+        Period, s.
+    n_substeps : int
+        Integration steps per period.
+    stages : ndarray, shape (3 * N_STATES * LANES,)
+        Scratch for the first three RK4 stages, overwritten.
+    """
+    h = control_period / n_substeps
+    half = 0.5 * h
+    sixth = h / 6.0
+    euler = pvec[P_INTEGRATOR] == INTEGRATOR_EULER
+    s = states
+    k = stages
+    # Offsets of the stage rates a, b, c in the scratch.
+    oa = 0
+    ob = N_STATES * LANES
+    oc = 2 * N_STATES * LANES
+    n = n_lanes
+    for substep in range(n_substeps):
+        target = first_targets if substep < first_substeps else targets
+        for l in range(n):
+            r = rates(s[l], s[LANES + l], s[2 * LANES + l], s[3 * LANES + l], s[4 * LANES + l],
+                      s[5 * LANES + l], s[6 * LANES + l], target[l], load_force, pvec)
+            for i in range(N_STATES):
+                k[oa + i * LANES + l] = r[i]
+        if euler:
+            for l in range(n):
+                for i in range(N_STATES):
+                    s[i * LANES + l] = stage_point(s[i * LANES + l], k[oa + i * LANES + l], h)
+            continue
+        for l in range(n):
+            r = rates(stage_point(s[l], k[oa + l], half),
+                      stage_point(s[LANES + l], k[oa + LANES + l], half),
+                      stage_point(s[2 * LANES + l], k[oa + 2 * LANES + l], half),
+                      stage_point(s[3 * LANES + l], k[oa + 3 * LANES + l], half),
+                      stage_point(s[4 * LANES + l], k[oa + 4 * LANES + l], half),
+                      stage_point(s[5 * LANES + l], k[oa + 5 * LANES + l], half),
+                      stage_point(s[6 * LANES + l], k[oa + 6 * LANES + l], half),
+                      target[l], load_force, pvec)
+            for i in range(N_STATES):
+                k[ob + i * LANES + l] = r[i]
+        for l in range(n):
+            r = rates(stage_point(s[l], k[ob + l], half),
+                      stage_point(s[LANES + l], k[ob + LANES + l], half),
+                      stage_point(s[2 * LANES + l], k[ob + 2 * LANES + l], half),
+                      stage_point(s[3 * LANES + l], k[ob + 3 * LANES + l], half),
+                      stage_point(s[4 * LANES + l], k[ob + 4 * LANES + l], half),
+                      stage_point(s[5 * LANES + l], k[ob + 5 * LANES + l], half),
+                      stage_point(s[6 * LANES + l], k[ob + 6 * LANES + l], half),
+                      target[l], load_force, pvec)
+            for i in range(N_STATES):
+                k[oc + i * LANES + l] = r[i]
+        for l in range(n):
+            r = rates(stage_point(s[l], k[oc + l], h),
+                      stage_point(s[LANES + l], k[oc + LANES + l], h),
+                      stage_point(s[2 * LANES + l], k[oc + 2 * LANES + l], h),
+                      stage_point(s[3 * LANES + l], k[oc + 3 * LANES + l], h),
+                      stage_point(s[4 * LANES + l], k[oc + 4 * LANES + l], h),
+                      stage_point(s[5 * LANES + l], k[oc + 5 * LANES + l], h),
+                      stage_point(s[6 * LANES + l], k[oc + 6 * LANES + l], h),
+                      target[l], load_force, pvec)
+            for i in range(N_STATES):
+                j = i * LANES + l
+                s[j] = rk4_update(s[j], k[oa + j], k[ob + j], k[oc + j], r[i], sixth)
+    if pvec[P_VALVE_MODE] == VALVE_STATIC:
+        # As advance_switching: the spool entry shows the last substep's target.
+        target = first_targets if n_substeps - 1 < first_substeps else targets
+        for l in range(n):
+            s[5 * LANES + l] = target[l]
+            s[6 * LANES + l] = 0.0
 
 
 @njit(**_JIT)

@@ -32,9 +32,9 @@ from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
 from ehas_load_profile.scenario import sample
 from ehas_plant.loop_delay import delay_history_length, delayed_commands, loop_delay_split
-from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
-                              N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
-                              advance_switching, set_initial_state)
+from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, LANES,
+                              N_PARAMS, N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
+                              advance_lanes, set_initial_state, spool_target)
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_integer, check_real
 
@@ -69,14 +69,6 @@ _TRACE_ERROR = 6
 _N_TRACE = 7
 
 _JIT = dict(cache=True, error_model='numpy')
-
-
-@njit(**_JIT)
-def _all_finite(state):
-    for i in range(state.shape[0]):
-        if not math.isfinite(state[i]):
-            return False
-    return True
 
 
 @njit(**_JIT)
@@ -124,96 +116,174 @@ def itae_on_grid(reference, position, control_period):
 
 
 @njit(**_JIT)
-def _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
-                    reference, load, control_period, n_substeps, rules, min_position,
-                    max_position, error_limit, itae_scale, variation_weight, variation_limit,
-                    cost_bound, trace):
-    """Run one closed-loop episode from ``state`` (modified in place).
+def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_period, n_substeps,
+                 rules, min_position, max_position, error_limit, itae_scale, variation_weight,
+                 variation_limit, cost_bound, itae, status, total_variation, steps, trace):
+    """Run the episodes of ``rows`` (at most ``LANES``, one plant vector and profile) together.
 
-    ``trace`` is ``(N, _N_TRACE)`` to record the time series or ``(0, _N_TRACE)`` not to.
-    Returns ``(itae, status, total_variation, steps)``: ``steps`` is the number of control
-    periods measured (N when ``status == STATUS_OK``; the aborting step counts). The episode
-    stops once the total variation exceeds ``variation_limit`` (``STATUS_CHATTERING``, ITAE
-    ``inf``) or the running cost ``itae_scale * ITAE + variation_weight * TV`` exceeds
-    ``cost_bound`` (``STATUS_PRUNED``, the partial ITAE); with both ``inf`` it never stops
-    early and computes exactly what it computed before the checks existed.
+    Row ``rows[l]`` runs in lane l of :func:`ehas_plant.model.advance_lanes`; a row that stops
+    leaves the lanes (the last lane takes its place), so the plant is only integrated for the
+    rows still running. Writes ``itae``, ``status``, ``total_variation`` and ``steps`` at each
+    row's index: ``steps`` is the number of control periods measured (N when ``status ==
+    STATUS_OK``; the aborting step counts). A row stops once its total variation exceeds
+    ``variation_limit`` (``STATUS_CHATTERING``, ITAE ``inf``) or its running cost
+    ``itae_scale * ITAE + variation_weight * TV`` exceeds ``cost_bound`` (``STATUS_PRUNED``,
+    the partial ITAE); with both ``inf`` it never stops early. ``trace`` is ``(N, _N_TRACE)``
+    to record the time series of a single row or ``(0, _N_TRACE)`` not to.
     """
     record = trace.shape[0] > 0
-    itae = 0.0
-    total_variation = 0.0
-    previous_error = 0.0
-    previous_command = 0.0
+    n_steps = reference.shape[0]
     whole_periods, delayed_substeps = loop_delay_split(pvec, control_period, n_substeps)
-    history = np.zeros(delay_history_length(whole_periods))
-    for k in range(reference.shape[0]):
-        position = state[POSITION]
-        error = reference[k] - position
-        if k == 0:
-            # No derivative kick on the first step after reset.
-            previous_error = error
-        command = fuzzy_pi_step(error, previous_error, previous_command, error_gain,
-                                error_rate_gain, output_gain, output_limit, control_period,
-                                rules)
-        if record:
-            trace[k, _TRACE_POSITION] = position
-            trace[k, _TRACE_VELOCITY] = state[VELOCITY]
-            trace[k, _TRACE_CHAMBER1_PRESSURE] = state[CHAMBER1_PRESSURE]
-            trace[k, _TRACE_CHAMBER2_PRESSURE] = state[CHAMBER2_PRESSURE]
-            trace[k, _TRACE_SPOOL_POSITION] = state[SPOOL_POSITION]
-            trace[k, _TRACE_COMMAND] = command
-            trace[k, _TRACE_ERROR] = error
-        if not (position >= min_position and position <= max_position):
-            # The NaN position of a diverged state also lands here; tell the two apart.
-            status = STATUS_STROKE_LIMIT if _all_finite(state) else STATUS_DIVERGED
-            return math.inf, status, total_variation, k + 1
-        if abs(error) > error_limit:
-            return math.inf, STATUS_ERROR_LIMIT, total_variation, k + 1
-        itae += itae_term(k, error, control_period)
-        total_variation += abs(command - previous_command)
-        # Both sums only grow, so a row past either threshold stays past it until the end.
-        if total_variation > variation_limit:
-            return math.inf, STATUS_CHATTERING, total_variation, k + 1
-        if itae_scale * itae + variation_weight * total_variation > cost_bound:
-            return itae, STATUS_PRUNED, total_variation, k + 1
-        in_flight, arrived = delayed_commands(history, k, command, whole_periods)
-        advance_switching(state, pvec, in_flight, delayed_substeps, arrived, load[k],
-                          control_period, n_substeps)
-        if not _all_finite(state):
-            return math.inf, STATUS_DIVERGED, total_variation, k + 1
-        previous_error = error
-        previous_command = command
-    return itae, STATUS_OK, total_variation, reference.shape[0]
-
-
-@njit(parallel=True, **_JIT)
-def _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index, control_period,
-                  n_substeps, rules, min_position, max_position, error_limit, itae_scale,
-                  variation_weight, variation_limit, cost_bound, itae, status, total_variation,
-                  steps):
-    empty_trace = np.empty((0, _N_TRACE))
-    for b in prange(pvecs.shape[0]):
-        reference = references[profile_index[b]]
-        load = loads[profile_index[b]]
-        state = np.empty(N_STATES)
-        set_initial_state(state, pvecs[b], reference[0])
-        upper = min(max_position, pvecs[b, P_STROKE])
-        itae[b], status[b], total_variation[b], steps[b] = _episode_kernel(
-            state, pvecs[b], gains[b, 0], gains[b, 1], gains[b, 2], output_limit, reference,
-            load, control_period, n_substeps, rules, min_position, upper, error_limit,
-            itae_scale[b], variation_weight, variation_limit[b], cost_bound[b], empty_trace)
+    n_lanes = rows.shape[0]
+    lane_row = rows.copy()
+    states = np.empty(N_STATES * LANES)
+    stages = np.empty(3 * N_STATES * LANES)
+    first_targets = np.empty(LANES)
+    targets = np.empty(LANES)
+    row_state = np.empty(N_STATES)
+    lane_itae = np.zeros(LANES)
+    lane_variation = np.zeros(LANES)
+    previous_error = np.zeros(LANES)
+    previous_command = np.zeros(LANES)
+    history = np.zeros((LANES, delay_history_length(whole_periods)))
+    for lane in range(n_lanes):
+        set_initial_state(row_state, pvec, reference[0])
+        for i in range(N_STATES):
+            states[i * LANES + lane] = row_state[i]
+    for k in range(n_steps):
+        lane = 0
+        while lane < n_lanes:
+            row = lane_row[lane]
+            position = states[POSITION * LANES + lane]
+            error = reference[k] - position
+            if k == 0:
+                # No derivative kick on the first step after reset.
+                previous_error[lane] = error
+            command = fuzzy_pi_step(error, previous_error[lane], previous_command[lane],
+                                    gains[row, 0], gains[row, 1], gains[row, 2], output_limit,
+                                    control_period, rules)
+            if record:
+                trace[k, _TRACE_POSITION] = position
+                trace[k, _TRACE_VELOCITY] = states[VELOCITY * LANES + lane]
+                trace[k, _TRACE_CHAMBER1_PRESSURE] = states[CHAMBER1_PRESSURE * LANES + lane]
+                trace[k, _TRACE_CHAMBER2_PRESSURE] = states[CHAMBER2_PRESSURE * LANES + lane]
+                trace[k, _TRACE_SPOOL_POSITION] = states[SPOOL_POSITION * LANES + lane]
+                trace[k, _TRACE_COMMAND] = command
+                trace[k, _TRACE_ERROR] = error
+            stop = STATUS_OK
+            result = lane_itae[lane]
+            if not (position >= min_position and position <= max_position):
+                # The NaN position of a diverged state also lands here; tell the two apart.
+                stop = (STATUS_STROKE_LIMIT if _lane_finite(states, lane) else STATUS_DIVERGED)
+                result = math.inf
+            elif abs(error) > error_limit:
+                stop = STATUS_ERROR_LIMIT
+                result = math.inf
+            else:
+                result += itae_term(k, error, control_period)
+                lane_itae[lane] = result
+                lane_variation[lane] += abs(command - previous_command[lane])
+                # Both sums only grow, so a row past either threshold stays past it until the end.
+                if lane_variation[lane] > variation_limit[row]:
+                    stop = STATUS_CHATTERING
+                    result = math.inf
+                elif (itae_scale[row] * result + variation_weight * lane_variation[lane]
+                      > cost_bound[row]):
+                    stop = STATUS_PRUNED
+            if stop != STATUS_OK:
+                itae[row] = result
+                status[row] = stop
+                total_variation[row] = lane_variation[lane]
+                steps[row] = k + 1
+                n_lanes -= 1
+                _move_lane(n_lanes, lane, lane_row, states, lane_itae, lane_variation,
+                           previous_error, previous_command, history)
+                continue
+            in_flight, arrived = delayed_commands(history[lane], k, command, whole_periods)
+            first_targets[lane] = spool_target(in_flight, pvec)
+            targets[lane] = spool_target(arrived, pvec)
+            previous_error[lane] = error
+            previous_command[lane] = command
+            lane += 1
+        if n_lanes == 0:
+            return
+        advance_lanes(states, n_lanes, pvec, first_targets, delayed_substeps, targets, load[k],
+                      control_period, n_substeps, stages)
+        lane = 0
+        while lane < n_lanes:
+            if _lane_finite(states, lane):
+                lane += 1
+                continue
+            row = lane_row[lane]
+            itae[row] = math.inf
+            status[row] = STATUS_DIVERGED
+            total_variation[row] = lane_variation[lane]
+            steps[row] = k + 1
+            n_lanes -= 1
+            _move_lane(n_lanes, lane, lane_row, states, lane_itae, lane_variation,
+                       previous_error, previous_command, history)
+    for lane in range(n_lanes):
+        row = lane_row[lane]
+        itae[row] = lane_itae[lane]
+        status[row] = STATUS_OK
+        total_variation[row] = lane_variation[lane]
+        steps[row] = n_steps
 
 
 @njit(**_JIT)
-def _single_kernel(pvec, error_gain, error_rate_gain, output_gain, output_limit, reference, load,
-                   control_period, n_substeps, rules, min_position, max_position, error_limit,
-                   trace):
-    # Same state construction and limits as one row of _batch_kernel, so results match bit for bit.
-    state = np.empty(N_STATES)
-    set_initial_state(state, pvec, reference[0])
-    upper = min(max_position, pvec[P_STROKE])
-    return _episode_kernel(state, pvec, error_gain, error_rate_gain, output_gain, output_limit,
-                           reference, load, control_period, n_substeps, rules, min_position,
-                           upper, error_limit, 1.0, 0.0, math.inf, math.inf, trace)
+def _lane_finite(states, lane):
+    for i in range(N_STATES):
+        if not math.isfinite(states[i * LANES + lane]):
+            return False
+    return True
+
+
+@njit(**_JIT)
+def _move_lane(source, destination, lane_row, states, lane_itae, lane_variation,
+               previous_error, previous_command, history):
+    # A stopped row's lane is refilled with the last running lane, so lanes 0..n-1 stay dense.
+    lane_row[destination] = lane_row[source]
+    for i in range(N_STATES):
+        states[i * LANES + destination] = states[i * LANES + source]
+    lane_itae[destination] = lane_itae[source]
+    lane_variation[destination] = lane_variation[source]
+    previous_error[destination] = previous_error[source]
+    previous_command[destination] = previous_command[source]
+    history[destination, :] = history[source, :]
+
+
+@njit(parallel=True, **_JIT)
+def _batch_kernel(task_rows, task_start, pvecs, gains, output_limit, references, loads,
+                  profile_index, control_period, n_substeps, rules, min_position, max_position,
+                  error_limit, itae_scale, variation_weight, variation_limit, cost_bound, itae,
+                  status, total_variation, steps):
+    empty_trace = np.empty((0, _N_TRACE))
+    for task in prange(task_start.shape[0] - 1):
+        rows = task_rows[task_start[task]:task_start[task + 1]]
+        first = rows[0]
+        upper = min(max_position, pvecs[first, P_STROKE])
+        _lane_kernel(rows, pvecs[first], gains, output_limit, references[profile_index[first]],
+                     loads[profile_index[first]], control_period, n_substeps, rules,
+                     min_position, upper, error_limit, itae_scale, variation_weight,
+                     variation_limit, cost_bound, itae, status, total_variation, steps,
+                     empty_trace)
+
+
+def _lane_tasks(pvecs, profile_index):
+    """Rows grouped into tasks of at most ``LANES`` rows with one plant vector and profile.
+
+    Returns ``(task_rows, task_start)``: task t runs ``task_rows[task_start[t]:task_start[t+1]]``.
+    The rows of a group are split into tasks of equal size (within one), so two threads get
+    about the same work.
+    """
+    groups = {}
+    for row in range(pvecs.shape[0]):
+        groups.setdefault((pvecs[row].tobytes(), int(profile_index[row])), []).append(row)
+    tasks = []
+    for rows in groups.values():
+        tasks += np.array_split(np.array(rows, dtype=np.int64), -(-len(rows) // LANES))
+    task_start = np.cumsum([0] + [task.size for task in tasks]).astype(np.int64)
+    return np.concatenate(tasks), task_start
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -363,10 +433,18 @@ def run_episode(plant_params, gains, scenario, duration=None, control_period=Non
     time, reference, load = sample(scenario, control_period, duration)
     reference, load = _check_profile(reference, load)
     trace = np.full((reference.size, _N_TRACE), np.nan)
-    itae, status, total_variation, steps = _single_kernel(
-        plant_params.to_vector(), float(gains.error_gain), float(gains.error_rate_gain),
-        float(gains.output_gain), float(gains.output_limit), reference, load, control_period,
-        n_substeps, table, min_position, max_position, error_limit, trace)
+    pvec = plant_params.to_vector()
+    itae, status, total_variation, steps = (np.empty(1), np.empty(1, dtype=np.int64),
+                                            np.empty(1), np.empty(1, dtype=np.int64))
+    # One row of the batch's lane kernel, with the same limits, so the results match bit for bit.
+    _lane_kernel(np.zeros(1, dtype=np.int64), pvec,
+                 np.array([[gains.error_gain, gains.error_rate_gain, gains.output_gain]],
+                          dtype=np.float64), float(gains.output_limit), reference, load,
+                 control_period, n_substeps, table, min_position,
+                 min(max_position, pvec[P_STROKE]), error_limit, np.ones(1), 0.0,
+                 np.full(1, math.inf), np.full(1, math.inf), itae, status, total_variation,
+                 steps, trace)
+    itae, status, total_variation, steps = itae[0], status[0], total_variation[0], steps[0]
     columns = {name: np.ascontiguousarray(trace[:, column]) for name, column in (
         ('position', _TRACE_POSITION), ('velocity', _TRACE_VELOCITY),
         ('chamber1_pressure', _TRACE_CHAMBER1_PRESSURE),
@@ -484,14 +562,15 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
     status = np.empty(n_rows, dtype=np.int64)
     total_variation = np.empty(n_rows)
     steps = np.empty(n_rows, dtype=np.int64)
-    # Hand out rows one at a time: rows that abort early free their thread for the others
-    # (numba's default splits the rows into one fixed block per thread).
+    task_rows, task_start = _lane_tasks(pvecs, profile_index)
+    # Hand out tasks one at a time: tasks whose rows stop early free their thread for the others
+    # (numba's default splits the tasks into one fixed block per thread).
     previous_chunksize = numba.set_parallel_chunksize(1)
     try:
-        _batch_kernel(pvecs, gains, output_limit, references, loads, profile_index,
-                      control_period, n_substeps, table, min_position, max_position, error_limit,
-                      itae_scale, variation_weight, variation_limit, cost_bound, itae, status,
-                      total_variation, steps)
+        _batch_kernel(task_rows, task_start, pvecs, gains, output_limit, references, loads,
+                      profile_index, control_period, n_substeps, table, min_position,
+                      max_position, error_limit, itae_scale, variation_weight, variation_limit,
+                      cost_bound, itae, status, total_variation, steps)
     finally:
         numba.set_parallel_chunksize(previous_chunksize)
     return (itae, status) + ((total_variation,) if return_total_variation else ()) + (
