@@ -24,6 +24,7 @@ FIGURES = {
     'pruning_saved_fraction': 'tuner_bench:pruning',
     'flc_eval_ns': 'fis_bench:flc_eval_figures',
     'episode_batch_s': 'tuner_bench:episode_batch',
+    'episode_profile': 'episode_profile:profile_figures',
     'dask_local_efficiency': 'dask_bench:dask_local_efficiency',
     'rig_batch': 'rig_bench:batch_figures',
     'rig_realtime': 'rig_bench:realtime_figures',
