@@ -2,7 +2,8 @@
 
 numba-compiled microbenchmarks, one thread, each part called on the inputs of a recorded 20 s
 episode (default scenario, ``DEFAULT_GAINS``, X0 = 8e-5 m), so branches and magnitudes are those
-of a real episode. Best of five runs of each (the machine is shared).
+of a real episode. Best of five runs of each, in CPU time of the process (the machine is shared:
+wall time would count the periods in which other jobs had the core).
 """
 import math
 import time
@@ -104,9 +105,9 @@ def _best_ns(function, *args, per=1):
     function(*args)
     best = math.inf
     for _ in range(5):
-        start = time.perf_counter()
+        start = time.process_time()
         function(*args)
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return 1e9 * best / per
 
 
