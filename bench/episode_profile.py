@@ -57,7 +57,7 @@ def _advance_loop(states, commands, loads, pvec, n_substeps):
 @njit
 def _lanes_loop(start, commands, loads, pvec, n_lanes, n_substeps):
     states = np.empty(N_STATES * LANES)
-    stages = np.empty(3 * N_STATES * LANES)
+    stages = (np.empty(N_STATES * LANES), np.empty(N_STATES * LANES), np.empty(N_STATES * LANES))
     targets = np.empty(LANES)
     state = np.empty(N_STATES)
     set_initial_state(state, pvec, start)

@@ -583,7 +583,7 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
 
 
 #: Capacity of the lane buffers of :func:`advance_lanes` (plants stepped together).
-LANES = 16
+LANES = 8
 
 
 @njit(**_JIT)
@@ -618,73 +618,74 @@ def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets,
         Period, s.
     n_substeps : int
         Integration steps per period.
-    stages : ndarray, shape (3 * N_STATES * LANES,)
-        Scratch for the first three RK4 stages, overwritten.
+    stages : tuple of three ndarray, each shape (N_STATES * LANES,)
+        Scratch for the rates of the first three RK4 stages (three separate arrays),
+        overwritten.
     """
     h = control_period / n_substeps
     half = 0.5 * h
     sixth = h / 6.0
     euler = pvec[P_INTEGRATOR] == INTEGRATOR_EULER
-    s = states
-    k = stages
-    # Offsets of the stage rates a, b, c in the scratch.
-    oa = 0
-    ob = N_STATES * LANES
-    oc = 2 * N_STATES * LANES
-    n = n_lanes
+    x = states
+    # Three arrays for RK4's rates a, b, c: with offsets into one array LLVM cannot tell that a
+    # stage never writes what it reads, and with rows of one 2-D array it needs more run-time
+    # overlap checks than it allows; either way it would not vectorise the middle stages.
+    a, b, c = stages
     for substep in range(n_substeps):
         target = first_targets if substep < first_substeps else targets
-        for l in range(n):
-            r = rates(s[l], s[LANES + l], s[2 * LANES + l], s[3 * LANES + l], s[4 * LANES + l],
-                      s[5 * LANES + l], s[6 * LANES + l], target[l], load_force, pvec)
+        for lane in range(n_lanes):
+            rate = rates(x[lane], x[LANES + lane], x[2 * LANES + lane], x[3 * LANES + lane],
+                         x[4 * LANES + lane], x[5 * LANES + lane], x[6 * LANES + lane],
+                         target[lane], load_force, pvec)
             for i in range(N_STATES):
-                k[oa + i * LANES + l] = r[i]
+                a[i * LANES + lane] = rate[i]
         if euler:
-            for l in range(n):
+            for lane in range(n_lanes):
                 for i in range(N_STATES):
-                    s[i * LANES + l] = stage_point(s[i * LANES + l], k[oa + i * LANES + l], h)
+                    entry = i * LANES + lane
+                    x[entry] = stage_point(x[entry], a[entry], h)
             continue
-        for l in range(n):
-            r = rates(stage_point(s[l], k[oa + l], half),
-                      stage_point(s[LANES + l], k[oa + LANES + l], half),
-                      stage_point(s[2 * LANES + l], k[oa + 2 * LANES + l], half),
-                      stage_point(s[3 * LANES + l], k[oa + 3 * LANES + l], half),
-                      stage_point(s[4 * LANES + l], k[oa + 4 * LANES + l], half),
-                      stage_point(s[5 * LANES + l], k[oa + 5 * LANES + l], half),
-                      stage_point(s[6 * LANES + l], k[oa + 6 * LANES + l], half),
-                      target[l], load_force, pvec)
+        for lane in range(n_lanes):
+            rate = rates(stage_point(x[lane], a[lane], half),
+                         stage_point(x[LANES + lane], a[LANES + lane], half),
+                         stage_point(x[2 * LANES + lane], a[2 * LANES + lane], half),
+                         stage_point(x[3 * LANES + lane], a[3 * LANES + lane], half),
+                         stage_point(x[4 * LANES + lane], a[4 * LANES + lane], half),
+                         stage_point(x[5 * LANES + lane], a[5 * LANES + lane], half),
+                         stage_point(x[6 * LANES + lane], a[6 * LANES + lane], half),
+                         target[lane], load_force, pvec)
             for i in range(N_STATES):
-                k[ob + i * LANES + l] = r[i]
-        for l in range(n):
-            r = rates(stage_point(s[l], k[ob + l], half),
-                      stage_point(s[LANES + l], k[ob + LANES + l], half),
-                      stage_point(s[2 * LANES + l], k[ob + 2 * LANES + l], half),
-                      stage_point(s[3 * LANES + l], k[ob + 3 * LANES + l], half),
-                      stage_point(s[4 * LANES + l], k[ob + 4 * LANES + l], half),
-                      stage_point(s[5 * LANES + l], k[ob + 5 * LANES + l], half),
-                      stage_point(s[6 * LANES + l], k[ob + 6 * LANES + l], half),
-                      target[l], load_force, pvec)
+                b[i * LANES + lane] = rate[i]
+        for lane in range(n_lanes):
+            rate = rates(stage_point(x[lane], b[lane], half),
+                         stage_point(x[LANES + lane], b[LANES + lane], half),
+                         stage_point(x[2 * LANES + lane], b[2 * LANES + lane], half),
+                         stage_point(x[3 * LANES + lane], b[3 * LANES + lane], half),
+                         stage_point(x[4 * LANES + lane], b[4 * LANES + lane], half),
+                         stage_point(x[5 * LANES + lane], b[5 * LANES + lane], half),
+                         stage_point(x[6 * LANES + lane], b[6 * LANES + lane], half),
+                         target[lane], load_force, pvec)
             for i in range(N_STATES):
-                k[oc + i * LANES + l] = r[i]
-        for l in range(n):
-            r = rates(stage_point(s[l], k[oc + l], h),
-                      stage_point(s[LANES + l], k[oc + LANES + l], h),
-                      stage_point(s[2 * LANES + l], k[oc + 2 * LANES + l], h),
-                      stage_point(s[3 * LANES + l], k[oc + 3 * LANES + l], h),
-                      stage_point(s[4 * LANES + l], k[oc + 4 * LANES + l], h),
-                      stage_point(s[5 * LANES + l], k[oc + 5 * LANES + l], h),
-                      stage_point(s[6 * LANES + l], k[oc + 6 * LANES + l], h),
-                      target[l], load_force, pvec)
+                c[i * LANES + lane] = rate[i]
+        for lane in range(n_lanes):
+            rate = rates(stage_point(x[lane], c[lane], h),
+                         stage_point(x[LANES + lane], c[LANES + lane], h),
+                         stage_point(x[2 * LANES + lane], c[2 * LANES + lane], h),
+                         stage_point(x[3 * LANES + lane], c[3 * LANES + lane], h),
+                         stage_point(x[4 * LANES + lane], c[4 * LANES + lane], h),
+                         stage_point(x[5 * LANES + lane], c[5 * LANES + lane], h),
+                         stage_point(x[6 * LANES + lane], c[6 * LANES + lane], h),
+                         target[lane], load_force, pvec)
             for i in range(N_STATES):
-                j = i * LANES + l
-                s[j] = rk4_update(s[j], k[oa + j], k[ob + j], k[oc + j], r[i], sixth)
+                entry = i * LANES + lane
+                x[entry] = rk4_update(x[entry], a[entry], b[entry],
+                                      c[entry], rate[i], sixth)
     if pvec[P_VALVE_MODE] == VALVE_STATIC:
         # As advance_switching: the spool entry shows the last substep's target.
         target = first_targets if n_substeps - 1 < first_substeps else targets
-        for l in range(n):
-            s[5 * LANES + l] = target[l]
-            s[6 * LANES + l] = 0.0
-
+        for lane in range(n_lanes):
+            x[5 * LANES + lane] = target[lane]
+            x[6 * LANES + lane] = 0.0
 
 @njit(**_JIT)
 def advance_batch(states, pvecs, command_voltages, load_forces, control_period, n_substeps):

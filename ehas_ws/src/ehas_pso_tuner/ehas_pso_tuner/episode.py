@@ -137,7 +137,7 @@ def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_perio
     n_lanes = rows.shape[0]
     lane_row = rows.copy()
     states = np.empty(N_STATES * LANES)
-    stages = np.empty(3 * N_STATES * LANES)
+    stages = (np.empty(N_STATES * LANES), np.empty(N_STATES * LANES), np.empty(N_STATES * LANES))
     first_targets = np.empty(LANES)
     targets = np.empty(LANES)
     row_state = np.empty(N_STATES)
@@ -269,19 +269,32 @@ def _batch_kernel(task_rows, task_start, pvecs, gains, output_limit, references,
                      empty_trace)
 
 
+#: Doubles per SIMD instruction of the lane loops (AVX2): tasks are made of whole vectors.
+_VECTOR_WIDTH = 4
+
+
 def _lane_tasks(pvecs, profile_index):
     """Rows grouped into tasks of at most ``LANES`` rows with one plant vector and profile.
 
     Returns ``(task_rows, task_start)``: task t runs ``task_rows[task_start[t]:task_start[t+1]]``.
-    The rows of a group are split into tasks of equal size (within one), so two threads get
-    about the same work.
+    A group's rows are dealt out in whole vectors of ``_VECTOR_WIDTH`` rows, as evenly as
+    possible, and the few rows left over (they run in the scalar remainder loop) go to the
+    last task: a lane in the remainder costs about 1.6 vectorised lanes. Tasks are kept small
+    (``LANES`` = 8) so that the threads stay balanced when rows stop early or another job
+    slows one core; 12 lanes per task were 10 % cheaper per lane than 4, but with 2 tasks per
+    batch one slowed thread held up the batch.
     """
     groups = {}
     for row in range(pvecs.shape[0]):
         groups.setdefault((pvecs[row].tobytes(), int(profile_index[row])), []).append(row)
     tasks = []
     for rows in groups.values():
-        tasks += np.array_split(np.array(rows, dtype=np.int64), -(-len(rows) // LANES))
+        n_tasks = -(-len(rows) // LANES)
+        n_vectors, left_over = divmod(len(rows), _VECTOR_WIDTH)
+        sizes = [_VECTOR_WIDTH * (n_vectors // n_tasks + (task < n_vectors % n_tasks))
+                 for task in range(n_tasks)]
+        sizes[-1] += left_over
+        tasks += np.split(np.array(rows, dtype=np.int64), np.cumsum(sizes)[:-1])
     task_start = np.cumsum([0] + [task.size for task in tasks]).astype(np.int64)
     return np.concatenate(tasks), task_start
 
