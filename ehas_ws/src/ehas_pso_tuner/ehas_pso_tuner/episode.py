@@ -70,6 +70,9 @@ _N_TRACE = 7
 
 _JIT = dict(cache=True, error_model='numpy')
 
+#: Doubles per SIMD instruction of the lane loops (AVX2): tasks are made of whole vectors.
+_VECTOR_WIDTH = 4
+
 
 @njit(**_JIT)
 def itae_term(step, error, control_period):
@@ -207,8 +210,9 @@ def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_perio
             lane += 1
         if n_lanes == 0:
             return
-        advance_lanes(states, n_lanes, pvec, first_targets, delayed_substeps, targets, load[k],
-                      control_period, n_substeps, stages)
+        advance_lanes(states, _padded_lanes(n_lanes, states, first_targets, targets), pvec,
+                      first_targets, delayed_substeps, targets, load[k], control_period,
+                      n_substeps, stages)
         lane = 0
         while lane < n_lanes:
             if _lane_finite(states, lane):
@@ -228,6 +232,26 @@ def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_perio
         status[row] = STATUS_OK
         total_variation[row] = lane_variation[lane]
         steps[row] = n_steps
+
+
+@njit(**_JIT)
+def _padded_lanes(n_lanes, states, first_targets, targets):
+    """Lanes to integrate: ``n_lanes``, or up to whole vectors with copies of lane 0.
+
+    A lane in the scalar remainder loop of :func:`ehas_plant.model.advance_lanes` costs about
+    2.5 vectorised lanes (episode_profile), so two or three left-over lanes are cheaper as a
+    whole vector whose extra lanes integrate a copy of lane 0 and are never read.
+    """
+    left_over = n_lanes % _VECTOR_WIDTH
+    if left_over < 2:
+        return n_lanes
+    padded = n_lanes + _VECTOR_WIDTH - left_over
+    for lane in range(n_lanes, padded):
+        for i in range(N_STATES):
+            states[i * LANES + lane] = states[i * LANES]
+        first_targets[lane] = first_targets[0]
+        targets[lane] = targets[0]
+    return padded
 
 
 @njit(**_JIT)
@@ -269,20 +293,14 @@ def _batch_kernel(task_rows, task_start, pvecs, gains, output_limit, references,
                      empty_trace)
 
 
-#: Doubles per SIMD instruction of the lane loops (AVX2): tasks are made of whole vectors.
-_VECTOR_WIDTH = 4
-
-
 def _lane_tasks(pvecs, profile_index):
     """Rows grouped into tasks of at most ``LANES`` rows with one plant vector and profile.
 
     Returns ``(task_rows, task_start)``: task t runs ``task_rows[task_start[t]:task_start[t+1]]``.
     A group's rows are dealt out in whole vectors of ``_VECTOR_WIDTH`` rows, as evenly as
-    possible, and the few rows left over (they run in the scalar remainder loop) go to the
-    last task: a lane in the remainder costs about 1.6 vectorised lanes. Tasks are kept small
-    (``LANES`` = 8) so that the threads stay balanced when rows stop early or another job
-    slows one core; 12 lanes per task were 10 % cheaper per lane than 4, but with 2 tasks per
-    batch one slowed thread held up the batch.
+    possible, and the rows left over go to the last task (see :func:`_padded_lanes`). Tasks
+    are kept small (``LANES`` = 8) so that the threads stay balanced when rows stop early or
+    another job slows one core: with 2 tasks per batch one slowed thread held up the batch.
     """
     groups = {}
     for row in range(pvecs.shape[0]):

@@ -54,6 +54,30 @@ def test_batch_equals_single_episodes_bit_for_bit():
     assert list(variation) == [s.total_variation for s in singles]
 
 
+
+@pytest.mark.parametrize('n_rows', [1, 2, 3, 7, 13, 25])
+def test_rows_sharing_lanes_equal_single_episodes_bit_for_bit(n_rows):
+    # Rows of one plant run in lanes: 7 rows pad one vector with a copy of lane 0, 13 and 25
+    # rows split into several tasks; rows that abort at different steps leave the lanes while
+    # the others go on (the weak gains reach the error limit, the strong ones the stroke).
+    duration = 3.0
+    error_limit = 2e-3
+    plant = PlantParameters(loop_delay=1.25e-3)
+    rng = np.random.default_rng(n_rows)
+    rows = np.array(gains_row(episode.DEFAULT_GAINS)) * 3.0 ** rng.uniform(-1.0, 1.0, (n_rows, 3))
+    rows[::5] = [10.0, 0.0, 0.01]
+    rows[3::6] = [2e5, 100.0, 8.0]
+    _, reference, load = sample(SCENARIO, PERIOD, duration)
+    itae, status, variation, steps = episode.run_episode_batch(
+        np.tile(plant.to_vector(), (n_rows, 1)), rows, reference, load, error_limit=error_limit,
+        return_total_variation=True, return_steps=True)
+    for b, row in enumerate(rows):
+        single = episode.run_episode(plant, FuzzyPIGains(*row), SCENARIO, duration,
+                                     error_limit=error_limit)
+        assert (itae[b], variation[b], steps[b]) == (single.itae, single.total_variation,
+                                                     single.steps)
+        assert episode.STATUS_NAMES[status[b]] == single.status
+
 def test_episode_is_the_documented_step_order_of_the_public_kernels():
     # Spelled out in Python with the plant and controller kernels as their modules export them;
     # also catches an episode kernel left stale in the numba cache after those modules changed.
