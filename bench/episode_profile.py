@@ -21,8 +21,8 @@ from ehas_plant.model import (LANES, N_STATES, advance_lanes, advance_switching,
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import itae_term, run_episode, run_episode_batch
 
-#: Lanes of the lane benchmark: a 25-particle batch runs as two tasks of 12 and 13 rows.
-PROFILE_LANES = 12
+#: Lanes of the lane benchmark, a full task (a 25-particle batch runs as tasks of 8, 8, 4, 5).
+PROFILE_LANES = LANES
 
 
 @njit
@@ -119,10 +119,10 @@ def profile_figures():
     list of (str, float, str)
         ``profile_rates_ns`` (one ``rates``), ``profile_stribeck_exp_ns`` (its ``exp``),
         ``profile_advance_switching_ns`` (one scalar period, 16 ``rates``),
-        ``profile_advance_lanes_ns_per_lane`` (one period of 12 lanes, per lane),
+        ``profile_advance_lanes_ns_per_lane`` (one period of 8 lanes, per lane),
         ``profile_fuzzy_pi_step_ns`` and ``profile_fis_evaluate_ns`` (its inference),
         ``profile_bookkeeping_ns`` (ITAE term, total variation, delay ring buffer, spool
-        targets), ``profile_episode_row_period_ns`` (a 12-row batch on one thread per row and
+        targets), ``profile_episode_row_period_ns`` (an 8-row batch on one thread per row and
         period) and ``profile_scenario_sample_ns`` (sampling the scenario, once per batch, per
         period).
     """
