@@ -17,9 +17,12 @@ The fitness is eq 37 on the control grid by the rectangle rule,
 ``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
 starts at rest at ``r_0`` (null-pressure equilibrium of ``initial_state``).
 
-One numba kernel (:func:`_episode_kernel`) runs the loop; :func:`run_episode` calls it with a
-trace buffer, :func:`run_episode_batch` calls it without one from a ``prange`` over particles,
-so the batch equals one-at-a-time evaluation bit for bit.
+One numba kernel (:func:`_lane_kernel`) runs the loop for up to ``ehas_plant.model.LANES`` rows
+of one plant vector at once, the plant of all of them in one ``advance_lanes`` call per period
+(SIMD across the rows); :func:`run_episode` calls it for one row with a trace buffer,
+:func:`run_episode_batch` without one from a ``prange`` over tasks of rows. Each lane computes
+what ``advance_switching`` computes for its row, so the batch equals one-at-a-time evaluation
+and the lockstep graph bit for bit.
 """
 import dataclasses
 import math
@@ -493,7 +496,7 @@ def run_episode_batch(plant_pvecs, gains, reference, load, control_period=1e-3,
                       return_total_variation=False, profile_index=None, itae_scale=1.0,
                       variation_weight=0.0, variation_limit=math.inf, cost_bound=math.inf,
                       return_steps=False):
-    """Evaluate B closed-loop episodes in parallel (numba ``prange`` over rows).
+    """Evaluate B closed-loop episodes in parallel (numba ``prange`` over tasks of rows).
 
     Row b runs the plant ``plant_pvecs[b]`` with the gains ``gains[b]``; rows are independent,
     so several leakage openings X0 (or any plant variants) are just more rows (see
