@@ -1,6 +1,5 @@
 """Fixed-step RK4 against Radau, batch against one at a time, and the Plant wrappers."""
 import math
-import re
 import sys
 from pathlib import Path
 
