@@ -84,8 +84,10 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
                                           PROGRESS_QOS)]
     executor = _executor(ros_node)
     output = tmp_path / 'out'
-    # 25 particles of 20 s episodes: about half a second per iteration here, time to interrupt.
-    parameters = ('n_iterations:=20', 'verify_best:=false', f'output_dir:={output}')
+    # 25 particles of 20 s episodes: a tenth of a second per iteration or more here (pruned
+    # episodes end early), so 100 iterations leave time to interrupt.
+    iterations = 100
+    parameters = (f'n_iterations:={iterations}', 'verify_best:=false', f'output_dir:={output}')
     proc = _tuner(tmp_path, ros_env, 'tuner', *parameters)
     processes.append(proc)
     deadline = time.monotonic() + 120
@@ -96,8 +98,8 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
     proc.send_signal(signal.SIGINT)
     assert proc.popen.wait(60) == 130, proc.read_log()
     done = json.loads((output / 'checkpoint.json').read_text())['optimizer']['iteration']
-    assert 2 <= done < 20
-    assert received[0]['total'] == 20 and received[0]['best_gains'] is not None
+    assert 2 <= done < iterations
+    assert received[0]['total'] == iterations and received[0]['best_gains'] is not None
     assert not (output / 'results.yaml').exists()
 
     resumed = _tuner(tmp_path, ros_env, 'tuner_resumed', *parameters)
@@ -107,8 +109,8 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
         resumed.read_log()
     results = yaml.safe_load((output / 'results.yaml').read_text())
     # No iteration lost or repeated: one history record per iteration, numbered in order.
-    assert [record['iteration'] for record in results['history']] == list(range(20))
-    assert results['iterations'] == 20
+    assert [record['iteration'] for record in results['history']] == list(range(iterations))
+    assert results['iterations'] == iterations
     params = yaml.safe_load((output / 'best_gains.yaml').read_text())
     assert params['/**']['ros__parameters'] == results['best_gains']
     # Three topics, each delivered at its own pace: wait for the last message of each.
@@ -120,10 +122,10 @@ def test_batch_run_publishes_progress_checkpoints_and_resumes_after_ctrl_c(
     deadline = time.monotonic() + 20
     while not final_of_each_arrived() and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
-    assert received[-1]['state'] == 'done' and received[-1]['iteration'] == 20
+    assert received[-1]['state'] == 'done' and received[-1]['iteration'] == iterations
     assert best[-1] == received[-1]['best_fitness']
     values = {item.key: item.value for item in status[-1].values}
-    assert status[-1].message == 'done: iteration 20 of 20'
+    assert status[-1].message == f'done: iteration {iterations} of {iterations}'
     assert status[-1].level == DiagnosticStatus.OK and float(values['best_fitness']) == best[-1]
     assert float(values['error_gain']) == received[-1]['best_gains']['error_gain']
     for item in [subscription] + typed:

@@ -3,7 +3,6 @@ import math
 import sys
 from pathlib import Path
 
-import llvmlite.binding as llvm
 import numba
 import numpy as np
 import pytest
@@ -134,10 +133,11 @@ def test_each_lane_equals_advance_switching_bit_for_bit(changes, n_lanes):
 def test_lane_loops_are_vectorised_and_keep_the_libm_exp():
     # With SVML the vector loop would call another exp than the scalar advance_switching and the
     # batch would no longer equal run_episode and the graph; 256-bit vsqrtpd shows that the
-    # lane loops were vectorised (on a CPU with AVX).
+    # lane loops were vectorised (on a CPU with AVX2).
     assert not numba.config.USING_SVML
-    if not llvm.get_host_cpu_features().get('avx', False):
-        pytest.skip('no AVX on this CPU')
+    cpuinfo = Path('/proc/cpuinfo')
+    if not cpuinfo.exists() or ' avx2' not in cpuinfo.read_text():
+        pytest.skip('no AVX2 on this CPU (or not Linux)')
     # A fresh compilation: a kernel loaded from numba's cache has no assembly to inspect.
     advance_lanes = njit(error_model='numpy')(model.advance_lanes.py_func)
     pvec = PlantParameters().to_vector()
