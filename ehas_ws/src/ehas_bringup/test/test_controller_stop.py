@@ -116,9 +116,9 @@ def test_final_zero_volts_in_30_of_30_stops(ros_env, ros_node, processes, tmp_pa
             spin_until(arm.service_is_ready, 60.0, f'cycle {cycle} arm service')
             armed_at = None
             while armed_at is None:
-                # Sent again after 1 s without an answer (arming is idempotent): Fast DDS drops
-                # the response to a client its server has not matched yet (rmw_fastrtps 842),
-                # which a loaded machine makes likely for this cycle's new service.
+                # Sent again without an answer (arming is idempotent, graph.parameters.answer):
+                # Fast DDS drops the request or response of a client its server has not matched
+                # yet (rmw_fastrtps 842), likely for this cycle's new service.
                 response = answer(executor, lambda: arm.call_async(SetBool.Request(data=True)),
                                   30.0)
                 assert response is not None, f'cycle {cycle}: no arm answer in 30 s'

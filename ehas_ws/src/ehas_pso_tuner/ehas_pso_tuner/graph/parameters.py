@@ -8,12 +8,19 @@ from rclpy.parameter_client import AsyncParameterClient
 from ehas_pso_tuner.errors import GraphError
 
 
+#: Wait for the first answer before the request is sent again (s). A node on this machine class
+#: answers within milliseconds; a lost request (5 of 26 first arm requests to a controller a
+#: second old, in two runs of 2026-12-22) cost a whole second at the former 1 s.
+FIRST_RESEND_S = 0.25
+
+
 def answer(executor, send, timeout):
     """The response to an idempotent parameter request, or None if none came within ``timeout``.
 
     A request sent right after discovery can be lost: the server may not have matched the
-    client's response reader yet and drops the answer. The parameter services are idempotent,
-    so the request is sent again with a growing wait until the timeout is used up.
+    client's request writer or response reader yet, and the request or the answer is dropped.
+    The parameter services are idempotent, so the request is sent again with a growing wait
+    (:data:`FIRST_RESEND_S`, then twice each time) until the timeout is used up.
 
     Parameters
     ----------
@@ -25,7 +32,7 @@ def answer(executor, send, timeout):
         Longest wait for an answer, s.
     """
     deadline = time.monotonic() + timeout
-    wait = 1.0
+    wait = FIRST_RESEND_S
     while True:
         future = send()
         executor.spin_until_future_complete(
