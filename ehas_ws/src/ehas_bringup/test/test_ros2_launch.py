@@ -6,7 +6,8 @@
 does, so ``ros2 launch ehas_bringup <file>`` finds the file by package name), ``PYTHONPATH`` the
 packages' sources (the launch files import ``ehas_bringup``). Every launch runs on the test
 run's isolated domain in a namespace of its own and in a process group of its own; it is stopped
-by SIGINT to the PID of ``ros2 launch``, and its group is killed at the end of the test.
+by SIGINT to that group, as a terminal's Ctrl-C sends it, and its group is killed at the end of
+the test.
 
 ``sim_composed.launch.py`` is tested with launch_pytest, the ROS 2 convention for launch tests:
 ``test_launch_pytest.py``, run here in the vendored venv, where launch is importable (it is not
@@ -80,8 +81,8 @@ def jazzy_pytest(ros2cli_venv, tmp_path_factory):
 
 
 class RosLaunch(launcher.NodeProcess):
-    """``ros2 launch`` in a session of its own: stopped by SIGINT to its PID (it then stops its
-    nodes), its process group killed after that (nothing of it may outlive the test)."""
+    """``ros2 launch`` in a session of its own: stopped by SIGINT to its process group (Ctrl-C),
+    the group killed after that (nothing of it may outlive the test)."""
 
     def stop(self, timeout=STOP_TIMEOUT):
         try:
@@ -140,12 +141,21 @@ def graph_names(ros_node):
 
 
 def stop_cleanly(launch, controllers=1):
-    """SIGINT to ``ros2 launch``: exit code 0, each controller's final 0 V, every node clean."""
-    launch.send_signal(signal.SIGINT)
+    """Ctrl-C: SIGINT to the group of ``ros2 launch`` and its nodes, as a terminal sends it; exit
+    code 0, each controller's final 0 V, every node clean.
+
+    Not to the PID of ``ros2 launch`` alone: launch 3.4.3 sometimes never handled that one (five
+    stops in three suite runs at load 6-13 on 2026-12-22; its stacks then: the main thread in
+    ``epoll_wait`` without a timeout, the child watchers in ``waitpid``, nothing logged in 30 s).
+    Its AsyncSafeSignalManager learns of a signal only from the wakeup fd, while Python's default
+    SIGINT handler raises KeyboardInterrupt wherever the main thread is; we did not trace which
+    of the two loses it. With the group signalled the nodes stop on their own SIGINT and launch
+    ends when they have.
+    """
+    os.killpg(launch.pid, signal.SIGINT)
     try:
         status = launch.popen.wait(STOP_TIMEOUT)
     except subprocess.TimeoutExpired:
-        # Once (a CI run at load 7) ros2 launch logged nothing of the SIGINT in 30 s.
         stacks = dump_thread_stacks(launch.pid, launch.log_path.with_suffix('.stacks.txt'))
         raise AssertionError(f'ros2 launch did not stop within {STOP_TIMEOUT} s of SIGINT; its '
                              f'stacks are in {stacks}; log:\n{launch.read_log()[-4000:]}')
