@@ -144,7 +144,7 @@ def stop_cleanly(launch, controllers=1):
     """Ctrl-C: SIGINT to the group of ``ros2 launch`` and its nodes, as a terminal sends it; exit
     code 0, each controller's final 0 V, every node clean.
 
-    Not to the PID of ``ros2 launch`` alone: launch 3.4.3 sometimes never handled that one (five
+    Not to the PID of ``ros2 launch`` alone: launch 3.4.3 sometimes never handled that one (six
     stops in three suite runs at load 6-13 on 2026-12-22; its stacks then: the main thread in
     ``epoll_wait`` without a timeout, the child watchers in ``waitpid``, nothing logged in 30 s).
     Its AsyncSafeSignalManager learns of a signal only from the wakeup fd, while Python's default
