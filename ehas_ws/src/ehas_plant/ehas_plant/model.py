@@ -586,6 +586,28 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
 LANES = 8
 
 
+@njit(inline='always', **_JIT)
+def _lane_stage_point_rates(x, k, step, lane, target, load_force, pvec):
+    # The rates at lane ``lane``'s stage point x + step k (lane arrays of advance_lanes).
+    return rates(stage_point(x[lane], k[lane], step),
+                 stage_point(x[LANES + lane], k[LANES + lane], step),
+                 stage_point(x[2 * LANES + lane], k[2 * LANES + lane], step),
+                 stage_point(x[3 * LANES + lane], k[3 * LANES + lane], step),
+                 stage_point(x[4 * LANES + lane], k[4 * LANES + lane], step),
+                 stage_point(x[5 * LANES + lane], k[5 * LANES + lane], step),
+                 stage_point(x[6 * LANES + lane], k[6 * LANES + lane], step),
+                 target[lane], load_force, pvec)
+
+
+@njit(inline='always', **_JIT)
+def _lane_stage_rates(x, k, step, target, load_force, pvec, out, n_lanes):
+    # An RK4 middle stage over the lanes: ``out`` = the rates at x + step k.
+    for lane in range(n_lanes):
+        rate = _lane_stage_point_rates(x, k, step, lane, target, load_force, pvec)
+        for i in range(N_STATES):
+            out[i * LANES + lane] = rate[i]
+
+
 @njit(**_JIT)
 def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets, load_force,
                   control_period, n_substeps, stages):
@@ -645,37 +667,10 @@ def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets,
                     entry = i * LANES + lane
                     x[entry] = stage_point(x[entry], a[entry], h)
             continue
+        _lane_stage_rates(x, a, half, target, load_force, pvec, b, n_lanes)
+        _lane_stage_rates(x, b, half, target, load_force, pvec, c, n_lanes)
         for lane in range(n_lanes):
-            rate = rates(stage_point(x[lane], a[lane], half),
-                         stage_point(x[LANES + lane], a[LANES + lane], half),
-                         stage_point(x[2 * LANES + lane], a[2 * LANES + lane], half),
-                         stage_point(x[3 * LANES + lane], a[3 * LANES + lane], half),
-                         stage_point(x[4 * LANES + lane], a[4 * LANES + lane], half),
-                         stage_point(x[5 * LANES + lane], a[5 * LANES + lane], half),
-                         stage_point(x[6 * LANES + lane], a[6 * LANES + lane], half),
-                         target[lane], load_force, pvec)
-            for i in range(N_STATES):
-                b[i * LANES + lane] = rate[i]
-        for lane in range(n_lanes):
-            rate = rates(stage_point(x[lane], b[lane], half),
-                         stage_point(x[LANES + lane], b[LANES + lane], half),
-                         stage_point(x[2 * LANES + lane], b[2 * LANES + lane], half),
-                         stage_point(x[3 * LANES + lane], b[3 * LANES + lane], half),
-                         stage_point(x[4 * LANES + lane], b[4 * LANES + lane], half),
-                         stage_point(x[5 * LANES + lane], b[5 * LANES + lane], half),
-                         stage_point(x[6 * LANES + lane], b[6 * LANES + lane], half),
-                         target[lane], load_force, pvec)
-            for i in range(N_STATES):
-                c[i * LANES + lane] = rate[i]
-        for lane in range(n_lanes):
-            rate = rates(stage_point(x[lane], c[lane], h),
-                         stage_point(x[LANES + lane], c[LANES + lane], h),
-                         stage_point(x[2 * LANES + lane], c[2 * LANES + lane], h),
-                         stage_point(x[3 * LANES + lane], c[3 * LANES + lane], h),
-                         stage_point(x[4 * LANES + lane], c[4 * LANES + lane], h),
-                         stage_point(x[5 * LANES + lane], c[5 * LANES + lane], h),
-                         stage_point(x[6 * LANES + lane], c[6 * LANES + lane], h),
-                         target[lane], load_force, pvec)
+            rate = _lane_stage_point_rates(x, c, h, lane, target, load_force, pvec)
             for i in range(N_STATES):
                 entry = i * LANES + lane
                 x[entry] = rk4_update(x[entry], a[entry], b[entry],
