@@ -374,6 +374,7 @@ def test_the_check_fails_on_a_message_its_schema_does_not_describe(foxglove, tmp
     assert summary['files'][0]['topics']['/actuator/state']['count'] == 1 and not messages
 
 
+@pytest.mark.serial  # the recorder must match the plant's volatile writers: not beside other graphs
 def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
         foxglove, tmp_path, ros_env, ros_node, processes):
     # The real producers: scripts/record -a beside a sim graph, and the GraphClient's own log of
