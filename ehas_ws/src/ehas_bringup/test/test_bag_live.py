@@ -238,10 +238,15 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
     original = [m.message for m in BagReader(source).messages('/a')]
     b = list(reader.messages('/b'))
     assert [m.message for m in b] == original
-    # Original span 990 ms at rate 2: 495 ms. Due times are absolute, so a player that was
-    # starved of CPU catches up and the span holds even on a loaded machine.
-    span_ms = (b[-1].log_time_ns - b[0].log_time_ns) / 1e6
-    assert abs(span_ms - 99 * 5.0) < 150.0
+    # Original spacing 10 ms at rate 2: 5 ms. Due times are absolute, so a player starved of
+    # CPU catches up; a message can only arrive late, never early. The arrival minus its due
+    # offset, above its minimum, is each message's lateness: its median stays small under
+    # a stall (which delays only the messages during it) and grows to about 250 ms at rate 1
+    # or 120 ms at rate 4. The span alone is not robust: one late last message stretches it.
+    arrival_ms = np.array([m.log_time_ns for m in b]) / 1e6
+    offset_ms = arrival_ms - np.arange(len(b)) * 5.0
+    lateness_ms = offset_ms - offset_ms.min()
+    assert np.median(lateness_ms) < 50.0, lateness_ms
     clock = [m.message.clock.sec * 10**9 + m.message.clock.nanosec
              for m in reader.messages('/clock')]
     assert len(clock) >= 10 and np.all(np.diff(clock) >= 0)
