@@ -21,7 +21,9 @@ tests=(ehas_ws/src/ehas_graph/test ehas_ws/src/ehas_plant/test
        ehas_ws/src/ehas_log/test ehas_ws/src/ehas_pso_tuner/test ehas_ws/src/ehas_bringup/test
        study/test)
 # importlib mode: the packages have test files of the same basename.
-pytest=("$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider)
+# --durations: the slowest tests in every log, CI's included, so the time goal can be kept.
+pytest=("$repo/.venv/bin/python" -m pytest --import-mode=importlib -p no:cacheprovider
+        --durations=15)
 if [[ "$workers" == 1 ]]; then
   exec "${pytest[@]}" "${tests[@]}" "$@"
 fi
