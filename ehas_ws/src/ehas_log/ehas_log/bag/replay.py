@@ -148,9 +148,16 @@ class Player(Node):
             publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * _NS_PER_S)))
 
     def publishers_matched(self):
-        """Number of subscriptions matched on each played topic (for ``--wait-for-subscribers``)."""
-        return {name: publisher.get_subscription_count()
-                for name, publisher in self._players.items()}
+        """Number of subscriptions matched on each played topic (for ``--wait-for-subscribers``).
+
+        ``/clock`` counts when the player publishes it: a ``use_sim_time`` subscriber that has
+        not matched it yet would stamp the first messages with time 0.
+        """
+        matched = {name: publisher.get_subscription_count()
+                   for name, publisher in self._players.items()}
+        if self._clock_publisher is not None:
+            matched[CLOCK_TOPIC] = self._clock_publisher.get_subscription_count()
+        return matched
 
     def _publish_clock(self, log_time_ns):
         message = Clock()
@@ -211,7 +218,8 @@ def build_parser():
     parser.add_argument('-d', '--delay', type=float, default=0.0,
                         help='wait this long after creating the publishers, s')
     parser.add_argument('--wait-for-subscribers', type=int, default=0, metavar='N',
-                        help='before playing, wait until every played topic has N subscribers')
+                        help='before playing, wait until every played topic (and /clock with '
+                        '--clock) has N subscribers')
     parser.add_argument('--recover', action='store_true',
                         help='play what can be read from a truncated or corrupted file')
     return parser
