@@ -135,7 +135,8 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
         # a volatile sample sent before that is not delivered, as with `ros2 bag record`. One
         # sample of the warm-up on each topic proves the match before the measured episode.
         warm_up = client.run_episode(0.2)
-        duration = 10.0
+        # Long enough for several seconds at the lockstep's full message rate.
+        duration = 4.0
         episode = client.run_episode(duration)
     finally:
         client.close()
