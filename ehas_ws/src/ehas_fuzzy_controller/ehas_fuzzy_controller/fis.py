@@ -142,7 +142,7 @@ def validate_rules(rules):
     Returns
     -------
     numpy.ndarray
-        The table as int64, safe to pass to the numba kernels.
+        A read-only int64 copy of the table, safe to pass to the numba kernels.
 
     Raises
     ------
@@ -163,7 +163,12 @@ def validate_rules(rules):
         raise FuzzyControllerError(
             f'rules[{i}, {j}] (E={TERMS[i]}, dE={TERMS[j]}): value {table[i, j]} is not allowed; '
             f'expected an output term index 0..{N_TERMS - 1} or NO_RULE ({NO_RULE})')
-    return np.ascontiguousarray(table, dtype=np.int64)
+    # Always a read-only copy: numba compiles a kernel once per argument type, and a writeable
+    # table (from a file) and a read-only one (the built-in tables) are two types; the episode
+    # kernels take tens of seconds to compile.
+    table = np.array(table, dtype=np.int64, order='C')
+    table.setflags(write=False)
+    return table
 
 
 @njit(cache=True, error_model='numpy')

@@ -379,8 +379,10 @@ def _check_limits(min_position, max_position, error_limit):
 
 
 def _check_profile(reference, load, ndim=1):
-    reference = np.ascontiguousarray(reference, dtype=np.float64)
-    load = np.ascontiguousarray(load, dtype=np.float64)
+    # Writeable copies, whatever the scenario hands out: a read-only array is another numba type
+    # of the episode kernels (one more compilation of tens of seconds).
+    reference = np.array(reference, dtype=np.float64, order='C')
+    load = np.array(load, dtype=np.float64, order='C')
     if reference.ndim != ndim or reference.size < 1 or load.shape != reference.shape:
         kind = ('two 1-D arrays of the same length N >= 1' if ndim == 1 else
                 'two arrays of the same shape (n_profiles, N) with n_profiles, N >= 1')
@@ -400,7 +402,8 @@ def _per_row(name, value, n_rows, allow_inf):
     if array.shape not in ((), (n_rows,)):
         raise TunerError(f'{name} shape {array.shape} is not allowed: use a number or '
                          f'({n_rows},), one per row')
-    array = np.ascontiguousarray(np.broadcast_to(array, (n_rows,)))
+    # A writeable copy, as in _check_profile (a broadcast view is read-only).
+    array = np.array(np.broadcast_to(array, (n_rows,)))
     allowed = array >= 0.0
     if not allow_inf:
         allowed &= np.isfinite(array)

@@ -55,6 +55,22 @@ def test_batch_equals_single_episodes_bit_for_bit():
 
 
 
+def test_the_episode_kernels_compile_once_whatever_the_arrays_flags():
+    # Read-only and writeable arrays are distinct numba types: each would be one more
+    # compilation of the inlined lane kernel (tens of seconds each in a fresh clone).
+    writeable_rules = np.array(LITERAL_RULES)
+    _, reference, load = sample(SCENARIO, PERIOD, 0.02)
+    reference.setflags(write=False)
+    rows = [PlantParameters().to_vector()] * 2
+    for rules in (LITERAL_RULES, writeable_rules):
+        episode.run_episode(PlantParameters(), episode.DEFAULT_GAINS, SCENARIO, 0.02, rules=rules)
+        for bound in (math.inf, np.full(2, math.inf)):
+            episode.run_episode_batch(rows, [gains_row(episode.DEFAULT_GAINS)] * 2, reference,
+                                      load, rules=rules, cost_bound=bound)
+    assert len(episode._lane_kernel.signatures) == 1, episode._lane_kernel.signatures
+    assert len(episode._batch_kernel.signatures) == 1, episode._batch_kernel.signatures
+
+
 @pytest.mark.parametrize('n_rows', [1, 2, 3, 7, 13, 25])
 def test_rows_sharing_lanes_equal_single_episodes_bit_for_bit(n_rows):
     # Rows of one plant run in lanes: 7 rows pad one vector with a copy of lane 0, 13 and 25
