@@ -7,11 +7,14 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from ehas_bringup import launcher
+from ehas_log.bag import BagReader
+from ehas_log.errors import LogError
 from ehas_bringup.run_graph import STARTED
 from ehas_graph.testing import processes, ros_env, ros_node  # noqa: F401 (fixtures)
 from ehas_log.bag import crosscheck
@@ -77,3 +80,38 @@ def run_reaping():
                     os.kill(int(pid), signal.SIGKILL)
             raise
     return run
+
+
+def _recorded_count(recording, topic):
+    """Messages of ``topic`` in what the running recorder has flushed so far (0 before that)."""
+    files = sorted(Path(recording).glob('*.mcap')) if Path(recording).is_dir() else [recording]
+    try:
+        return sum(BagReader(path, recover=True).message_counts.get(topic, 0) for path in files)
+    except (LogError, OSError):
+        return 0
+
+
+def _warm_up_until_recorded(client, recording, topic, recorder, tries=10):
+    """Run 0.2 s warm-up episodes of ``client`` until ``recording`` holds ``topic``.
+
+    A recorder's subscription is matched by each writer at the writer's own pace (DDS
+    discovery) and a volatile sample sent before that is not delivered, as with ``ros2 bag
+    record``: on a loaded machine the match took longer than a fixed warm-up. The recorder
+    flushes at least once a second (``IDLE_FLUSH_PERIOD``), so its file shows the match.
+    """
+    for _ in range(tries):
+        client.run_episode(0.2)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            assert recorder.is_running(), recorder.read_log()[-3000:]
+            if _recorded_count(recording, topic):
+                return
+            time.sleep(0.1)
+    raise AssertionError(f'the recorder recorded no {topic} in {tries} warm-up episodes; its '
+                         f'log:\n{recorder.read_log()[-3000:]}')
+
+
+@pytest.fixture(scope='session')
+def warm_up_until_recorded():
+    """:func:`_warm_up_until_recorded`: ``(client, recording, topic, recorder)``."""
+    return _warm_up_until_recorded

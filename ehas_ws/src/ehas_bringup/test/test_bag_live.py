@@ -116,7 +116,8 @@ def test_live_recording_decodes_to_exactly_what_was_sent(tmp_path, ros_env, proc
 
 
 def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env, ros_node,
-                                                               processes, decode_independently):
+                                                               processes, decode_independently,
+                                                               warm_up_until_recorded):
     # The lockstep publishes four lockstep topics at several thousand messages a second each;
     # a recorder that dispatched them through the executor lost a third of them.
     from ehas_log import analysis
@@ -132,9 +133,9 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
             launcher.wait_until(lambda: f'{topic} [' in recorder.read_log(), 30,
                                f'the recorder to subscribe to {topic}', processes=[recorder])
         # A recorder's subscription is matched by each writer at its own pace (DDS discovery);
-        # a volatile sample sent before that is not delivered, as with `ros2 bag record`. One
-        # sample of the warm-up on each topic proves the match before the measured episode.
-        warm_up = client.run_episode(0.2)
+        # a volatile sample sent before that is not delivered, as with `ros2 bag record`.
+        for topic in ('/rec/actuator/state', '/rec/actuator/valve_command'):
+            warm_up_until_recorded(client, output, topic, recorder)
         # Long enough for several seconds at the lockstep's full message rate.
         duration = 4.0
         episode = client.run_episode(duration)
@@ -142,9 +143,6 @@ def test_recording_a_sim_episode_of_the_graph_keeps_every_step(tmp_path, ros_env
         client.close()
     recorder.send_signal(signal.SIGINT)
     assert recorder.popen.wait(30) == 0, recorder.read_log()
-    warm = analysis.load_log(output, namespace='rec', episode=warm_up.episode)
-    assert warm.time.size and np.isfinite(warm.command).any(), \
-        'the recorder had not matched the writers during the warm-up episode'
     series = analysis.load_log(output, namespace='rec', episode=episode.episode)
     steps = round(duration / 1e-3)
     assert series.time.size == steps and not series.gaps

@@ -376,7 +376,7 @@ def test_the_check_fails_on_a_message_its_schema_does_not_describe(foxglove, tmp
 
 @pytest.mark.serial  # the recorder must match the plant's volatile writers: not beside other graphs
 def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
-        foxglove, tmp_path, ros_env, ros_node, processes):
+        foxglove, tmp_path, ros_env, ros_node, processes, warm_up_until_recorded):
     # The real producers: scripts/record -a beside a sim graph, and the GraphClient's own log of
     # the episode (GraphEpisode.write_log), both holding the bytes DDS delivered.
     from ehas_bringup import launcher
@@ -398,7 +398,7 @@ def test_a_live_recording_and_the_graph_clients_episode_log_decode_in_foxglove(
                                 f'the recorder to subscribe to {topic}', processes=[recorder])
         # A volatile sample sent before the recorder matched is not recorded
         # (docs/logging.md); the warm-up makes sure the measured episode is.
-        client.run_episode(0.2)
+        warm_up_until_recorded(client, recording, '/actuator/state', recorder)
         episode = client.run_episode(1.0)
         assert episode.status == 'completed'
         episode.write_log(episode_log, {'label': 'foxglove'})
