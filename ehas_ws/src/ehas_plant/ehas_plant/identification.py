@@ -215,7 +215,7 @@ class _Problem:
             state = initial_state(parameters, **{name: values[0]
                                                  for name, values in e.signals.items()})
             runs.append(replay_trace(pvec, e.control_period, e.commands, e.loads, state,
-                                     self.substeps))
+                                     self.substeps, (e.tick_durations, e.tick_substeps)))
         return runs
 
     def residuals(self, theta, delay):
@@ -266,10 +266,17 @@ class _Fit:
 
 def _opening(experiment):
     """The first :data:`_OPENING_DURATION` seconds of ``experiment`` (all of a shorter one)."""
-    periods = math.ceil(_OPENING_DURATION / experiment.control_period - 1e-9)
+    if experiment.on_ticks:
+        periods = int(np.count_nonzero(
+            experiment.time < _OPENING_DURATION - 1e-9 * experiment.control_period))
+    else:
+        periods = math.ceil(_OPENING_DURATION / experiment.control_period - 1e-9)
     if experiment.commands.size <= periods:
         return experiment
     cut = {name: getattr(experiment, name)[:periods] for name in ('commands', 'loads')}
+    if experiment.on_ticks:
+        cut.update(tick_durations=experiment.tick_durations[:periods],
+                   tick_substeps=experiment.tick_substeps[:periods])
     cut.update({name: values[:periods] for name, values in experiment.signals.items()})
     return dataclasses.replace(experiment, **cut)
 
@@ -361,7 +368,8 @@ def identify(experiments, parameter_names=DEFAULT_PARAMETER_NAMES, initial_param
     """Fit plant parameters to recorded experiments (output error, shared parameters).
 
     Minimises ``sum over experiments, signals and periods of ((y_hat - y) / range(y))^2``,
-    ``y_hat`` the :func:`simulate_recorded` replay of the recorded commands and loads, by
+    ``y_hat`` the :func:`simulate_recorded` replay of the recorded commands and loads (on
+    the recorded ticks of a realtime plant where the experiment has them), by
     bounded trust-region least squares (``scipy.optimize.least_squares``, ``trf``) in log
     coordinates (positive parameters) from several starts: the initial parameters and the best
     points of a scrambled Sobol screening of the bounds. The loop delay acts in whole substeps,

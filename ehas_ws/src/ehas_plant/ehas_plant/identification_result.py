@@ -313,7 +313,7 @@ def summarise(problem, names, best, delay_fits, delay_range, n_starts):
         if periods < experiment.commands.size:
             raise PlantError(f'the fit did not converge: the replay of experiment '
                              f'{experiment.name!r} diverges at the optimum (t = '
-                             f'{periods * experiment.control_period:g} s); nothing is reported: '
+                             f'{experiment.time[periods]:g} s); nothing is reported: '
                              f'use more substeps or narrower bounds')
     n_parameters = len(problem.coordinates) + (best.delay is not None)
     covariance, variance, rho = _covariance(best.jacobian, best.residuals, n_parameters,
@@ -347,7 +347,7 @@ def summarise(problem, names, best, delay_fits, delay_range, n_starts):
                          for b in index] for a in index]).reshape(len(names), len(names))
     np.fill_diagonal(ordered, 1.0)
     ordered.flags.writeable = False
-    simulated = tuple(SimulatedRecord.from_trace(trace, e.control_period)
+    simulated = tuple(SimulatedRecord.from_trace(trace, e.time)
                       for e, (trace, _) in zip(problem.experiments, runs))
     overall, per_experiment = _fits(problem.experiments, simulated)
     if overall['position'] < MIN_POSITION_FIT_PERCENT:

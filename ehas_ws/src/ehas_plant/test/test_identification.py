@@ -156,3 +156,98 @@ def test_bad_names_bounds_and_a_fit_that_does_not_converge_are_refused(experimen
                                          r'.*nothing is reported'):
         identify(experiment, parameter_names=('leakage_opening', 'bulk_modulus'), n_starts=1,
                  max_evaluations=1)
+
+
+def jittered_ticks(seed=1):
+    """Tick durations (s) and substeps as the realtime plant node's timer makes them: late by up
+    to 0.6 periods, early by up to 0.3, one in 20 a missed period or more (its
+    ``ceil(n elapsed / T)`` substeps)."""
+    rng = np.random.default_rng(seed)
+    durations = PERIOD * (1.0 + rng.uniform(-0.3, 0.6, PERIODS))
+    durations[rng.random(PERIODS) < 0.05] *= 4.0
+    substeps = np.maximum(1, np.ceil(model.DEFAULT_SUBSTEPS * durations / PERIOD - 1e-9))
+    return durations, substeps.astype(int)
+
+
+def substep_reference(parameters, commands, loads, durations, substeps):
+    """Positions of the rule of the tick replay stated per substep: each substep of interval k
+    sees the command of the interval that holds its midpoint moved back by the loop delay."""
+    pvec = parameters.to_vector()
+    starts = np.concatenate(([0.0], np.cumsum(durations)))
+    state, positions = initial_state(parameters, START), []
+    for k in range(commands.size):
+        positions.append(state[model.POSITION])
+        step = durations[k] / substeps[k]
+        for j in range(substeps[k]):
+            seen = starts[k] + (j + 0.5) * step - parameters.loop_delay
+            source = np.searchsorted(starts[:k + 1], seen, side='right') - 1
+            model.advance(state, pvec, commands[source] if source >= 0 else 0.0, loads[k],
+                          step, 1)
+    return np.array(positions)
+
+
+def test_the_replay_on_ticks_steps_as_the_realtime_plant_node(recording):
+    commands, loads, replay = recording
+    # Uniform ticks of T in n substeps are the grid, bit for bit, with the 1.25 ms delay too.
+    uniform = simulate_recorded(PLANT, PERIOD, commands, loads, initial_state(PLANT, START),
+                                tick_durations=np.full(PERIODS, PERIOD),
+                                tick_substeps=np.full(PERIODS, model.DEFAULT_SUBSTEPS))
+    np.testing.assert_array_equal(uniform.position, replay.position)
+    np.testing.assert_array_equal(uniform.load_pressure, replay.load_pressure)
+    # Without a delay each interval is the realtime node's tick: model.advance of the elapsed
+    # time with the command held, bit for bit.
+    durations, substeps = jittered_ticks()
+    ideal = PLANT.replace(loop_delay=0.0)
+    ticks = simulate_recorded(ideal, PERIOD, commands, loads, initial_state(ideal, START),
+                              tick_durations=durations, tick_substeps=substeps)
+    state, stepped = initial_state(ideal, START), []
+    for k in range(PERIODS):
+        stepped.append(state[model.POSITION])
+        model.advance(state, ideal.to_vector(), commands[k], loads[k], durations[k],
+                      substeps[k])
+    np.testing.assert_array_equal(ticks.position, stepped)
+    np.testing.assert_allclose(ticks.time[1:], np.cumsum(durations[:-1]))
+    assert np.max(np.abs(ticks.position - replay.position)) > 1e-4
+    # A delay on irregular ticks, also over ticks shorter than it (three commands in one).
+    short = np.where(np.arange(PERIODS) % 5 < 4, 0.25 * PERIOD, 2.0 * PERIOD)
+    for delay, (durations, substeps) in ((1.25e-3, jittered_ticks(2)), (3e-3, jittered_ticks(3)),
+                                         (0.5e-3, (short, np.where(short < PERIOD, 1, 8)))):
+        delayed = PLANT.replace(loop_delay=delay)
+        np.testing.assert_allclose(
+            simulate_recorded(delayed, PERIOD, commands, loads, initial_state(delayed, START),
+                              tick_durations=durations, tick_substeps=substeps).position,
+            substep_reference(delayed, commands, loads, durations, substeps),
+            rtol=0.0, atol=1e-15)
+
+
+def test_a_realtime_plant_is_identified_exactly_on_its_ticks(recording):
+    commands, loads, _ = recording
+    durations, substeps = jittered_ticks()
+    ideal = PLANT.replace(loop_delay=0.0)
+    measured = simulate_recorded(ideal, PERIOD, commands, loads, initial_state(ideal, START),
+                                 tick_durations=durations, tick_substeps=substeps)
+    names = ('leakage_opening', 'bulk_modulus', 'friction_scale')
+    on_ticks = identify(Experiment(PERIOD, commands, loads, measured.position,
+                                   tick_durations=durations, tick_substeps=substeps),
+                        parameter_names=names, initial_parameters=TABLE2, n_starts=2)
+    truth = {'leakage_opening': 150e-5, 'bulk_modulus': 0.6e9, 'friction_scale': 1.5}
+    for name in names:
+        assert on_ticks.estimates[name] == pytest.approx(truth[name], rel=1e-6), name
+    assert on_ticks.fit_percent['position'] > 99.999
+    np.testing.assert_allclose(on_ticks.simulated[0].time[1:], np.cumsum(durations[:-1]))
+
+
+@pytest.mark.parametrize('change, words', [
+    (dict(tick_durations=np.full(PERIODS, PERIOD)),
+     r'tick_durations and tick_substeps are given together or not at all'),
+    (dict(tick_durations=np.zeros(PERIODS), tick_substeps=np.ones(PERIODS)),
+     r'tick 0 integrates 0.0 s in 1.0 substeps; use durations > 0 s and whole substep counts'),
+    (dict(tick_durations=np.full(PERIODS, PERIOD), tick_substeps=np.full(PERIODS, 1.5)),
+     r'tick 0 integrates 0.001 s in 1.5 substeps'),
+    (dict(tick_durations=np.full(PERIODS - 1, PERIOD), tick_substeps=np.ones(PERIODS - 1)),
+     r'tick_durations has 2999 samples and commands 3000'),
+])
+def test_bad_ticks_name_what_is_wrong_and_what_is_allowed(recording, change, words):
+    commands, loads, replay = recording
+    with pytest.raises(PlantError, match=words):
+        Experiment(PERIOD, commands, loads, replay.position, **change)
