@@ -48,6 +48,13 @@ DIAGNOSTICS = (('chamber1_pressure', 'state', model.CHAMBER1_PRESSURE),
                ('internal_leakage_flow', 'outputs', model.INTERNAL_LEAKAGE_FLOW),
                ('friction_force', 'outputs', model.FRICTION_FORCE),
                ('spool_position', 'outputs', model.EFFECTIVE_SPOOL_POSITION))
+#: Realtime mode: what the tick before the state integrated, after the DIAGNOSTICS (so that
+#: older readers find theirs where they were): the tick's step number (``steps`` of
+#: episode/status: a gap in a log's numbers is a lost message, while a missed period is a longer
+#: tick), the wall time it integrated (s), its RK4 substeps, and the command (V) and load (N) it
+#: held. A replay that steps the model with them sees the input this plant saw
+#: (docs/identification.md).
+TICK_DIAGNOSTICS = ('tick', 'tick_duration', 'tick_substeps', 'applied_command', 'applied_load')
 #: Realtime mode: a gap longer than this many periods (a stalled process) is integrated as this
 #: many periods, so one late timer cannot make the explicit integration unstable.
 MAX_REALTIME_GAP_PERIODS = 10
@@ -122,8 +129,9 @@ class PlantNode(Node):
         # Taken raw and published as CDR bytes: rclpy's message conversion would cost more than
         # the model's whole control period (ehas_graph.messages).
         self._state_layout = JointStateLayout([STATE_JOINT], (1, 1, 1))
-        self._diagnostics_layout = JointStateLayout([name for name, _, _ in DIAGNOSTICS],
-                                                    (len(DIAGNOSTICS), 0, 0))
+        names = [name for name, _, _ in DIAGNOSTICS] + list(
+            TICK_DIAGNOSTICS if time_mode == 'realtime' else ())
+        self._diagnostics_layout = JointStateLayout(names, (len(names), 0, 0))
         self.command_reader = JointReader(COMMAND_JOINT, 'effort', (0, 0, 1))
         self.load_layout = WrenchStampedLayout(STATE_JOINT)
         self.create_service(Trigger, contract.RESET_SERVICE, self._on_reset)
@@ -228,8 +236,10 @@ class PlantNode(Node):
         else:
             self.get_logger().info(text)
 
-    def publish_state(self, stamp_ns, step, command, load):
+    def publish_state(self, stamp_ns, step, command, load, tick=()):
         """Publish the state (and every ``diagnostics_decimation``-th step the diagnostics).
+
+        ``tick``: realtime mode, the :data:`TICK_DIAGNOSTICS` values of this step.
 
         Returns
         -------
@@ -246,7 +256,7 @@ class PlantNode(Node):
         if decimation and step % decimation == 0:
             self._diagnostics_publisher.publish(self._diagnostics_layout.encode(
                 stamp_ns, *[(state if source == 'state' else outputs)[index]
-                            for _, source, index in DIAGNOSTICS]))
+                            for _, source, index in DIAGNOSTICS], *tick))
         return data
 
 
@@ -520,10 +530,13 @@ class RealtimeSimulation:
         tick_ns = time.monotonic_ns()
         tick = tick_ns * 1e-9
         period = node.settings.control_period
+        # Taken once: the values integrated are the values published with the state.
+        command, load = self._command, self._load
+        elapsed, substeps = 0.0, 0
         if self._last_tick is not None:
             elapsed = min(tick - self._last_tick, MAX_REALTIME_GAP_PERIODS * period)
             substeps = max(1, math.ceil(node.settings.n_substeps * elapsed / period - 1e-9))
-            model.advance(node.state, node.pvec, self._command, self._load, elapsed, substeps)
+            model.advance(node.state, node.pvec, command, load, elapsed, substeps)
         self._last_tick = tick
         self.account.tick(tick_ns, late=not self._new_command)
         now_ns = node.get_clock().now().nanoseconds
@@ -531,7 +544,8 @@ class RealtimeSimulation:
         for latency in self.latency:
             latency.applied(now_ns, tick_ns)
         self._steps += 1
-        node.publish_state(now_ns, self._steps, self._command, self._load)
+        node.publish_state(now_ns, self._steps, command, load,
+                           (self._steps, elapsed, substeps, command, load))
         if not _is_finite(node.state):
             node.get_logger().error('the plant state became non-finite; reset to the initial '
                                     'state', throttle_duration_sec=THROTTLE)
