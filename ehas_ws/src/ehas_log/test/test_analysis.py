@@ -148,6 +148,22 @@ def _run_arrays(duration=3.0):
     return time, reference, position, command, load, pressures
 
 
+def test_load_log_takes_a_realtime_plants_tick_record_at_the_states_stamps(tmp_path):
+    time, reference, position, command, load, pressures = _run_arrays(1.0)
+    # Ticks as the realtime plant records them after its diagnostics (docs/interfaces.md).
+    ticks = {'tick': np.arange(time.size) + 7.0, 'tick_duration': 1e-3 + 1e-7 * time,
+             'tick_substeps': np.full(time.size, 5.0), 'applied_command': command,
+             'applied_load': load}
+    path = tmp_path / 'realtime.mcap'
+    write_run(path, time, reference, position, command, load=load,
+              diagnostics={**pressures, **ticks})
+    series = analysis.load_log(path)
+    assert set(series.ticks) == set(analysis.TICK_NAMES)
+    for name, values in ticks.items():
+        np.testing.assert_array_equal(series.ticks[name], values)
+    np.testing.assert_array_equal(series.chamber2_pressure, pressures['chamber2_pressure'])
+
+
 def test_load_log_returns_the_arrays_that_were_logged(tmp_path):
     time, reference, position, command, load, pressures = _run_arrays()
     path = tmp_path / 'run.mcap'
@@ -163,6 +179,7 @@ def test_load_log_returns_the_arrays_that_were_logged(tmp_path):
     np.testing.assert_array_equal(series.error, reference - position)
     np.testing.assert_array_equal(series.chamber1_pressure, pressures['chamber1_pressure'])
     assert np.isnan(series.diagnostics['load_pressure']).all()
+    assert series.ticks == {}   # no realtime plant's tick record
     from_log = series.metrics()
     from_arrays = analysis.metrics(time, reference, position, command)
     assert set(from_log) == set(from_arrays)

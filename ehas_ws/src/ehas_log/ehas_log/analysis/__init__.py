@@ -10,7 +10,8 @@ available from this package.
 from ehas_log.analysis.checks import AnalysisError
 from ehas_log.analysis.logs import (COMMAND_TOPIC, DIAGNOSTIC_NAMES, DIAGNOSTICS_TOPIC,
                                           GAP_FACTOR, LOAD_TOPIC, REFERENCE_TOPIC, STATE_TOPIC,
-                                          STATUS_TOPIC, LogSeries, load_log, replace_label)
+                                          STATUS_TOPIC, TICK_NAMES, LogSeries, load_log,
+                                          replace_label)
 from ehas_log.analysis.oscillation import (DEFAULT_AMPLITUDE_FLOOR, EDGE_SWING_FRACTION,
                                                  ChatteringInterval, ChatteringReport,
                                                  ChatteringSettings, chattering, moving_average,
@@ -22,8 +23,8 @@ from ehas_log.analysis.tracking import (MIN_MOVE, Hold, hold_segments, iae, itae
 
 __all__ = [
     'AnalysisError', 'COMMAND_TOPIC', 'DIAGNOSTIC_NAMES', 'DIAGNOSTICS_TOPIC', 'GAP_FACTOR',
-    'LOAD_TOPIC', 'REFERENCE_TOPIC', 'STATE_TOPIC', 'STATUS_TOPIC', 'LogSeries', 'load_log',
-    'replace_label', 'DEFAULT_AMPLITUDE_FLOOR', 'EDGE_SWING_FRACTION', 'ChatteringInterval',
+    'LOAD_TOPIC', 'REFERENCE_TOPIC', 'STATE_TOPIC', 'STATUS_TOPIC', 'TICK_NAMES', 'LogSeries',
+    'load_log', 'replace_label', 'DEFAULT_AMPLITUDE_FLOOR', 'EDGE_SWING_FRACTION', 'ChatteringInterval',
     'ChatteringReport', 'ChatteringSettings', 'chattering', 'moving_average', 'turning_points',
     'episode_metrics', 'metrics', 'MIN_MOVE', 'Hold', 'hold_segments', 'iae', 'itae',
     'max_abs_error', 'overshoot', 'steady_state_error', 'total_variation',

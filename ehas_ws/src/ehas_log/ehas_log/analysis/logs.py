@@ -20,6 +20,9 @@ LOAD_TOPIC = 'scenario/load'
 STATUS_TOPIC = 'episode/status'
 DIAGNOSTIC_NAMES = ('chamber1_pressure', 'chamber2_pressure', 'load_pressure',
                     'internal_leakage_flow', 'friction_force', 'spool_position')
+#: What the realtime plant's tick before each state integrated (docs/interfaces.md): taken from
+#: the diagnostics stamped like the state, never interpolated.
+TICK_NAMES = ('tick', 'tick_duration', 'tick_substeps', 'applied_command', 'applied_load')
 _NS_PER_S = 1_000_000_000
 _NS_PER_S = 1_000_000_000
 #: A step between consecutive states longer than this many median steps is a recording gap.
@@ -36,7 +39,8 @@ class LogSeries:
     diagnostics are interpolated linearly and NaN outside their time range; NaN where no sample
     exists yet. ``gaps`` lists ``(t_before, t_after)`` (s) where consecutive states are more than
     ``GAP_FACTOR`` median periods apart: samples lost in recording (metrics across a gap are
-    distorted, e.g. a held command jumps).
+    distorted, e.g. a held command jumps). ``ticks`` holds the :data:`TICK_NAMES` of a realtime
+    plant's diagnostics at the state of the same stamp (NaN where none; empty without them).
     """
 
     label: str
@@ -51,6 +55,7 @@ class LogSeries:
     diagnostics: dict
     settings: dict
     gaps: tuple = ()
+    ticks: dict = dataclasses.field(default_factory=dict)
 
     @property
     def chamber1_pressure(self):
@@ -121,6 +126,24 @@ def _hold(stamps_at, stamps, values):
     known = index >= 0
     out[known] = values[index[known]]
     return out
+
+
+def _ticks(state_stamps, diagnostic_stamps, messages):
+    """:data:`TICK_NAMES` at the states of the same stamp (NaN where none), {} without any."""
+    with_ticks = [k for k, m in enumerate(messages) if TICK_NAMES[0] in m.message.name]
+    if not with_ticks:
+        return {}
+    stamps = diagnostic_stamps[with_ticks]
+    order = np.argsort(stamps, kind='stable')
+    stamps = stamps[order]
+    index = np.clip(np.searchsorted(stamps, state_stamps), 0, stamps.size - 1)
+    found = stamps[index] == state_stamps
+    ticks = {}
+    for name in TICK_NAMES:
+        values = np.array([_joint_value(messages[with_ticks[k]].message, 'position', name)
+                           for k in order])
+        ticks[name] = np.where(found, values[index], np.nan)
+    return ticks
 
 
 def _joint_value(message, field_name, joint=None):
@@ -253,6 +276,7 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
             series[inside] = np.interp(state_stamps[inside].astype(np.float64), stamps[order],
                                        values[known][order])
         diagnostics[name] = series
+    ticks = _ticks(state_stamps, diagnostic_stamps, diagnostics_messages)
     settings = reader.settings
     if window is not None:
         settings = dict(settings, episode_status=window[2])
@@ -266,4 +290,4 @@ def load_log(path, namespace='', episode=None, label=None, recover=False):
         label=label or _default_label(reader),
         time=time, stamp_ns=state_stamps, reference=reference, position=position,
         velocity=velocity, error=reference - position, command=command, load=load,
-        diagnostics=diagnostics, settings=settings, gaps=gaps)
+        diagnostics=diagnostics, settings=settings, gaps=gaps, ticks=ticks)
