@@ -7,7 +7,6 @@ it into a plant file and an uncertainty set, ``python -m ehas_pso_tuner.tuning``
 set (a tiny budget), ``scripts/param load`` puts the gains on the controller of a running graph
 of the same plant, and one more episode completes with them.
 """
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -88,45 +87,49 @@ def test_record_identify_tune_load_and_run_again(run_reaping, ros_env, ros_node,
 
 @pytest.mark.serial  # its realtime episodes' jitter is what it identifies: run alone
 def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp_path):
-    """The realtime goals of issue 22 that this machine meets: X0 within 10 %, friction within
-    20 %, the loop delay within 0.5 ms of the loop's own, or within half the spread between its
-    median and p99 latency where that is larger (its commands act one timer period
-    before the tick that applies them: the plant integrates each period with the newest
-    command, docs/identification.md). The bulk modulus is not asserted: from realtime logs on a
-    loaded machine it was off by up to 27 % with optimistic standard errors (performance-log)."""
+    """The realtime goals of issue 22: X0 within 10 %, the bulk modulus and the friction within
+    20 %, from a realtime log replayed on the ticks the plant recorded (actuator/diagnostics
+    with diagnostics_decimation 1): the replay sees the input the plant integrated, however
+    the timers jittered and missed periods, so the loop's latency is in the ticks and the loop
+    delay left to fit is the plant's own, 0 (realtime mode emulates none). Resampled onto the
+    control grid instead, the bulk modulus was off by 27-139 % on the loaded shared machine
+    (performance-log, 2026-12-22)."""
     rig = {name: value for name, value in RIG.items() if name != 'loop_delay'}
     rig['diagnostics_decimation'] = 1
-    # A loaded machine can stall the wall-clock loop for more than 50 periods, which identify
-    # refuses to bridge (a record with such a hole is no record of the plant); the test is of
-    # the identification, so it records again, at most three times in all.
+    # The test is of the identification, so it records again, at most three times in all,
+    # when a loaded machine spoiled the recording: the controller's watchdog disarmed (no
+    # feedback for feedback_timeout; at load 10 on the two cores), or the loop stalled for
+    # more than 50 periods without the plant's tick record, which identify refuses to bridge.
     for attempt in range(3):
         log = tmp_path / f'realtime_{attempt}.mcap'
-        out = _run(run_reaping, ros_env, 'bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
-                   '--log-dir', tmp_path / f'record_{attempt}', '--episode', '--record', log,
-                   '--scenario', 'identification', '--duration', RECORD_DURATION,
-                   '-p', f'load_profile:duration:={RECORD_DURATION!r}',
-                   *[part for name, value in rig.items()
-                     for part in ('-p', f'plant:{name}:={value!r}')])
-        applied = re.search(r'sample_to_apply median ([0-9.]+) ms, p99 ([0-9.]+) ms', out)
-        assert applied and f'episode log written to {log}' in out, out[-2000:]
+        recorded = run_reaping(
+            ['bash', SCRIPTS / 'run_sim.sh', '--mode', 'realtime',
+             '--log-dir', tmp_path / f'record_{attempt}', '--episode', '--record', log,
+             '--scenario', 'identification', '--duration', RECORD_DURATION,
+             '-p', f'load_profile:duration:={RECORD_DURATION!r}',
+             *[part for name, value in rig.items()
+               for part in ('-p', f'plant:{name}:={value!r}')]], ros_env, 180)
+        out = recorded.stdout
+        if recorded.returncode != 0 and 'watchdog_disarm' in out:
+            continue
+        assert recorded.returncode == 0 and f'episode log written to {log}' in out, (
+            out[-3000:] + recorded.stderr[-3000:])
         identified = subprocess.run([str(SCRIPTS / 'identify'), str(log), '--out',
                                      str(tmp_path / 'id')], env=ros_env, capture_output=True,
                                     text=True, timeout=180)
-        if identified.returncode == 0 or 'without a state at' not in identified.stderr:
+        if identified.returncode == 0 or 'without a state' not in identified.stderr:
             break
+    assert recorded.returncode == 0, out[-3000:]
     assert identified.returncode == 0, identified.stdout[-3000:] + identified.stderr[-3000:]
-    loop_delay = max(float(applied.group(1)) * 1e-3 - 1e-3, 0.0)
     out = identified.stdout
-    assert 'resampled onto the control grid' in out and 'chamber pressures fitted' in out
+    assert 'replayed on the ticks it integrated' in out and 'chamber pressures fitted' in out
     report = yaml.safe_load((tmp_path / 'id' / 'identification.yaml').read_text())
     estimates = report['parameters']
     assert estimates['leakage_opening']['estimate'] == pytest.approx(RIG['leakage_opening'],
                                                                      rel=0.10)
+    assert estimates['bulk_modulus']['estimate'] == pytest.approx(RIG['bulk_modulus'],
+                                                                  rel=0.20)
     assert estimates['friction_scale']['estimate'] == pytest.approx(FRICTION, rel=0.20)
     best_delay = min(report['loop_delay_costs'], key=lambda entry: entry[1])[0]
-    # One delay cannot be pinned closer than the loop's own spread: at load 4 (two CPU burners)
-    # the median latency was 1.97 ms and the best delay 0.25 ms, with X0 and friction within
-    # their bounds.
-    spread = (float(applied.group(2)) - float(applied.group(1))) * 1e-3
-    assert abs(best_delay - loop_delay) <= max(0.5e-3, 0.5 * spread), (best_delay, applied[0])
+    assert best_delay == 0.0, report['loop_delay_costs']
     assert report['fit_percent']['position'] > 95.0

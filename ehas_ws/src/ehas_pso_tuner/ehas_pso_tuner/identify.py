@@ -10,10 +10,14 @@ Each log (a bare MCAP file or a rosbag2 bag directory: the graph client's episod
 :func:`ehas_plant.identification.identify`: the valve command (``actuator/valve_command``), the
 position (``actuator/state``), the load (``scenario/load``) and, when the log holds them for
 every period, the chamber pressures (``actuator/diagnostics``), on the control grid
-``t_k = t_0 + k T``. A lockstep (sim) log is on that grid already; a realtime log is stamped by
-wall time, so the position and pressures are interpolated onto the grid and the command and load
-held (zero-order hold of each command from the stamp of the sample it answers: the loop's
-latency is part of the fitted loop delay). The first sample is the mean of the samples at rest
+``t_k = t_0 + k T`` or on the plant's ticks. A lockstep (sim) log is on that grid already. A
+realtime log of the plant node with its diagnostics in every period carries what each of the
+plant's ticks integrated (``tick_duration``, ``tick_substeps``, ``applied_command``,
+``applied_load``) and is replayed on those ticks, so the replay sees the input the plant saw.
+Any other realtime log (a driver's, decimated diagnostics) is stamped by wall time only, so the
+position and pressures are interpolated onto the grid and the command and load held (zero-order
+hold of each command from the stamp of the sample it answers: the loop's latency is part of the
+fitted loop delay). The first sample is the mean of the samples at rest
 before the reference (or the command) first moves, so that one sample's noise does not offset
 the whole replay. The logs share the parameters.
 
@@ -35,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ehas_graph import parameter_files
+from ehas_log.analysis import TICK_NAMES
 from ehas_log.errors import LogError
 from ehas_plant.errors import PlantError
 from ehas_plant.identification import (DEFAULT_PARAMETER_NAMES, MINIMUM_DURATION, Experiment,
@@ -64,6 +69,9 @@ REST_COMMAND_FRACTION = 0.02
 #: longer than this many periods is refused: the command held across it is a guess. Shorter
 #: ones are interpolated and reported; a loaded machine stalls a process for tens of ms.
 MAX_GAP_PERIODS = 50
+#: A realtime log is replayed on the plant's ticks when at least this fraction of its intervals
+#: between states has the tick that made it (the others are estimated from the stamps).
+TICK_FRACTION = 0.9
 
 
 class IdentifyInputError(TunerError):
@@ -158,6 +166,57 @@ def _on_grid(series, period):
                 longest_gap=float(steps.max()) if steps.size else 0.0)
 
 
+def _on_ticks(series, period):
+    """The rows of a realtime log on the plant's own ticks, or None if too few are recorded.
+
+    Row k is a state; interval k (row k to row k + 1) is what the tick of row k + 1 integrated,
+    when the tick numbers are consecutive. An interval without its tick (a diagnostics or state
+    message lost on the way) is estimated: the stamps' difference, the command and load of the
+    later tick (else held), as many substeps as the ticks take for that time.
+
+    Returns
+    -------
+    dict or None
+        As :func:`_on_grid`, with ``tick_durations`` (s), ``tick_substeps``, ``estimated``
+        (intervals estimated) and ``longest_gap`` (s, the longest interval).
+    """
+    ticks = series.ticks
+    if not ticks or series.position.size < 2:
+        return None
+    number = ticks['tick']
+    exact = np.isfinite(number[1:]) & (number[1:] - number[:-1] == 1.0)
+    if exact.mean() < TICK_FRACTION:
+        return None
+    durations = ticks['tick_duration'][1:].copy()
+    substeps = ticks['tick_substeps'][1:].copy()
+    commands = ticks['applied_command'][1:].copy()
+    loads = ticks['applied_load'][1:].copy()
+    stamp_steps = np.diff(series.stamp_ns) * 1e-9
+    substep = float(np.median(durations[exact] / substeps[exact]))
+    for k in np.flatnonzero(~exact):
+        durations[k] = stamp_steps[k]
+        substeps[k] = max(1, math.ceil(durations[k] / substep - 1e-9))
+        for values in (commands, loads):
+            if not np.isfinite(values[k]):
+                values[k] = values[k - 1] if k else 0.0
+    if (~exact).any() and durations[~exact].max() > MAX_GAP_PERIODS * period:
+        k = int(np.flatnonzero(~exact)[np.argmax(durations[~exact])])
+        raise IdentifyInputError(
+            f'{series.label}: {durations[k]:.3g} s without a state or its tick record at t = '
+            f'{series.time[k]:g} s (more than {MAX_GAP_PERIODS} periods of {period:g} s); '
+            f'identify needs a record without such gaps (cut the log, or pass the episode '
+            f'without it with --episode)')
+    # The last state's interval is not replayed (no sample follows it).
+    columns = {'commands': np.append(commands, commands[-1]),
+               'loads': np.append(loads, loads[-1]),
+               'tick_durations': np.append(durations, period),
+               'tick_substeps': np.append(substeps, substeps[-1]),
+               'position': series.position, 'reference': series.reference}
+    for name in PRESSURES:
+        columns[name] = series.diagnostics[name]
+    return dict(columns, estimated=int((~exact).sum()), longest_gap=float(durations.max()))
+
+
 def _rest_samples(columns):
     """Leading samples at rest: before the reference first moves and the command first acts."""
     commands = columns['commands']
@@ -237,12 +296,28 @@ def read_experiment(path, namespace='', episode=None):
         raise IdentifyInputError(f'{label}: {series.position.size} state(s): too short to tell '
                                  f'the control period; identify needs at least '
                                  f'{MINIMUM_DURATION:g} s')
-    columns = _on_grid(series, period)
-    notes = [f'{columns["commands"].size} periods of {period:g} s '
-             f'({columns["commands"].size * period:g} s)'
-             + (', resampled onto the control grid from wall-time stamps' if columns['resampled']
-                else ', on the control grid (lockstep)')]
-    if columns['gaps']:
+    columns = _on_ticks(series, period)
+    if columns is not None:
+        notes = [f'{columns["commands"].size} ticks of the realtime plant '
+                 f'({float(np.sum(columns["tick_durations"][:-1])):g} s), replayed on the '
+                 f'ticks it integrated (actuator/diagnostics {", ".join(TICK_NAMES[1:])}), '
+                 f'the longest {1e3 * columns["longest_gap"]:.3g} ms']
+        if columns['estimated']:
+            notes.append(f'{columns["estimated"]} interval(s) between states without their '
+                         f'tick record (messages lost in recording): estimated from the stamps')
+        ticks = {name: columns[name] for name in ('tick_durations', 'tick_substeps')}
+    else:
+        columns = _on_grid(series, period)
+        notes = [f'{columns["commands"].size} periods of {period:g} s '
+                 f'({columns["commands"].size * period:g} s)'
+                 + (', resampled onto the control grid from wall-time stamps'
+                    if columns['resampled'] else ', on the control grid (lockstep)')]
+        if series.ticks:
+            notes.append(f'not replayed on the plant\'s ticks: under {100 * TICK_FRACTION:g} % '
+                         f'of the states have their tick record in actuator/diagnostics '
+                         f'(record with the plant\'s diagnostics_decimation 1)')
+        ticks = {}
+    if columns.get('gaps'):
         notes.append(f'{columns["gaps"]} gap(s) of more than 1.5 periods between states, the '
                      f'longest {1e3 * columns["longest_gap"]:.3g} ms: position interpolated, '
                      f'command and load held across them')
@@ -269,7 +344,7 @@ def read_experiment(path, namespace='', episode=None):
     notes.append(f'first sample: mean of {rest} sample(s) at rest')
     try:
         experiment = Experiment(period, columns['commands'], columns['loads'], position,
-                                name=label, **pressures)
+                                name=label, **pressures, **ticks)
     except PlantError as error:
         raise IdentifyInputError(str(error)) from None
     return experiment, notes, _sha256(reader.path)

@@ -18,6 +18,7 @@ import yaml
 from ehas_graph import parameter_files
 from ehas_load_profile.identification import IdentificationScenario
 from ehas_log.bag.episode_log import write_run
+from ehas_plant.identification import initial_state, simulate_recorded
 from ehas_plant.parameters import FRICTION_FIELDS, PlantParameters
 from ehas_pso_tuner import identify
 from ehas_pso_tuner.tuning_settings import TuningSettings
@@ -148,3 +149,42 @@ def test_a_fit_that_does_not_converge_says_so_and_writes_nothing(log, tmp_path, 
     assert code == 1
     assert 'the fit did not converge' in err and 'nothing written to' in err
     assert not (tmp_path / 'id').exists()
+
+
+def test_a_realtime_log_is_replayed_on_the_ticks_the_plant_recorded(episode, tmp_path, capsys):
+    """A realtime plant's log: states at jittered ticks, each with the tick record the plant
+    puts in its diagnostics (docs/interfaces.md), one record lost on the way. It is replayed on
+    those ticks, the intervals beside the lost one estimated from the stamps and counted in one
+    line."""
+    rng = np.random.default_rng(4)
+    size = episode.command.size
+    durations = PERIOD * rng.uniform(0.7, 1.3, size)
+    substeps = np.ceil(4 * durations / PERIOD - 1e-9)
+    plant = TRUE_PLANT.replace(loop_delay=0.0)   # a realtime plant emulates no delay
+    replay = simulate_recorded(plant, PERIOD, episode.command, episode.load,
+                               initial_state(plant, float(episode.position[0])),
+                               tick_durations=durations, tick_substeps=substeps)
+    # The record of row k is what the tick before state k integrated: interval k - 1.
+    ticks = {'tick': np.arange(size) + 1.0,
+             'tick_duration': np.concatenate(([PERIOD], durations[:-1])),
+             'tick_substeps': np.concatenate(([4.0], substeps[:-1])),
+             'applied_command': np.concatenate(([0.0], episode.command[:-1])),
+             'applied_load': np.concatenate(([0.0], episode.load[:-1]))}
+    lost = 2500
+    for values in ticks.values():
+        values[lost] = np.nan
+    log = tmp_path / 'realtime.mcap'
+    write_run(log, replay.time, episode.reference, replay.position, episode.command,
+              load=episode.load, diagnostics=ticks, metadata={'label': 'test'})
+    code, out, err = _run(capsys, log, '--out', tmp_path / 'id')
+    assert code == 0, err
+    assert f'{size} ticks of the realtime plant' in out and 'replayed on the ticks' in out
+    # Both intervals beside the state without its record: after it, the tick numbers cannot
+    # show whether a state was lost in between.
+    assert '2 interval(s) between states without their tick record' in out, out
+    report = yaml.safe_load((tmp_path / 'id' / 'identification.yaml').read_text())
+    estimates = {name: entry['estimate'] for name, entry in report['parameters'].items()}
+    assert estimates['leakage_opening'] == pytest.approx(plant.leakage_opening, rel=1e-3)
+    assert estimates['bulk_modulus'] == pytest.approx(plant.bulk_modulus, rel=0.02)
+    assert estimates['friction_scale'] == pytest.approx(1.5, rel=1e-3)
+    assert estimates['loop_delay'] == 0.0
