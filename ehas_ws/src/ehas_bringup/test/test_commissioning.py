@@ -7,6 +7,7 @@ it into a plant file and an uncertainty set, ``python -m ehas_pso_tuner.tuning``
 set (a tiny budget), ``scripts/param load`` puts the gains on the controller of a running graph
 of the same plant, and one more episode completes with them.
 """
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -29,6 +30,8 @@ RIG = {'leakage_opening': 0.0015, 'bulk_modulus': 0.6 * TABLE2.bulk_modulus,
        **{name: FRICTION * getattr(TABLE2, name) for name in FRICTION_FIELDS}}
 #: The identification scenario's shortest default length (seven steps of 1.25 s and a chirp), s.
 RECORD_DURATION = 10.0
+#: run_sim.sh's summary of an episode the controller's watchdog ended (docs/interfaces.md).
+WATCHDOG_ENDING = re.compile(r'episode \d+ (watchdog_disarm|driver_silence):')
 
 
 def _run(run_reaping, env, *argv, timeout=180):
@@ -98,8 +101,9 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp
     rig['diagnostics_decimation'] = 1
     # The test is of the identification, so it records again, at most three times in all,
     # when a loaded machine spoiled the recording: the controller's watchdog disarmed (no
-    # feedback for feedback_timeout; at load 10 on the two cores), or the loop stalled for
-    # more than 50 periods without the plant's tick record, which identify refuses to bridge.
+    # feedback for feedback_timeout, the ending watchdog_disarm or driver_silence; at load 10
+    # on the two cores), or the loop stalled for more than 50 periods without the plant's
+    # tick record, which identify refuses to bridge.
     for attempt in range(3):
         log = tmp_path / f'realtime_{attempt}.mcap'
         recorded = run_reaping(
@@ -110,7 +114,7 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp
              *[part for name, value in rig.items()
                for part in ('-p', f'plant:{name}:={value!r}')]], ros_env, 180)
         out = recorded.stdout
-        if recorded.returncode != 0 and 'watchdog_disarm' in out:
+        if recorded.returncode != 0 and WATCHDOG_ENDING.search(out):
             continue
         assert recorded.returncode == 0 and f'episode log written to {log}' in out, (
             out[-3000:] + recorded.stderr[-3000:])
