@@ -32,6 +32,8 @@ RIG = {'leakage_opening': 0.0015, 'bulk_modulus': 0.6 * TABLE2.bulk_modulus,
 RECORD_DURATION = 10.0
 #: run_sim.sh's summary of an episode the controller's watchdog ended (docs/interfaces.md).
 WATCHDOG_ENDING = re.compile(r'episode \d+ (watchdog_disarm|driver_silence):')
+#: The realtime recording's controller feedback timeout (s; default 0.05): see its test.
+FEEDBACK_TIMEOUT = 1.0
 
 
 def _run(run_reaping, env, *argv, timeout=180):
@@ -99,11 +101,13 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp
     (performance-log, 2026-12-22)."""
     rig = {name: value for name, value in RIG.items() if name != 'loop_delay'}
     rig['diagnostics_decimation'] = 1
-    # The test is of the identification, so it records again, at most three times in all,
-    # when a loaded machine spoiled the recording: the controller's watchdog disarmed (no
-    # feedback for feedback_timeout, the ending watchdog_disarm or driver_silence; at load 10
-    # on the two cores), or the loop stalled for more than 50 periods without the plant's
-    # tick record, which identify refuses to bridge.
+    # The test is of the identification, not of the loop: at load 10-15 on the two cores the
+    # default 50 ms feedback_timeout disarmed the controller in most recordings (the plant
+    # integrates a stall as at most 10 periods, and records it, so a longer one loses nothing
+    # for the replay). It records again, at most three times in all, when a loaded machine
+    # spoiled the recording all the same: the watchdog disarmed (the ending watchdog_disarm or
+    # driver_silence), or the loop stalled for more than 50 periods without the plant's tick
+    # record, which identify refuses to bridge.
     for attempt in range(3):
         log = tmp_path / f'realtime_{attempt}.mcap'
         recorded = run_reaping(
@@ -111,6 +115,7 @@ def test_a_realtime_log_of_the_sim_plant_is_identified(run_reaping, ros_env, tmp
              '--log-dir', tmp_path / f'record_{attempt}', '--episode', '--record', log,
              '--scenario', 'identification', '--duration', RECORD_DURATION,
              '-p', f'load_profile:duration:={RECORD_DURATION!r}',
+             '-p', f'fuzzy_controller:feedback_timeout:={FEEDBACK_TIMEOUT!r}',
              *[part for name, value in rig.items()
                for part in ('-p', f'plant:{name}:={value!r}')]], ros_env, 180)
         out = recorded.stdout
