@@ -25,6 +25,7 @@ of exactly the episode whose samples gave the ITAE.
 import dataclasses
 import time
 
+from rclpy.clock import Clock, ClockType
 from std_srvs.srv import SetBool, Trigger
 
 from ehas_fuzzy_controller.errors import FuzzyControllerError
@@ -44,6 +45,11 @@ from ehas_pso_tuner.graph.loop_report import LoopReports
 from ehas_pso_tuner.graph.parameters import NodeParameters, answer
 from ehas_pso_tuner.graph.recording import EpisodeRecorder, RecordingIncomplete
 from ehas_pso_tuner.outputs import GAIN_NAMES
+
+
+#: Longest time between two drains of the recorder while the executor spins (s): 10 samples
+#: per stream of a 1 kHz graph.
+DRAIN_PERIOD_S = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -162,6 +168,15 @@ class GraphClient:
         # a lockstep graph several times faster than real time.
         self._recorder = EpisodeRecorder(node.context, self.namespace,
                                          self.record_command_and_load)
+        # A realtime graph publishes at 1 kHz between episodes too. Left untaken while this
+        # client sets parameters, the recorder's reliable 5000-deep readers filled up, and this
+        # process's Fast DDS event thread then spent its time in linear history searches for
+        # each sample to acknowledge, holding the reader's lock against the receive thread
+        # that also brings the nodes' answers: from the second realtime episode on, answers
+        # stopped arriving for 30 s (docs/performance-log.md, 2026-12-22). Whenever the
+        # executor spins, the recorder is drained (dropped outside a recording).
+        self._drain = node.create_timer(DRAIN_PERIOD_S, self._recorder.poll,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         #: The nodes' /diagnostics: the controller's disarms and the loops' latencies.
         self.loop_reports = LoopReports(self)
         self._mode = None
@@ -175,6 +190,7 @@ class GraphClient:
         for client in self._service_clients.values():
             self.node.destroy_client(client)
         self._service_clients.clear()
+        self.node.destroy_timer(self._drain)
         self.actuator.close()
         self.loop_reports.close()
         self._recorder.close()
