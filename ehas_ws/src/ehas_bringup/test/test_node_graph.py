@@ -312,11 +312,13 @@ def test_client_and_evaluator_take_the_table_from_the_controller_not_its_path(
 
 def test_realtime_nodes_keep_their_time_base_and_exact_ranges(context):
     from ehas_plant.reference_driver import ReferenceDriver
+    # Normal scheduling: at the default priority pytest's own thread would go on SCHED_FIFO.
+    normal = [Parameter('realtime_priority', value=0)]
     realtime = [Parameter('time_mode', value='realtime')]
-    nodes = [PlantNode(context=context, parameter_overrides=realtime),
-             FuzzyControllerNode(context=context, parameter_overrides=realtime),
+    nodes = [PlantNode(context=context, parameter_overrides=realtime + normal),
+             FuzzyControllerNode(context=context, parameter_overrides=realtime + normal),
              LoadProfileNode(context=context, parameter_overrides=realtime),
-             ReferenceDriver(context=context)]
+             ReferenceDriver(context=context, parameter_overrides=normal)]
     try:
         for node in nodes:
             result, = node.set_parameters([Parameter('use_sim_time', value=True)])

@@ -36,11 +36,9 @@
     # realtime mode: on arming, the reference moves from the measured position to the scenario
     # at this speed [m/s] (bumpless start, docs/driver.md)
     arming_ramp_rate: 0.01
-    # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted (0:
-    # normal scheduling) and mlockall; without the permission the node logs one warning saying
-    # how to grant it and runs normally; the log and /diagnostics name the policy it got
+    # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted
+    # (0: normal scheduling) and mlockall; without the permission the node logs one warning
+    # saying how to grant it and runs normally; the log and /diagnostics name the policy it got
     # (docs/interfaces.md, "Realtime mode timers")
-    # Opt-in: at SCHED_FIFO the node stopped answering the parameter requests of clients that
-    # joined later (docs/interfaces.md); set e.g. 50 on a rig after checking `ros2 param get`.
-    realtime_priority: 0
+    realtime_priority: 50
     lock_memory: false

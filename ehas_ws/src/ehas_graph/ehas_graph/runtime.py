@@ -103,21 +103,20 @@ _GRANT = ('run as root, give the interpreter CAP_SYS_NICE (and CAP_IPC_LOCK) wit
 #: that run a 1 kHz loop in realtime mode (controller, plant, reference driver).
 SCHEDULING_PARAMETERS = (
     FieldSpec('realtime_priority', 'realtime mode: SCHED_FIFO priority of the process (1..99) '
-              'where permitted, else normal scheduling with one warning; 0 (default): normal '
+              'where permitted, else normal scheduling with one warning; 0: normal '
               'scheduling (docs/interfaces.md, "Realtime mode timers")',
               '', 0, 99, read_only=True),
     FieldSpec('lock_memory', 'realtime mode: lock the process memory, current and future '
               '(mlockall) where permitted', read_only=True),
 )
-#: Opt-in, both. SCHED_FIFO keeps the loop's timing on a loaded machine (two CPU burners: p99
-#: interval jitter 3.1 ms and 10.8 % of periods missed at normal priority, 42-46 us at FIFO 50;
-#: issue 21), but at SCHED_FIFO 50 the plant and the controller stopped answering the parameter
-#: requests of clients that joined after their start-up: the main job's realtime verification
-#: failed from its second episode on in 4 of 4 runs on this machine class (2026-12-22), and
-#: passed with normal scheduling in every run (docs/performance-log.md). A node whose gains
-#: cannot be read or set is worse than one with jitter, so a rig turns it on where it checked
-#: that ``ros2 param get`` from a fresh terminal still answers. Sim mode never applies it.
-DEFAULT_SCHEDULING = {'realtime_priority': 0, 'lock_memory': False}
+#: SCHED_FIFO by default: it keeps the loop's timing on a loaded machine, where at normal
+#: priority two CPU burners cost the controller a p99 interval jitter of 3.1 ms and 10.8 % of its
+#: periods (issue 21). The graph client that stopped getting answers from the realtime nodes at
+#: SCHED_FIFO had itself to blame: it left its recorder untaken between episodes
+#: (ehas_pso_tuner.graph.client; docs/performance-log.md, 2026-12-22). Memory locking stays
+#: opt-in: with ``MCL_FUTURE`` every later allocation of the process is faulted in and locked at
+#: once, a cost not measured here against its gain. Sim mode never applies either.
+DEFAULT_SCHEDULING = {'realtime_priority': 50, 'lock_memory': False}
 
 
 def declare_scheduling(node):
@@ -173,11 +172,16 @@ def realtime_scheduling(priority, lock_memory):
     """Run this process's threads on ``SCHED_FIFO`` and lock its memory, where permitted.
 
     Call it from the main thread before the executor exists: the threads made later (the
-    executor's timer thread, DDS threads) inherit the main thread's policy; the threads that
-    exist already are switched one by one. A 1 kHz loop under SCHED_FIFO runs before every
-    normal process on its CPU, so a loaded machine no longer delays it (the kernel's realtime
-    throttling still leaves 5 % of each CPU to normal processes); ``mlockall`` keeps its pages
-    in memory, so no period waits for a page fault.
+    executor's timer threads) inherit the main thread's policy; the threads that exist already
+    (Fast DDS's receive, event and discovery threads) are switched one by one. The loop's
+    publish and its receive path take Fast DDS locks that those threads hold too (the
+    participant's send lock, each writer's and reader's). With those threads left at normal
+    priority, where another process can preempt one that holds such a lock, the loop missed
+    3.8-8.6 % of its periods against 1.4-5.6 % with every thread on SCHED_FIFO, in four
+    interleaved pairs with two CPU burners (docs/performance-log.md, 2026-12-22). A 1 kHz
+    loop under SCHED_FIFO runs before every normal process on its CPU, so a loaded machine no
+    longer delays it (the kernel's realtime throttling still leaves 5 % of each CPU to normal
+    processes); ``mlockall`` keeps its pages in memory, so no period waits for a page fault.
 
     Parameters
     ----------

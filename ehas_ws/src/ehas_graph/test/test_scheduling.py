@@ -35,9 +35,8 @@ def _refuse(*args):
     raise PermissionError(errno.EPERM, os.strerror(errno.EPERM))
 
 
-def test_realtime_scheduling_is_opt_in():
-    # At SCHED_FIFO the nodes stopped answering the parameter requests of later clients.
-    assert runtime.DEFAULT_SCHEDULING == {'realtime_priority': 0, 'lock_memory': False}
+def test_realtime_mode_asks_for_a_realtime_priority_by_default():
+    assert runtime.DEFAULT_SCHEDULING == {'realtime_priority': 50, 'lock_memory': False}
 
 
 def test_not_permitted_is_one_warning_line_and_the_policy_is_logged(monkeypatch):

@@ -22,7 +22,5 @@
     # SCHED_FIFO priority 1..99 of the process where permitted (0: normal scheduling) and
     # mlockall, read-only; without the permission the node logs one warning saying how to grant
     # it and runs normally; the log and /diagnostics name the policy it got
-    # Opt-in: at SCHED_FIFO the node stopped answering the parameter requests of clients that
-    # joined later (docs/interfaces.md); set e.g. 50 on a rig after checking `ros2 param get`.
-    realtime_priority: 0
+    realtime_priority: 50
     lock_memory: false
