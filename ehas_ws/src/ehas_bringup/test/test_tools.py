@@ -23,8 +23,8 @@ NODE = f'/{NAMESPACE}/knob'
 KNOB_NODE = textwrap.dedent('''
     import rclpy
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-    from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
     from std_msgs.msg import String
 
@@ -59,13 +59,15 @@ KNOB_NODE = textwrap.dedent('''
             self.text.publish(String(data=f'hello {self.k}'))
 
 
-    rclpy.init()
+    # Python's own SIGINT handler, not rclpy's: rclpy's shuts the context down from the signal,
+    # and a timer callback publishing at that moment raised "publisher's context is invalid"
+    # (exit code 1 at a loaded test's teardown). KeyboardInterrupt leaves the context valid
+    # until try_shutdown.
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Knob()
     try:
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        # rclpy's SIGINT handler shuts the context down; which of the two a signal raises
-        # depends on where spin is when it comes (ros2/examples, Jazzy).
+    except KeyboardInterrupt:
         pass
     finally:
         node.destroy_node()
