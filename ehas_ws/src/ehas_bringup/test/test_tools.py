@@ -21,6 +21,8 @@ NAMESPACE = 'tools_test'
 NODE = f'/{NAMESPACE}/knob'
 
 KNOB_NODE = textwrap.dedent('''
+    import signal
+
     import rclpy
     from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
     from rclpy.node import Node
@@ -59,16 +61,16 @@ KNOB_NODE = textwrap.dedent('''
             self.text.publish(String(data=f'hello {self.k}'))
 
 
-    # Python's own SIGINT handler, not rclpy's: rclpy's shuts the context down from the signal,
-    # and a timer callback publishing at that moment raised "publisher's context is invalid"
-    # (exit code 1 at a loaded test's teardown). KeyboardInterrupt leaves the context valid
-    # until try_shutdown.
+    # SIGINT only sets a flag the loop checks: rclpy's handler shut the context down under a
+    # timer callback that was publishing ("publisher's context is invalid", exit code 1 at a
+    # loaded test's teardown).
+    stop = []
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, lambda signum, frame: stop.append(signum))
     node = Knob()
     try:
-        rclpy.spin(node)
-    except KeyboardInterrupt:
-        pass
+        while not stop:
+            rclpy.spin_once(node, timeout_sec=0.05)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
