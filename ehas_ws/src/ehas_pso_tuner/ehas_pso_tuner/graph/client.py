@@ -331,7 +331,8 @@ class GraphClient:
         response when the server has not yet matched this client's response reader, which
         happens to a client created shortly before its first call (rmw_fastrtps issue 842), so
         a request that may be repeated is (:func:`~ehas_pso_tuner.graph.parameters.answer`);
-        one that may not (reset, start_episode) is sent once.
+        one that may not (start_episode, the plant's reset with its episode number) is sent
+        once.
         """
         full = self.full_name(service)
         client = self._service_clients.get(full)
@@ -472,8 +473,10 @@ class GraphClient:
             The plant's ``ready`` status (``episode``, ``start_time_ns``, ``control_period``,
             ``duration``, ...); without a plant node, ``{}``.
         """
-        self.trigger(f'{CONTROLLER}/reset')
-        self.trigger(f'{LOAD_PROFILE}/reset')
+        # Sent again without an answer: either reset done twice in a row is done once, and the
+        # first call of a new client lost its answer under load (rmw_fastrtps 842; see call).
+        self.trigger(f'{CONTROLLER}/reset', idempotent=True)
+        self.trigger(f'{LOAD_PROFILE}/reset', idempotent=True)
         return self.actuator.reset()
 
     # --- episodes ---------------------------------------------------------------------------
