@@ -16,8 +16,9 @@ from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, fuzzy_pi_step
 from ehas_fuzzy_controller.fis import LITERAL_RULES, evaluate
 from ehas_load_profile.scenario import ExcavatorScenario, sample
 from ehas_plant.loop_delay import delayed_commands
-from ehas_plant.model import (LANES, N_STATES, advance_lanes, advance_switching, rates,
-                              set_initial_state, spool_target, stribeck_force)
+from ehas_plant.lanes import LANES, advance_lanes
+from ehas_plant.model import (N_STATES, advance_switching, rates, set_initial_state,
+                              spool_target, stribeck_force)
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.episode import itae_term, run_episode, run_episode_batch
 

@@ -22,7 +22,7 @@ Model (docs/model.md maps every line to the paper):
 
 Integration (:func:`advance`): fixed steps of classical RK4 (the default) or of explicit Euler,
 the integrators a fixed-step Simulink model might use (``P_INTEGRATOR``); both call the same
-:func:`rates`.
+:func:`rates`, and so does :mod:`ehas_plant.lanes`, which integrates several plants at once.
 """
 import math
 
@@ -105,7 +105,7 @@ DEFAULT_SUBSTEPS = 4
 
 _JIT = dict(cache=True, error_model='numpy', nogil=True)
 # rates and its parts are inlined into their callers (inline='always'): the loop vectoriser of
-# advance_lanes only sees through code that numba has inlined, not through calls.
+# ehas_plant.lanes.advance_lanes only sees through code that numba has inlined, not through calls.
 
 
 @njit(inline='always', **_JIT)
@@ -170,7 +170,7 @@ def orifice_flows(chamber1_pressure, chamber2_pressure, spool_position, pvec):
     root_2s = orifice_root(supply - chamber2_pressure, pvec)
     root_2r = orifice_root(chamber2_pressure - tank, pvec)
     # Selects instead of branches, here and in the other kernels of rates: the lane integrator
-    # (advance_lanes) is vectorised across plants only if its loop body has no branches.
+    # (ehas_plant.lanes) is vectorised across plants only if its loop body has no branches.
     extending = spool_position >= 0.0
     supply_side = metering if extending else leakage
     return_side = leakage if extending else metering
@@ -379,12 +379,8 @@ def derivative(time, state, pvec, command_voltage, load_force):
     ndarray
         ``d state / dt`` in SI units.
     """
-    result = np.empty(N_STATES)
-    d = rates(state[0], state[1], state[2], state[3], state[4], state[5], state[6],
-              spool_target(command_voltage, pvec), load_force, pvec)
-    for i in range(N_STATES):
-        result[i] = d[i]
-    return result
+    return np.array(rates(state[0], state[1], state[2], state[3], state[4], state[5], state[6],
+                          spool_target(command_voltage, pvec), load_force, pvec))
 
 
 @njit(**_JIT)
@@ -582,106 +578,6 @@ def advance_switching(state, pvec, first_command, first_substeps, command_voltag
     state[6] = x6
 
 
-#: Capacity of the lane buffers of :func:`advance_lanes` (plants stepped together).
-LANES = 8
-
-
-@njit(inline='always', **_JIT)
-def _lane_stage_point_rates(x, k, step, lane, target, load_force, pvec):
-    # The rates at lane ``lane``'s stage point x + step k (lane arrays of advance_lanes).
-    return rates(stage_point(x[lane], k[lane], step),
-                 stage_point(x[LANES + lane], k[LANES + lane], step),
-                 stage_point(x[2 * LANES + lane], k[2 * LANES + lane], step),
-                 stage_point(x[3 * LANES + lane], k[3 * LANES + lane], step),
-                 stage_point(x[4 * LANES + lane], k[4 * LANES + lane], step),
-                 stage_point(x[5 * LANES + lane], k[5 * LANES + lane], step),
-                 stage_point(x[6 * LANES + lane], k[6 * LANES + lane], step),
-                 target[lane], load_force, pvec)
-
-
-@njit(inline='always', **_JIT)
-def _lane_stage_rates(x, k, step, target, load_force, pvec, out, n_lanes):
-    # An RK4 middle stage over the lanes: ``out`` = the rates at x + step k.
-    for lane in range(n_lanes):
-        rate = _lane_stage_point_rates(x, k, step, lane, target, load_force, pvec)
-        for i in range(N_STATES):
-            out[i * LANES + lane] = rate[i]
-
-
-@njit(**_JIT)
-def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets, load_force,
-                  control_period, n_substeps, stages):
-    """Advance ``n_lanes`` plants of one parameter vector over one control period, in place.
-
-    The same integration as :func:`advance_switching` (the same :func:`rates`,
-    :func:`stage_point` and :func:`rk4_update` in the same order), so each lane equals an
-    ``advance_switching`` call on that plant bit for bit. The plants are stored structure of
-    arrays, state entry i of lane l at ``states[i * LANES + l]``, and every loop runs over the
-    lanes, which LLVM turns into SIMD code (four lanes per AVX2 instruction; the ``exp`` of the
-    Stribeck curve stays one libm call per lane).
-
-    Parameters
-    ----------
-    states : ndarray, shape (N_STATES * LANES,)
-        Lane states (SI units), overwritten with the states at the end of the period.
-    n_lanes : int
-        Lanes in use, ``0..LANES`` (the first ``n_lanes`` of each state entry).
-    pvec : ndarray
-        Parameter vector shared by all lanes.
-    first_targets : ndarray, shape (LANES,)
-        Spool targets (:func:`spool_target`, m) over the first ``first_substeps`` substeps.
-    first_substeps : int
-        Substeps in ``[0, n_substeps]`` that see ``first_targets``.
-    targets : ndarray, shape (LANES,)
-        Spool targets over the remaining substeps, m.
-    load_force : float
-        Load held over the period, shared by all lanes, N (positive opposes extension).
-    control_period : float
-        Period, s.
-    n_substeps : int
-        Integration steps per period.
-    stages : tuple of three ndarray, each shape (N_STATES * LANES,)
-        Scratch for the rates of the first three RK4 stages (three separate arrays),
-        overwritten.
-    """
-    h = control_period / n_substeps
-    half = 0.5 * h
-    sixth = h / 6.0
-    euler = pvec[P_INTEGRATOR] == INTEGRATOR_EULER
-    x = states
-    # Three arrays for RK4's rates a, b, c: with offsets into one array LLVM cannot tell that a
-    # stage never writes what it reads, and with rows of one 2-D array it needs more run-time
-    # overlap checks than it allows; either way it would not vectorise the middle stages.
-    a, b, c = stages
-    for substep in range(n_substeps):
-        target = first_targets if substep < first_substeps else targets
-        for lane in range(n_lanes):
-            rate = rates(x[lane], x[LANES + lane], x[2 * LANES + lane], x[3 * LANES + lane],
-                         x[4 * LANES + lane], x[5 * LANES + lane], x[6 * LANES + lane],
-                         target[lane], load_force, pvec)
-            for i in range(N_STATES):
-                a[i * LANES + lane] = rate[i]
-        if euler:
-            for lane in range(n_lanes):
-                for i in range(N_STATES):
-                    entry = i * LANES + lane
-                    x[entry] = stage_point(x[entry], a[entry], h)
-            continue
-        _lane_stage_rates(x, a, half, target, load_force, pvec, b, n_lanes)
-        _lane_stage_rates(x, b, half, target, load_force, pvec, c, n_lanes)
-        for lane in range(n_lanes):
-            rate = _lane_stage_point_rates(x, c, h, lane, target, load_force, pvec)
-            for i in range(N_STATES):
-                entry = i * LANES + lane
-                x[entry] = rk4_update(x[entry], a[entry], b[entry],
-                                      c[entry], rate[i], sixth)
-    if pvec[P_VALVE_MODE] == VALVE_STATIC:
-        # As advance_switching: the spool entry shows the last substep's target.
-        target = first_targets if n_substeps - 1 < first_substeps else targets
-        for lane in range(n_lanes):
-            x[5 * LANES + lane] = target[lane]
-            x[6 * LANES + lane] = 0.0
-
 @njit(**_JIT)
 def advance_batch(states, pvecs, command_voltages, load_forces, control_period, n_substeps):
     """Advance B independent plants over one control period in place (row i = plant i).
@@ -727,10 +623,7 @@ def outputs(state, pvec, command_voltage, load_force, out):
         flows and the cross-port leakage), N, m/s^2, m (see ``OUTPUT_NAMES``).
     """
     target = spool_target(command_voltage, pvec)
-    if pvec[P_VALVE_MODE] == VALVE_STATIC:
-        spool = target
-    else:
-        spool = state[SPOOL_POSITION]
+    spool = target if pvec[P_VALVE_MODE] == VALVE_STATIC else state[SPOOL_POSITION]
     position = state[POSITION]
     velocity = state[VELOCITY]
     p1 = state[CHAMBER1_PRESSURE]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numba import njit, prange
 
-from ehas_plant import model
+from ehas_plant import lanes, model
 from ehas_plant.errors import PlantError
 from ehas_plant.parameters import PlantParameters
 from ehas_plant.plant import Plant, PlantBatch
@@ -102,17 +102,17 @@ def test_advance_inside_prange_equals_the_batch_kernel():
 @pytest.mark.parametrize('changes', [
     {}, {'leakage_opening': 235e-5}, {'valve_dynamics': 'first_order'},
     {'valve_dynamics': 'second_order'}, {'integrator': 'euler'}])
-@pytest.mark.parametrize('n_lanes', [1, 4, 7, model.LANES])
+@pytest.mark.parametrize('n_lanes', [1, 4, 7, lanes.LANES])
 def test_each_lane_equals_advance_switching_bit_for_bit(changes, n_lanes):
     # 7 lanes: one vectorised iteration and three lanes in the scalar remainder loop.
     pvec = PlantParameters(**changes).to_vector()
     rng = np.random.default_rng(n_lanes)
     scalar = np.stack([model.initial_state(pvec, x) for x in rng.uniform(0.05, 0.25, n_lanes)])
-    lanes = np.zeros(model.N_STATES * model.LANES)
-    lanes.reshape(model.N_STATES, model.LANES)[:, :n_lanes] = scalar.T
-    stages = tuple(np.empty(model.N_STATES * model.LANES) for _ in range(3))
-    first_commands, commands = np.zeros(model.LANES), np.zeros(model.LANES)
-    first_targets, targets = np.zeros(model.LANES), np.zeros(model.LANES)
+    states = np.zeros(model.N_STATES * lanes.LANES)
+    states.reshape(model.N_STATES, lanes.LANES)[:, :n_lanes] = scalar.T
+    stages = tuple(np.empty(model.N_STATES * lanes.LANES) for _ in range(3))
+    first_commands, commands = np.zeros(lanes.LANES), np.zeros(lanes.LANES)
+    first_targets, targets = np.zeros(lanes.LANES), np.zeros(lanes.LANES)
     for k in range(300):
         # Full-scale commands that change every period, a switch after 3 of 4 substeps, and a
         # load step, so the end stops, both spool directions and the laminar roots all occur.
@@ -124,10 +124,10 @@ def test_each_lane_equals_advance_switching_bit_for_bit(changes, n_lanes):
             targets[lane] = model.spool_target(commands[lane], pvec)
             model.advance_switching(scalar[lane], pvec, first_commands[lane], 3, commands[lane],
                                     load, 1e-3, model.DEFAULT_SUBSTEPS)
-        model.advance_lanes(lanes, n_lanes, pvec, first_targets, 3, targets, load, 1e-3,
+        lanes.advance_lanes(states, n_lanes, pvec, first_targets, 3, targets, load, 1e-3,
                             model.DEFAULT_SUBSTEPS, stages)
         np.testing.assert_array_equal(
-            lanes.reshape(model.N_STATES, model.LANES)[:, :n_lanes], scalar.T)
+            states.reshape(model.N_STATES, lanes.LANES)[:, :n_lanes], scalar.T)
 
 
 def test_lane_loops_are_vectorised_and_keep_the_libm_exp():
@@ -139,14 +139,15 @@ def test_lane_loops_are_vectorised_and_keep_the_libm_exp():
     if not cpuinfo.exists() or ' avx2' not in cpuinfo.read_text():
         pytest.skip('no AVX2 on this CPU (or not Linux)')
     # A fresh compilation: a kernel loaded from numba's cache has no assembly to inspect.
-    advance_lanes = njit(error_model='numpy')(model.advance_lanes.py_func)
+    advance_lanes = njit(error_model='numpy')(lanes.advance_lanes.py_func)
     pvec = PlantParameters().to_vector()
-    lanes = np.zeros(model.N_STATES * model.LANES)
-    advance_lanes(lanes, 1, pvec, np.zeros(model.LANES), 0, np.zeros(model.LANES), 0.0, 1e-3, 1,
-                  tuple(np.empty(model.N_STATES * model.LANES) for _ in range(3)))
+    states = np.zeros(model.N_STATES * lanes.LANES)
+    advance_lanes(states, 1, pvec, np.zeros(lanes.LANES), 0, np.zeros(lanes.LANES), 0.0, 1e-3, 1,
+                  tuple(np.empty(model.N_STATES * lanes.LANES) for _ in range(3)))
     assembly = advance_lanes.inspect_asm(advance_lanes.signatures[0])
     # Four sqrt per rates call, four rates calls per RK4 step, all on four lanes at a time.
     assert sum('ymm' in line for line in assembly.splitlines() if 'vsqrtpd' in line) == 16
+
 
 def test_plant_time_state_and_outputs():
     plant = Plant()

@@ -17,7 +17,7 @@ The fitness is eq 37 on the control grid by the rectangle rule,
 ``ITAE = sum_k t_k |e_k| T`` for k = 0..N-1, the same samples the controller sees. The plant
 starts at rest at ``r_0`` (null-pressure equilibrium of ``initial_state``).
 
-One numba kernel (:func:`_lane_kernel`) runs the loop for up to ``ehas_plant.model.LANES`` rows
+One numba kernel (:func:`_lane_kernel`) runs the loop for up to ``ehas_plant.lanes.LANES`` rows
 of one plant vector at once, the plant of all of them in one ``advance_lanes`` call per period
 (SIMD across the rows); :func:`run_episode` calls it for one row with a trace buffer,
 :func:`run_episode_batch` without one from a ``prange`` over tasks of rows. Each lane computes
@@ -35,9 +35,10 @@ from ehas_fuzzy_controller.control_law import DEFAULT_GAINS, FuzzyPIGains, fuzzy
 from ehas_fuzzy_controller.fis import LITERAL_RULES, validate_rules
 from ehas_load_profile.scenario import sample
 from ehas_plant.loop_delay import delay_history_length, delayed_commands, loop_delay_split
-from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, LANES,
-                              N_PARAMS, N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
-                              advance_lanes, set_initial_state, spool_target)
+from ehas_plant.lanes import LANES, advance_lanes
+from ehas_plant.model import (CHAMBER1_PRESSURE, CHAMBER2_PRESSURE, DEFAULT_SUBSTEPS, N_PARAMS,
+                              N_STATES, P_STROKE, POSITION, SPOOL_POSITION, VELOCITY,
+                              set_initial_state, spool_target)
 from ehas_plant.parameters import PlantParameters
 from ehas_pso_tuner.errors import TunerError, check_integer, check_real
 
@@ -127,7 +128,7 @@ def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_perio
                  variation_limit, cost_bound, itae, status, total_variation, steps, trace):
     """Run the episodes of ``rows`` (at most ``LANES``, one plant vector and profile) together.
 
-    Row ``rows[l]`` runs in lane l of :func:`ehas_plant.model.advance_lanes`; a row that stops
+    Row ``rows[l]`` runs in lane l of :func:`ehas_plant.lanes.advance_lanes`; a row that stops
     leaves the lanes (the last lane takes its place), so the plant is only integrated for the
     rows still running. Writes ``itae``, ``status``, ``total_variation`` and ``steps`` at each
     row's index: ``steps`` is the number of control periods measured (N when ``status ==
@@ -241,7 +242,7 @@ def _lane_kernel(rows, pvec, gains, output_limit, reference, load, control_perio
 def _padded_lanes(n_lanes, states, first_targets, targets):
     """Lanes to integrate: ``n_lanes``, or up to whole vectors with copies of lane 0.
 
-    A lane in the scalar remainder loop of :func:`ehas_plant.model.advance_lanes` costs about
+    A lane in the scalar remainder loop of :func:`ehas_plant.lanes.advance_lanes` costs about
     2.5 vectorised lanes (episode_profile), so two or three left-over lanes are cheaper as a
     whole vector whose extra lanes integrate a copy of lane 0 and are never read.
     """
