@@ -48,8 +48,8 @@ def advance_lanes(states, n_lanes, pvec, first_targets, first_substeps, targets,
     ``stage_point`` and ``rk4_update`` in the same order), so each lane equals an
     ``advance_switching`` call on that plant bit for bit. The plants are stored structure of
     arrays, state entry i of lane l at ``states[i * LANES + l]``, and every loop runs over the
-    lanes, which LLVM turns into SIMD code (four lanes per AVX2 instruction; the ``exp`` of the
-    Stribeck curve stays one libm call per lane).
+    lanes, which LLVM turns into SIMD code (four lanes per AVX2 instruction, the ``exp`` of the
+    Stribeck curve included: :mod:`ehas_plant.exponential`).
 
     Parameters
     ----------

@@ -29,6 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ehas_plant.exponential import exp
+
 # State vector indices.
 POSITION = 0
 VELOCITY = 1
@@ -194,7 +196,8 @@ def stribeck_force(velocity, pvec):
     float
         Steady sliding friction magnitude without the viscous part, N.
     """
-    return pvec[P_COULOMB_FRICTION] + pvec[P_STRIBECK_DROP] * np.exp(
+    # The branch-free exp of ehas_plant.exponential: a libm call would keep the lanes scalar.
+    return pvec[P_COULOMB_FRICTION] + pvec[P_STRIBECK_DROP] * exp(
         -velocity * velocity * pvec[P_INVERSE_STRIBECK_VELOCITY_SQUARED])
 
 

@@ -1,5 +1,6 @@
 """Fixed-step RK4 against Radau, batch against one at a time, and the Plant wrappers."""
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -130,10 +131,10 @@ def test_each_lane_equals_advance_switching_bit_for_bit(changes, n_lanes):
             states.reshape(model.N_STATES, lanes.LANES)[:, :n_lanes], scalar.T)
 
 
-def test_lane_loops_are_vectorised_and_keep_the_libm_exp():
-    # With SVML the vector loop would call another exp than the scalar advance_switching and the
-    # batch would no longer equal run_episode and the graph; 256-bit vsqrtpd shows that the
-    # lane loops were vectorised (on a CPU with AVX2).
+def test_lane_loops_are_vectorised_without_libm_calls():
+    # A libm exp (or SVML's, which only the vector loop would call) in the lane loops would
+    # keep them scalar or make the batch differ from run_episode and the graph; 256-bit
+    # vsqrtpd shows that the lane loops were vectorised (on a CPU with AVX2).
     assert not numba.config.USING_SVML
     cpuinfo = Path('/proc/cpuinfo')
     if not cpuinfo.exists() or ' avx2' not in cpuinfo.read_text():
@@ -147,6 +148,8 @@ def test_lane_loops_are_vectorised_and_keep_the_libm_exp():
     assembly = advance_lanes.inspect_asm(advance_lanes.signatures[0])
     # Four sqrt per rates call, four rates calls per RK4 step, all on four lanes at a time.
     assert sum('ymm' in line for line in assembly.splitlines() if 'vsqrtpd' in line) == 16
+    # The address of libm's exp is what a call to it loads (``movabsq $exp, %r12``).
+    assert re.search(r'\$exp\b', assembly) is None
 
 
 def test_plant_time_state_and_outputs():
