@@ -50,7 +50,7 @@ def _table():
 
 
 _TAIL, _SCALE_BITS = _table()
-# glibc's constants: 128 / ln 2; -ln 2 / 128 in two parts (k times the first is exact);
+# glibc's constants: 128 / ln 2; -ln 2 / 128 in two parts (n times the first is exact);
 # 1.5 * 2^52, whose addition rounds to an integer and leaves it in the low bits of the sum's
 # pattern; the polynomial exp(r) - 1 - r ~ r^2 (C2 + C3 r) + r^4 (C4 + C5 r).
 _INV_LN2_N = float.fromhex('0x1.71547652b82fep0') * _TABLE_SIZE
