@@ -14,12 +14,29 @@ import pytest
 
 from ehas_bringup import launcher
 from ehas_bringup.run_graph import STARTED
+from ehas_graph import testing
 
 SCRIPT = Path(__file__).resolve().parents[4] / 'scripts' / 'run_sim.sh'
 
 
 def _run(run_reaping, ros_env, tmp_path, *args, timeout=180):
     return run_reaping(['bash', SCRIPT, '--log-dir', tmp_path, *args], ros_env, timeout)
+
+
+def _hang_report(folder, pids):
+    """What each node that has not stopped was doing: its log's end and its thread stacks (the
+    test's folder is gone by the time a CI log is read)."""
+    parts = ['run_sim.sh did not exit within 60 s of SIGINT']
+    for name, pid in pids.items():
+        log = folder / f'{name}_node.log'
+        tail = log.read_text()[-1500:] if log.is_file() else '(no log)'
+        if launcher.pid_running(pid):
+            stacks = testing.dump_thread_stacks(pid, folder / f'{name}.stacks').read_text()
+            parts.append(f'{name} (pid {pid}) still running; log:\n{tail}\nstacks:\n'
+                         f'{stacks[:4000]}')
+        else:
+            parts.append(f'{name} (pid {pid}) stopped; log:\n{tail}')
+    return '\n\n'.join(parts)
 
 
 def test_episode_runs_and_every_node_is_stopped(run_reaping, ros_env, tmp_path):
@@ -79,7 +96,10 @@ def test_ctrl_c_stops_the_graph_and_the_lockstep_pair_shares_one_cpu(ros_env, tm
             assert os.sched_getaffinity(pids['load_profile']) == os.sched_getaffinity(0)
         # What a terminal's Ctrl-C sends to the script (the nodes run in their own sessions).
         os.kill(script.pid, signal.SIGINT)
-        output, _ = script.communicate(timeout=60)
+        try:
+            output, _ = script.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            pytest.fail(_hang_report(tmp_path, pids))
     finally:
         if script.poll() is None:
             os.killpg(script.pid, signal.SIGKILL)
