@@ -1,6 +1,6 @@
-"""Realtime mode at its default priority: the nodes on SCHED_FIFO, and clients that join later are
-answered, also a graph client after a pause between its episodes; without the permission, one
-warning and normal scheduling."""
+"""Realtime mode at its default priorities: the controller on SCHED_FIFO, the simulated plant at
+normal priority, and clients that join later are answered, also a graph client after a pause
+between its episodes; without the permission, one warning and normal scheduling."""
 import os
 import shutil
 import subprocess
@@ -97,19 +97,21 @@ def test_clients_that_join_later_get_answers_at_the_default_priority(ros_env, ro
     launcher.wait_until(
         lambda: all('ready (realtime mode' in proc.read_log() for proc in (controller, plant)),
         120.0, 'the realtime controller and plant', processes=started)
-    for proc in (controller, plant):
-        assert f'scheduling: SCHED_FIFO {PRIORITY}' in proc.read_log()
-        threads = _threads(proc.pid)
-        assert threads[proc.pid][1:] == (os.SCHED_FIFO, PRIORITY)
-        # Fast DDS's threads too: the loop takes locks they hold (ehas_graph.runtime).
-        middleware = {(policy, priority) for name, policy, priority in threads.values()
-                      if name.startswith('dds.')}
-        assert middleware == {(os.SCHED_FIFO, PRIORITY)}, threads
+    assert f'scheduling: SCHED_FIFO {PRIORITY}' in controller.read_log()
+    threads = _threads(controller.pid)
+    assert threads[controller.pid][1:] == (os.SCHED_FIFO, PRIORITY)
+    # Fast DDS's threads too: the loop takes locks they hold (ehas_graph.runtime).
+    middleware = {(policy, priority) for name, policy, priority in threads.values()
+                  if name.startswith('dds.')}
+    assert middleware == {(os.SCHED_FIFO, PRIORITY)}, threads
+    # The simulated plant stays at normal priority (ehas_plant.plant_node.SIMULATOR_SCHEDULING).
+    assert 'scheduling: SCHED_OTHER' in plant.read_log()
+    assert _threads(plant.pid)[plant.pid][1] == os.SCHED_OTHER
     names = {'/rtsched/fuzzy_controller': 'realtime_priority',
              '/rtsched/plant': 'realtime_priority'}
     for index in range(FRESH_CLIENTS):
-        assert _fresh_client_gets(ros_env, index, names) == dict.fromkeys(names, PRIORITY), \
-            f'fresh client {index}'
+        assert _fresh_client_gets(ros_env, index, names) == {
+            '/rtsched/fuzzy_controller': PRIORITY, '/rtsched/plant': 0}, f'fresh client {index}'
     # The main job's verification: a graph client that sets gains again after an episode and
     # a pause without spinning (its analysis), while the loops publish at 1 kHz.
     client = GraphClient(ros_node, 'rtsched')

@@ -119,9 +119,10 @@ SCHEDULING_PARAMETERS = (
 DEFAULT_SCHEDULING = {'realtime_priority': 50, 'lock_memory': False}
 
 
-def declare_scheduling(node):
-    """Declare :data:`SCHEDULING_PARAMETERS` on ``node``; return ``{name: value}``."""
-    return declare(node, SCHEDULING_PARAMETERS, DEFAULT_SCHEDULING)
+def declare_scheduling(node, defaults=DEFAULT_SCHEDULING):
+    """Declare :data:`SCHEDULING_PARAMETERS` on ``node`` with ``defaults``; return
+    ``{name: value}``."""
+    return declare(node, SCHEDULING_PARAMETERS, defaults)
 
 
 def apply_scheduling(node, scheduling):

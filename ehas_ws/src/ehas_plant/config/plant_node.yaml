@@ -93,6 +93,7 @@
     # realtime mode, read-only: SCHED_FIFO priority 1..99 of the process where permitted
     # (0: normal scheduling) and mlockall; without the permission the node logs one warning
     # saying how to grant it and runs normally; the log and /diagnostics name the policy it got
-    # (docs/interfaces.md, "Realtime mode timers")
-    realtime_priority: 50
+    # (docs/interfaces.md, "Realtime mode timers"). 0 for the simulated plant: at 50 beside the
+    # controller's 50 the realtime ITAE was 2.2-2.6 times worse
+    realtime_priority: 0
     lock_memory: false

@@ -80,6 +80,14 @@ SIMULATION_PARAMETERS = (
 _SIMULATION_NAMES = tuple(spec.name for spec in SIMULATION_PARAMETERS)
 
 
+#: The simulated cylinder stays at normal priority by default, unlike the controller and a
+#: driver: with the plant at SCHED_FIFO 50 beside the controller at SCHED_FIFO 50 the realtime
+#: ITAE at X0 235e-5 m was 2.2-2.6 times that with the plant at normal priority (idle machine,
+#: 10 alternating 20 s episodes each; docs/performance-log.md, 2026-12-22; why is not
+#: established). A rig has no simulated plant to schedule.
+SIMULATOR_SCHEDULING = {'realtime_priority': 0, 'lock_memory': False}
+
+
 def _is_finite(state):
     # NaN and inf propagate through the sum: a third of np.all(np.isfinite()).
     return math.isfinite(state.sum())
@@ -140,7 +148,7 @@ class PlantNode(Node):
         self.running = False
         self.steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
         # Declared in both modes (one parameter file for both); applied in realtime mode.
-        self.scheduling = declare_scheduling(self)
+        self.scheduling = declare_scheduling(self, SIMULATOR_SCHEDULING)
         self.mode = SIMULATION_MODES[time_mode](self)
         #: Logged by run_node once the command line is checked (never by a refused node).
         self.ready_message = (
