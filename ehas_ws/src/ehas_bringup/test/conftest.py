@@ -115,3 +115,15 @@ def _warm_up_until_recorded(client, recording, topic, recorder, tries=10):
 def warm_up_until_recorded():
     """:func:`_warm_up_until_recorded`: ``(client, recording, topic, recorder)``."""
     return _warm_up_until_recorded
+
+
+@pytest.fixture(scope='module')
+def context(ros_env):
+    """An rclpy context of its own on the test session's domain, for nodes made in this process
+    (test_node_graph, test_plant_ticks)."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    yield context
+    rclpy.try_shutdown(context=context)

@@ -16,7 +16,6 @@ rclpy = pytest.importorskip('rclpy')
 from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
 from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.context import Context  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
@@ -43,14 +42,6 @@ from ehas_pso_tuner.tuning import TuningSettings, make_batch_evaluator  # noqa: 
 GAINS = dict(error_gain=20.0, error_rate_gain=0.5, output_gain=2.0)
 DURATION = 0.3
 PERIOD_NS = 1_000_000
-
-
-@pytest.fixture(scope='module')
-def context(ros_env):
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 class Graph:

@@ -9,20 +9,11 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from rclpy.context import Context  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 
 from ehas_graph.messages import JointStateLayout  # noqa: E402
 from ehas_plant import model  # noqa: E402
 from ehas_plant.plant_node import DIAGNOSTICS, TICK_DIAGNOSTICS, PlantNode  # noqa: E402
-
-
-@pytest.fixture(scope='module')
-def context(ros_env):
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
-    yield context
-    rclpy.try_shutdown(context=context)
 
 
 def test_the_realtime_plant_records_what_each_tick_integrated(context):
