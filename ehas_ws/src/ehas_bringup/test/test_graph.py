@@ -525,3 +525,13 @@ def test_a_disarm_after_the_realtime_window_ends_nothing():
     assert run.poll() is True
     episode = run.result()
     assert episode.status == episode.ending == 'completed' and episode.ok
+
+
+def test_a_closed_clients_recorder_takes_nothing_when_a_queued_drain_still_runs(ros_node):
+    # The events executor may still run a drain event queued before close() destroyed the
+    # timer; it then took from destroyed subscriptions (RCLError in a later test's client).
+    client = GraphClient(ros_node, 'closed_client')
+    recorder = client._recorder
+    assert recorder.poll() == 0
+    client.close()
+    assert recorder.poll() == 0

@@ -117,11 +117,12 @@ def test_clients_that_join_later_get_answers_at_the_default_priority(ros_env, ro
     client = GraphClient(ros_node, 'rtsched')
     try:
         client.wait_for_graph(120.0)
-        for gains in GAINS:
+        for index, gains in enumerate(GAINS):
+            if index:
+                time.sleep(PAUSE_S)
             client.set_gains(*gains)
             assert client.get_gains() == gains
             assert client.run_episode(duration=EPISODE_S).status == 'completed'
-            time.sleep(PAUSE_S)
     finally:
         client.close()
     assert all(proc.is_running() for proc in started)

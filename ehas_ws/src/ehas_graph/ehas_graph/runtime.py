@@ -51,8 +51,9 @@ def spin_slice(executor, seconds):
 
 
 @contextlib.contextmanager
-def stop_signals(on_signal=None):
-    """Handle SIGINT and SIGTERM alike while the block runs; put the previous handlers back after.
+def stop_signals(on_signal=None, ignore_after_signal=False):
+    """Handle SIGINT and SIGTERM alike while the block runs; put the previous handlers back after
+    (with ``ignore_after_signal``, once a signal came: ignore both from then on).
 
     Every program of the project that starts or talks to a graph stops on either signal the same
     way. Without ``on_signal`` a signal raises ``KeyboardInterrupt(signum)`` in the main thread,
@@ -62,6 +63,14 @@ def stop_signals(on_signal=None):
     after a signal is raised as that ``KeyboardInterrupt`` instead. With ``on_signal``,
     ``on_signal(signum)`` is called and nothing is raised (a loop that checks a flag stops
     itself, e.g. after finishing the callback that runs).
+
+    Parameters
+    ----------
+    on_signal : callable or None
+        ``on_signal(signum)`` instead of raising.
+    ignore_after_signal : bool
+        For a process that ends on the signal (a node's main): a repeated signal during its
+        teardown after the block is ignored, not raised into whatever runs then.
 
     Yields
     ------
@@ -88,7 +97,8 @@ def stop_signals(on_signal=None):
         raise
     finally:
         for signum, earlier in previous.items():
-            signal.signal(signum, earlier)
+            signal.signal(signum, signal.SIG_IGN if received and ignore_after_signal
+                          else earlier)
 
 
 #: mlockall flags (sys/mman.h): lock what is mapped now and what will be.
@@ -349,7 +359,10 @@ def run_nodes(name, hosted, errors, args=None):
     # The loop checks the flag: the callback that runs when a signal comes finishes first. From
     # before rclpy.init: a signal during start-up also ends in on_shutdown, not a traceback.
     stop_requests = []
-    with stop_signals(on_signal=stop_requests.append):
+    # After a signal the process is ending on that request: a repeated one in its last
+    # milliseconds (the terminal's SIGINT and ros2 launch's) must not raise a KeyboardInterrupt
+    # into the interpreter's teardown.
+    with stop_signals(on_signal=stop_requests.append, ignore_after_signal=True):
         try:
             _init_quietly(rclpy, args)
         except RuntimeError as error:
@@ -402,8 +415,17 @@ def run_nodes(name, hosted, errors, args=None):
                     if executor is not None:
                         executor.remove_node(node)
                     node.destroy_node()
+                # Released here, under the stop handler: the events executor's destructor calls
+                # back into Python, and a second SIGINT (a terminal's Ctrl-C reaches the whole
+                # process group and ros2 launch sends its own) after the previous handler was
+                # back raised KeyboardInterrupt inside it, which aborts the process (exit -6
+                # under ros2 launch after the final 0 V, 2026-12-22).
+                if executor is not None:
+                    executor.shutdown()
+                executor = None
+                nodes.clear()
                 rclpy.try_shutdown()
-        return status
+    return status
 
 
 class _LastWords:

@@ -85,6 +85,43 @@ def test_run_nodes_lets_every_node_say_its_last_words_even_after_one_fails(ros_e
     assert 'last words failed' in result.stderr
 
 
+_REPEATED_SIGINT_PROBE = '''
+import os, signal, sys, threading, time
+from ehas_graph.runtime import run_node
+import rclpy.node
+
+def keep_interrupting():
+    # A terminal's Ctrl-C and ros2 launch's own SIGINT, and more: until the process is gone.
+    while True:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.0005)
+
+def make_node():
+    node = rclpy.node.Node('probe')
+    node.create_timer(0.01, lambda: threading.Thread(target=keep_interrupting,
+                                                     daemon=True).start())
+    return node
+
+def on_shutdown(node):
+    print('last words', node.context.ok(), flush=True)
+
+status = run_node('probe', make_node, (), on_shutdown)
+time.sleep(0.2)   # the process's own teardown after the nodes ended, under the signals
+print('exit', status, flush=True)
+sys.exit(status)
+'''
+
+
+def test_repeated_sigint_while_a_node_stops_ends_it_cleanly_once(ros_env):
+    # Under ros2 launch in a terminal a node gets two SIGINTs; the second, after the stop
+    # handler was gone, raised KeyboardInterrupt inside the executor's destructor: abort, -6.
+    result = subprocess.run([sys.executable, '-c', _REPEATED_SIGINT_PROBE], env=ros_env,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.splitlines() == ['last words True', 'exit 0'], result.stderr[-3000:]
+    assert 'Traceback' not in result.stderr and 'KeyboardInterrupt' not in result.stderr
+
+
 class _DeclaredNode:
     """What undeclared_parameters_error asks of a node: its name and declared parameters
     (``parameters``: name -> value, whose type is the declared type)."""

@@ -207,7 +207,11 @@ class EpisodeRecorder:
                    for handle, message_class, keep in self._takers)
 
     def close(self):
-        """Destroy the node and its subscriptions."""
+        """Destroy the node and its subscriptions; a later :meth:`poll` takes nothing."""
+        # The events executor may still run a drain timer's event queued before the client
+        # destroyed that timer: it then polled the destroyed subscriptions ("subscription
+        # pointer is invalid", a later test's client on the same node, 2026-12-22).
+        self._takers = []
         self.node.destroy_node()
 
 
