@@ -8,7 +8,22 @@
 # them. TEST_WORKERS=1 runs everything in one process.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-bash "$repo/scripts/setup.sh"
+bash "$repo/scripts/setup.sh" &
+setup=$!
+# The real ros2 CLI's venv (scripts/ros2cli_venv.sh, from ../shared/vendor) builds beside it: both
+# are mostly one core of pip, and in a fresh clone the tests that use it waited a minute for it.
+ros2cli=
+if [ -f "$repo/../shared/vendor/install-ros2cli.sh" ]; then
+  ( for _ in $(seq 600); do [ -x "$repo/.venv/bin/python" ] && break; sleep 0.1; done
+    bash "$repo/scripts/ros2cli_venv.sh" "$repo/.venv/bin/python" > /dev/null ) &
+  ros2cli=$!
+fi
+status=0
+wait "$setup" || status=$?
+if [[ -n "$ros2cli" ]] && ! wait "$ros2cli" && (( status == 0 )); then
+  echo "scripts/test.sh: the ros2 CLI venv did not build; the tests that use it say why" >&2
+fi
+if (( status != 0 )); then exit "$status"; fi
 unset _ROS_WHEELS_BOOTSTRAP_COMPLETE || true
 cd "$repo"
 workers="${TEST_WORKERS:-2}"

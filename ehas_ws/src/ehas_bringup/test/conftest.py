@@ -1,8 +1,6 @@
 """Fixtures of the graph tests: the isolated ROS graph (ehas_graph.testing), the real ros2cli
 and launch built from ../shared/vendor, and the third-party cross-check of the logs they write
 (ehas_log.bag.crosscheck)."""
-import fcntl
-import hashlib
 import os
 import signal
 import subprocess
@@ -41,26 +39,17 @@ def decode_independently():
 @pytest.fixture(scope='session')
 def ros2cli_venv():
     """The venv with the real ros2cli 0.32.2, launch 3.4.3 and launch_ros 0.26.6 (the Jazzy
-    releases), built once by ``../shared/vendor/install-ros2cli.sh`` (about 1.5 min the first
-    time, then a check of a few ms) into ``<this venv>/ros2cli-<hash of the archives>``, so that
-    new archives build a new one; the tests that use it skip where that folder is absent (a clone
-    outside this workspace)."""
+    releases), built once by ``scripts/ros2cli_venv.sh`` from ``../shared/vendor`` (scripts/test.sh
+    starts it beside setup.sh, so a fresh clone's tests find it built; about 1 min otherwise,
+    then a check of a second or two); the tests that use it skip where that folder is absent (a
+    clone outside this workspace)."""
     if not INSTALL_SCRIPT.is_file():
         pytest.skip(f'{INSTALL_SCRIPT} is absent (a clone outside the workspace): the real ros2 '
                     'CLI and launch cannot be built, so these checks are skipped')
-    digest = hashlib.sha256()
-    for archive in sorted(VENDOR.glob('*.tar.gz')):
-        digest.update(archive.read_bytes())
-    directory = Path(sys.prefix) / f'ros2cli-{digest.hexdigest()[:12]}'
-    env = {key: value for key, value in os.environ.items()
-           if key not in ('_ROS_WHEELS_BOOTSTRAP_COMPLETE', 'LD_LIBRARY_PATH')}
-    # Parallel test workers (scripts/test.sh) would otherwise build into the same folder at once.
-    with open(f'{directory}.lock', 'w') as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        build = subprocess.run(['bash', str(INSTALL_SCRIPT), str(directory)], env=env,
-                               capture_output=True, text=True, timeout=BUILD_TIMEOUT)
+    build = subprocess.run(['bash', str(REPO / 'scripts' / 'ros2cli_venv.sh'), sys.executable],
+                           capture_output=True, text=True, timeout=BUILD_TIMEOUT)
     assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    return directory
+    return Path(build.stdout.strip())
 
 
 @pytest.fixture(scope='session')

@@ -105,6 +105,7 @@ class FuzzyControllerNode(Node):
         self.command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
         self.state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
         self.reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
+        self.reference_rate_reader = JointReader(FEEDBACK_JOINT, 'velocity', (1, 1, 0))
         # Deep history: a recorder that falls behind catches up instead of losing commands.
         self.command_publisher = self.create_publisher(
             JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
@@ -325,8 +326,9 @@ class RealtimeControl:
         self.loop.feedback(stamp, position, time.monotonic(), problem)
 
     def on_reference(self, data):
-        """scenario/reference (CDR bytes): the newest reference."""
-        self.loop.reference(self.node.reference_reader.read(data)[1])
+        """scenario/reference (CDR bytes): the newest reference, its stamp and its rate."""
+        stamp, reference = self.node.reference_reader.read(data)
+        self.loop.reference(reference, stamp, self.node.reference_rate_reader.read(data)[1])
 
     def tick(self):
         """One control period: at most one law step, on a fresh sample only."""

@@ -23,6 +23,14 @@ late, so around :class:`~ehas_fuzzy_controller.safety.SafeFuzzyPI` the loop adds
   ``control_rate`` (down to 100 Hz at 1 kHz) gets the right ``de`` and the same integral
   action per second, and the first step after a longer silence moves the command no more than
   the law's own slew does in that many periods.
+* **The reference at the sample's time.** The error is ``r(t_s) - y(t_s)`` at the sample's
+  stamp ``t_s``, as the episode's ITAE measures it: the newest reference, stamped ``t_r`` by
+  its publisher, is moved along its rate to ``t_s`` (``r + r' (t_s - t_r)``, the offset
+  bounded to :data:`MAX_ALIGN_PERIODS` control periods; without a finite rate it is used as
+  it is). The load profile's timer and the actuator's run at independent phases, so the newest
+  reference is up to a period older than the sample; uncorrected, that lag is a tracking error
+  no gain can remove, about 2e-4 m s^2 of ITAE per 0.1 ms on the excavator scenario
+  (docs/rig-tuning.md).
 * **Fresh** means stamped later than every sample received before: a repeated or older stamp
   neither steps the law nor feeds the watchdog (a driver stuck re-sending its last sample trips
   it). The watchdog runs on receipt time (the caller's monotonic clock), so clock offsets
@@ -37,6 +45,10 @@ from ehas_graph.contract import DISARM_CAUSES, FAULT_CAUSES
 #: Longest time step of the law, in control periods: a sample interval longer than this (a late
 #: sample) is stepped as this many periods, so one step cannot integrate a whole silence.
 MAX_STEP_PERIODS = 10
+#: Longest move of the reference along its rate to the sample's stamp, in control periods:
+#: the two timers' phase offset is under one period; the bound keeps a reference publisher on
+#: an unsynchronised clock from shifting the reference by more than two periods of its rate.
+MAX_ALIGN_PERIODS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +123,8 @@ class RealtimeLoop:
         self._newest = None
         self._stepped_ns = None
         self._reference = None
+        self._reference_stamp_ns = None
+        self._reference_rate = math.nan
         self._ramp = None
         self._output = ZERO
 
@@ -159,9 +173,29 @@ class RealtimeLoop:
         self.watchdog.feed(now)
         return True
 
-    def reference(self, reference):
-        """Take the newest scenario reference (m)."""
+    def reference(self, reference, stamp_ns=None, rate=math.nan):
+        """Take the newest scenario reference.
+
+        Parameters
+        ----------
+        reference : float
+            Reference position (m).
+        stamp_ns : int or None
+            Its stamp (ns): the time at which it holds; None: used as it is.
+        rate : float
+            Its rate (m/s); NaN (none published): used as it is.
+        """
         self._reference = reference
+        self._reference_stamp_ns = stamp_ns
+        self._reference_rate = rate
+
+    def _reference_at(self, stamp_ns):
+        # The reference moved along its rate to the sample's stamp (module docstring).
+        if self._reference_stamp_ns is None or not math.isfinite(self._reference_rate):
+            return self._reference
+        bound = MAX_ALIGN_PERIODS * self.settings.control_period
+        offset = min(max((stamp_ns - self._reference_stamp_ns) * 1e-9, -bound), bound)
+        return self._reference + self._reference_rate * offset
 
     def _watchdog_fault(self, now):
         timeout = self.settings.feedback_timeout
@@ -305,7 +339,7 @@ class RealtimeLoop:
         period = None if self._stepped_ns is None else min(
             max((stamp - self._stepped_ns) * 1e-9, settings.control_period),
             MAX_STEP_PERIODS * settings.control_period)
-        reference = self._ramped(self._reference,
+        reference = self._ramped(self._reference_at(stamp),
                                  settings.control_period if period is None else period)
         command, _, problem = self.law.step(reference, position, period)
         if problem is not None:

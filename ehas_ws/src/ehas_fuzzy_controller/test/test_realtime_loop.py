@@ -7,7 +7,7 @@ import random
 import numpy as np
 import pytest
 
-from ehas_fuzzy_controller.realtime_loop import MAX_STEP_PERIODS, RealtimeLoop
+from ehas_fuzzy_controller.realtime_loop import MAX_ALIGN_PERIODS, MAX_STEP_PERIODS, RealtimeLoop
 from ehas_fuzzy_controller.safety import ControllerSettings
 from ehas_plant.driver_support import FAULTS, EmulatedCylinder, FeedbackSchedule
 
@@ -259,6 +259,87 @@ def test_error_rate_uses_the_time_between_samples():
     assert ten_ms == laws[0].step(0.1, 0.1005, 0.01)[0]
     # With the control period as de's time step the same sample would give another command.
     assert ten_ms != laws[1].step(0.1, 0.1005)[0]
+
+
+def _stepped_references(loop):
+    """The references ``loop``'s law is stepped with, from now on (a list that fills)."""
+    stepped, step = [], loop.law.step
+
+    def recording(reference, position, period=None):
+        stepped.append(reference)
+        return step(reference, position, period)
+    loop.law.step = recording
+    return stepped
+
+
+def _first_step_reference(reference, reference_stamp_ns, rate, sample_stamp_ns):
+    """The reference the law gets in the first step after arming, on a sample stamped
+    ``sample_stamp_ns``."""
+    loop = RealtimeLoop(SETTINGS)
+    loop.feedback(sample_stamp_ns - 1_000_000, 0.1, 0.0)
+    loop.reference(reference, reference_stamp_ns, rate)
+    assert loop.arm(0.0)[0]
+    loop._ramp = None
+    stepped = _stepped_references(loop)
+    loop.feedback(sample_stamp_ns, 0.1, 0.001)
+    loop.tick(0.001)
+    return stepped[0]
+
+
+@pytest.mark.parametrize('reference_stamp_ns, rate, expected', [
+    # 0.6 ms older than the sample, moving at 0.02 m/s: 12 um further at the sample's time.
+    (9_400_000, 0.02, 0.1 + 0.02 * 0.6e-3),
+    # Newer than the sample (the reference's timer ran after the actuator's): back along it.
+    (10_300_000, 0.02, 0.1 - 0.02 * 0.3e-3),
+    # Same stamp (the lockstep's case): exactly the reference.
+    (10_000_000, 0.02, 0.1),
+    # No rate published (a user's reference without velocity): as it is.
+    (9_400_000, math.nan, 0.1),
+    # An unsynchronised clock, 5 s apart: moved by at most MAX_ALIGN_PERIODS periods.
+    (10_000_000 - 5_000_000_000, 0.02, 0.1 + 0.02 * MAX_ALIGN_PERIODS * PERIOD),
+    (10_000_000 + 5_000_000_000, -0.02, 0.1 + 0.02 * MAX_ALIGN_PERIODS * PERIOD),
+])
+def test_the_reference_is_taken_at_the_samples_stamp(reference_stamp_ns, rate, expected):
+    got = _first_step_reference(0.1, reference_stamp_ns, rate, 10_000_000)
+    assert got == pytest.approx(expected, rel=0, abs=1e-15)
+
+
+def test_a_reference_without_its_stamp_is_used_as_it_is():
+    loop = RealtimeLoop(SETTINGS)
+    loop.feedback(0, 0.1, 0.0)
+    loop.reference(0.1)
+    assert loop.arm(0.0)[0]
+    loop._ramp = None
+    stepped = _stepped_references(loop)
+    loop.feedback(5_000_000, 0.1, 0.005)
+    loop.tick(0.005)
+    assert stepped == [0.1]
+
+
+def test_a_ramp_lagging_reference_costs_what_the_alignment_removes():
+    # The loop on a ramp reference published 0.5 ms before each sample: aligned, the settled
+    # tracking error is the law's own; unaligned, 0.5 ms of the ramp's rate is added to it.
+    rate, lag_ns = 0.01, 500_000
+    errors = {}
+    for aligned in (True, False):
+        loop = RealtimeLoop(SETTINGS)
+        cylinder = EmulatedCylinder(position=0.1)
+        loop.feedback(0, cylinder.position, 0.0)
+        loop.reference(0.1, -lag_ns, rate if aligned else math.nan)
+        assert loop.arm(0.0)[0]
+        loop._ramp = None
+        command, tracked = 0.0, []
+        for k in range(1, 4001):
+            for _ in range(10):
+                cylinder.advance(command, PERIOD / 10)
+            stamp = k * 1_000_000
+            loop.feedback(stamp, cylinder.position, k * PERIOD)
+            loop.reference(0.1 + rate * (stamp - lag_ns) * 1e-9, stamp - lag_ns,
+                           rate if aligned else math.nan)
+            command = loop.tick(k * PERIOD).command
+            tracked.append(0.1 + rate * stamp * 1e-9 - cylinder.position)
+        errors[aligned] = np.mean(tracked[-1000:])
+    assert errors[False] - errors[True] == pytest.approx(rate * lag_ns * 1e-9, rel=0.05)
 
 
 def test_every_disarm_names_its_cause_and_only_faults_count():
