@@ -79,7 +79,7 @@ def test_lockstep_equals_ros_free_episode_and_repeats(graphs):
 def test_a_stalled_controller_gets_the_state_again_and_the_episode_stays_exact(graphs):
     # SIGSTOP stands for a lost command or state: the plant sends the state again every
     # state_retransmit_interval (0.1 s), and the controller, once resumed, answers the copies it
-    # queued with the command it already computed, which the plant then drops.
+    # still finds with the command it already computed, which the plant then drops.
     client, (controller, _, _) = graphs['g1']
     run = client.start_episode(DURATION)
     controller.send_signal(signal.SIGSTOP)
@@ -91,9 +91,14 @@ def test_a_stalled_controller_gets_the_state_again_and_the_episode_stays_exact(g
         controller.send_signal(signal.SIGCONT)
     episode = client.finish_episode(run)
     assert_equal_to_ros_free(episode, client.settings().run_ros_free(DURATION))
-    # The plant's final status: re-sent states, and the repeated answers it dropped.
+    # The plant's final status: re-sent states, and the repeated answers it dropped. How many
+    # copies the stopped controller still finds depends on where the stop lands (best effort:
+    # samples sent to a stopped reader can be lost, so there may be one answer and nothing to
+    # drop); each repeated answer answers a re-sent copy.
+    # test_node_support.py drops repeated commands deterministically.
     assert run.end_status['retransmissions'] >= 1, run.end_status
-    assert run.end_status['repeated_commands'] >= 1, run.end_status
+    assert run.end_status['repeated_commands'] <= run.end_status['retransmissions'], \
+        run.end_status
 
 
 def test_start_graph_can_put_the_lockstep_pair_on_one_cpu(graphs):

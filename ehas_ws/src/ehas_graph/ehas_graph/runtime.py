@@ -419,7 +419,7 @@ def run_nodes(name, hosted, errors, args=None):
                 # back into Python, and a second SIGINT (a terminal's Ctrl-C reaches the whole
                 # process group and ros2 launch sends its own) after the previous handler was
                 # back raised KeyboardInterrupt inside it, which aborts the process (exit -6
-                # under ros2 launch after the final 0 V, 2026-12-22).
+                # under ros2 launch after the final 0 V; docs/performance-log.md).
                 if executor is not None:
                     executor.shutdown()
                 executor = None

@@ -210,7 +210,7 @@ class EpisodeRecorder:
         """Destroy the node and its subscriptions; a later :meth:`poll` takes nothing."""
         # The events executor may still run a drain timer's event queued before the client
         # destroyed that timer: it then polled the destroyed subscriptions ("subscription
-        # pointer is invalid", a later test's client on the same node, 2026-12-22).
+        # pointer is invalid" in a later client on the same node; docs/performance-log.md).
         self._takers = []
         self.node.destroy_node()
 
