@@ -539,7 +539,10 @@ def _plot_realtime(runs, path):
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    from matplotlib.ticker import MaxNLocator
+
     figure, (itae_axes, chatter_axes) = plt.subplots(1, 2, figsize=(9.0, 3.8))
+    longest = 0.0
     for offset, (label, episodes) in enumerate(runs.items()):
         itae = [run.itae for run in episodes]
         finite = [value for value in itae if math.isfinite(value)]
@@ -551,6 +554,7 @@ def _plot_realtime(runs, path):
                               color=f'C{offset}')
         chatter_axes.bar([n + 0.35 * offset for n in numbers],
                          [run.chattering_time for run in episodes], width=0.35, label=label)
+        longest = max([longest] + [run.chattering_time for run in episodes])
     itae_axes.set_xlabel('realtime episode')
     itae_axes.set_ylabel('ITAE (m s^2)')
     itae_axes.set_title('realtime ITAE (dotted: median)')
@@ -559,7 +563,11 @@ def _plot_realtime(runs, path):
     chatter_axes.set_xlabel('realtime episode')
     chatter_axes.set_ylabel('chattering time (s)')
     chatter_axes.set_title('command chattering')
+    # A duration: from 0, and a visible scale when no episode chattered.
+    chatter_axes.set_ylim(0.0, max(0.1, 1.1 * longest))
     chatter_axes.legend(fontsize='small')
+    for axes in (itae_axes, chatter_axes):
+        axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
