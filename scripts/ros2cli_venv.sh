@@ -7,8 +7,9 @@
 #
 #   scripts/ros2cli_venv.sh VENV_PYTHON    # the project venv's interpreter
 #
-# Exit status 3 (nothing printed) where ../shared/vendor is absent: a clone outside this
-# workspace, whose tests that need these tools skip. scripts/test.sh starts it beside setup.sh.
+# Exit status 3 (one line on stderr, nothing on stdout) where ../shared/vendor is absent: a clone
+# outside this workspace, whose tests that need these tools skip. scripts/test.sh starts it beside
+# setup.sh.
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 python="${1:?usage: scripts/ros2cli_venv.sh VENV_PYTHON}"
