@@ -189,15 +189,22 @@ def _bag_to_replay(path):
         bag.add_topic('/scenario/reference', 'sensor_msgs/msg/JointState', QoSProfile(depth=10))
         bag.add_topic('/actuator/state', 'sensor_msgs/msg/JointState', QoSProfile(depth=10))
         bag.add_topic('/note', 'std_msgs/msg/String')
-        for k in range(100):
-            log_time = 7_000_000_000 + k * 10_000_000
-            message = JointState(name=['piston'], position=[k * 1e-3])
-            message.header.stamp.sec = k
-            bag.write('/a', message, log_time)
-            bag.write('/scenario/reference', message, log_time)
-            bag.write('/actuator/state', message, log_time)
-            if k % 10 == 0:
-                bag.write('/note', String(data=str(k)), log_time)
+        # /a: 100 messages 20 ms apart over 2 s; the scenario topics: 100 messages 10 ms apart.
+        for tick in range(200):
+            log_time = 7_000_000_000 + tick * 10_000_000
+            if tick % 2 == 0:
+                bag.write('/a', _numbered(tick // 2), log_time)
+            if tick < 100:
+                bag.write('/scenario/reference', _numbered(tick), log_time)
+                bag.write('/actuator/state', _numbered(tick), log_time)
+            if tick < 100 and tick % 10 == 0:
+                bag.write('/note', String(data=str(tick)), log_time)
+
+
+def _numbered(k):
+    message = JointState(name=['piston'], position=[k * 1e-3])
+    message.header.stamp.sec = k
+    return message
 
 
 def _replay(tmp_path, env, *options, subscribers=1):
@@ -233,25 +240,26 @@ def test_replay_timing_rate_offset_remap_clock_and_scenario_only(tmp_path, ros_e
     sim_times = np.array([m.log_time_ns for m in BagReader(sim_output).messages('/b')])
     assert sim_times.size == 100
     on_clock = sim_times[sim_times > 0]
-    assert on_clock.size >= 90 and np.all((on_clock >= 7e9) & (on_clock < 8e9))
+    assert on_clock.size >= 90 and np.all((on_clock >= 7e9) & (on_clock < 9e9))
     original = [m.message for m in BagReader(source).messages('/a')]
     b = list(reader.messages('/b'))
     assert [m.message for m in b] == original
-    # Original spacing 10 ms at rate 2: 5 ms. Due times are absolute, so a player starved of
+    # Original spacing 20 ms at rate 2: 10 ms. Due times are absolute, so a player starved of
     # CPU catches up; a message can only arrive late, never early. The arrival minus its due
     # offset, above its minimum, is each message's lateness: its median stays small under
-    # a stall (which delays only the messages during it) and grows to about 250 ms at rate 1
-    # or 120 ms at rate 4. The span alone is not robust: one late last message stretches it.
+    # a stall shorter than half the 1 s replay (it delays only the messages during it; one of
+    # 0.31 s at the start was seen on an idle CI machine) and grows to about 500 ms at rate 1
+    # or 250 ms at rate 4. The span alone is not robust: one late last message stretches it.
     arrival_ms = np.array([m.log_time_ns for m in b]) / 1e6
-    offset_ms = arrival_ms - np.arange(len(b)) * 5.0
+    offset_ms = arrival_ms - np.arange(len(b)) * 10.0
     lateness_ms = offset_ms - offset_ms.min()
     assert np.median(lateness_ms) < 50.0, lateness_ms
     clock = [m.message.clock.sec * 10**9 + m.message.clock.nanosec
              for m in reader.messages('/clock')]
     assert len(clock) >= 10 and np.all(np.diff(clock) >= 0)
-    assert 7_000_000_000 <= clock[0] and clock[-1] <= 7_990_000_000
+    assert 7_000_000_000 <= clock[0] and clock[-1] <= 8_980_000_000
     c = [m.message.header.stamp.sec for m in reader.messages('/c')]
-    assert c == list(range(50, 100))
+    assert c == list(range(25, 100))
     # Scenario only: the reference, restamped to the player's clock; no state, no note.
     assert '/actuator/state' not in reader.topics and '/note' not in reader.topics
     reference = list(reader.messages('/scenario/reference'))
