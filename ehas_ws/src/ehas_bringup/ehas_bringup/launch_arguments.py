@@ -21,6 +21,7 @@ node's declared parameters with its config file).
 """
 import dataclasses
 import math
+import os
 import re
 from pathlib import Path
 
@@ -30,6 +31,7 @@ from ehas_bringup.launcher import GRAPH_NODES, LOCKSTEP_PAIR, check_time_mode, c
 from ehas_graph import contract, parameter_files
 from ehas_graph.contract import clock_remappings
 from ehas_graph.node_arguments import PARAMS_FILE_FORM, params_file_error
+from ehas_graph.ros_domain import realtime_transport
 from ehas_load_profile.scenario import FILE_EXTENSIONS, SCENARIO_NAMES
 
 #: Parameters that rclpy declares on every node, beside those of the node's config file.
@@ -166,6 +168,9 @@ class GraphPlan:
         """
         if self.log_level:
             options['ros_arguments'] = ['--log-level', self.log_level]
+        if self.time_mode == 'realtime':
+            # The launch's own environment is what the nodes inherit.
+            options['additional_env'] = realtime_transport(os.environ)
         actions = []
         for namespace in self.namespaces:
             common = dict(namespace=namespace, remappings=clock_remappings(namespace),

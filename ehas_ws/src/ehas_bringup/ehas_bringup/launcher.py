@@ -26,7 +26,7 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from ehas_bringup.errors import BringupError
 from ehas_graph import contract, parameter_files
 from ehas_graph.contract import TIME_MODES, clock_remappings
-from ehas_graph.ros_domain import isolated_ros_env
+from ehas_graph.ros_domain import isolated_ros_env, realtime_transport
 
 _STARTED = []
 
@@ -361,7 +361,8 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         Namespace of this graph copy; a non-empty one also moves ``/clock`` to
         ``/<namespace>/clock`` (:func:`ehas_graph.contract.clock_remappings`).
     env : mapping, optional
-        Environment shared by the nodes (default :func:`isolated_ros_env`).
+        Environment shared by the nodes (default :func:`isolated_ros_env`); in realtime mode
+        with :func:`ehas_graph.ros_domain.realtime_transport` added (no shared memory).
     time_mode : str
         ``'sim'`` or ``'realtime'``, given to all three nodes.
     controller, load_profile, plant : mapping, optional
@@ -390,6 +391,8 @@ def start_graph(log_dir, namespace='', env=None, time_mode='sim', controller=Non
         raise BringupError(f'pin_cpu={pin_cpu!r} is not allowed: use \'auto\', None or one of '
                          f'the CPUs this process may use {sorted(os.sched_getaffinity(0))}')
     env = isolated_ros_env() if env is None else env
+    if time_mode == 'realtime':
+        env = dict(env, **realtime_transport(env))
     log_dir = Path(log_dir)
     overrides = {'ehas_fuzzy_controller': controller, 'ehas_load_profile': load_profile,
                  'ehas_plant': plant}

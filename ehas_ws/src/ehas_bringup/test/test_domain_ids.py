@@ -1,8 +1,16 @@
-"""ROS domain ids: every id ROS allows, the exported one used, a free one chosen otherwise."""
+"""ROS domain ids: every id ROS allows, the exported one used, a free one chosen otherwise; the
+realtime nodes' transport profile."""
+import json
 import socket
+import sys
+import textwrap
+import xml.etree.ElementTree as ElementTree
 
 import pytest
+import rclpy
+from rclpy.context import Context
 
+from ehas_bringup import launcher
 from ehas_graph import ros_domain
 from ehas_graph.errors import GraphSetupError
 
@@ -64,3 +72,86 @@ def test_every_automatic_domain_can_be_reserved_on_a_valid_port():
         domain_id, reservation = ros_domain.reserve_domain_id(last)
         reservation.close()
         assert domain_id == ros_domain.MAX_DOMAIN_ID
+
+
+def test_realtime_nodes_get_the_loopback_udp_profile_unless_the_user_chose_a_transport():
+    env = ros_domain.isolated_ros_env(115, base={})
+    assert ros_domain.realtime_transport(env) == {
+        'FASTRTPS_DEFAULT_PROFILES_FILE': str(ros_domain.REALTIME_TRANSPORT_PROFILE),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}
+    assert ros_domain.realtime_transport(dict(env, RMW_IMPLEMENTATION='rmw_fastrtps_cpp'))
+    # The user's own profile is kept; with another RMW, SUBNET would open discovery.
+    for name in ros_domain.PROFILE_VARIABLES:
+        assert ros_domain.realtime_transport(dict(env, **{name: '/etc/rig.xml'})) == {}
+    assert ros_domain.realtime_transport(dict(env, RMW_IMPLEMENTATION='rmw_cyclonedds_cpp')) == {}
+    # A graph that other hosts must reach keeps its range (and shared memory).
+    for other in ('SUBNET', 'SYSTEM_DEFAULT', 'OFF', ''):
+        assert ros_domain.realtime_transport(
+            dict(env, ROS_AUTOMATIC_DISCOVERY_RANGE=other)) == {}
+
+
+def test_the_realtime_profile_is_udp_on_loopback_only():
+    namespace = {'dds': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ElementTree.parse(ros_domain.REALTIME_TRANSPORT_PROFILE).getroot()
+    descriptors = root.findall('.//dds:transport_descriptor', namespace)
+    assert [d.findtext('dds:type', namespaces=namespace) for d in descriptors] == ['UDPv4']
+    assert [a.text for a in root.iterfind('.//dds:interfaceWhiteList/dds:address', namespace)] \
+        == ['127.0.0.1']
+    participant = root.find('.//dds:participant', namespace)
+    assert participant.get('is_default_profile') == 'true'
+    rtps = participant.find('dds:rtps', namespace)
+    assert rtps.findtext('dds:useBuiltinTransports', namespaces=namespace) == 'false'
+    for locators in ('metatrafficUnicastLocatorList', 'initialPeersList'):
+        addresses = rtps.findall(f'dds:builtin/dds:{locators}//dds:address', namespace)
+        assert [a.text for a in addresses] == ['127.0.0.1'], locators
+    assert rtps.find('dds:builtin/dds:metatrafficMulticastLocatorList', namespace) is None
+
+
+# Publishes (argument "pub") or counts what it receives for 5 s (argument "sub", then prints
+# the count and the process's transports).
+PEER = textwrap.dedent('''
+    import json, os, sys, time
+    import rclpy
+    from std_msgs.msg import Float64
+    from ehas_graph.testing import transports_of
+    rclpy.init()
+    node = rclpy.create_node('peer_' + sys.argv[1])
+    received = []
+    if sys.argv[1] == 'pub':
+        publisher = node.create_publisher(Float64, 'probe', 10)
+    else:
+        node.create_subscription(Float64, 'probe', lambda message: received.append(1), 10)
+    end = time.monotonic() + (7.0 if sys.argv[1] == 'pub' else 5.0)
+    while time.monotonic() < end:
+        if sys.argv[1] == 'pub':
+            publisher.publish(Float64(data=1.0))
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print(json.dumps([len(received), *transports_of(os.getpid())]), flush=True)
+''')
+
+
+def test_realtime_nodes_meet_when_other_participants_hold_the_low_indices(ros_env, processes,
+                                                                         tmp_path):
+    # Six participants take indices 0..5 first: with Fast DDS's default initial-peer range (4)
+    # two realtime nodes after them never discovered each other.
+    holders = []
+    try:
+        for index in range(6):
+            context = Context()
+            rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+            holders.append((context, rclpy.create_node(f'holder_{index}', context=context)))
+        env = dict(ros_env, **ros_domain.realtime_transport(ros_env))
+        script = tmp_path / 'peer.py'
+        script.write_text(PEER)
+        peers = [launcher.start_process([sys.executable, str(script), role],
+                                        tmp_path / f'{role}.log', env=env, description=role)
+                 for role in ('pub', 'sub')]
+        processes.extend(peers)
+        for peer in peers:
+            assert peer.popen.wait(60) == 0, peer.read_log()
+    finally:
+        for context, node in holders:
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+    received, segments, addresses = json.loads(peers[1].read_log().strip().splitlines()[-1])
+    assert received > 10 and segments == [] and addresses == ['127.0.0.1'], peers[1].read_log()

@@ -31,6 +31,7 @@ from std_srvs.srv import SetBool
 
 from ehas_plant.driver_support import FAULTS
 from ehas_bringup import launcher
+from ehas_graph.ros_domain import realtime_transport
 from ehas_pso_tuner.errors import GraphError
 from ehas_pso_tuner.episode import itae_on_grid
 from ehas_pso_tuner.graph.client import GraphClient, arm_may_succeed_later
@@ -68,17 +69,19 @@ SCENARIO = dict(time_mode='realtime', control_rate=250.0, retracted_position=STA
 def driver_graph(ros_env, ros_node, tmp_path_factory):
     """Controller + load profile (real time) + reference driver in namespace /rig."""
     folder = tmp_path_factory.mktemp('driver')
-    procs = [launcher.start_node('ehas_plant.reference_driver', namespace='rig', env=ros_env,
+    # As a rig on one host runs them: on the realtime nodes' transport (no shared memory).
+    env = dict(ros_env, **realtime_transport(ros_env))
+    procs = [launcher.start_node('ehas_plant.reference_driver', namespace='rig', env=env,
                                  log_path=folder / 'driver.log',
                                  params=dict(initial_position=ARMING_POSITION,
                                              publish_rate=500.0))]
     procs.append(launcher.start_node(
-        'ehas_fuzzy_controller.controller_node', namespace='rig', env=ros_env,
+        'ehas_fuzzy_controller.controller_node', namespace='rig', env=env,
         log_path=folder / 'controller.log',
         params=dict(time_mode='realtime', error_gain=GAINS[0], error_rate_gain=GAINS[1],
                     output_gain=GAINS[2], feedback_timeout=WATCHDOG)))
     procs.append(launcher.start_node('ehas_load_profile.load_profile_node', namespace='rig',
-                                    env=ros_env, log_path=folder / 'load_profile.log',
+                                    env=env, log_path=folder / 'load_profile.log',
                                     params=SCENARIO))
     client = GraphClient(ros_node, 'rig', timeout=20.0, with_plant=False)
     try:

@@ -8,6 +8,7 @@ import yaml
 
 from ehas_fuzzy_controller import fis, fis_io
 from ehas_bringup import launcher
+from ehas_graph.testing import transports_of
 from ehas_log import analysis
 from ehas_log.bag import BagReader
 from ehas_pso_tuner.errors import TunerError
@@ -185,6 +186,9 @@ def test_realtime_aborts_a_bad_particle_and_rolls_the_gains_back(ros_env, ros_no
     try:
         client = GraphClient(ros_node, 'rig')
         client.wait_for_graph(120.0)
+        # The realtime nodes on the loopback-UDP profile, answering a client with shared memory.
+        for process in processes:
+            assert transports_of(process.pid) == ([], ['127.0.0.1']), process
         evaluator = GraphEvaluator([client], REALTIME_SETTINGS, record_dir=tmp_path / 'logs',
                                    record='all')
         assert evaluator.mode == 'realtime'

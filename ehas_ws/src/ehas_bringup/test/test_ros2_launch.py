@@ -26,7 +26,7 @@ from pathlib import Path
 import pytest
 
 from ehas_bringup import launcher
-from ehas_graph.testing import dump_thread_stacks
+from ehas_graph.testing import dump_thread_stacks, transports_of
 from ehas_load_profile.scenario import SCENARIO_NAMES
 from ehas_pso_tuner.graph.client import GraphClient
 from ehas_pso_tuner.outputs import controller_parameters_text
@@ -240,6 +240,20 @@ def test_sim_graph_runs_an_episode_with_the_launch_arguments_and_stops_on_sigint
 
 
 @pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
+def _children(pid):
+    """PIDs of the processes whose parent is ``pid``."""
+    children = []
+    for entry in os.listdir('/proc'):
+        try:
+            with open(f'/proc/{entry}/stat') as stream:
+                stat = stream.read()
+        except (OSError, ValueError):
+            continue   # not a process, or it ended meanwhile
+        if int(stat[stat.rindex(')') + 2:].split()[1]) == pid:
+            children.append(int(entry))
+    return children
+
+
 def test_realtime_driver_and_copies_start_their_nodes_and_stop_on_sigint(
         ros2, launch_env, ros_node, processes, tmp_path):
     # At 100 Hz and normal scheduling: Python loops at 1 kHz under SCHED_FIFO would starve the
@@ -269,6 +283,14 @@ def test_realtime_driver_and_copies_start_their_nodes_and_stop_on_sigint(
                         f'the nodes {sorted(expected)}', poll=0.5,
                         processes=list(launches.values()))
     assert not {name for name in graph_names(ros_node) if name.startswith('/lt_drv/')} - expected
+    # Realtime nodes on the loopback-UDP profile, without shared memory; sim nodes keep it.
+    for namespace, launch in launches.items():
+        for pid in _children(launch.pid):
+            segments, addresses = transports_of(pid)
+            if namespace == 'lt_cp':
+                assert segments, (namespace, pid)
+            else:
+                assert (segments, addresses) == ([], ['127.0.0.1']), (namespace, pid)
     for namespace, launch in launches.items():
         output = stop_cleanly(launch, controllers=2 if namespace == 'lt_cp' else 1)
         if namespace == 'lt_cp':   # a load profile and a lockstep pair per copy

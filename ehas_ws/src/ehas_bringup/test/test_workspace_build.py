@@ -331,6 +331,16 @@ def test_sourced_install_imports_the_built_packages(colcon_build, mode):
         # must take precedence (a symlink install links to the build directory).
         expected = install / package if mode == 'copy' else workspace / 'build' / package
         assert location.is_relative_to(expected), f'{package} imported from {location}'
+    # Package data: the realtime nodes' Fast DDS profile, beside the installed ros_domain.
+    result = subprocess.run(
+        [sys.executable, '-c', 'from ehas_graph.ros_domain import REALTIME_TRANSPORT_PROFILE as p;'
+         ' print(p)'], env=env, capture_output=True, text=True, timeout=RUN_TIMEOUT, check=True)
+    profile = Path(result.stdout.strip())
+    # A symlink install links back to the (copied) source tree.
+    expected = install / 'ehas_graph' if mode == 'copy' else workspace / 'src' / 'ehas_graph'
+    assert profile.is_relative_to(expected), profile
+    assert profile.read_bytes() == (
+        SOURCE_SPACE / 'ehas_graph' / 'ehas_graph' / profile.name).read_bytes()
 
 
 @requires_colcon

@@ -7,6 +7,7 @@ ROS graphs on the machine never see each other (docs/interfaces.md).
 import os
 import socket
 import time
+from pathlib import Path
 
 from ehas_graph.errors import GraphSetupError
 
@@ -24,6 +25,13 @@ _DOMAIN_PORT_GAIN = 250
 #: domains, whose blocks pass 65535, the highest odd offset below it).
 _RESERVATION_PORT_OFFSET = 249
 _MAX_PORT = 65535
+#: Fast DDS profile of a realtime graph's node processes: UDP on 127.0.0.1 only, without the
+#: shared-memory transport, whose port check can stall a node's publish for 333 ms when a
+#: participant joins (docs/interfaces.md, "The 0.33 s stall").
+REALTIME_TRANSPORT_PROFILE = Path(__file__).resolve().with_name('realtime_transport.xml')
+#: The variables by which a Fast DDS profile is given (2.x; 3.x reads the second).
+PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+_FAST_DDS_RMW = 'rmw_fastrtps_cpp'
 
 
 def _reservation_port(domain_id):
@@ -172,3 +180,37 @@ def isolated_ros_env(domain_id=None, base=None):
     # Line-buffered ROS logging so that a log file is complete when a process is killed.
     env['RCUTILS_LOGGING_BUFFERED_STREAM'] = '0'
     return env
+
+
+def realtime_transport(env):
+    """The variables that put a realtime node process on :data:`REALTIME_TRANSPORT_PROFILE`.
+
+    For a graph confined to this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, as
+    :func:`isolated_ros_env` sets it). rmw_fastrtps adds the shared-memory transport itself
+    under ``LOCALHOST``, so the profile takes the place of that setting: its discovery is
+    unicast to 127.0.0.1 and its sockets are bound to 127.0.0.1, so the process stays as
+    confined to this host as under ``LOCALHOST``. Clients keep ``LOCALHOST`` and reach these
+    nodes over UDP.
+
+    Parameters
+    ----------
+    env : mapping
+        The environment the process would get (e.g. from :func:`isolated_ros_env`).
+
+    Returns
+    -------
+    dict
+        ``FASTRTPS_DEFAULT_PROFILES_FILE`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` to add to
+        ``env``; empty when ``env`` is not confined to localhost (a graph that other hosts must
+        reach), names a Fast DDS profile of its own (the user's transport choice is kept) or
+        another RMW than Fast DDS (where the profile would not apply and ``SUBNET`` would open
+        discovery to the network).
+    """
+    if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').strip().upper() != 'LOCALHOST':
+        return {}
+    if any(env.get(name, '').strip() for name in PROFILE_VARIABLES):
+        return {}
+    if env.get('RMW_IMPLEMENTATION', '').strip() not in ('', _FAST_DDS_RMW):
+        return {}
+    return {'FASTRTPS_DEFAULT_PROFILES_FILE': str(REALTIME_TRANSPORT_PROFILE),
+            'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'}

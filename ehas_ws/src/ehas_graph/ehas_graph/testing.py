@@ -98,3 +98,38 @@ def dump_thread_stacks(pid, path, timeout=60.0):
         except (OSError, subprocess.TimeoutExpired) as exc:
             stream.write(f'no stacks of process {pid}: {exc}\n')
     return path
+
+
+def transports_of(pid):
+    """The Fast DDS transports process ``pid`` has open: shared-memory segments and UDP sockets.
+
+    Parameters
+    ----------
+    pid : int
+
+    Returns
+    -------
+    tuple
+        ``(segments, addresses)``: the ``/dev/shm`` files of Fast DDS (``fastrtps_*``) it maps,
+        and the local IPv4 addresses (dotted) of its UDP sockets, both sorted.
+    """
+    with open(f'/proc/{pid}/maps') as stream:
+        segments = sorted({line.split()[-1] for line in stream
+                           if '/dev/shm/fastrtps_' in line})
+    inodes = set()
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            target = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue   # closed meanwhile
+        if target.startswith('socket:['):
+            inodes.add(target[len('socket:['):-1])
+    addresses = set()
+    with open(f'/proc/{pid}/net/udp') as stream:
+        for line in stream.readlines()[1:]:
+            fields = line.split()
+            if fields[9] in inodes:
+                # Little-endian hex of the address, then the port.
+                address = bytes.fromhex(fields[1].split(':')[0])[::-1]
+                addresses.add('.'.join(str(byte) for byte in address))
+    return segments, sorted(addresses)
