@@ -239,7 +239,6 @@ def test_sim_graph_runs_an_episode_with_the_launch_arguments_and_stops_on_sigint
     assert '[lt_sim.plant]: plant ready (sim mode, X0 = 0.00235 m' in output
 
 
-@pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
 def _children(pid):
     """PIDs of the processes whose parent is ``pid``."""
     children = []
@@ -254,6 +253,7 @@ def _children(pid):
     return children
 
 
+@pytest.mark.serial  # realtime timing: run alone (scripts/test.sh)
 def test_realtime_driver_and_copies_start_their_nodes_and_stop_on_sigint(
         ros2, launch_env, ros_node, processes, tmp_path):
     # At 100 Hz and normal scheduling: Python loops at 1 kHz under SCHED_FIFO would starve the
