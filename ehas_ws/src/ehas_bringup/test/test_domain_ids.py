@@ -107,8 +107,8 @@ def test_the_realtime_profile_is_udp_on_loopback_only():
     assert rtps.find('dds:builtin/dds:metatrafficMulticastLocatorList', namespace) is None
 
 
-# Publishes (argument "pub") or counts what it receives for 5 s (argument "sub", then prints
-# the count and the process's transports).
+# Publishes (argument "pub", until stopped) or receives (argument "sub": until 20 messages came
+# or 20 s passed, then prints the count and the process's transports).
 PEER = textwrap.dedent('''
     import json, os, sys, time
     import rclpy
@@ -119,12 +119,12 @@ PEER = textwrap.dedent('''
     received = []
     if sys.argv[1] == 'pub':
         publisher = node.create_publisher(Float64, 'probe', 10)
-    else:
-        node.create_subscription(Float64, 'probe', lambda message: received.append(1), 10)
-    end = time.monotonic() + (7.0 if sys.argv[1] == 'pub' else 5.0)
-    while time.monotonic() < end:
-        if sys.argv[1] == 'pub':
+        while True:
             publisher.publish(Float64(data=1.0))
+            rclpy.spin_once(node, timeout_sec=0.05)
+    node.create_subscription(Float64, 'probe', lambda message: received.append(1), 10)
+    end = time.monotonic() + 20.0
+    while len(received) < 20 and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
     print(json.dumps([len(received), *transports_of(os.getpid())]), flush=True)
 ''')
@@ -147,11 +147,11 @@ def test_realtime_nodes_meet_when_other_participants_hold_the_low_indices(ros_en
                                         tmp_path / f'{role}.log', env=env, description=role)
                  for role in ('pub', 'sub')]
         processes.extend(peers)
-        for peer in peers:
-            assert peer.popen.wait(60) == 0, peer.read_log()
+        assert peers[1].popen.wait(60) == 0, peers[1].read_log()
+        peers[0].stop()
     finally:
         for context, node in holders:
             node.destroy_node()
             rclpy.try_shutdown(context=context)
     received, segments, addresses = json.loads(peers[1].read_log().strip().splitlines()[-1])
-    assert received > 10 and segments == [] and addresses == ['127.0.0.1'], peers[1].read_log()
+    assert received == 20 and segments == [] and addresses == ['127.0.0.1'], peers[1].read_log()
