@@ -104,8 +104,7 @@ class FuzzyControllerNode(Node):
         # the fuzzy law (ehas_graph.messages).
         self.command_layout = JointStateLayout([COMMAND_JOINT], (0, 0, 1))
         self.state_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 1))
-        self.reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0))
-        self.reference_rate_reader = JointReader(FEEDBACK_JOINT, 'velocity', (1, 1, 0))
+        self.reference_reader = JointReader(FEEDBACK_JOINT, 'position', (1, 1, 0), 'velocity')
         # Deep history: a recorder that falls behind catches up instead of losing commands.
         self.command_publisher = self.create_publisher(
             JointState, contract.VALVE_COMMAND_TOPIC, qos('recorded'))
@@ -327,8 +326,8 @@ class RealtimeControl:
 
     def on_reference(self, data):
         """scenario/reference (CDR bytes): the newest reference, its stamp and its rate."""
-        stamp, reference = self.node.reference_reader.read(data)
-        self.loop.reference(reference, stamp, self.node.reference_rate_reader.read(data)[1])
+        stamp, reference, rate = self.node.reference_reader.read_both(data)
+        self.loop.reference(reference, stamp, rate)
 
     def tick(self):
         """One control period: at most one law step, on a fresh sample only."""

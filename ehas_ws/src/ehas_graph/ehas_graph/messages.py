@@ -188,27 +188,50 @@ class JointReader:
         One of :data:`JOINT_STATE_FIELDS`.
     counts : tuple of int
         Field lengths of the expected publisher (``counts[field]`` must be 1).
+    also : str, optional
+        A second field that :meth:`read_both` reads from the same decode (``counts[also]``
+        must be 1 too).
     """
 
-    def __init__(self, joint, field, counts):
+    def __init__(self, joint, field, counts, also=None):
         self.joint = joint
         self.field = field
+        self.also = also
         self._layout = JointStateLayout([joint], counts)
+        self._index = self._value_index(field, counts)
+        self._also_index = None if also is None else self._value_index(also, counts)
+
+    @staticmethod
+    def _value_index(field, counts):
         index = JOINT_STATE_FIELDS.index(field)
         if counts[index] != 1:
             raise ValueError(f'counts = {counts!r}: the {field} field must hold one value')
-        self._index = sum(counts[:index])
+        return sum(counts[:index])
 
     def read(self, data):
         """``(header.stamp in ns, value)`` of the joint in serialized JointState ``data``."""
         decoded = self._layout.decode(data)
         if decoded is not None:
             return decoded[0], decoded[1][self._index]
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import JointState
-        msg = deserialize_message(data, JointState)
+        msg = self._deserialize(data)
         return (stamp_to_ns(msg.header.stamp),
                 joint_value(msg.name, getattr(msg, self.field), self.joint))
+
+    def read_both(self, data):
+        """``(header.stamp in ns, value, value of the also field)`` from one decode of ``data``."""
+        decoded = self._layout.decode(data)
+        if decoded is not None:
+            return decoded[0], decoded[1][self._index], decoded[1][self._also_index]
+        msg = self._deserialize(data)
+        return (stamp_to_ns(msg.header.stamp),
+                joint_value(msg.name, getattr(msg, self.field), self.joint),
+                joint_value(msg.name, getattr(msg, self.also), self.joint))
+
+    @staticmethod
+    def _deserialize(data):
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        return deserialize_message(data, JointState)
 
 
     def problem(self, data):
@@ -216,9 +239,7 @@ class JointReader:
         field shorter than the names), or None if it has one (possibly non-finite)."""
         if self._layout.decode(data) is not None:
             return None
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import JointState
-        msg = deserialize_message(data, JointState)
+        msg = self._deserialize(data)
         names = list(msg.name)
         if self.joint not in names:
             return f'no joint {self.joint!r} (joints {names})'

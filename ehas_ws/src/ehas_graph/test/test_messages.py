@@ -56,6 +56,14 @@ def test_joint_reader_reads_any_joint_state_and_wrench_and_clock_codecs():
     assert stamp == 9 and math.isnan(value)
     with pytest.raises(ValueError, match='effort'):
         JointReader('piston', 'effort', (1, 1, 0))
+    # Two fields from one decode, on the fast path and on the general one.
+    both = JointReader('piston', 'position', (1, 1, 0), also='velocity')
+    reference = _joint_state(['piston'], (1, 1, 0), '', 11, [0.25, -0.5])
+    assert both.read_both(serialize_message(reference)) == (11, 0.25, -0.5)
+    other = _joint_state(['rod', 'piston'], (2, 2, 0), 'base', 13, [0.5, 0.125, 1.0, 2.0])
+    assert both.read_both(serialize_message(other)) == (13, 0.125, 2.0)
+    with pytest.raises(ValueError, match='effort'):
+        JointReader('piston', 'position', (1, 1, 0), also='effort')
 
     wrench = WrenchStamped()
     wrench.header.frame_id = 'piston'
